@@ -1,0 +1,216 @@
+//! The learning state `s_t = (D_t, p_t, m_t)` (DESIGN.md §3, paper §III).
+//!
+//! - `D_t`: the last `K` scans, oldest first; at episode start (the first push after
+//!   [`ObservationBuilder::reset`]) the stack is padded by repeating the first scan.
+//! - `p_t`: the target pose in the EV frame, `(dx, dy, dyaw)`. The EV frame is the EV box
+//!   centre with the EV heading (the lidar origin); the target is the target car-centre
+//!   pose (the slot centre with the nose-in heading); `dyaw` is wrapped to `(-pi, pi]`.
+//! - `m_t`: the ego motion `(v, dv/dt)`: signed speed (m/s) and the mean acceleration of
+//!   the last step (m/s^2), as the world's `VehicleState` reports them.
+//!
+//! The encoder (DESIGN.md §7) reads `d_t` ([`Observation::latest_scan`]) and the `K - 1`
+//! temporal differences `dD_t` ([`Observation::temporal_diffs_into`]).
+
+use crate::cast::box_center;
+use crate::scan::Scan;
+use crate::{LidarConfig, LidarError};
+use seg_world::{Pose2, VehicleParams, VehicleState};
+use serde::{Deserialize, Serialize};
+
+/// Largest stack depth [`ObservationConfig::validate`] accepts.
+pub const MAX_K: usize = 64;
+
+/// Shape of the learning state.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObservationConfig {
+    /// Number of stacked scans `K` (at least 2, so that `dD_t` is not empty).
+    pub k: usize,
+}
+
+impl Default for ObservationConfig {
+    fn default() -> Self {
+        Self { k: 4 }
+    }
+}
+
+impl ObservationConfig {
+    /// Checks `2 <= k <= MAX_K`.
+    pub fn validate(&self) -> Result<(), LidarError> {
+        if !(2..=MAX_K).contains(&self.k) {
+            return Err(LidarError::Config(format!("observation.k must be in 2..={MAX_K}, got {}", self.k)));
+        }
+        Ok(())
+    }
+}
+
+/// One learning state `s_t`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Observation {
+    /// Stack depth `K`.
+    pub k: usize,
+    /// Beams per scan `L`.
+    pub beams: usize,
+    /// `D_t`, `K x L` row-major, oldest scan first: `scans[j * L + i]` is beam `i` of
+    /// `d_{t-K+1+j}` (metres).
+    pub scans: Vec<f32>,
+    /// `p_t = (dx_m, dy_m, dyaw_rad)` of the target in the EV frame.
+    pub target_pose: [f32; 3],
+    /// `m_t = (v_mps, dv_dt_mps2)`.
+    pub ego_motion: [f32; 2],
+}
+
+impl Observation {
+    /// Scan `j` of the stack, `j = 0` the oldest (`d_{t-K+1}`), `j = K - 1` the latest.
+    pub fn scan(&self, j: usize) -> &[f32] {
+        &self.scans[j * self.beams..(j + 1) * self.beams]
+    }
+
+    /// `d_t`, the latest scan.
+    pub fn latest_scan(&self) -> &[f32] {
+        self.scan(self.k - 1)
+    }
+
+    /// Length of `dD_t`: `(K - 1) * L`.
+    pub fn temporal_diffs_len(&self) -> usize {
+        (self.k - 1) * self.beams
+    }
+
+    /// `dD_t` into `out` (cleared first): `(K - 1) x L` row-major, oldest difference
+    /// first; row `j` is `d_{t-K+2+j} - d_{t-K+1+j}`, so the last row is `d_t - d_{t-1}`.
+    pub fn temporal_diffs_into(&self, out: &mut Vec<f32>) {
+        out.clear();
+        let l = self.beams;
+        for j in 1..self.k {
+            let (prev, cur) = (&self.scans[(j - 1) * l..j * l], &self.scans[j * l..(j + 1) * l]);
+            out.extend(cur.iter().zip(prev).map(|(c, p)| c - p));
+        }
+    }
+
+    /// `dD_t` as a new vector; see [`Observation::temporal_diffs_into`].
+    pub fn temporal_diffs(&self) -> Vec<f32> {
+        let mut v = Vec::with_capacity(self.temporal_diffs_len());
+        self.temporal_diffs_into(&mut v);
+        v
+    }
+
+    /// Length of [`Observation::flat_into`]'s output: `(K - 1) * L + L + 3 + 2`.
+    pub fn flat_len(&self) -> usize {
+        self.k * self.beams + 5
+    }
+
+    /// The encoder's input as one vector (cleared first):
+    /// `[dD_t ((K-1) x L) | d_t (L) | p_t (3) | m_t (2)]`.
+    pub fn flat_into(&self, out: &mut Vec<f32>) {
+        self.temporal_diffs_into(out);
+        out.extend_from_slice(self.latest_scan());
+        out.extend_from_slice(&self.target_pose);
+        out.extend_from_slice(&self.ego_motion);
+    }
+
+    /// [`Observation::flat_into`] as a new vector.
+    pub fn flat(&self) -> Vec<f32> {
+        let mut v = Vec::with_capacity(self.flat_len());
+        self.flat_into(&mut v);
+        v
+    }
+}
+
+/// Builds [`Observation`]s from successive scans; holds the last `K` in a ring buffer.
+#[derive(Clone, Debug)]
+pub struct ObservationBuilder {
+    k: usize,
+    beams: usize,
+    /// `K` slots of `L` ranges.
+    ring: Vec<f32>,
+    /// Slot of the oldest scan.
+    oldest: usize,
+    /// Whether a scan has been pushed since the last reset.
+    started: bool,
+}
+
+impl ObservationBuilder {
+    /// A builder for scans of `lidar`'s beam count; both configs are validated.
+    pub fn new(cfg: &ObservationConfig, lidar: &LidarConfig) -> Result<Self, LidarError> {
+        cfg.validate()?;
+        lidar.validate()?;
+        Ok(Self { k: cfg.k, beams: lidar.beams, ring: vec![0.0; cfg.k * lidar.beams], oldest: 0, started: false })
+    }
+
+    /// Starts a new episode: the next push pads the stack with its scan.
+    pub fn reset(&mut self) {
+        self.started = false;
+        self.oldest = 0;
+    }
+
+    /// Stack depth `K`.
+    pub fn k(&self) -> usize {
+        self.k
+    }
+
+    /// Beams per scan `L`.
+    pub fn beams(&self) -> usize {
+        self.beams
+    }
+
+    /// Adds `scan` (taken at `ego`) and returns the state `s_t`.
+    ///
+    /// `target` is the target car-centre pose (slot centre, nose-in heading).
+    pub fn push(
+        &mut self,
+        scan: &Scan,
+        ego: &VehicleState,
+        ego_params: &VehicleParams,
+        target: &Pose2,
+    ) -> Result<Observation, LidarError> {
+        let mut out = Observation::default();
+        self.push_into(scan, ego, ego_params, target, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`ObservationBuilder::push`] into an existing observation, reusing its buffer.
+    pub fn push_into(
+        &mut self,
+        scan: &Scan,
+        ego: &VehicleState,
+        ego_params: &VehicleParams,
+        target: &Pose2,
+        out: &mut Observation,
+    ) -> Result<(), LidarError> {
+        let l = self.beams;
+        if scan.ranges_m.len() != l {
+            return Err(LidarError::BeamCount { expected: l, got: scan.ranges_m.len() });
+        }
+        if self.started {
+            // Overwrite the oldest slot; the next one becomes the oldest.
+            self.ring[self.oldest * l..(self.oldest + 1) * l].copy_from_slice(&scan.ranges_m);
+            self.oldest = (self.oldest + 1) % self.k;
+        } else {
+            for slot in self.ring.chunks_exact_mut(l) {
+                slot.copy_from_slice(&scan.ranges_m);
+            }
+            self.oldest = 0;
+            self.started = true;
+        }
+        out.k = self.k;
+        out.beams = l;
+        out.scans.clear();
+        let split = self.oldest * l;
+        out.scans.extend_from_slice(&self.ring[split..]);
+        out.scans.extend_from_slice(&self.ring[..split]);
+        out.target_pose = target_in_ev_frame(ego, ego_params, target);
+        out.ego_motion = [ego.speed_mps as f32, ego.accel_mps2 as f32];
+        Ok(())
+    }
+}
+
+/// `p_t`: `target` in the EV frame (EV box centre and heading), yaw in `(-pi, pi]`.
+pub fn target_in_ev_frame(ego: &VehicleState, ego_params: &VehicleParams, target: &Pose2) -> [f32; 3] {
+    let rel = box_center(ego, ego_params).relative(target);
+    let mut yaw = rel.yaw_rad as f32;
+    // Rounding to f32 may land on -pi; keep the half-open interval.
+    if yaw <= -std::f32::consts::PI {
+        yaw = std::f32::consts::PI;
+    }
+    [rel.x_m as f32, rel.y_m as f32, yaw]
+}
