@@ -86,6 +86,16 @@ impl VehicleParams {
         Obb::new(rear_axle.advanced(self.center_offset_m()), 0.5 * self.length_m, 0.5 * self.width_m)
     }
 
+    /// The footprint of a car whose box centre is at `center`.
+    pub fn footprint_at_center(&self, center: &Pose2) -> Obb {
+        Obb::new(*center, 0.5 * self.length_m, 0.5 * self.width_m)
+    }
+
+    /// The box-centre pose of a car whose rear axle is at `rear_axle`.
+    pub fn center_from_rear_axle(&self, rear_axle: &Pose2) -> Pose2 {
+        rear_axle.advanced(self.center_offset_m())
+    }
+
     /// The rear-axle pose of a car whose box centre is at `center`.
     pub fn rear_axle_from_center(&self, center: &Pose2) -> Pose2 {
         center.advanced(-self.center_offset_m())
