@@ -2,7 +2,7 @@
 # Sets up everything the SEG-Parking stack needs on a fresh machine, idempotently:
 #   - a project Python venv (.venv) with the third-party checkers used by the tests
 #     (rosbags: an independent ROS 2 CDR implementation; mcap + mcap-ros2-support)
-#   - a release build of the workspace.
+#   - a build of the workspace (dev profile: what the tests and the tools use).
 # Re-running it is cheap: pip skips what is installed, cargo what is built.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -24,6 +24,6 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   printf '%s\n' "$want" > "$stamp"
 fi
 
-say "building the workspace (release)"
-cargo build --release --workspace --bins
+say "building the workspace"
+cargo build --workspace --all-targets
 say "done"

@@ -1,1 +1,4 @@
 //! The simulator node library and the `seg-sim` command line.
+
+pub mod render;
+pub mod scene;

@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# Sets up a fresh machine (scripts/setup.sh) and runs every check CI runs:
+# formatting-independent lints (clippy, warnings are errors) and all tests.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+scripts/setup.sh
+echo "[test] clippy (warnings are errors)"
+cargo clippy --workspace --all-targets -- -D warnings
+echo "[test] cargo test"
+cargo test --workspace
