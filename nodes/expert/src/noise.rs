@@ -1,0 +1,154 @@
+//! The behaviour policy of the dataset (paper eq. 3): the expert's proposal `a~_t` is
+//! projected onto the action grid to `a*`; with probability `epsilon` per tick the executed
+//! action is a uniform random grid action `a'` instead.
+//!
+//! Every tick draws the same two random numbers (the coin and the random index) whether
+//! or not the coin comes up, so the noise pattern of a seed does not depend on what the
+//! expert proposes: same seed, same sequence of noise flags and random actions.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use seg_world::grid::ActionGrid;
+use seg_world::Action;
+use serde::{Deserialize, Serialize};
+
+/// Errors of the behaviour policy.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum NoiseError {
+    #[error("epsilon must be in [0, 1], got {0}")]
+    Epsilon(f64),
+}
+
+/// What the behaviour policy chose in one tick.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Selection {
+    /// The continuous proposal `a~_t`.
+    pub proposal: Action,
+    /// Grid index of `a*`, the projection of the proposal.
+    pub expert_index: u16,
+    /// `a*`.
+    pub expert_action: Action,
+    /// Grid index of the executed action.
+    pub executed_index: u16,
+    /// The executed action (`a*`, or the random `a'` when `noise`).
+    pub executed: Action,
+    /// Whether the random action replaced `a*`.
+    pub noise: bool,
+}
+
+/// Epsilon-greedy noise over the action grid, seeded.
+#[derive(Clone, Debug)]
+pub struct BehaviourPolicy {
+    grid: ActionGrid,
+    epsilon: f64,
+    rng: ChaCha8Rng,
+}
+
+impl BehaviourPolicy {
+    /// A policy with noise probability `epsilon` in `[0, 1]`, seeded with `seed`.
+    pub fn new(grid: ActionGrid, epsilon: f64, seed: u64) -> Result<Self, NoiseError> {
+        if !(0.0..=1.0).contains(&epsilon) {
+            return Err(NoiseError::Epsilon(epsilon));
+        }
+        Ok(Self { grid, epsilon, rng: ChaCha8Rng::seed_from_u64(seed) })
+    }
+
+    pub fn epsilon(&self) -> f64 {
+        self.epsilon
+    }
+
+    pub fn grid(&self) -> &ActionGrid {
+        &self.grid
+    }
+
+    /// Projects `proposal` and applies the noise (draws from the generator every tick).
+    pub fn select(&mut self, proposal: Action) -> Selection {
+        let coin: f64 = self.rng.random();
+        let n = self.grid.len() as u16;
+        let random_index: u16 = self.rng.random_range(0..n);
+        self.apply(proposal, coin < self.epsilon, random_index)
+    }
+
+    /// Projects `proposal` without noise and without drawing (for ticks where the policy
+    /// must not explore, e.g. holding still while waiting).
+    pub fn select_noise_free(&mut self, proposal: Action) -> Selection {
+        self.apply(proposal, false, 0)
+    }
+
+    fn apply(&self, proposal: Action, noise: bool, random_index: u16) -> Selection {
+        let (expert_index, expert_action) = self.grid.project(proposal);
+        let (executed_index, executed) = if noise {
+            (random_index, self.grid.action(random_index).unwrap_or(expert_action))
+        } else {
+            (expert_index, expert_action)
+        };
+        Selection { proposal, expert_index, expert_action, executed_index, executed, noise }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_seed_same_sequence_and_rate_near_epsilon() {
+        let grid = ActionGrid::default();
+        let mut a = BehaviourPolicy::new(grid, 0.2, 7).expect("policy");
+        let mut b = BehaviourPolicy::new(grid, 0.2, 7).expect("policy");
+        let mut c = BehaviourPolicy::new(grid, 0.2, 8).expect("policy");
+        let prop = Action::new(0.33, -0.41, 0.9);
+        let mut noisy = 0;
+        let mut differs = false;
+        let mut hits = vec![0u32; grid.len()];
+        let n = 20_000;
+        for _ in 0..n {
+            let x = a.select(prop);
+            let y = b.select(prop);
+            let z = c.select(prop);
+            assert_eq!(x, y);
+            differs |= x != z;
+            let want = [0.4, -0.4, 1.0];
+            assert!(x.expert_action.to_array().iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-12));
+            assert_eq!(grid.action(x.expert_index), Some(x.expert_action));
+            assert_eq!(grid.action(x.executed_index), Some(x.executed));
+            if x.noise {
+                noisy += 1;
+                hits[usize::from(x.executed_index)] += 1;
+            } else {
+                assert_eq!((x.executed_index, x.executed), (x.expert_index, x.expert_action));
+            }
+        }
+        assert!(differs, "another seed gives another sequence");
+        let rate = f64::from(noisy) / f64::from(n);
+        assert!((rate - 0.2).abs() < 0.015, "noise rate {rate}");
+        // Uniform over the grid: every action drawn, none far above its share (~16.5).
+        assert!(hits.iter().all(|&h| h > 0 && h < 50), "{hits:?}");
+    }
+
+    #[test]
+    fn zero_epsilon_never_explores_and_bad_epsilon_is_rejected() {
+        let grid = ActionGrid::default();
+        let mut p = BehaviourPolicy::new(grid, 0.0, 1).expect("policy");
+        for k in 0..1000 {
+            let s = p.select(Action::new(-1.0, (k as f64 / 500.0) - 1.0, -1.0));
+            assert!(!s.noise && s.executed == s.expert_action);
+        }
+        assert_eq!(BehaviourPolicy::new(grid, 1.5, 1).err(), Some(NoiseError::Epsilon(1.5)));
+        assert!(BehaviourPolicy::new(grid, f64::NAN, 1).is_err());
+    }
+
+    #[test]
+    fn noise_pattern_does_not_depend_on_the_proposals() {
+        let grid = ActionGrid::default();
+        let mut a = BehaviourPolicy::new(grid, 0.3, 42).expect("policy");
+        let mut b = BehaviourPolicy::new(grid, 0.3, 42).expect("policy");
+        for k in 0..500 {
+            let x = a.select(Action::new(1.0, 0.0, 1.0));
+            let y = b.select(Action::new(-0.2, (k as f64).sin(), -1.0));
+            assert_eq!(x.noise, y.noise);
+            if x.noise {
+                assert_eq!(x.executed_index, y.executed_index);
+            }
+        }
+    }
+}
