@@ -4,7 +4,7 @@
 //! - [`Lidar`] casts `L` beams over 360 degrees from the EV box centre against the
 //!   static world (walls and parked cars) and the dynamic boxes passed in (the OV). The
 //!   EV is never part of the casting set, so it never sees itself. Ray-box tests are
-//!   exact; see [`cast`] for the method and [`reference`] for the parry2d-based
+//!   exact; see [`cast`] for the method and [`reference`](mod@reference) for the parry2d-based
 //!   candidates it was benchmarked against (and is tested against).
 //! - [`Scan`] holds the ranges in the `sensor_msgs/LaserScan` layout.
 //! - [`ObservationBuilder`] keeps the last `K` scans in a ring buffer and builds

@@ -214,3 +214,144 @@ pub fn target_in_ev_frame(ego: &VehicleState, ego_params: &VehicleParams, target
     }
     [rel.x_m as f32, rel.y_m as f32, yaw]
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::{FRAC_PI_2, PI};
+
+    const L: usize = 5;
+
+    fn lidar_cfg() -> LidarConfig {
+        LidarConfig { beams: L, ..LidarConfig::default() }
+    }
+
+    /// A scan whose beam `i` reads `base + i`.
+    fn scan(base: f32) -> Scan {
+        Scan { ranges_m: (0..L).map(|i| base + i as f32).collect(), range_max_m: 80.0, ..Scan::default() }
+    }
+
+    fn builder() -> ObservationBuilder {
+        ObservationBuilder::new(&ObservationConfig::default(), &lidar_cfg()).unwrap()
+    }
+
+    fn at_rest() -> VehicleState {
+        VehicleState::at_rest(Pose2::default())
+    }
+
+    fn push(b: &mut ObservationBuilder, base: f32) -> Observation {
+        b.push(&scan(base), &at_rest(), &VehicleParams::default(), &Pose2::new(10.0, 0.0, 0.0)).unwrap()
+    }
+
+    #[test]
+    fn first_push_pads_with_the_first_scan() {
+        let mut b = builder();
+        let o = push(&mut b, 10.0);
+        assert_eq!((o.k, o.beams, o.scans.len()), (4, L, 4 * L));
+        for j in 0..4 {
+            assert_eq!(o.scan(j), scan(10.0).ranges_m.as_slice(), "slot {j}");
+        }
+        assert!(o.temporal_diffs().iter().all(|&d| d == 0.0));
+        // After a reset the next episode pads again.
+        push(&mut b, 20.0);
+        b.reset();
+        let o = push(&mut b, 30.0);
+        assert!((0..4).all(|j| o.scan(j)[0] == 30.0));
+    }
+
+    #[test]
+    fn stack_shifts_oldest_first() {
+        let mut b = builder();
+        let bases = [0.0, 100.0, 200.0, 300.0, 400.0, 500.0, 600.0];
+        for (t, &base) in bases.iter().enumerate() {
+            let o = push(&mut b, base);
+            // Slot j holds d_{t-3+j}, with d_0 repeated before the episode start.
+            for j in 0..4 {
+                let want = bases[(t + j).saturating_sub(3)];
+                assert_eq!(o.scan(j)[0], want, "t {t} slot {j}");
+                assert_eq!(o.scan(j)[L - 1], want + (L - 1) as f32);
+            }
+            assert_eq!(o.latest_scan()[0], base);
+        }
+    }
+
+    #[test]
+    fn temporal_diffs_and_flat_layout() {
+        let mut b = builder();
+        let mut o = Observation::default();
+        for base in [1.0, 2.0, 4.0, 8.0] {
+            b.push_into(&scan(base), &at_rest(), &VehicleParams::default(), &Pose2::default(), &mut o).unwrap();
+        }
+        // dD_t rows, oldest first: d_{t-2} - d_{t-3}, d_{t-1} - d_{t-2}, d_t - d_{t-1}.
+        let d = o.temporal_diffs();
+        assert_eq!(d.len(), o.temporal_diffs_len());
+        assert_eq!(d.len(), 3 * L);
+        for (row, want) in [1.0, 2.0, 4.0].iter().enumerate() {
+            assert!(d[row * L..(row + 1) * L].iter().all(|v| v == want), "row {row}: {d:?}");
+        }
+        let f = o.flat();
+        assert_eq!(f.len(), o.flat_len());
+        assert_eq!(&f[..3 * L], d.as_slice());
+        assert_eq!(&f[3 * L..4 * L], o.latest_scan());
+        assert_eq!(&f[4 * L..4 * L + 3], &o.target_pose);
+        assert_eq!(&f[4 * L + 3..], &o.ego_motion);
+        assert_eq!(o.latest_scan(), scan(8.0).ranges_m.as_slice());
+    }
+
+    fn assert_pose(got: [f32; 3], want: [f64; 3]) {
+        for k in 0..3 {
+            assert!((f64::from(got[k]) - want[k]).abs() < 1e-5, "{got:?} vs {want:?}");
+        }
+    }
+
+    #[test]
+    fn target_pose_in_ev_frame() {
+        let p = VehicleParams::default();
+        let off = p.center_offset_m();
+        assert!((off - 1.4375).abs() < 1e-12);
+        // EV facing east, rear axle at the origin: its box centre is (1.4375, 0).
+        let ev = at_rest();
+        assert_pose(target_in_ev_frame(&ev, &p, &Pose2::new(off + 10.0, 5.0, FRAC_PI_2)), [10.0, 5.0, FRAC_PI_2]);
+        // EV facing north: world offset (-5, 10) is 10 ahead and 5 to the left.
+        let ev = VehicleState::at_rest(Pose2::new(0.0, 0.0, FRAC_PI_2));
+        assert_pose(target_in_ev_frame(&ev, &p, &Pose2::new(-5.0, off + 10.0, PI)), [10.0, 5.0, FRAC_PI_2]);
+        // Behind and to the right, yaw wrapped: 3.0 -> -3.0 is +0.2832, not -6.
+        let ev = VehicleState::at_rest(Pose2::new(2.0, 1.0, 3.0));
+        let c = ev.pose.advanced(off);
+        let (s, co) = 3.0f64.sin_cos();
+        // A point 4 m behind and 2 m right of the centre, in world coordinates.
+        let target = Pose2::new(c.x_m - 4.0 * co + 2.0 * s, c.y_m - 4.0 * s - 2.0 * co, -3.0);
+        assert_pose(target_in_ev_frame(&ev, &p, &target), [-4.0, -2.0, 2.0 * PI - 6.0]);
+        // Exactly opposite headings give +pi, never -pi.
+        let yaw = target_in_ev_frame(&at_rest(), &p, &Pose2::new(0.0, 0.0, -PI))[2];
+        assert_eq!(yaw, std::f32::consts::PI);
+    }
+
+    #[test]
+    fn ego_motion_is_speed_and_accel() {
+        let mut b = builder();
+        let ev = VehicleState { speed_mps: -1.25, accel_mps2: 0.5, ..at_rest() };
+        let o = b.push(&scan(0.0), &ev, &VehicleParams::default(), &Pose2::default()).unwrap();
+        assert_eq!(o.ego_motion, [-1.25, 0.5]);
+    }
+
+    #[test]
+    fn wrong_beam_count_is_an_error() {
+        let mut b = builder();
+        let bad = Scan { ranges_m: vec![1.0; L + 1], ..Scan::default() };
+        let e = b.push(&bad, &at_rest(), &VehicleParams::default(), &Pose2::default()).unwrap_err();
+        assert_eq!(e, LidarError::BeamCount { expected: L, got: L + 1 });
+        // The failed push did not start the episode.
+        assert!((0..4).all(|j| push(&mut b, 7.0).scan(j)[0] == 7.0));
+    }
+
+    #[test]
+    fn config_validation_and_serde() {
+        assert!(ObservationConfig { k: 1 }.validate().is_err());
+        assert!(ObservationConfig { k: MAX_K + 1 }.validate().is_err());
+        assert!(ObservationBuilder::new(&ObservationConfig { k: 0 }, &lidar_cfg()).is_err());
+        let c: ObservationConfig = serde_json::from_str("{}").unwrap();
+        assert_eq!(c.k, 4);
+        assert!(serde_json::from_str::<ObservationConfig>(r#"{"K": 4}"#).is_err());
+    }
+}

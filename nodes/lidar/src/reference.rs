@@ -8,6 +8,11 @@
 //!   beam only visits the boxes whose AABB it crosses, nearest first; the dynamic boxes
 //!   are cast one by one.
 //!
+//! Working in `f32` world coordinates (the lot spans about 100 m), both can be off by
+//! more than 1e-4 m where a beam meets a face at a shallow angle (the coordinate rounding
+//! divided by the sine of the incidence angle); `tests/cast.rs` checks them, and the
+//! default caster, against an independent exact `f64` reference and counts those beams.
+//!
 //! Both follow the [`Scan`] conventions: a miss reports `range_max_m`, a hit nearer than
 //! `range_min_m` reports `range_min_m`.
 
@@ -24,7 +29,8 @@ use seg_world::{Obb, Pose2, World};
 fn rays<'a>(lidar: &'a Lidar, ego: &Pose2) -> impl Iterator<Item = Ray> + 'a {
     let (s, c) = ego.yaw_rad.sin_cos();
     let origin = Vec2::new(ego.x_m as f32, ego.y_m as f32);
-    lidar.beam_dirs().iter().map(move |&[ux, uy]| {
+    (0..lidar.beams()).map(move |i| {
+        let [ux, uy] = lidar.beam_dir(i);
         Ray::new(origin, Vec2::new((c * ux - s * uy) as f32, (s * ux + c * uy) as f32))
     })
 }
