@@ -136,7 +136,7 @@ macro_rules! wire_enum {
         }
 
         impl $name {
-            /// Every variant, in wire-value order of declaration.
+            /// Every variant, in declaration order.
             pub const ALL: &'static [$name] = &[$($name::$variant),+];
 
             /// The wire value.

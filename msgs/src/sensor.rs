@@ -7,8 +7,8 @@ use serde::{Deserialize, Serialize};
 /// `sensor_msgs/msg/LaserScan`: one planar lidar sweep.
 ///
 /// Beam `i` points at `angle_min + i * angle_increment` (radians, counter-clockwise,
-/// in `header.frame_id`). A beam that hits nothing within `range_max` reports
-/// a value above `range_max` (ROS convention: out-of-range values are to be discarded).
+/// in `header.frame_id`). ROS convention: ranges outside `[range_min, range_max]`
+/// are not valid measurements (e.g. no hit within range).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct LaserScan {
     /// Stamp: the time of the first beam; frame: the sensor frame.
