@@ -1,4 +1,5 @@
 //! The simulator node library and the `seg-sim` command line.
 
 pub mod render;
+pub mod report;
 pub mod scene;

@@ -1,0 +1,140 @@
+//! The paper's metrics tables (method x task type) as text, Markdown, CSV and the JSON
+//! shape every evaluation command prints:
+//! `{"split": "15,16", "rows": [{"method": "expert", "task_type": "i", "episodes": N,
+//! "tsr": .., "tfr": .., "cr": .., "tr": .., "ape_m": .., "aoe_deg": .., "apt_s": ..,
+//! "strict_tsr": ..}, ..]}` (rates as fractions 0..1, `null` means "no parked episode").
+
+use seg_world::{MetricsRow, TaskType};
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+
+/// One row of a table: a method on one task type.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TableRow {
+    pub method: String,
+    pub task_type: TaskType,
+    #[serde(flatten)]
+    pub metrics: MetricsRow,
+}
+
+/// A table for one split of target slots.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Table {
+    /// The target slots, comma separated (e.g. `"15,16"`).
+    pub split: String,
+    pub rows: Vec<TableRow>,
+}
+
+impl Table {
+    /// The slots of a split as the table names them.
+    pub fn split_name(slots: &[u8]) -> String {
+        slots.iter().map(u8::to_string).collect::<Vec<_>>().join(",")
+    }
+
+    /// Markdown in the paper's format (rates in percent).
+    pub fn to_markdown(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(s, "Target slots {{{}}}\n", self.split.replace(',', ", "));
+        let _ = writeln!(
+            s,
+            "| Method | Task type | Episodes | TSR (%) | TFR (%) | CR (%) | TR (%) | APE (m) | AOE (deg) | APT (s) | strict TSR (%) |"
+        );
+        let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+        for r in &self.rows {
+            let m = &r.metrics;
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {:.2} |",
+                r.method,
+                r.task_type,
+                m.episodes,
+                100.0 * m.tsr,
+                100.0 * m.tfr,
+                100.0 * m.cr,
+                100.0 * m.tr,
+                opt(m.ape_m, 3),
+                opt(m.aoe_deg, 3),
+                opt(m.apt_s, 3),
+                100.0 * m.strict_tsr,
+            );
+        }
+        s
+    }
+
+    /// CSV with a header line (rates as fractions, empty for "no parked episode").
+    pub fn to_csv(&self) -> String {
+        let mut s = String::from("split,method,task_type,episodes,tsr,tfr,cr,tr,ape_m,aoe_deg,apt_s,strict_tsr\n");
+        for r in &self.rows {
+            let m = &r.metrics;
+            let o = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:.6}"));
+            let _ = writeln!(
+                s,
+                "\"{}\",{},{},{},{:.6},{:.6},{:.6},{:.6},{},{},{},{:.6}",
+                self.split,
+                r.method,
+                r.task_type,
+                m.episodes,
+                m.tsr,
+                m.tfr,
+                m.cr,
+                m.tr,
+                o(m.ape_m),
+                o(m.aoe_deg),
+                o(m.apt_s),
+                m.strict_tsr
+            );
+        }
+        s
+    }
+}
+
+fn opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or_else(|| "-".to_string(), |x| format!("{x:.digits$}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row() -> TableRow {
+        TableRow {
+            method: "expert".into(),
+            task_type: TaskType::Ii,
+            metrics: MetricsRow {
+                episodes: 4,
+                tsr: 0.75,
+                tfr: 0.25,
+                cr: 0.0,
+                tr: 0.0,
+                ape_m: Some(0.5),
+                aoe_deg: Some(3.25),
+                apt_s: Some(30.0),
+                strict_tsr: 0.5,
+            },
+        }
+    }
+
+    #[test]
+    fn json_has_the_documented_shape() {
+        let t = Table { split: Table::split_name(&[15, 16]), rows: vec![row()] };
+        let v: serde_json::Value = serde_json::to_value(&t).unwrap();
+        assert_eq!(v["split"], "15,16");
+        let r = &v["rows"][0];
+        for key in ["method", "task_type", "episodes", "tsr", "tfr", "cr", "tr", "ape_m", "aoe_deg", "apt_s", "strict_tsr"] {
+            assert!(r.get(key).is_some(), "missing {key} in {r}");
+        }
+        assert_eq!(r["task_type"], "ii");
+        assert_eq!(r["tsr"], 0.75);
+        let back: Table = serde_json::from_value(v).unwrap();
+        assert_eq!(back, t);
+    }
+
+    #[test]
+    fn markdown_and_csv_show_percent_and_fractions() {
+        let t = Table { split: "15,16".into(), rows: vec![row()] };
+        let md = t.to_markdown();
+        assert!(md.contains("| expert | ii | 4 | 75.00 | 25.00 | 0.00 | 0.00 | 0.500 | 3.250 | 30.000 | 50.00 |"), "{md}");
+        let csv = t.to_csv();
+        assert!(csv.lines().nth(1).unwrap().starts_with("\"15,16\",expert,ii,4,0.750000,0.250000"), "{csv}");
+    }
+}
