@@ -12,8 +12,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use seg_lidar::fixtures::default_world;
 use seg_lidar::{
-    box_center, scan_parry_brute_force, Lidar, LidarConfig, Observation, ObservationBuilder, ObservationConfig,
-    ParryBvhScene,
+    Lidar, LidarConfig, Observation, ObservationBuilder, ObservationConfig, ParryBvhScene, box_center,
+    scan_parry_brute_force,
 };
 use seg_world::{Obb, Pose2, VehicleParams, VehicleState, World};
 use std::f64::consts::PI;

@@ -17,9 +17,9 @@
 //! reference.
 
 use crate::scan::Scan;
-use std::f64::consts::{PI, TAU};
 use crate::{LidarConfig, LidarError};
 use seg_world::{Obb, Pose2, VehicleParams, VehicleState, World};
+use std::f64::consts::{PI, TAU};
 
 /// The box-centre pose of a car (the lidar origin and the EV frame of the state).
 pub fn box_center(state: &VehicleState, params: &VehicleParams) -> Pose2 {

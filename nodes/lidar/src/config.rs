@@ -37,10 +37,7 @@ impl LidarConfig {
     /// Checks `1 <= beams <= MAX_BEAMS` and `0 <= range_min_m < range_max_m`, all finite.
     pub fn validate(&self) -> Result<(), LidarError> {
         if self.beams == 0 || self.beams > MAX_BEAMS {
-            return Err(LidarError::Config(format!(
-                "lidar.beams must be in 1..={MAX_BEAMS}, got {}",
-                self.beams
-            )));
+            return Err(LidarError::Config(format!("lidar.beams must be in 1..={MAX_BEAMS}, got {}", self.beams)));
         }
         if !(self.range_max_m.is_finite() && self.range_max_m > 0.0) {
             return Err(LidarError::Config(format!(

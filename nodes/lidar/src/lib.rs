@@ -19,10 +19,10 @@ pub mod observation;
 pub mod reference;
 pub mod scan;
 
-pub use cast::{box_center, Lidar};
+pub use cast::{Lidar, box_center};
 pub use config::LidarConfig;
 pub use observation::{Observation, ObservationBuilder, ObservationConfig};
-pub use reference::{scan_parry_brute_force, ParryBvhScene};
+pub use reference::{ParryBvhScene, scan_parry_brute_force};
 pub use scan::{LaserScanFields, Scan};
 
 /// Errors of the lidar library.

@@ -16,8 +16,8 @@
 //! Both follow the [`Scan`] conventions: a miss reports `range_max_m`, a hit nearer than
 //! `range_min_m` reports `range_min_m`.
 
-use crate::scan::Scan;
 use crate::Lidar;
+use crate::scan::Scan;
 use parry2d::bounding_volume::Aabb;
 use parry2d::math::{Pose, Vec2};
 use parry2d::partitioning::{Bvh, BvhBuildStrategy};
@@ -52,8 +52,7 @@ fn cast_all(shapes: &[(Pose, Cuboid)], ray: &Ray, mut best: f32) -> f32 {
 /// Reference scan: parry2d's ray cast of every beam against every box (world and
 /// `others`), with no culling at all.
 pub fn scan_parry_brute_force(lidar: &Lidar, world: &World, ego_center: &Pose2, others: &[Obb]) -> Scan {
-    let shapes: Vec<(Pose, Cuboid)> =
-        world.obstacles().iter().map(|o| &o.obb).chain(others).map(parry_shape).collect();
+    let shapes: Vec<(Pose, Cuboid)> = world.obstacles().iter().map(|o| &o.obb).chain(others).map(parry_shape).collect();
     scan_shapes(lidar, &shapes, ego_center)
 }
 

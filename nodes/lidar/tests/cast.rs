@@ -9,7 +9,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use seg_lidar::fixtures::default_world;
 use seg_lidar::reference::scan_boxes_parry_brute_force;
-use seg_lidar::{box_center, scan_parry_brute_force, Lidar, LidarConfig, ParryBvhScene, Scan};
+use seg_lidar::{Lidar, LidarConfig, ParryBvhScene, Scan, box_center, scan_parry_brute_force};
 use seg_world::{Obb, Pose2, VehicleParams, VehicleState, World};
 use std::f64::consts::PI;
 
@@ -281,20 +281,22 @@ fn grazes_a_corner(l: &Lidar, ego: &Pose2, boxes: &[Obb], i: usize, eps: f64) ->
 }
 
 /// Checks `scan` against [`exact_hit`] on every beam and returns how many beams needed
-/// more than `TOL_M`.
+/// more than `TOL_M` and the largest error on the others.
 ///
 /// `f32_world` says the caster works in f32 world coordinates (parry2d): its error then
 /// grows as (coordinate rounding) / sin(incidence) at shallow hits and it may pick the
 /// other side of a corner within 1e-3 m; the f64 caster gets `TOL_M` everywhere but on
 /// beams within 1e-7 m of a corner.
-fn check_exact(scan: &Scan, what: &str, l: &Lidar, ego: &Pose2, boxes: &[Obb], f32_world: bool) -> usize {
+fn check_exact(scan: &Scan, what: &str, l: &Lidar, ego: &Pose2, boxes: &[Obb], f32_world: bool) -> (usize, f64) {
     let rmax = l.config().range_max_m;
     let mut relaxed = 0;
+    let mut worst = 0.0f64;
     for i in 0..scan.beams() {
         let got = f64::from(scan.ranges_m[i]);
         let (want, sin_inc) = exact_hit(l, ego, boxes, i).unwrap_or((rmax, 1.0));
         let err = (got - want).abs();
         if err < TOL_M {
+            worst = worst.max(err);
             continue;
         }
         let corner_eps = if f32_world { 1e-3 } else { 1e-7 };
@@ -312,7 +314,7 @@ fn check_exact(scan: &Scan, what: &str, l: &Lidar, ego: &Pose2, boxes: &[Obb], f
         assert!(err < tol, "{what}: beam {i} from {ego:?}: got {got}, exact {want} (sin incidence {sin_inc})");
         relaxed += 1;
     }
-    relaxed
+    (relaxed, worst)
 }
 
 fn random_box(rng: &mut ChaCha8Rng, half_extent_m: f64) -> Obb {
@@ -332,6 +334,7 @@ fn casters_match_the_exact_reference_on_random_boxes() {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let mut beams_total = 0;
     let (mut relaxed_ours, mut relaxed_parry) = (0, 0);
+    let (mut worst_ours, mut worst_parry) = (0.0f64, 0.0f64);
     for case in 0..300 {
         let beams = [1, 2, 7, 90, 360, 361, 1000][case % 7];
         let range_max_m = rng.random_range(5.0..100.0);
@@ -341,11 +344,16 @@ fn casters_match_the_exact_reference_on_random_boxes() {
         let ego = Pose2::new(rng.random_range(-30.0..30.0), rng.random_range(-30.0..30.0), rng.random_range(-4.0..4.0));
         let ours = l.scan_boxes(&boxes, &ego);
         let parry = scan_boxes_parry_brute_force(&l, &boxes, &ego);
-        relaxed_ours += check_exact(&ours, "sector", &l, &ego, &boxes, false);
-        relaxed_parry += check_exact(&parry, "parry brute force", &l, &ego, &boxes, true);
+        let (r, w) = check_exact(&ours, "sector", &l, &ego, &boxes, false);
+        (relaxed_ours, worst_ours) = (relaxed_ours + r, worst_ours.max(w));
+        let (r, w) = check_exact(&parry, "parry brute force", &l, &ego, &boxes, true);
+        (relaxed_parry, worst_parry) = (relaxed_parry + r, worst_parry.max(w));
         beams_total += beams;
     }
-    eprintln!("random boxes: {beams_total} beams; beyond 1e-4 m: sector {relaxed_ours}, parry {relaxed_parry}");
+    eprintln!(
+        "random boxes: {beams_total} beams; beyond 1e-4 m: sector {relaxed_ours}, parry {relaxed_parry}; \
+         largest other error: sector {worst_ours:.1e} m, parry {worst_parry:.1e} m"
+    );
     assert!(relaxed_ours * 10_000 <= beams_total, "sector: {relaxed_ours} corner grazes");
     assert!(relaxed_parry * 1000 <= beams_total, "parry: {relaxed_parry} relaxed beams");
 }
@@ -360,6 +368,7 @@ fn all_casters_agree_in_the_lot() {
     let mut boxes: Vec<Obb> = world.obstacles().iter().map(|o| o.obb).collect();
     let statics = boxes.len();
     let (mut relaxed_ours, mut relaxed_parry) = (0, 0);
+    let (mut worst_ours, mut worst_parry) = (0.0f64, 0.0f64);
     let scans = 200;
     for _ in 0..scans {
         let ego = Pose2::new(rng.random_range(min[0]..max[0]), rng.random_range(-3.5..3.5), rng.random_range(-PI..PI));
@@ -373,12 +382,19 @@ fn all_casters_agree_in_the_lot() {
         let ours = l.scan(&world, &ego, &[ov]);
         let brute = scan_parry_brute_force(&l, &world, &ego, &[ov]);
         let tree = bvh.scan(&l, &ego, &[ov]);
-        relaxed_ours += check_exact(&ours, "sector", &l, &ego, &boxes, false);
-        relaxed_parry += check_exact(&brute, "parry brute force", &l, &ego, &boxes, true);
-        relaxed_parry += check_exact(&tree, "parry bvh", &l, &ego, &boxes, true);
+        let (r, w) = check_exact(&ours, "sector", &l, &ego, &boxes, false);
+        (relaxed_ours, worst_ours) = (relaxed_ours + r, worst_ours.max(w));
+        for (scan, what) in [(&brute, "parry brute force"), (&tree, "parry bvh")] {
+            let (r, w) = check_exact(scan, what, &l, &ego, &boxes, true);
+            (relaxed_parry, worst_parry) = (relaxed_parry + r, worst_parry.max(w));
+        }
         assert!(ours.ranges_m.iter().all(|r| (0.0..=80.0).contains(r)));
     }
-    eprintln!("lot: {} beams; beyond 1e-4 m: sector {relaxed_ours}, parry (both) {relaxed_parry}", scans * 360);
+    eprintln!(
+        "lot: {} beams; beyond 1e-4 m: sector {relaxed_ours}, parry (both) {relaxed_parry}; \
+         largest other error: sector {worst_ours:.1e} m, parry {worst_parry:.1e} m",
+        scans * 360
+    );
     assert!(relaxed_ours <= 2, "sector: {relaxed_ours} corner grazes");
     assert!(relaxed_parry <= 2 * scans * 360 / 1000, "parry: {relaxed_parry} relaxed beams");
 }
