@@ -182,6 +182,9 @@ pub struct StepStatus {
     pub se2_distance_m: f64,
 }
 
+/// Safety margin added to the per-tick sweep bound (floating-point slack), metres.
+const SWEEP_SLACK_M: f64 = 1e-6;
+
 /// What an OV without a command does: brakes to standstill, wheels straightening.
 pub const HOLD: Action = Action::new(-1.0, 0.0, 1.0);
 
@@ -205,6 +208,9 @@ pub struct Env {
     d_total_m: f64,
     status: StepStatus,
     result: Option<EpisodeResult>,
+    /// Per-tick broad phase: static obstacles each car can reach this tick.
+    ev_candidates: Vec<u32>,
+    ov_candidates: Vec<u32>,
 }
 
 impl Env {
@@ -252,6 +258,8 @@ impl Env {
                 se2_distance_m: 0.0,
             },
             result: None,
+            ev_candidates: Vec::new(),
+            ov_candidates: Vec::new(),
             cfg,
             lot,
         };
@@ -316,6 +324,35 @@ impl Env {
         let (ev_v0, ov_v0) = (self.ev.speed_mps, self.ov.map_or(0.0, |o| o.speed_mps));
         let t0 = self.tick as f64 * self.cfg.dt_s;
 
+        // Broad phase, once per tick: each footprint stays within its start AABB grown by
+        // the sweep bound, so only obstacles overlapping that box can be touched, and the
+        // EV-OV test is needed only if the two grown boxes overlap. The narrow phase per
+        // sub-step below then gives exactly what testing every obstacle would.
+        let sweep = params.footprint_sweep_bound_m(params.max_abs_speed_mps() * self.cfg.dt_s, self.ev.steer_rad)
+            + SWEEP_SLACK_M;
+        let grow = |b: ([f64; 2], [f64; 2]), m: f64| ([b.0[0] - m, b.0[1] - m], [b.1[0] + m, b.1[1] + m]);
+        let ev_box = grow(params.footprint(&self.ev.pose).aabb(), sweep);
+        let mut ev_cands = std::mem::take(&mut self.ev_candidates);
+        let mut ov_cands = std::mem::take(&mut self.ov_candidates);
+        self.world.candidates_into(ev_box.0, ev_box.1, &mut ev_cands);
+        ov_cands.clear();
+        let mut pair = false;
+        if let Some(o) = &self.ov {
+            let m = if ov_driven {
+                params.footprint_sweep_bound_m(params.max_abs_speed_mps() * self.cfg.dt_s, o.steer_rad) + SWEEP_SLACK_M
+            } else {
+                0.0
+            };
+            let ov_box = grow(params.footprint(&o.pose).aabb(), m);
+            if ov_driven {
+                self.world.candidates_into(ov_box.0, ov_box.1, &mut ov_cands);
+            }
+            pair = !(ev_box.0[0] > ov_box.1[0]
+                || ov_box.0[0] > ev_box.1[0]
+                || ev_box.0[1] > ov_box.1[1]
+                || ov_box.0[1] > ev_box.1[1]);
+        }
+
         let mut collision = None;
         let mut done_substeps = n;
         for k in 1..=n {
@@ -323,12 +360,14 @@ impl Env {
             if ov_driven && let Some(o) = self.ov.as_mut() {
                 vehicle::substep(params, o, ov_action, h);
             }
-            if let Some((agent, with)) = self.contact(ov_driven) {
+            if let Some((agent, with)) = self.contact(&ev_cands, &ov_cands, pair) {
                 collision = Some(Collision { agent, with, substep: k, time_s: t0 + f64::from(k) * h });
                 done_substeps = k;
                 break;
             }
         }
+        self.ev_candidates = ev_cands;
+        self.ov_candidates = ov_cands;
         let elapsed = f64::from(done_substeps) * h;
         self.ev.accel_mps2 = (self.ev.speed_mps - ev_v0) / elapsed;
         if ov_driven && let Some(o) = self.ov.as_mut() {
@@ -392,20 +431,26 @@ impl Env {
         self.status.clone()
     }
 
-    /// The first contact in the current state: EV vs world, EV vs OV, then OV vs world
-    /// (the last only while the OV moves: a frozen OV was clear when it stopped).
-    fn contact(&self, ov_moving: bool) -> Option<(Agent, ObstacleKind)> {
+    /// The first contact in the current state: EV vs world, EV vs OV, then OV vs world,
+    /// over the tick's broad-phase candidates (`pair`: whether EV-OV contact is possible;
+    /// a frozen OV has no candidates: it was clear when it stopped).
+    fn contact(&self, ev_cands: &[u32], ov_cands: &[u32], pair: bool) -> Option<(Agent, ObstacleKind)> {
+        if ev_cands.is_empty() && ov_cands.is_empty() && !pair {
+            return None;
+        }
         let p = &self.cfg.vehicle;
         let ev = p.footprint(&self.ev.pose);
-        if let Some(o) = self.world.first_collision(&ev) {
+        if let Some(o) = self.world.first_collision_among(&ev, ev_cands) {
             return Some((Agent::Ego, o.kind));
         }
-        if let Some(ov) = &self.ov {
+        if let Some(ov) = &self.ov
+            && (pair || !ov_cands.is_empty())
+        {
             let ov = p.footprint(&ov.pose);
-            if ev.intersects(&ov) {
+            if pair && ev.intersects(&ov) {
                 return Some((Agent::Ego, ObstacleKind::Vehicle(Agent::Ov)));
             }
-            if ov_moving && let Some(o) = self.world.first_collision(&ov) {
+            if let Some(o) = self.world.first_collision_among(&ov, ov_cands) {
                 return Some((Agent::Ov, o.kind));
             }
         }
@@ -556,5 +601,28 @@ mod tests {
         assert!(env.episode_result().is_some());
         // Stepping after the end changes nothing.
         assert_eq!(env.step(Action::new(1.0, 0.0, 1.0), None), last);
+    }
+
+    #[test]
+    fn config_serde_defaults_and_validation() {
+        let d = EnvConfig::default();
+        let json = serde_json::to_string(&d).unwrap();
+        assert_eq!(serde_json::from_str::<EnvConfig>(&json).unwrap(), d);
+        // Partial configs fill in the defaults; unknown keys are errors naming the key.
+        let c: EnvConfig = serde_json::from_str(r#"{"dt_s": 0.05, "reward": {"c_goal": 50.0}}"#).unwrap();
+        assert_eq!((c.dt_s, c.reward.c_goal, c.substeps), (0.05, 50.0, 10));
+        let e = serde_json::from_str::<EnvConfig>(r#"{"termination": {"standstill_s": 2.0}}"#).unwrap_err();
+        assert!(e.to_string().contains("standstill_s"), "{e}");
+        for (bad, key) in [
+            (EnvConfig { dt_s: 0.0, ..d.clone() }, "dt_s"),
+            (EnvConfig { substeps: 0, ..d.clone() }, "substeps"),
+            (EnvConfig { termination: TerminationConfig { success_yaw_deg: -1.0, ..TerminationConfig::default() }, ..d.clone() }, "success_yaw_deg"),
+        ] {
+            let e = Env::new(bad).unwrap_err();
+            assert!(e.to_string().contains(key), "{e}");
+        }
+        assert_eq!(d.ticks_in(1.0), 10);
+        assert_eq!(d.ticks_in(45.0), 450);
+        assert_eq!(d.ticks_in(60.0), 600);
     }
 }

@@ -18,12 +18,16 @@ pub fn wrap_angle(a: f64) -> f64 {
 /// A pose in the plane.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Pose2 {
+    /// East coordinate.
     pub x_m: f64,
+    /// North coordinate.
     pub y_m: f64,
+    /// Heading, counter-clockwise from east.
     pub yaw_rad: f64,
 }
 
 impl Pose2 {
+    /// A pose from its parts.
     pub const fn new(x_m: f64, y_m: f64, yaw_rad: f64) -> Self {
         Self { x_m, y_m, yaw_rad }
     }
@@ -71,12 +75,16 @@ impl Pose2 {
 /// An oriented box: a centre pose and half extents along its own x (length) and y (width).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Obb {
+    /// Box centre and orientation (the box's x axis is its length).
     pub center: Pose2,
+    /// Half the extent along the box's own x axis.
     pub half_length_m: f64,
+    /// Half the extent along the box's own y axis.
     pub half_width_m: f64,
 }
 
 impl Obb {
+    /// A box from its centre pose and half extents.
     pub const fn new(center: Pose2, half_length_m: f64, half_width_m: f64) -> Self {
         Self { center, half_length_m, half_width_m }
     }
@@ -139,20 +147,30 @@ impl Obb {
         ))
     }
 
-    /// Exact overlap test of two oriented boxes (touching counts as contact).
+    /// Exact overlap test of two oriented boxes (touching counts as contact): an AABB
+    /// pre-check, then [`Obb::intersects_narrow`].
     pub fn intersects(&self, other: &Obb) -> bool {
         let (amin, amax) = self.aabb();
         let (bmin, bmax) = other.aabb();
         if amin[0] > bmax[0] || bmin[0] > amax[0] || amin[1] > bmax[1] || bmin[1] > amax[1] {
             return false;
         }
-        parry2d::query::intersection_test(
-            &self.parry_pose(),
-            &self.parry_cuboid(),
-            &other.parry_pose(),
-            &other.parry_cuboid(),
-        )
-        .map_or(true, |r| r.intersecting)
+        self.intersects_narrow(other)
+    }
+
+    /// The exact test without the AABB pre-check (for callers that culled already).
+    ///
+    /// parry2d's separating-axis test for two cuboids, fed the *relative* pose of
+    /// `other` in `self`'s frame computed in `f64`: only the small relative numbers are
+    /// rounded to `f32`, so the test keeps ~1e-6 m resolution anywhere in the lot
+    /// instead of losing bits to absolute coordinates.
+    pub fn intersects_narrow(&self, other: &Obb) -> bool {
+        let rel = self.center.relative(&other.center);
+        let pos12 = parry2d::math::Pose::new(
+            parry2d::math::Vec2::new(rel.x_m as f32, rel.y_m as f32),
+            rel.yaw_rad as f32,
+        );
+        parry2d::query::details::intersection_test_cuboid_cuboid(&pos12, &self.parry_cuboid(), &other.parry_cuboid())
     }
 }
 
@@ -189,5 +207,41 @@ mod tests {
         assert!(!a.intersects(&far));
         assert!(a.intersects(&near));
         assert!(a.contains_point([1.0, 1.0]) && !a.contains_point([1.0, 1.01]));
+    }
+
+    /// Independent f64 separating-axis test: the signed gap along the best axis
+    /// (positive: separated).
+    fn sat_gap(a: &Obb, b: &Obb) -> f64 {
+        let axes = |o: &Obb| {
+            let (s, c) = o.center.yaw_rad.sin_cos();
+            [[c, s], [-s, c]]
+        };
+        let mut best = f64::NEG_INFINITY;
+        for ax in axes(a).into_iter().chain(axes(b)) {
+            let proj = |o: &Obb| {
+                let v: Vec<f64> = o.corners().iter().map(|p| p[0] * ax[0] + p[1] * ax[1]).collect();
+                (v.iter().copied().fold(f64::INFINITY, f64::min), v.iter().copied().fold(f64::NEG_INFINITY, f64::max))
+            };
+            let ((a0, a1), (b0, b1)) = (proj(a), proj(b));
+            best = best.max((b0 - a1).max(a0 - b1));
+        }
+        best
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn intersects_agrees_with_an_f64_sat(
+            x in 30.0f64..70.0, y in -8.0f64..8.0, yaw_a in -4.0f64..4.0,
+            dx in -6.0f64..6.0, dy in -6.0f64..6.0, yaw_b in -4.0f64..4.0,
+            l in 0.1f64..3.0, w in 0.1f64..2.0,
+        ) {
+            let a = Obb::new(Pose2::new(x, y, yaw_a), 2.35, 0.95);
+            let b = Obb::new(Pose2::new(x + dx, y + dy, yaw_b), l, w);
+            let gap = sat_gap(&a, &b);
+            // Away from touching, the f32 narrow phase must agree with f64 exactly.
+            proptest::prop_assume!(gap.abs() > 1e-5);
+            proptest::prop_assert_eq!(a.intersects(&b), gap < 0.0, "gap {}", gap);
+            proptest::prop_assert_eq!(b.intersects(&a), gap < 0.0);
+        }
     }
 }

@@ -40,6 +40,7 @@ impl ActionGrid {
         self.n.iter().map(|&k| usize::from(k)).product()
     }
 
+    /// Always false: a grid has at least 2 x 2 x 2 actions.
     pub fn is_empty(&self) -> bool {
         false
     }

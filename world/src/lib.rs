@@ -6,6 +6,8 @@
 //! [`Env`]: `Env::new(EnvConfig::default())`, `reset(&Scenario::generate(..))`, then
 //! `step(ev_action, ov_action)` until `StepStatus::done` is set.
 
+#![warn(missing_docs)]
+
 pub mod env;
 pub mod geometry;
 pub mod grid;

@@ -61,7 +61,9 @@ impl Default for LotConfig {
 /// Which row a slot is in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Row {
+    /// North of the aisle, S1..S16 west to east.
     North,
+    /// South of the aisle, S17..S32 east to west.
     South,
 }
 
@@ -70,10 +72,13 @@ pub enum Row {
 pub struct Slot {
     /// 1-based slot number, S1..S32.
     pub index: u8,
+    /// Which row it is in.
     pub row: Row,
     /// Slot centre; yaw is the nose-in parking heading.
     pub center: Pose2,
+    /// Extent along the aisle.
     pub width_m: f64,
+    /// Extent across the aisle (along the parking heading).
     pub depth_m: f64,
 }
 
@@ -87,7 +92,9 @@ impl Slot {
 /// An axis-aligned rectangular region where vehicle centres are sampled.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Region {
+    /// South-west corner `[x, y]`.
     pub min: [f64; 2],
+    /// North-east corner `[x, y]`.
     pub max: [f64; 2],
     /// Heading of vehicles started in the region.
     pub yaw_rad: f64,
@@ -102,6 +109,7 @@ impl Region {
         ]
     }
 
+    /// Whether the point lies inside or on the boundary.
     pub fn contains(&self, p: [f64; 2]) -> bool {
         p[0] >= self.min[0] && p[0] <= self.max[0] && p[1] >= self.min[1] && p[1] <= self.max[1]
     }
@@ -110,6 +118,7 @@ impl Region {
 /// The built lot: slots and walls.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Lot {
+    /// The configuration it was built from.
     pub config: LotConfig,
     slots: Vec<Slot>,
     walls: Vec<Obb>,

@@ -17,9 +17,13 @@ pub enum Agent {
 /// What a collision was with.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum ObstacleKind {
+    /// A wall or curb of the lot.
     Wall,
     /// A static car parked in slot `slot`.
-    ParkedCar { slot: u8 },
+    ParkedCar {
+        /// The slot, 1-based.
+        slot: u8,
+    },
     /// The other driven vehicle.
     Vehicle(Agent),
 }
@@ -27,7 +31,9 @@ pub enum ObstacleKind {
 /// One static box of the world.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StaticObstacle {
+    /// What it is.
     pub kind: ObstacleKind,
+    /// Its box.
     pub obb: Obb,
 }
 
@@ -43,6 +49,8 @@ pub struct World {
     dims: [usize; 2],
     /// Obstacle indices per cell, row-major.
     cells: Vec<Vec<u32>>,
+    /// Cached axis-aligned bounds `(min, max)` of each obstacle, same order.
+    aabbs: Vec<([f64; 2], [f64; 2])>,
 }
 
 impl World {
@@ -63,7 +71,8 @@ impl World {
             ((max[1] - origin[1]) / CELL_M).ceil() as usize + 2,
         ];
         let mut cells = vec![Vec::new(); dims[0] * dims[1]];
-        let mut w = Self { lot, obstacles: Vec::new(), origin, dims, cells: Vec::new() };
+        let aabbs = obstacles.iter().map(|o| o.obb.aabb()).collect();
+        let mut w = Self { lot, obstacles: Vec::new(), origin, dims, cells: Vec::new(), aabbs };
         for (i, o) in obstacles.iter().enumerate() {
             let (a, b) = o.obb.aabb();
             let (c0, c1) = w.cell_range(a, b);
@@ -78,6 +87,7 @@ impl World {
         w
     }
 
+    /// The lot this world was built on.
     pub fn lot(&self) -> &Lot {
         &self.lot
     }
@@ -110,12 +120,23 @@ impl World {
         }
     }
 
+    /// Cached axis-aligned bounds `(min, max)` of obstacle `i` (as [`Obb::aabb`]).
+    pub fn obstacle_aabb(&self, i: usize) -> ([f64; 2], [f64; 2]) {
+        self.aabbs[i]
+    }
+
+    /// Exact test of `footprint` (with AABB `(a, b)`) against obstacle `i`.
+    fn touches(&self, i: usize, footprint: &Obb, a: [f64; 2], b: [f64; 2]) -> bool {
+        let (c, d) = self.aabbs[i];
+        !(a[0] > d[0] || c[0] > b[0] || a[1] > d[1] || c[1] > b[1]) && footprint.intersects_narrow(&self.obstacles[i].obb)
+    }
+
     /// The first static obstacle the box touches, if any (walls before cars).
     pub fn first_collision(&self, footprint: &Obb) -> Option<StaticObstacle> {
         let (a, b) = footprint.aabb();
         let mut best: Option<usize> = None;
         self.for_each_candidate(a, b, |i| {
-            if best.is_none_or(|j| i < j) && footprint.intersects(&self.obstacles[i].obb) {
+            if best.is_none_or(|j| i < j) && self.touches(i, footprint, a, b) {
                 best = Some(i);
             }
             true
@@ -123,12 +144,43 @@ impl World {
         best.map(|i| self.obstacles[i])
     }
 
+    /// Collects into `out` (cleared first) the indices of the obstacles whose bounds
+    /// overlap the AABB `(min, max)`, each once, ascending (walls first). A broad phase
+    /// for several tests in one region: see [`World::first_collision_among`].
+    pub fn candidates_into(&self, min: [f64; 2], max: [f64; 2], out: &mut Vec<u32>) {
+        out.clear();
+        self.for_each_candidate(min, max, |i| {
+            let (c, d) = self.aabbs[i];
+            if !(min[0] > d[0] || c[0] > max[0] || min[1] > d[1] || c[1] > max[1]) {
+                out.push(i as u32);
+            }
+            true
+        });
+        out.sort_unstable();
+        out.dedup();
+    }
+
+    /// [`World::first_collision`] restricted to `candidates` (ascending indices from
+    /// [`World::candidates_into`] over a region that contains the footprint's AABB):
+    /// the same answer, without the grid walk.
+    pub fn first_collision_among(&self, footprint: &Obb, candidates: &[u32]) -> Option<StaticObstacle> {
+        if candidates.is_empty() {
+            return None;
+        }
+        let (a, b) = footprint.aabb();
+        candidates
+            .iter()
+            .map(|&i| i as usize)
+            .find(|&i| self.touches(i, footprint, a, b))
+            .map(|i| self.obstacles[i])
+    }
+
     /// Whether the box touches any static obstacle.
     pub fn collides(&self, footprint: &Obb) -> bool {
         let (a, b) = footprint.aabb();
         let mut hit = false;
         self.for_each_candidate(a, b, |i| {
-            hit = footprint.intersects(&self.obstacles[i].obb);
+            hit = self.touches(i, footprint, a, b);
             !hit
         });
         hit

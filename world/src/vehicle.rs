@@ -15,16 +15,23 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VehicleParams {
+    /// Body length (bumper to bumper).
     pub length_m: f64,
+    /// Body width.
     pub width_m: f64,
+    /// Rear axle to front axle.
     pub wheelbase_m: f64,
     /// Distance from the rear axle to the rear bumper.
     pub rear_overhang_m: f64,
+    /// Largest front-wheel angle, either side.
     pub max_steer_rad: f64,
+    /// Largest rate of change of the wheel angle.
     pub max_steer_rate_rad_s: f64,
+    /// Largest forward speed.
     pub max_speed_mps: f64,
     /// Largest reverse speed, as a positive number.
     pub max_reverse_speed_mps: f64,
+    /// Largest acceleration and braking deceleration.
     pub max_accel_mps2: f64,
 }
 
@@ -76,6 +83,22 @@ impl VehicleParams {
         0.5 * self.length_m - self.rear_overhang_m
     }
 
+    /// An upper bound on how far any point of the car's footprint can move while the
+    /// rear axle travels `arc_m` (arc length) with steering within `|steer| <= max(max_steer, steer_bound)`:
+    /// a body point at distance `rho` from the rear axle moves at `|v| (1 + |kappa| rho)`.
+    pub fn footprint_sweep_bound_m(&self, arc_m: f64, steer_bound_rad: f64) -> f64 {
+        let steer = self.max_steer_rad.max(steer_bound_rad.abs()).min(1.5);
+        let kappa = steer.tan() / self.wheelbase_m;
+        let ahead = (self.length_m - self.rear_overhang_m).max(self.rear_overhang_m);
+        let rho = ahead.hypot(0.5 * self.width_m);
+        arc_m.abs() * (1.0 + kappa * rho)
+    }
+
+    /// The largest speed magnitude the model allows (forward or reverse).
+    pub fn max_abs_speed_mps(&self) -> f64 {
+        self.max_speed_mps.max(self.max_reverse_speed_mps)
+    }
+
     /// Turning radius of the rear axle at full lock.
     pub fn min_turning_radius_m(&self) -> f64 {
         self.wheelbase_m / self.max_steer_rad.tan()
@@ -105,7 +128,9 @@ impl VehicleParams {
 /// Gear selected by the action's third component.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Hash)]
 pub enum Gear {
+    /// Drive forward (`a3 >= 0`).
     Forward,
+    /// Reverse (`a3 < 0`).
     Reverse,
 }
 
@@ -127,20 +152,26 @@ impl Gear {
 /// A normalised control action, each component in `[-1, 1]` (clamped on use).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Action {
+    /// `a1`: > 0 accelerates in the gear's direction, < 0 brakes toward standstill.
     pub accel: f64,
+    /// `a2`: steering command as a fraction of the largest angle (> 0 left).
     pub steer: f64,
+    /// `a3`: >= 0 forward gear, < 0 reverse.
     pub gear: f64,
 }
 
 impl Action {
+    /// An action from its components.
     pub const fn new(accel: f64, steer: f64, gear: f64) -> Self {
         Self { accel, steer, gear }
     }
 
+    /// `[a1, a2, a3]`.
     pub fn to_array(self) -> [f64; 3] {
         [self.accel, self.steer, self.gear]
     }
 
+    /// From `[a1, a2, a3]`.
     pub fn from_array(a: [f64; 3]) -> Self {
         Self::new(a[0], a[1], a[2])
     }
@@ -299,5 +330,50 @@ mod tests {
         run(&p, &mut r, Action::new(1.0, -1.0, -1.0), 5.0, 0.01);
         assert!((r.speed_mps + p.max_reverse_speed_mps).abs() < 1e-12);
         assert!((r.steer_rad + p.max_steer_rad).abs() < 1e-12);
+    }
+
+    proptest::proptest! {
+        /// Under any action sequence: speed within its limits, wheel angle within its
+        /// limit and rate-limited, braking never passes through zero, and the distance
+        /// travelled matches the speed change (exact piecewise-constant acceleration).
+        #[test]
+        fn limits_hold_under_random_actions(
+            v0 in -1.5f64..2.5,
+            acts in proptest::collection::vec((-1.2f64..1.2, -1.2f64..1.2, -1.0f64..1.0), 1..60),
+        ) {
+            let p = VehicleParams::default();
+            let h = 0.01;
+            let mut s = VehicleState { speed_mps: v0, ..VehicleState::at_rest(Pose2::default()) };
+            for (a1, a2, a3) in acts {
+                let before = s;
+                substep(&p, &mut s, Action::new(a1, a2, a3), h);
+                proptest::prop_assert!(s.speed_mps <= p.max_speed_mps + 1e-12 && s.speed_mps >= -p.max_reverse_speed_mps - 1e-12);
+                proptest::prop_assert!(s.steer_rad.abs() <= p.max_steer_rad + 1e-12);
+                proptest::prop_assert!((s.steer_rad - before.steer_rad).abs() <= p.max_steer_rate_rad_s * h + 1e-12);
+                if a1 < 0.0 {
+                    proptest::prop_assert!(s.speed_mps * before.speed_mps >= 0.0, "braking reversed: {} -> {}", before.speed_mps, s.speed_mps);
+                    proptest::prop_assert!(s.speed_mps.abs() <= before.speed_mps.abs());
+                }
+                // Straight-line check of the distance: |dp| <= max(|v0|, |v1|) h.
+                let moved = before.pose.distance(&s.pose);
+                proptest::prop_assert!(moved <= before.speed_mps.abs().max(s.speed_mps.abs()) * h + 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn one_tick_of_ten_substeps_matches_the_analytic_arc() {
+        // Constant speed, constant full-lock steering, over one control period as the
+        // environment integrates it: the rear axle ends on the circle, at arc length v dt.
+        let p = VehicleParams::default();
+        let r = p.min_turning_radius_m();
+        let mut s = VehicleState { speed_mps: 2.0, steer_rad: p.max_steer_rad, ..VehicleState::at_rest(Pose2::default()) };
+        for _ in 0..10 {
+            substep(&p, &mut s, Action::new(0.0, 1.0, 1.0), 0.01);
+        }
+        let phi = 0.2 / r;
+        assert!((s.pose.x_m - r * phi.sin()).abs() < 1e-6);
+        assert!((s.pose.y_m - r * (1.0 - phi.cos())).abs() < 1e-6);
+        assert!((s.pose.yaw_rad - phi).abs() < 1e-6);
     }
 }
