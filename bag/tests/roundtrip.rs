@@ -1,6 +1,9 @@
 //! Writer -> reader round trips: every seg-msgs type, a synthetic run, log-time order,
 //! folders, unfinalised files and the errors a caller sees.
 
+// Test helpers outside #[test] functions unwrap too (clippy.toml only covers the tests).
+#![allow(clippy::unwrap_used)]
+
 use std::collections::BTreeMap;
 use std::path::Path;
 
