@@ -126,7 +126,7 @@ fn damaged_chunks_are_skipped_and_garbage_is_not_mcap() {
     // the records around it are intact.
     let (first_end, first_n) = ends[0];
     let (second_end, second_n) = ends[1];
-    let mid = usize::try_from((first_end + second_end) / 2).unwrap();
+    let mid = usize::try_from(u64::midpoint(first_end, second_end)).unwrap();
     bytes[mid] ^= 0xff;
     let damaged = dir.path().join("damaged.mcap");
     std::fs::write(&damaged, &bytes).unwrap();

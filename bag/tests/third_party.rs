@@ -1,4 +1,4 @@
-//! Third-party readers: a recording decodes message by message with the PyPI `mcap` +
+//! Third-party readers: a recording decodes message by message with the `PyPI` `mcap` +
 //! `mcap-ros2-support` packages (the project venv, made by scripts/setup.sh), and their
 //! counts per topic equal ours.
 
@@ -25,7 +25,7 @@ fn venv_python() -> Option<PathBuf> {
     }
 }
 
-/// Runs bag/tests/read_mcap.py on `file`.
+/// Runs `bag/tests/read_mcap.py` on `file`.
 pub fn python_read(python: &Path, file: &Path) -> serde_json::Value {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/read_mcap.py");
     let out = Command::new(python).arg(&script).arg(file).output().unwrap();
