@@ -231,11 +231,7 @@ fn walk_table(table: &toml::de::DeTable<'_>, offset: usize, path: &mut Vec<Strin
     walk_value(value, offset, path);
 }
 
-fn walk_value(
-    value: &toml::Spanned<toml::de::DeValue<'_>>,
-    offset: usize,
-    path: &mut Vec<String>,
-) {
+fn walk_value(value: &toml::Spanned<toml::de::DeValue<'_>>, offset: usize, path: &mut Vec<String>) {
     match value.get_ref() {
         toml::de::DeValue::Table(t) => walk_table(t, offset, path),
         toml::de::DeValue::Array(items) => {
@@ -300,7 +296,10 @@ mod tests {
         let src = SourceFile::new("g.toml", text);
         let at = |needle: &str| src.key_path_at(text.find(needle).unwrap());
         assert_eq!(at("name = \"g\"").as_deref(), Some("graph.name"));
-        assert_eq!(at("max_retries").as_deref(), Some("node.a.respawn.max_retries"));
+        assert_eq!(
+            at("max_retries").as_deref(),
+            Some("node.a.respawn.max_retries")
+        );
         assert_eq!(at("executable").as_deref(), Some("node[1].executable"));
         assert_eq!(at("\"b\"").as_deref(), Some("node[1].args[1]"));
     }

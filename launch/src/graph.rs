@@ -455,7 +455,11 @@ impl Ctx<'_> {
                 }
             }
         }
-        let remaps = n.remaps.as_ref().map(|r| r.get_ref().clone()).unwrap_or_default();
+        let remaps = n
+            .remaps
+            .as_ref()
+            .map(|r| r.get_ref().clone())
+            .unwrap_or_default();
         if let Some(r) = &n.remaps {
             for (from, to) in r.get_ref() {
                 if from.is_empty() || from.contains('=') || to.is_empty() {
@@ -574,7 +578,8 @@ impl Ctx<'_> {
         let mut placed = vec![false; raw.node.len()];
         let mut order = Vec::with_capacity(raw.node.len());
         while order.len() < raw.node.len() {
-            let next = (0..raw.node.len()).find(|&i| !placed[i] && deps[i].iter().all(|&d| placed[d]));
+            let next =
+                (0..raw.node.len()).find(|&i| !placed[i] && deps[i].iter().all(|&d| placed[d]));
             if let Some(i) = next {
                 placed[i] = true;
                 order.push(i);
@@ -809,9 +814,19 @@ mod tests {
     #[test]
     fn substitution() {
         let vars = [("run_dir", "/r"), ("node", "sim")];
-        assert_eq!(substitute("{run_dir}/{node}.mcap", &vars).unwrap(), "/r/sim.mcap");
-        assert_eq!(substitute("{\"a\": 1} {} {X}", &vars).unwrap(), "{\"a\": 1} {} {X}");
-        assert!(substitute("{rundir}", &vars).unwrap_err().contains("{rundir}"));
+        assert_eq!(
+            substitute("{run_dir}/{node}.mcap", &vars).unwrap(),
+            "/r/sim.mcap"
+        );
+        assert_eq!(
+            substitute("{\"a\": 1} {} {X}", &vars).unwrap(),
+            "{\"a\": 1} {} {X}"
+        );
+        assert!(
+            substitute("{rundir}", &vars)
+                .unwrap_err()
+                .contains("{rundir}")
+        );
     }
 
     #[test]

@@ -60,8 +60,12 @@ fn run(cli: &Cli) -> anyhow::Result<u8> {
         run_dir: cli.run_dir.clone(),
         ..LoadOptions::default()
     };
-    let graph = graph::load(&cli.file, &cli.sets, &options)
-        .map_err(|e| anyhow::anyhow!("{e}\nseg-launch: {} not started (bad config)", cli.file.display()))?;
+    let graph = graph::load(&cli.file, &cli.sets, &options).map_err(|e| {
+        anyhow::anyhow!(
+            "{e}\nseg-launch: {} not started (bad config)",
+            cli.file.display()
+        )
+    })?;
     let plan = LaunchPlan::new(graph)?;
     if cli.dry_run {
         print!("{}", plan.describe());

@@ -20,7 +20,9 @@ pub struct Console {
 
 impl std::fmt::Debug for Console {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Console").field("color", &self.color).finish_non_exhaustive()
+        f.debug_struct("Console")
+            .field("color", &self.color)
+            .finish_non_exhaustive()
     }
 }
 
@@ -184,8 +186,16 @@ mod tests {
         let prefix = console.prefix("sim", 0, 8);
         assert_eq!(prefix, "[sim]   ");
         let log = NodeLog::create(&dir.path().join("sim.log"), prefix).unwrap();
-        pump(&b"one\r\ntwo\n\xffthree"[..], Stream::Stdout, &log, &console);
-        assert_eq!(out.contents(), "[sim]    one\n[sim]    two\n[sim]    \u{fffd}three\n");
+        pump(
+            &b"one\r\ntwo\n\xffthree"[..],
+            Stream::Stdout,
+            &log,
+            &console,
+        );
+        assert_eq!(
+            out.contents(),
+            "[sim]    one\n[sim]    two\n[sim]    \u{fffd}three\n"
+        );
         let logged = std::fs::read_to_string(dir.path().join("sim.log")).unwrap();
         assert_eq!(logged, "one\ntwo\n\u{fffd}three\n");
     }

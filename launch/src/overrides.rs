@@ -121,7 +121,11 @@ pub fn apply(raw: &mut RawGraphFile, sets: &[SetOverride]) -> Result<(), Vec<Dia
             errors.push(d);
         }
     }
-    if errors.is_empty() { Ok(()) } else { Err(errors) }
+    if errors.is_empty() {
+        Ok(())
+    } else {
+        Err(errors)
+    }
 }
 
 fn single_key<'a>(set: &'a SetOverride, known: &[&str]) -> Result<&'a str, Diagnostic> {
@@ -217,10 +221,9 @@ fn apply_zenoh(
             z.multicast_scouting = match &set.value {
                 Value::Boolean(b) => *b,
                 other => {
-                    return Err(set.diagnostic(format!(
-                        "expected true or false, got {}",
-                        other.type_str()
-                    )));
+                    return Err(
+                        set.diagnostic(format!("expected true or false, got {}", other.type_str()))
+                    );
                 }
             }
         }

@@ -1,13 +1,20 @@
 //! Running a graph: the run directory, the node processes, their logs, respawns and
 //! shutdown.
 //!
+//! Stopping: when the graph is done (an `ends_graph` node exited 0) or failed (a
+//! required node failed for good), the nodes are stopped one at a time in reverse start
+//! order, each with SIGINT and, if it is still there `grace_period_s` later, SIGKILL;
+//! the next one is signalled once the previous one is gone. The nodes started first
+//! (the recorder) thus keep receiving until every other node has exited. On SIGINT or
+//! SIGTERM to seg-launch every node gets SIGINT at once (a second one: SIGKILL at once).
+//!
 //! Every node runs in its own process group (so a terminal's Ctrl-C reaches only the
 //! launcher, which forwards it, and a node's own children are signalled with it) and
 //! with a parent-death signal of SIGKILL (so nothing survives a launcher that is itself
 //! killed). All state lives on the thread that calls [`Supervisor::run`]; helper threads
 //! only wait for exits and copy output, reporting through one channel.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::fmt::{self, Write as _};
 use std::io;
 use std::os::unix::process::{CommandExt, ExitStatusExt};
@@ -126,7 +133,11 @@ impl LaunchPlan {
                 log_path: run_dir.join("logs").join(format!("{}.log", node.name)),
                 params_path,
                 zenoh_path,
-                listen: ports.get(i).copied().flatten().map(zenoh::loopback_endpoint),
+                listen: ports
+                    .get(i)
+                    .copied()
+                    .flatten()
+                    .map(zenoh::loopback_endpoint),
                 params_text,
                 zenoh_text: zenoh::node_config_text(&graph, i, &ports),
             });
@@ -138,6 +149,12 @@ impl LaunchPlan {
     /// `graph.toml`, every params file and every zenoh config.
     pub fn write_files(&self) -> Result<(), SetupError> {
         let run_dir = &self.graph.graph.run_dir;
+        if run_dir.join("graph.toml").exists() {
+            tracing::warn!(
+                "{} holds an earlier run: its logs, params and zenoh configs are overwritten",
+                run_dir.display()
+            );
+        }
         for sub in ["logs", "params", "zenoh"] {
             let dir = run_dir.join(sub);
             std::fs::create_dir_all(&dir).map_err(|source| SetupError::Io {
@@ -152,7 +169,10 @@ impl LaunchPlan {
         })?;
         let header = "# The effective graph of this run (after --set and defaults), written by seg-launch.\n\
                       # It is itself a graph file: `seg-launch graph.toml` runs it again.\n\n";
-        write(&run_dir.join("graph.toml"), &format!("{header}{graph_toml}"))?;
+        write(
+            &run_dir.join("graph.toml"),
+            &format!("{header}{graph_toml}"),
+        )?;
         for n in &self.nodes {
             write(&n.params_path, &n.params_text)?;
             write(&n.zenoh_path, &n.zenoh_text)?;
@@ -336,7 +356,10 @@ impl fmt::Display for Outcome {
                 during_shutdown,
             } => {
                 if *during_shutdown {
-                    write!(f, "failed: required node `{node}` did not shut down cleanly: {status}")
+                    write!(
+                        f,
+                        "failed: required node `{node}` did not shut down cleanly: {status}"
+                    )
                 } else {
                     write!(f, "failed: required node `{node}` failed: {status}")?;
                     if *restarts > 0 {
@@ -392,7 +415,13 @@ impl RunReport {
 impl fmt::Display for RunReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(f, "graph `{}` {}", self.graph, self.outcome)?;
-        let width = self.nodes.iter().map(|n| n.name.len()).max().unwrap_or(4).max(4);
+        let width = self
+            .nodes
+            .iter()
+            .map(|n| n.name.len())
+            .max()
+            .unwrap_or(4)
+            .max(4);
         let rows: Vec<(String, String)> = self
             .nodes
             .iter()
@@ -413,7 +442,11 @@ impl fmt::Display for RunReport {
             })
             .collect();
         let swidth = rows.iter().map(|r| r.1.len()).max().unwrap_or(6).max(6);
-        writeln!(f, "  {:width$}  {:swidth$}  restarts  log", "node", "status")?;
+        writeln!(
+            f,
+            "  {:width$}  {:swidth$}  restarts  log",
+            "node", "status"
+        )?;
         for (n, (name, status)) in self.nodes.iter().zip(&rows) {
             writeln!(
                 f,
@@ -467,19 +500,33 @@ struct Slot {
     restarts: u32,
     last: Option<ExitKind>,
     respawn_at: Option<Instant>,
+    /// SIGINT sent; SIGKILL at `kill_at`.
     stopped: bool,
+    kill_at: Option<Instant>,
+    /// SIGKILL sent; given up on at `give_up_at`.
     killed: bool,
+    give_up_at: Option<Instant>,
+    /// Not reaped even after SIGKILL (e.g. stuck in the kernel); no longer waited for.
+    lost: bool,
     log: Arc<NodeLog>,
     readers: Vec<JoinHandle<()>>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Phase {
-    Running,
-    /// SIGINT sent; SIGKILL at the deadline.
-    Grace(Instant),
-    /// SIGKILL sent; give up waiting at the deadline.
-    Killing(Instant),
+impl Slot {
+    fn running(&self) -> bool {
+        self.pid.is_some() && !self.lost
+    }
+}
+
+/// How the nodes are being stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum StopMode {
+    /// The graph is done or failed: one node at a time in reverse start order, each
+    /// after the previous one exited, so the nodes started first (the recorder) see
+    /// everything the others publish until they are gone.
+    Ordered,
+    /// seg-launch was interrupted: SIGINT to every node at once.
+    AllAtOnce,
 }
 
 /// Runs one [`LaunchPlan`] to its end.
@@ -491,7 +538,10 @@ pub struct Supervisor {
     rx: Receiver<Event>,
     slots: Vec<Slot>,
     outcome: Option<Outcome>,
-    phase: Phase,
+    /// `Some` once stopping.
+    mode: Option<StopMode>,
+    /// Nodes still to be stopped, in stop order (ordered mode).
+    stop_queue: VecDeque<usize>,
 }
 
 impl Supervisor {
@@ -499,32 +549,40 @@ impl Supervisor {
     /// [`LaunchPlan::write_files`]).
     pub fn new(plan: LaunchPlan, console: Arc<Console>) -> Result<Self, SetupError> {
         let (tx, rx) = mpsc::channel();
-        let width = plan.nodes.iter().map(|n| n.name.len() + 2).max().unwrap_or(0);
-        let slots = plan
+        let width = plan
             .nodes
             .iter()
-            .enumerate()
-            .map(|(i, n)| {
-                let log = NodeLog::create(&n.log_path, console.prefix(&n.name, i, width))
-                    .map_err(|source| SetupError::Io {
-                        what: "create",
-                        path: n.log_path.clone(),
-                        source,
-                    })?;
-                Ok(Slot {
-                    generation: 0,
-                    pid: None,
-                    pids: Vec::new(),
-                    restarts: 0,
-                    last: None,
-                    respawn_at: None,
-                    stopped: false,
-                    killed: false,
-                    log: Arc::new(log),
-                    readers: Vec::new(),
+            .map(|n| n.name.len() + 2)
+            .max()
+            .unwrap_or(0);
+        let slots =
+            plan.nodes
+                .iter()
+                .enumerate()
+                .map(|(i, n)| {
+                    let log = NodeLog::create(&n.log_path, console.prefix(&n.name, i, width))
+                        .map_err(|source| SetupError::Io {
+                            what: "create",
+                            path: n.log_path.clone(),
+                            source,
+                        })?;
+                    Ok(Slot {
+                        generation: 0,
+                        pid: None,
+                        pids: Vec::new(),
+                        restarts: 0,
+                        last: None,
+                        respawn_at: None,
+                        stopped: false,
+                        kill_at: None,
+                        killed: false,
+                        give_up_at: None,
+                        lost: false,
+                        log: Arc::new(log),
+                        readers: Vec::new(),
+                    })
                 })
-            })
-            .collect::<Result<Vec<_>, SetupError>>()?;
+                .collect::<Result<Vec<_>, SetupError>>()?;
         Ok(Self {
             plan,
             console,
@@ -532,7 +590,8 @@ impl Supervisor {
             rx,
             slots,
             outcome: None,
-            phase: Phase::Running,
+            mode: None,
+            stop_queue: VecDeque::new(),
         })
     }
 
@@ -555,47 +614,56 @@ impl Supervisor {
             }
             self.spawn(index);
         }
-        loop {
-            if self.finished() {
-                break;
-            }
+        while !self.finished() {
             let now = Instant::now();
-            let deadline = self.next_deadline();
-            let timeout = deadline.map_or(Duration::from_hours(1), |d| d.saturating_duration_since(now));
+            let timeout = self.next_deadline().map_or(Duration::from_hours(1), |d| {
+                d.saturating_duration_since(now)
+            });
             match self.rx.recv_timeout(timeout) {
                 Ok(event) => self.handle(event),
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => break,
             }
             self.on_timers(Instant::now());
-            if matches!(self.phase, Phase::Killing(d) if Instant::now() >= d) {
-                break;
-            }
         }
         self.finish()
     }
 
     fn finished(&self) -> bool {
-        let running = self.slots.iter().any(|s| s.pid.is_some());
+        let running = self.slots.iter().any(Slot::running);
         let pending = self.slots.iter().any(|s| s.respawn_at.is_some());
         !running && (self.outcome.is_some() || !pending)
     }
 
     fn next_deadline(&self) -> Option<Instant> {
-        let phase = match self.phase {
-            Phase::Running => None,
-            Phase::Grace(d) | Phase::Killing(d) => Some(d),
-        };
         self.slots
             .iter()
-            .filter_map(|s| s.respawn_at)
-            .chain(phase)
+            .flat_map(|s| {
+                let respawn = s.respawn_at;
+                let kill = s.kill_at.filter(|_| s.running() && !s.killed);
+                let give_up = s.give_up_at.filter(|_| s.running());
+                [respawn, kill, give_up]
+            })
+            .flatten()
             .min()
     }
 
     fn on_timers(&mut self, now: Instant) {
-        if matches!(self.phase, Phase::Grace(deadline) if now >= deadline) {
-            self.kill_all("the grace period is over");
+        for (slot, node) in self.slots.iter_mut().zip(&self.plan.nodes) {
+            if !slot.running() {
+                continue;
+            }
+            if !slot.killed && slot.kill_at.is_some_and(|t| t <= now) {
+                kill(slot, &node.name, "the grace period is over", now);
+            } else if slot.give_up_at.is_some_and(|t| t <= now) {
+                tracing::error!(
+                    "`{}` was not reaped after SIGKILL; giving up on it",
+                    node.name
+                );
+                slot.log
+                    .note("not reaped after SIGKILL; seg-launch gives up on it");
+                slot.lost = true;
+            }
         }
         if self.outcome.is_none() {
             let due: Vec<usize> = (0..self.slots.len())
@@ -606,6 +674,7 @@ impl Supervisor {
                 self.spawn(i);
             }
         }
+        self.advance_stop(now);
     }
 
     fn handle(&mut self, event: Event) {
@@ -620,11 +689,26 @@ impl Supervisor {
                 }
             }
             Event::Interrupt(signal) => {
-                if self.outcome.is_none() {
-                    tracing::warn!("got {}: stopping the graph", signal_name(signal));
-                    self.begin_stop(Outcome::Interrupted { signal });
-                } else if matches!(self.phase, Phase::Grace(_)) {
-                    self.kill_all(&format!("got {} again", signal_name(signal)));
+                let name = signal_name(signal);
+                match self.mode {
+                    None => {
+                        tracing::warn!("got {name}: stopping every node");
+                        self.begin_stop(Outcome::Interrupted { signal }, StopMode::AllAtOnce);
+                    }
+                    Some(StopMode::Ordered) => {
+                        tracing::warn!("got {name}: stopping every node at once");
+                        self.outcome = Some(Outcome::Interrupted { signal });
+                        self.mode = Some(StopMode::AllAtOnce);
+                        self.advance_stop(Instant::now());
+                    }
+                    Some(StopMode::AllAtOnce) => {
+                        let now = Instant::now();
+                        for (slot, node) in self.slots.iter_mut().zip(&self.plan.nodes) {
+                            if slot.running() && !slot.killed {
+                                kill(slot, &node.name, &format!("got {name} again"), now);
+                            }
+                        }
+                    }
                 }
             }
         }
@@ -652,16 +736,27 @@ impl Supervisor {
         let mut child = match cmd.spawn() {
             Ok(child) => child,
             Err(e) => {
-                tracing::error!("cannot start `{}` ({}): {e}", node.name, node.program.display());
+                tracing::error!(
+                    "cannot start `{}` ({}): {e}",
+                    node.name,
+                    node.program.display()
+                );
                 self.on_exit(index, ExitKind::SpawnFailed(e.to_string()));
                 return;
             }
         };
         let pid = child.id();
         tracing::info!("started `{}` (pid {pid})", node.name);
-        slot.log.note(&format!("started pid {pid}: {}", self.plan.command_line(index)));
+        slot.log.note(&format!(
+            "started pid {pid}: {}",
+            self.plan.command_line(index)
+        ));
         slot.pid = Some(Pid::from_raw(pid as i32));
         slot.pids.push(pid);
+        slot.stopped = false;
+        slot.killed = false;
+        slot.kill_at = None;
+        slot.give_up_at = None;
         slot.readers.retain(|h| !h.is_finished());
         if let Some(out) = child.stdout.take() {
             let (log, console) = (slot.log.clone(), self.console.clone());
@@ -697,12 +792,16 @@ impl Supervisor {
             // Whatever the node left behind in its process group goes with it.
             signal_group(pid, Signal::SIGKILL);
         }
+        slot.lost = false;
         slot.log.note(&format!("exited: {status}"));
         slot.last = Some(status.clone());
         if let Some(outcome) = &self.outcome {
             let clean = status.clean_stop() && !slot.killed;
             if matches!(outcome, Outcome::Completed { .. }) && node.required && !clean {
-                tracing::error!("required node `{}` did not shut down cleanly: {status}", node.name);
+                tracing::error!(
+                    "required node `{}` did not shut down cleanly: {status}",
+                    node.name
+                );
                 self.outcome = Some(Outcome::Failed {
                     node: node.name.clone(),
                     status,
@@ -712,15 +811,19 @@ impl Supervisor {
             } else {
                 tracing::info!("`{}` stopped: {status}", node.name);
             }
+            self.advance_stop(Instant::now());
             return;
         }
         if status.success() {
             tracing::info!("`{}` exited: {status}", node.name);
             if node.ends_graph {
                 let name = node.name.clone();
-                self.begin_stop(Outcome::Completed {
-                    ended_by: Some(name),
-                });
+                self.begin_stop(
+                    Outcome::Completed {
+                        ended_by: Some(name),
+                    },
+                    StopMode::Ordered,
+                );
             }
             return;
         }
@@ -733,8 +836,7 @@ impl Supervisor {
                 node.respawn.max_retries,
                 node.respawn.delay_s
             );
-            slot.respawn_at =
-                Some(Instant::now() + Duration::from_secs_f64(node.respawn.delay_s));
+            slot.respawn_at = Some(Instant::now() + Duration::from_secs_f64(node.respawn.delay_s));
             return;
         }
         if node.required {
@@ -745,44 +847,70 @@ impl Supervisor {
                 restarts: slot.restarts,
                 during_shutdown: false,
             };
-            self.begin_stop(outcome);
+            self.begin_stop(outcome, StopMode::Ordered);
         } else {
-            tracing::warn!("`{}` failed: {status}; it is not required, the graph goes on", node.name);
+            tracing::warn!(
+                "`{}` failed: {status}; it is not required, the graph goes on",
+                node.name
+            );
         }
     }
 
-    fn begin_stop(&mut self, outcome: Outcome) {
+    fn begin_stop(&mut self, outcome: Outcome, mode: StopMode) {
         let grace = self.plan.graph.graph.grace_period_s;
-        let running = self.slots.iter().filter(|s| s.pid.is_some()).count();
+        let running = self.slots.iter().filter(|s| s.running()).count();
+        let how = match mode {
+            StopMode::Ordered => "one by one in reverse start order",
+            StopMode::AllAtOnce => "all at once",
+        };
         tracing::info!(
-            "{outcome}; stopping {running} running node(s): SIGINT, SIGKILL after {grace} s"
+            "{outcome}; stopping {running} running node(s) {how}: SIGINT, SIGKILL after {grace} s"
         );
         self.outcome = Some(outcome);
+        self.mode = Some(mode);
+        self.stop_queue = self.plan.graph.start_order.iter().rev().copied().collect();
         for slot in &mut self.slots {
             slot.respawn_at = None;
-            if let Some(pid) = slot.pid {
-                slot.stopped = true;
-                slot.log.note("sending SIGINT");
-                signal_group(pid, Signal::SIGINT);
-            }
         }
-        self.phase = Phase::Grace(Instant::now() + Duration::from_secs_f64(grace));
+        self.advance_stop(Instant::now());
     }
 
-    fn kill_all(&mut self, why: &str) {
-        for (slot, node) in self.slots.iter_mut().zip(&self.plan.nodes) {
-            if let Some(pid) = slot.pid {
-                tracing::warn!("{why}: killing `{}` (SIGKILL)", node.name);
-                slot.killed = true;
-                slot.log.note(&format!("{why}: sending SIGKILL"));
-                signal_group(pid, Signal::SIGKILL);
+    /// Sends the SIGINTs that are due: every running node (all at once), or the next
+    /// running node of the queue once the one before it is gone (ordered).
+    fn advance_stop(&mut self, now: Instant) {
+        let Some(mode) = self.mode else {
+            return;
+        };
+        let grace = Duration::from_secs_f64(self.plan.graph.graph.grace_period_s);
+        match mode {
+            StopMode::AllAtOnce => {
+                for slot in &mut self.slots {
+                    if slot.running() && !slot.stopped {
+                        interrupt(slot, now + grace);
+                    }
+                }
+            }
+            StopMode::Ordered => {
+                while let Some(&i) = self.stop_queue.front() {
+                    let slot = &mut self.slots[i];
+                    if !slot.running() {
+                        self.stop_queue.pop_front();
+                        continue;
+                    }
+                    if !slot.stopped {
+                        interrupt(slot, now + grace);
+                    }
+                    break;
+                }
             }
         }
-        self.phase = Phase::Killing(Instant::now() + REAP_TIMEOUT);
     }
 
     fn finish(mut self) -> RunReport {
-        let outcome = self.outcome.clone().unwrap_or(Outcome::Completed { ended_by: None });
+        let outcome = self
+            .outcome
+            .clone()
+            .unwrap_or(Outcome::Completed { ended_by: None });
         // Let the stream readers copy the last lines before the report is printed.
         let deadline = Instant::now() + DRAIN_TIMEOUT;
         for slot in &mut self.slots {
@@ -806,7 +934,7 @@ impl Supervisor {
                 restarts: s.restarts,
                 stopped: s.stopped,
                 killed: s.killed,
-                lost: s.pid.is_some(),
+                lost: s.lost,
                 log: n.log_path.clone(),
                 pids: s.pids.clone(),
             })
@@ -816,6 +944,25 @@ impl Supervisor {
             outcome,
             nodes,
         }
+    }
+}
+
+fn interrupt(slot: &mut Slot, kill_at: Instant) {
+    if let Some(pid) = slot.pid {
+        slot.stopped = true;
+        slot.kill_at = Some(kill_at);
+        slot.log.note("sending SIGINT");
+        signal_group(pid, Signal::SIGINT);
+    }
+}
+
+fn kill(slot: &mut Slot, name: &str, why: &str, now: Instant) {
+    if let Some(pid) = slot.pid {
+        tracing::warn!("{why}: killing `{name}` (SIGKILL)");
+        slot.killed = true;
+        slot.give_up_at = Some(now + REAP_TIMEOUT);
+        slot.log.note(&format!("{why}: sending SIGKILL"));
+        signal_group(pid, Signal::SIGKILL);
     }
 }
 

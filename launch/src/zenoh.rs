@@ -179,7 +179,10 @@ mod tests {
         assert!(ports.iter().all(Option::is_none));
         let parsed: serde_json::Value = json5::from_str(&node_config_text(&g, 1, &ports)).unwrap();
         assert_eq!(parsed["mode"], "client");
-        assert_eq!(strings(&parsed["connect"]["endpoints"]), vec!["tcp/10.0.0.2:7447"]);
+        assert_eq!(
+            strings(&parsed["connect"]["endpoints"]),
+            vec!["tcp/10.0.0.2:7447"]
+        );
         assert!(parsed.get("listen").is_none());
     }
 }

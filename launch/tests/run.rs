@@ -31,10 +31,18 @@ fn ends_graph_node_stops_the_others_and_exits_0() {
     );
     let run = launch(dir.path(), &text, &[]);
     assert_eq!(run.code, Some(0), "{}", run.stderr);
-    assert!(run.stderr.contains("done: `main` ended the graph"), "{}", run.stderr);
+    assert!(
+        run.stderr.contains("done: `main` ended the graph"),
+        "{}",
+        run.stderr
+    );
     assert!(log(dir.path(), "other").contains("testnode: stopping on signal"));
     assert!(log(dir.path(), "other").contains("sending SIGINT"));
-    assert!(run.stderr.contains("exit code 0 (stopped)"), "{}", run.stderr);
+    assert!(
+        run.stderr.contains("exit code 0 (stopped)"),
+        "{}",
+        run.stderr
+    );
 }
 
 #[test]
@@ -47,7 +55,8 @@ fn failing_required_node_stops_the_others_and_exits_1() {
     let run = launch(dir.path(), &text, &[]);
     assert_eq!(run.code, Some(1), "{}", run.stderr);
     assert!(
-        run.stderr.contains("required node `bad` failed: exit code 3"),
+        run.stderr
+            .contains("required node `bad` failed: exit code 3"),
         "{}",
         run.stderr
     );
@@ -63,7 +72,12 @@ fn failing_optional_node_does_not_stop_the_graph() {
     );
     let run = launch(dir.path(), &text, &[]);
     assert_eq!(run.code, Some(0), "{}", run.stderr);
-    assert!(run.stderr.contains("`meh` failed: exit code 4; it is not required"), "{}", run.stderr);
+    assert!(
+        run.stderr
+            .contains("`meh` failed: exit code 4; it is not required"),
+        "{}",
+        run.stderr
+    );
 }
 
 #[test]
@@ -80,9 +94,17 @@ fn respawn_retries_the_configured_number_of_times() {
     assert_eq!(run.code, Some(1), "{}", run.stderr);
     let count = std::fs::read_to_string(&starts).unwrap().lines().count();
     assert_eq!(count, 3, "1 start + 2 restarts");
-    assert!(run.stderr.contains("failed: exit code 2 (after 2 restarts)"), "{}", run.stderr);
+    assert!(
+        run.stderr
+            .contains("failed: exit code 2 (after 2 restarts)"),
+        "{}",
+        run.stderr
+    );
     let flaky = log(dir.path(), "flaky");
-    assert!(flaky.contains("restart 1 of 2") && flaky.contains("restart 2 of 2"), "{flaky}");
+    assert!(
+        flaky.contains("restart 1 of 2") && flaky.contains("restart 2 of 2"),
+        "{flaky}"
+    );
 }
 
 #[test]
@@ -98,7 +120,11 @@ fn respawned_node_that_recovers_lets_the_graph_finish() {
     assert_eq!(run.code, Some(0), "{}", run.stderr);
     assert!(run.stdout.contains("[sim] finally"), "{}", run.stdout);
     // The summary row of `sim`: exit code 0 after 2 restarts.
-    let row = run.stderr.lines().find(|l| l.trim_start().starts_with("sim ")).unwrap();
+    let row = run
+        .stderr
+        .lines()
+        .find(|l| l.trim_start().starts_with("sim "))
+        .unwrap();
     assert!(row.contains("exit code 0") && row.contains(" 2 "), "{row}");
 }
 
@@ -115,7 +141,10 @@ fn logs_are_prefixed_on_the_terminal_and_stored_per_node() {
     assert!(run.stdout.contains("[bee] from bee\n"), "{}", run.stdout);
     assert!(run.stderr.contains("[a]   hello err\n"), "{}", run.stderr);
     let a = log(dir.path(), "a");
-    assert!(a.contains("\nhello out\n") && a.contains("\nhello err\n"), "{a}");
+    assert!(
+        a.contains("\nhello out\n") && a.contains("\nhello err\n"),
+        "{a}"
+    );
     assert!(!a.contains("[a]"), "the per-node log has no prefix: {a}");
     assert!(log(dir.path(), "bee").contains("from bee"));
     // The summary names every log.
@@ -149,11 +178,23 @@ fn nodes_get_the_common_flags_their_args_and_env() {
         "--remap".to_owned(),
         "ego/cmd=ego/cmd_raw".to_owned(),
     ];
-    assert_eq!(args[args.len() - expected_tail.len()..], expected_tail, "{args:?}");
+    assert_eq!(
+        args[args.len() - expected_tail.len()..],
+        expected_tail,
+        "{args:?}"
+    );
     assert_eq!(args[1], rd.join("args.txt").display().to_string());
-    assert!(run.stdout.contains(&format!("WHERE={}/x", rd.display())), "{}", run.stdout);
+    assert!(
+        run.stdout.contains(&format!("WHERE={}/x", rd.display())),
+        "{}",
+        run.stdout
+    );
     assert!(run.stdout.contains("t/n1/seg/w7"), "{}", run.stdout);
-    assert!(run.stdout.contains("[sh] plain /bin/sh sh") || run.stdout.contains("[sh] plain sh sh"), "{}", run.stdout);
+    assert!(
+        run.stdout.contains("[sh] plain /bin/sh sh") || run.stdout.contains("[sh] plain sh sh"),
+        "{}",
+        run.stdout
+    );
     let params = std::fs::read_to_string(rd.join("params/n1.toml")).unwrap();
     assert_eq!(params.trim(), "k = 1");
     assert!(rd.join("graph.toml").exists());
@@ -162,7 +203,11 @@ fn nodes_get_the_common_flags_their_args_and_env() {
 #[test]
 fn sigint_stops_every_child_and_exits_130() {
     let dir = tempfile::tempdir().unwrap();
-    let (pa, pb, pg) = (dir.path().join("a.pid"), dir.path().join("b.pid"), dir.path().join("g.pid"));
+    let (pa, pb, pg) = (
+        dir.path().join("a.pid"),
+        dir.path().join("b.pid"),
+        dir.path().join("g.pid"),
+    );
     let text = graph(&format!(
         "[[node]]\nname = \"a\"\nexecutable = \"@TN@\"\nargs = [\"--pid-file\", \"{}\", \"--sleep\", \"30\"]\nends_graph = true\n\
          [[node]]\nname = \"b\"\nexecutable = \"@TN@\"\nargs = [\"--pid-file\", \"{}\", \"--grandchild\", \"{}\", \"--sleep\", \"30\"]\n",
@@ -173,18 +218,27 @@ fn sigint_stops_every_child_and_exits_130() {
     let file = dir.path().join("graph.toml");
     std::fs::write(&file, text).unwrap();
     let rd = run_dir(dir.path());
-    let running = start(dir.path(), &[file.to_str().unwrap(), "--run-dir", rd.to_str().unwrap()]);
+    let running = start(
+        dir.path(),
+        &[file.to_str().unwrap(), "--run-dir", rd.to_str().unwrap()],
+    );
     let pids = [read_pid(&pa), read_pid(&pb), read_pid(&pg)];
     assert!(pids.iter().all(|&p| alive(p)));
     let launcher = Pid::from_raw(running.child.id() as i32);
     kill(launcher, Signal::SIGINT).unwrap();
     let run = running.wait();
     assert_eq!(run.code, Some(130), "{}", run.stderr);
-    assert!(run.stderr.contains("interrupted by SIGINT"), "{}", run.stderr);
+    assert!(
+        run.stderr.contains("interrupted by SIGINT"),
+        "{}",
+        run.stderr
+    );
     // The grandchild ignores SIGINT: it goes with its node's process group.
-    wait_until("every node and grandchild gone", Duration::from_secs(10), || {
-        pids.iter().all(|&p| !alive(p))
-    });
+    wait_until(
+        "every node and grandchild gone",
+        Duration::from_secs(10),
+        || pids.iter().all(|&p| !alive(p)),
+    );
     assert!(log(dir.path(), "a").contains("testnode: stopping on signal"));
 }
 
@@ -199,7 +253,10 @@ fn sigterm_is_an_interrupt_too() {
     let file = dir.path().join("graph.toml");
     std::fs::write(&file, text).unwrap();
     let rd = run_dir(dir.path());
-    let running = start(dir.path(), &[file.to_str().unwrap(), "--run-dir", rd.to_str().unwrap()]);
+    let running = start(
+        dir.path(),
+        &[file.to_str().unwrap(), "--run-dir", rd.to_str().unwrap()],
+    );
     let pid = read_pid(&pa);
     kill(Pid::from_raw(running.child.id() as i32), Signal::SIGTERM).unwrap();
     let run = running.wait();
@@ -218,12 +275,17 @@ fn nodes_die_with_a_launcher_killed_by_sigkill() {
     let file = dir.path().join("graph.toml");
     std::fs::write(&file, text).unwrap();
     let rd = run_dir(dir.path());
-    let running = start(dir.path(), &[file.to_str().unwrap(), "--run-dir", rd.to_str().unwrap()]);
+    let running = start(
+        dir.path(),
+        &[file.to_str().unwrap(), "--run-dir", rd.to_str().unwrap()],
+    );
     let pid = read_pid(&pa);
     kill(Pid::from_raw(running.child.id() as i32), Signal::SIGKILL).unwrap();
     let run = running.wait();
     assert_eq!(run.code, None, "killed");
-    wait_until("orphaned node gone", Duration::from_secs(10), || !alive(pid));
+    wait_until("orphaned node gone", Duration::from_secs(10), || {
+        !alive(pid)
+    });
 }
 
 #[test]
@@ -235,9 +297,15 @@ fn node_ignoring_sigint_is_killed_after_the_grace_period() {
     )
     .replacen("grace_period_s = 2", "grace_period_s = 0.5", 1);
     let run = launch(dir.path(), &text, &[]);
-    assert_eq!(run.code, Some(0), "an optional node may need SIGKILL: {}", run.stderr);
+    assert_eq!(
+        run.code,
+        Some(0),
+        "an optional node may need SIGKILL: {}",
+        run.stderr
+    );
     assert!(
-        run.stderr.contains("killed by SIGKILL (SIGKILL after the grace period)"),
+        run.stderr
+            .contains("killed by SIGKILL (SIGKILL after the grace period)"),
         "{}",
         run.stderr
     );
@@ -254,7 +322,8 @@ fn required_node_that_does_not_shut_down_cleanly_fails_the_run() {
     let run = launch(dir.path(), &text, &[]);
     assert_eq!(run.code, Some(1), "{}", run.stderr);
     assert!(
-        run.stderr.contains("required node `recorder` did not shut down cleanly: exit code 5"),
+        run.stderr
+            .contains("required node `recorder` did not shut down cleanly: exit code 5"),
         "{}",
         run.stderr
     );
@@ -282,6 +351,26 @@ fn start_after_orders_the_starts() {
     assert!(std::fs::read_to_string(order).unwrap().lines().count() == 3);
 }
 
+#[test]
+fn graph_end_stops_nodes_in_reverse_start_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = graph(
+        "[[node]]\nname = \"main\"\nexecutable = \"@TN@\"\nends_graph = true\nstart_after = [\"recorder\", \"lidar\"]\n\
+         args = [\"--wait-for\", \"{run_dir}/recorder.ready\", \"--wait-for\", \"{run_dir}/lidar.ready\"]\n\
+         [[node]]\nname = \"lidar\"\nexecutable = \"@TN@\"\nstart_after = [\"recorder\"]\n\
+         args = [\"--on-stop-append\", \"{run_dir}/stops\", \"lidar\", \"--pid-file\", \"{run_dir}/lidar.ready\", \"--sleep\", \"30\"]\n\
+         [[node]]\nname = \"recorder\"\nexecutable = \"@TN@\"\n\
+         args = [\"--on-stop-append\", \"{run_dir}/stops\", \"recorder\", \"--pid-file\", \"{run_dir}/recorder.ready\", \"--sleep\", \"30\"]\n",
+    );
+    let run = launch(dir.path(), &text, &[]);
+    assert_eq!(run.code, Some(0), "{}", run.stderr);
+    let stops = std::fs::read_to_string(run_dir(dir.path()).join("stops")).unwrap();
+    assert_eq!(
+        stops, "lidar\nrecorder\n",
+        "the recorder, started first, is stopped last"
+    );
+}
+
 /// The library without the binary: a stop handle interrupts a supervisor in-process.
 #[test]
 fn in_process_supervisor_stops_on_its_handle() {
@@ -304,19 +393,30 @@ fn in_process_supervisor_stops_on_its_handle() {
     let plan = LaunchPlan::new(graph).unwrap();
     plan.write_files().unwrap();
     let out = SharedBuffer::default();
-    let console = Arc::new(Console::new(Box::new(out.clone()), Box::new(std::io::sink()), false));
+    let console = Arc::new(Console::new(
+        Box::new(out.clone()),
+        Box::new(std::io::sink()),
+        false,
+    ));
     let supervisor = Supervisor::new(plan, console).unwrap();
     let stop = supervisor.stop_handle();
     let watcher = {
         let out = out.clone();
         std::thread::spawn(move || {
-            wait_until("the node's first line", Duration::from_secs(20), || out.contents().contains("[a] hi"));
+            wait_until("the node's first line", Duration::from_secs(20), || {
+                out.contents().contains("[a] hi")
+            });
             stop.interrupt(Signal::SIGINT as i32);
         })
     };
     let report = supervisor.run();
     watcher.join().unwrap();
-    assert_eq!(report.outcome, Outcome::Interrupted { signal: Signal::SIGINT as i32 });
+    assert_eq!(
+        report.outcome,
+        Outcome::Interrupted {
+            signal: Signal::SIGINT as i32
+        }
+    );
     assert_eq!(report.exit_code(), 130);
     assert_eq!(report.nodes[0].status, Some(ExitKind::Code(0)));
     assert!(report.nodes[0].stopped);

@@ -12,6 +12,7 @@
 //! - `--ignore-sigint`: from now on SIGINT and SIGTERM do nothing
 //! - `--record FILE`: write every argument it got, one per line, to FILE
 //! - `--append FILE TEXT`: append a line to FILE (count starts across restarts)
+//! - `--on-stop-append FILE TEXT`: when stopping on a signal, append a line to FILE
 //! - `--fail-first N FILE`: exit 1 while FILE has fewer than N lines, appending one line
 //!   each time (fails N times, then goes on)
 //! - `--pid-file FILE`: write its pid to FILE
@@ -46,12 +47,16 @@ fn run() -> Result<ExitCode, String> {
     }
     let mut ignore = false;
     let mut exit_on_signal: u8 = 0;
-    let stop = |ignore: bool, code: u8| -> Option<ExitCode> {
+    let mut on_stop: Option<(String, String)> = None;
+    let stop = |ignore: bool, code: u8, on_stop: &Option<(String, String)>| {
         if !ignore && signalled.load(Ordering::SeqCst) {
             println!("testnode: stopping on signal");
-            Some(ExitCode::from(code))
+            if let Some((path, text)) = on_stop {
+                append(path, text)?;
+            }
+            Ok(Some(ExitCode::from(code)))
         } else {
-            None
+            Ok::<_, String>(None)
         }
     };
     let mut i = 0;
@@ -77,7 +82,7 @@ fn run() -> Result<ExitCode, String> {
                 let secs: f64 = next(&mut i)?.parse().map_err(|e| format!("--sleep: {e}"))?;
                 let end = Instant::now() + Duration::from_secs_f64(secs);
                 while Instant::now() < end {
-                    if let Some(code) = stop(ignore, exit_on_signal) {
+                    if let Some(code) = stop(ignore, exit_on_signal, &on_stop)? {
                         return Ok(code);
                     }
                     std::thread::sleep(Duration::from_millis(5));
@@ -98,7 +103,9 @@ fn run() -> Result<ExitCode, String> {
                 return Ok(ExitCode::from(code));
             }
             "--exit-on-signal" => {
-                exit_on_signal = next(&mut i)?.parse().map_err(|e| format!("--exit-on-signal: {e}"))?;
+                exit_on_signal = next(&mut i)?
+                    .parse()
+                    .map_err(|e| format!("--exit-on-signal: {e}"))?;
             }
             "--ignore-sigint" => ignore = true,
             "--record" => {
@@ -111,8 +118,14 @@ fn run() -> Result<ExitCode, String> {
                 let text = next(&mut i)?;
                 append(&path, &text)?;
             }
+            "--on-stop-append" => {
+                let path = next(&mut i)?;
+                on_stop = Some((path, next(&mut i)?));
+            }
             "--fail-first" => {
-                let n: usize = next(&mut i)?.parse().map_err(|e| format!("--fail-first: {e}"))?;
+                let n: usize = next(&mut i)?
+                    .parse()
+                    .map_err(|e| format!("--fail-first: {e}"))?;
                 let path = next(&mut i)?;
                 let seen = std::fs::read_to_string(&path).map_or(0, |s| s.lines().count());
                 if seen < n {
@@ -123,7 +136,8 @@ fn run() -> Result<ExitCode, String> {
             }
             "--pid-file" => {
                 let path = next(&mut i)?;
-                std::fs::write(&path, std::process::id().to_string()).map_err(|e| format!("{path}: {e}"))?;
+                std::fs::write(&path, std::process::id().to_string())
+                    .map_err(|e| format!("{path}: {e}"))?;
             }
             "--grandchild" => {
                 let path = next(&mut i)?;
@@ -132,7 +146,8 @@ fn run() -> Result<ExitCode, String> {
                     .args(["--ignore-sigint", "--sleep", "60"])
                     .spawn()
                     .map_err(|e| format!("grandchild: {e}"))?;
-                std::fs::write(&path, child.id().to_string()).map_err(|e| format!("{path}: {e}"))?;
+                std::fs::write(&path, child.id().to_string())
+                    .map_err(|e| format!("{path}: {e}"))?;
             }
             other => return Err(format!("unknown argument `{other}`")),
         }

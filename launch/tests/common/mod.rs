@@ -99,7 +99,11 @@ pub fn launch(dir: &Path, text: &str, extra: &[&str]) -> Finished {
     let file = dir.join("graph.toml");
     std::fs::write(&file, text).unwrap();
     let run_dir = run_dir(dir);
-    let mut args = vec![file.to_str().unwrap(), "--run-dir", run_dir.to_str().unwrap()];
+    let mut args = vec![
+        file.to_str().unwrap(),
+        "--run-dir",
+        run_dir.to_str().unwrap(),
+    ];
     args.extend_from_slice(extra);
     start(dir, &args).wait()
 }
@@ -132,8 +136,14 @@ pub fn wait_until(what: &str, timeout: Duration, mut pred: impl FnMut() -> bool)
 
 /// Reads a pid written by `seg-testnode --pid-file` (waiting for it to appear).
 pub fn read_pid(path: &Path) -> u32 {
-    wait_until(&format!("{}", path.display()), Duration::from_secs(20), || {
-        std::fs::read_to_string(path).is_ok_and(|s| s.trim().parse::<u32>().is_ok())
-    });
-    std::fs::read_to_string(path).unwrap().trim().parse().unwrap()
+    wait_until(
+        &format!("{}", path.display()),
+        Duration::from_secs(20),
+        || std::fs::read_to_string(path).is_ok_and(|s| s.trim().parse::<u32>().is_ok()),
+    );
+    std::fs::read_to_string(path)
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap()
 }
