@@ -8,6 +8,13 @@ pub mod path_builder;
 pub mod speed_profile;
 pub mod tracker;
 pub mod noise;
+pub mod driver;
+pub mod episode;
+pub mod reeds_shepp;
+pub mod collision;
+pub mod heuristic;
+pub mod hybrid_astar;
+pub mod fixtures;
 
 pub use path::{Path, PathPoint};
 pub use lqr::{LqrError, LqrWeights};
@@ -15,3 +22,9 @@ pub use path_builder::PathBuilder;
 pub use speed_profile::{SpeedProfile, SpeedProfileConfig};
 pub use noise::{BehaviourPolicy, NoiseError, Selection};
 pub use tracker::{TrackError, TrackPhase, Tracker, TrackerConfig, TrackingErrors};
+pub use driver::{
+    DriverInput, DriverStatus, ExpertConfig, ExpertDriver, ExpertError, ExpertOutput, OtherVehicle, PathPlanner, Priority,
+};
+pub use episode::{run_episode, ExpertPair};
+pub use hybrid_astar::{PlanError, PlanStats, Planner, PlannerConfig, SearchDirection};
+pub use reeds_shepp::{RsPath, RsSegment, SegmentKind};

@@ -1,0 +1,223 @@
+//! Planning benchmark: Hybrid A* into every slot S1..S32 from a grid of EV start poses,
+//! in a lot with a (jittered) parked car in every other slot; then the waiting-OV and the
+//! OV's own cases, and micro figures of the Reeds-Shepp heuristic and the footprint check.
+//! Prints planning time (median, p95, max), expansions and failures.
+//!
+//! Run: `cargo bench -p seg-expert --bench plan`. Options (after `--`):
+//! `--quick` (6 instead of 15 start poses per slot), `--verbose` (per-slot figures),
+//! `--slots 16,17` (only these slots, only the EV run), `--set 'key = value'` (planner
+//! setting in TOML, repeatable), `--repeat N` (plan each case N times; figures are per plan).
+
+use seg_expert::collision::{CollisionChecker, FootprintShape};
+use seg_expert::fixtures::{default_lot, ev_starts, ov_starts, parked_world, slot_goal};
+use seg_expert::reeds_shepp::{self, CostModel};
+use seg_expert::{Planner, PlannerConfig};
+use seg_world::{Gear, Obb, Pose2, VehicleParams};
+use std::time::Instant;
+
+/// One target slot with its start poses, extra obstacles and extra empty slots.
+struct Case {
+    slot: u8,
+    starts: Vec<Pose2>,
+    extra: Vec<Obb>,
+    also_empty: Vec<u8>,
+}
+
+#[derive(Default)]
+struct Figures {
+    times_ms: Vec<f64>,
+    expansions: Vec<f64>,
+    fallbacks: usize,
+    failures: Vec<String>,
+}
+
+struct Options {
+    verbose: bool,
+    repeat: usize,
+}
+
+fn percentile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+fn sorted(v: &[f64]) -> Vec<f64> {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    v
+}
+
+fn summary(name: &str, f: &Figures) {
+    let t = sorted(&f.times_ms);
+    let e = sorted(&f.expansions);
+    println!(
+        "{name:<36} plans {:>4} | time ms: median {:>6.2}  p95 {:>6.2}  max {:>7.2} | expansions: median {:>5.0}  p95 {:>5.0}  max {:>5.0} | fallbacks {} | failures {}",
+        t.len(),
+        percentile(&t, 0.5),
+        percentile(&t, 0.95),
+        t.last().copied().unwrap_or(f64::NAN),
+        percentile(&e, 0.5),
+        percentile(&e, 0.95),
+        e.last().copied().unwrap_or(f64::NAN),
+        f.fallbacks,
+        f.failures.len(),
+    );
+    for m in f.failures.iter().take(10) {
+        println!("    failure: {m}");
+    }
+}
+
+fn run(planner: &mut Planner, cases: &[Case], params: &VehicleParams, opts: &Options) -> Figures {
+    let lot = default_lot();
+    let mut f = Figures::default();
+    for case in cases {
+        let mut empty = vec![case.slot];
+        empty.extend(&case.also_empty);
+        let world = parked_world(&lot, params, &empty, Some(u64::from(case.slot)));
+        let Some(goal) = slot_goal(&lot, params, case.slot) else { continue };
+        let (mut slot_ms, mut slot_exp) = (Vec::new(), Vec::new());
+        for s in &case.starts {
+            for _ in 0..opts.repeat {
+                let t = Instant::now();
+                let r = planner.plan(&world, &case.extra, *s, goal);
+                let ms = t.elapsed().as_secs_f64() * 1e3;
+                let stats = planner.last_stats();
+                match r {
+                    Ok(_) => {
+                        f.times_ms.push(ms);
+                        f.expansions.push(stats.expansions as f64);
+                        f.fallbacks += stats.fallbacks;
+                        slot_ms.push(ms);
+                        slot_exp.push(stats.expansions);
+                    }
+                    Err(e) => f.failures.push(format!("S{} from {s:?}: {e}", case.slot)),
+                }
+            }
+        }
+        if opts.verbose {
+            let ms: Vec<i64> = slot_ms.iter().map(|m| m.round() as i64).collect();
+            println!("  S{:<2} ms {ms:?}  expansions {slot_exp:?}", case.slot);
+        }
+    }
+    f
+}
+
+/// The default configuration with `key = value` TOML overrides.
+fn config(overrides: &[String]) -> Result<PlannerConfig, String> {
+    let mut value = toml::Value::try_from(PlannerConfig::default()).map_err(|e| e.to_string())?;
+    let Some(table) = value.as_table_mut() else { return Err("config is not a table".into()) };
+    for o in overrides {
+        let over: toml::Table = toml::from_str(o).map_err(|e| format!("--set {o:?}: {e}"))?;
+        table.extend(over);
+    }
+    value.try_into().map_err(|e: toml::de::Error| e.to_string())
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let values_of = |flag: &str| -> Vec<String> {
+        args.iter().enumerate().filter(|(_, a)| *a == flag).filter_map(|(i, _)| args.get(i + 1).cloned()).collect()
+    };
+    let quick = args.iter().any(|a| a == "--quick");
+    let opts = Options {
+        verbose: args.iter().any(|a| a == "--verbose"),
+        repeat: values_of("--repeat").first().and_then(|r| r.parse().ok()).unwrap_or(1),
+    };
+    let params = VehicleParams::default();
+    let lot = default_lot();
+    let planner = config(&values_of("--set")).and_then(|c| Planner::new(c, &params).map_err(|e| e.to_string()));
+    let mut planner = match planner {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("planner: {e}");
+            std::process::exit(2);
+        }
+    };
+    let (nu, nv) = if quick { (3, 2) } else { (5, 3) };
+    println!(
+        "seg-expert planning benchmark: {} CPU threads, turning radius {:.2} m, {:?}",
+        std::thread::available_parallelism().map_or(1, std::num::NonZero::get),
+        planner.turning_radius_m(),
+        planner.config()
+    );
+
+    let ev = ev_starts(&lot, &params, nu, nv);
+    let only: Option<Vec<u8>> =
+        values_of("--slots").first().map(|s| s.split(',').filter_map(|x| x.trim().parse().ok()).collect());
+    let slots = only.clone().unwrap_or_else(|| (1..=32).collect());
+    let all: Vec<Case> =
+        slots.iter().map(|&slot| Case { slot, starts: ev.clone(), extra: Vec::new(), also_empty: Vec::new() }).collect();
+    let name = format!("EV -> {} slots x {} starts", slots.len(), ev.len());
+    summary(&name, &run(&mut planner, &all, &params, &opts));
+    if only.is_some() {
+        return;
+    }
+
+    // The OV waiting at the east end of the aisle (type ii/iii), facing west; its target
+    // S17 is empty.
+    let r = lot.ov_start_region();
+    let ov_box = |x: f64, y: f64| params.footprint(&params.rear_axle_from_center(&Pose2::new(x, y, r.yaw_rad)));
+    let waiting: Vec<Case> = [15u8, 16]
+        .iter()
+        .flat_map(|&slot| {
+            let ev = ev.clone();
+            [ov_box(r.min[0], r.min[1]), ov_box(r.min[0], r.max[1]), ov_box(0.5 * (r.min[0] + r.max[0]), 0.0)]
+                .into_iter()
+                .map(move |b| Case { slot, starts: ev.clone(), extra: vec![b], also_empty: vec![17] })
+        })
+        .collect();
+    summary("EV -> S15/S16, OV waiting (3 poses)", &run(&mut planner, &waiting, &params, &opts));
+
+    let ov = ov_starts(&lot, &params, nu, nv);
+    let ov_cases: Vec<Case> = [17u8, 18]
+        .iter()
+        .map(|&slot| Case { slot, starts: ov.clone(), extra: Vec::new(), also_empty: vec![15, 16] })
+        .collect();
+    summary("OV -> S17/S18", &run(&mut planner, &ov_cases, &params, &opts));
+
+    // Micro figures.
+    let goal = slot_goal(&lot, &params, 15).unwrap_or_default();
+    let model = CostModel { forward_factor: 1.0, reverse_factor: 1.5, gear_switch_cost_m: 4.0, turn_cost_per_m: 0.0 };
+    let n = 200_000u32;
+    let pose = |i: u32| {
+        Pose2::new(
+            30.0 + f64::from(i % 97) * 0.1,
+            -2.0 + f64::from(i % 41) * 0.1,
+            f64::from(i % 72) * 0.087,
+        )
+    };
+    let t = Instant::now();
+    let mut acc = 0.0;
+    for i in 0..n {
+        acc += reeds_shepp::cheapest_cost(&pose(i), &goal, planner.turning_radius_m(), &model, Some(Gear::Forward));
+    }
+    let rs_ns = t.elapsed().as_secs_f64() * 1e9 / f64::from(n);
+    let world = parked_world(&lot, &params, &[15], Some(15));
+    let checker = CollisionChecker::new(&world, &[]);
+    let shape = FootprintShape::new(&params, 0.15);
+    let aisle_pose = |i: u32| {
+        Pose2::new(
+            -10.0 + f64::from(i % 600) * 0.1,
+            -3.0 + f64::from(i % 61) * 0.1,
+            f64::from(i % 72) * 0.087,
+        )
+    };
+    let time_per = |f: &mut dyn FnMut(Pose2) -> bool| {
+        let t = Instant::now();
+        let hits = (0..n).filter(|&i| f(aisle_pose(i))).count();
+        (t.elapsed().as_secs_f64() * 1e9 / f64::from(n), hits)
+    };
+    let (fast_ns, fast_hits) = time_per(&mut |p| {
+        let (s, c) = p.yaw_rad.sin_cos();
+        checker.footprint_collides(&shape, p.x_m, p.y_m, c, s)
+    });
+    let (sat_ns, sat_hits) = time_per(&mut |p| checker.collides(&shape.at_pose(&p)));
+    let (parry_ns, parry_hits) = time_per(&mut |p| world.collides(&params.footprint(&p).inflated(0.15)));
+    println!(
+        "micro: Reeds-Shepp heuristic (cheapest cost over 48 words) {rs_ns:.0} ns (checksum {acc:.0}); footprint check: \
+         planner {fast_ns:.0} ns, exact SAT {sat_ns:.0} ns, World::collides (parry2d) {parry_ns:.0} ns \
+         (hits {fast_hits}/{sat_hits}/{parry_hits} of {n})"
+    );
+}
