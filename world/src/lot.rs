@@ -3,7 +3,8 @@
 //! Layout (DESIGN.md §2, defaults in [`LotConfig::default`]): the aisle centre line is
 //! `y = 0`; the north row S1..S16 runs west to east from `x = 0`, the south row S17..S32
 //! east to west, so S17 faces S16. Each row has a wall behind it and short walls at its
-//! ends; past both row ends the aisle runs on for `aisle_extension_m` between side curbs
+//! ends; past the row ends the aisle runs on (`aisle_extension_west_m`,
+//! `aisle_extension_east_m`) between side curbs
 //! and ends in a wall. Slot poses point nose-in: a car parked forward into a north slot
 //! has yaw `+pi/2`.
 
@@ -27,11 +28,15 @@ pub struct LotConfig {
     pub slot_depth_m: f64,
     /// Slots per row (the lot has two rows).
     pub slots_per_row: u8,
-    /// How far the aisle runs on past each row end before its end wall.
+    /// How far the aisle runs on past the west row ends before its end wall.
+    pub aisle_extension_west_m: f64,
+    /// How far the aisle runs on past the east row ends before its end wall.
     ///
-    /// 18 m rather than DESIGN.md's "~10 m": the OV's start region must lie wholly east
-    /// of the rows, or a waiting OV (type ii) blocks the EV's way into S15/S16.
-    pub aisle_extension_m: f64,
+    /// 18 m rather than DESIGN.md's "~10 m": the OV's start region (12 m long, 3 m from
+    /// the end wall) must lie wholly east of the rows, or a waiting OV (type ii) blocks
+    /// the EV's way into S15/S16. The west end keeps 10 m: the EV's region may reach in
+    /// beside the first slots, which the EV never targets from there.
+    pub aisle_extension_east_m: f64,
     /// Thickness of every wall and curb.
     pub wall_thickness_m: f64,
     /// Length (along the aisle) of the EV and OV start regions.
@@ -49,7 +54,8 @@ impl Default for LotConfig {
             slot_width_m: 3.0,
             slot_depth_m: 5.5,
             slots_per_row: 16,
-            aisle_extension_m: 18.0,
+            aisle_extension_west_m: 10.0,
+            aisle_extension_east_m: 18.0,
             wall_thickness_m: 0.3,
             start_region_length_m: 12.0,
             start_region_width_m: 2.5,
@@ -132,7 +138,8 @@ impl Lot {
             ("aisle_width_m", c.aisle_width_m),
             ("slot_width_m", c.slot_width_m),
             ("slot_depth_m", c.slot_depth_m),
-            ("aisle_extension_m", c.aisle_extension_m),
+            ("aisle_extension_west_m", c.aisle_extension_west_m),
+            ("aisle_extension_east_m", c.aisle_extension_east_m),
             ("wall_thickness_m", c.wall_thickness_m),
             ("start_region_length_m", c.start_region_length_m),
             ("start_region_width_m", c.start_region_width_m),
@@ -150,7 +157,9 @@ impl Lot {
         if c.start_region_width_m >= c.aisle_width_m {
             return Err(SimError::Config("lot.start_region_width_m must be < aisle_width_m".into()));
         }
-        if c.start_region_wall_gap_m + c.start_region_length_m > c.aisle_extension_m + c.row_length_m() {
+        if c.start_region_wall_gap_m + c.start_region_length_m
+            > c.aisle_extension_west_m.min(c.aisle_extension_east_m) + c.row_length_m()
+        {
             return Err(SimError::Config("lot start regions do not fit in the aisle".into()));
         }
         let slots = build_slots(c);
@@ -180,20 +189,18 @@ impl Lot {
     /// Where EV centres start: the west end of the aisle, facing east.
     pub fn ev_start_region(&self) -> Region {
         let c = &self.config;
-        let x0 = -c.aisle_extension_m + c.start_region_wall_gap_m;
+        let x0 = -c.aisle_extension_west_m + c.start_region_wall_gap_m;
         let hw = 0.5 * c.start_region_width_m;
         Region { min: [x0, -hw], max: [x0 + c.start_region_length_m, hw], yaw_rad: 0.0 }
     }
 
-    /// Where OV centres start: the EV region mirrored to the east end, facing west.
+    /// Where OV centres start: a region of the same size at the east end of the aisle,
+    /// the same gap from the east wall, facing west.
     pub fn ov_start_region(&self) -> Region {
-        let ev = self.ev_start_region();
-        let xm = self.config.row_length_m();
-        Region {
-            min: [xm - ev.max[0], ev.min[1]],
-            max: [xm - ev.min[0], ev.max[1]],
-            yaw_rad: std::f64::consts::PI,
-        }
+        let c = &self.config;
+        let x1 = c.row_length_m() + c.aisle_extension_east_m - c.start_region_wall_gap_m;
+        let hw = 0.5 * c.start_region_width_m;
+        Region { min: [x1 - c.start_region_length_m, -hw], max: [x1, hw], yaw_rad: std::f64::consts::PI }
     }
 
     /// World bounds `(min, max)` including walls.
@@ -250,7 +257,7 @@ fn build_walls(c: &LotConfig) -> Vec<Obb> {
     let a = 0.5 * c.aisle_width_m;
     let back = a + c.slot_depth_m;
     let xl = c.row_length_m();
-    let e = c.aisle_extension_m;
+    let (ew, ee) = (c.aisle_extension_west_m, c.aisle_extension_east_m);
     let mut w = Vec::new();
     for s in [1.0, -1.0] {
         // Back wall behind the row (covers the row ends' corners).
@@ -262,12 +269,12 @@ fn build_walls(c: &LotConfig) -> Vec<Obb> {
         w.push(Obb::from_aabb([xl, y0], [xl + t, y1]));
         // Side curbs of the aisle extensions.
         let (y0, y1) = order(s * a, s * (a + t));
-        w.push(Obb::from_aabb([-e - t, y0], [-t, y1]));
-        w.push(Obb::from_aabb([xl + t, y0], [xl + e + t, y1]));
+        w.push(Obb::from_aabb([-ew - t, y0], [-t, y1]));
+        w.push(Obb::from_aabb([xl + t, y0], [xl + ee + t, y1]));
     }
     // End walls of the aisle.
-    w.push(Obb::from_aabb([-e - t, -a - t], [-e, a + t]));
-    w.push(Obb::from_aabb([xl + e, -a - t], [xl + e + t, a + t]));
+    w.push(Obb::from_aabb([-ew - t, -a - t], [-ew, a + t]));
+    w.push(Obb::from_aabb([xl + ee, -a - t], [xl + ee + t, a + t]));
     w
 }
 
@@ -297,7 +304,9 @@ mod tests {
         let lot = Lot::new(LotConfig::default()).expect("default lot");
         let ev = lot.ev_start_region();
         let ov = lot.ov_start_region();
-        assert!(ev.max[0] < 0.0, "EV region must be west of the rows");
+        let (min, _) = lot.bounds();
+        assert!(ev.min[0] - 0.5 * 4.7 > min[0] + lot.config.wall_thickness_m, "EV region clear of the west wall");
+        assert!(ev.max[0] < 0.5 * lot.config.row_length_m(), "EV region at the west end");
         assert!(ov.min[0] > lot.config.row_length_m(), "OV region must be east of the rows");
         assert!(((ev.max[0] - ev.min[0]) - 12.0).abs() < 1e-12);
         assert!(((ov.max[1] - ov.min[1]) - 2.5).abs() < 1e-12);

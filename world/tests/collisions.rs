@@ -114,15 +114,15 @@ fn walls_parked_cars_and_the_other_vehicle_at_full_and_low_speed() {
     let lot = seg_world::Lot::new(cfg.lot.clone()).unwrap();
     let c = &cfg.lot;
     let aisle = 0.5 * c.aisle_width_m;
-    let west_wall_face = -c.aisle_extension_m;
-    let east_wall_face = c.row_length_m() + c.aisle_extension_m;
+    let west_wall_face = -c.aisle_extension_west_m;
+    let east_wall_face = c.row_length_m() + c.aisle_extension_east_m;
     let back_wall_face = aisle + c.slot_depth_m;
     let wall_with_face = |pt: [f64; 2]| -> Obb {
         *lot.walls().iter().find(|w| w.contains_point(pt)).expect("a wall at the face point")
     };
     let s14 = slot_center(&cfg, 14);
     let s15 = slot_center(&cfg, 15);
-    let far_ev = Pose2::new(-12.0, 0.0, 0.0);
+    let far_ev = Pose2::new(-5.0, 0.0, 0.0);
     let mut cases = Vec::new();
 
     for (frac, gap) in [(FULL, 4.0), (SLOW, 0.3)] {
@@ -140,7 +140,7 @@ fn walls_parked_cars_and_the_other_vehicle_at_full_and_low_speed() {
         });
         // 2. North curb of the west aisle extension, EV heading north.
         let g = if frac == FULL { 2.25 } else { gap };
-        let ev = Pose2::new(-10.0, center_with_gap_ahead(aisle, g, hl), FRAC_PI_2);
+        let ev = Pose2::new(-5.0, center_with_gap_ahead(aisle, g, hl), FRAC_PI_2);
         cases.push(Case {
             name: if frac == FULL { "curb, full" } else { "curb, slow" },
             scenario: exact_scenario(&cfg, TaskType::I, 15, ev, None),
@@ -148,7 +148,7 @@ fn walls_parked_cars_and_the_other_vehicle_at_full_and_low_speed() {
             ov_accel: None,
             agent: Agent::Ego,
             with: ObstacleKind::Wall,
-            obstacle: wall_with_face([-10.0, aisle + 0.01]),
+            obstacle: wall_with_face([-5.0, aisle + 0.01]),
             head_on: false,
         });
         // 3. Back wall of the empty slot S15, EV heading north into it.
@@ -245,7 +245,7 @@ fn no_collision_before_contact_and_after_a_stop_short_of_the_wall() {
     // (stopping distance 1.5625 m) and the episode goes on.
     let cfg = EnvConfig::default();
     let hl = 0.5 * cfg.vehicle.length_m;
-    let wall = -cfg.lot.aisle_extension_m;
+    let wall = -cfg.lot.aisle_extension_west_m;
     // Gap 4 m: full throttle for 1.5 s covers 1.5625 + 2.5 * 0.25 = 2.1875 m, braking
     // then needs 1.5625 m: stops 0.25 m before the wall.
     let ev = Pose2::new(wall + 4.0 + hl, 0.0, PI);

@@ -125,7 +125,7 @@ fn moving_resets_the_standstill_clock() {
 fn the_ov_parks_by_the_same_rule_and_then_ignores_its_actions() {
     let cfg = EnvConfig::default();
     let ov_c = slot_center(&cfg, 17);
-    let ev = Pose2::new(-10.0, 0.0, 0.0);
+    let ev = Pose2::new(-5.0, 0.0, 0.0);
     let sc = exact_scenario(&cfg, TaskType::Iii, 15, ev, Some((17, ov_c)));
     let mut env = env_with(&cfg, &sc);
     for k in 1..=9 {

@@ -11,10 +11,10 @@ pub const MAX_BEAMS: usize = 36_000;
 /// Beam `i` (0-based) points at angle `i * 2 pi / beams` in the EV frame: 0 is the EV
 /// heading, angles grow counter-clockwise. The origin of every beam is the EV box centre.
 ///
-/// Range: 80 m by default, not DESIGN.md's 50 m. The default lot's start regions lie in
-/// the aisle extensions (18 m each, `seg_world::LotConfig::aisle_extension_m`) at both
-/// ends of the 48 m rows, so the EV and the OV can start up to ~78 m apart
-/// (EV centre at x = -15 m, OV centre at x = 63 m); the EV must see the OV from the
+/// Range: 80 m by default, not DESIGN.md's 50 m. The default lot's OV start region lies
+/// in the 18 m east aisle extension (`seg_world::LotConfig::aisle_extension_east_m`)
+/// past the 48 m rows, so the EV and the OV can start up to ~70 m apart
+/// (EV centre at x = -7 m, OV centre at x = 63 m); the EV must see the OV from the
 /// start to tell whether it moves.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
