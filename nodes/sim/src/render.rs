@@ -164,10 +164,11 @@ impl TopView {
     pub fn lot(&mut self, world: &World) {
         let lot = world.lot();
         let c = &lot.config;
-        let (a, xl, e) = (0.5 * c.aisle_width_m, c.row_length_m(), c.aisle_extension_m);
+        let (a, xl) = (0.5 * c.aisle_width_m, c.row_length_m());
+        let (ew, ee) = (c.aisle_extension_west_m, c.aisle_extension_east_m);
         let back = a + c.slot_depth_m;
         let rect = |x0: f64, y0: f64, x1: f64, y1: f64| [[x0, y0], [x1, y0], [x1, y1], [x0, y1]];
-        self.fill_polygon(&rect(-e, -a, xl + e, a), ASPHALT);
+        self.fill_polygon(&rect(-ew, -a, xl + ee, a), ASPHALT);
         self.fill_polygon(&rect(0.0, a, xl, back), ASPHALT);
         self.fill_polygon(&rect(0.0, -back, xl, -a), ASPHALT);
         for slot in lot.slots() {
