@@ -23,7 +23,7 @@ pub use speed_profile::{SpeedProfile, SpeedProfileConfig};
 pub use noise::{BehaviourPolicy, NoiseError, Selection};
 pub use tracker::{TrackError, TrackPhase, Tracker, TrackerConfig, TrackingErrors};
 pub use driver::{
-    DriverInput, DriverStatus, ExpertConfig, ExpertDriver, ExpertError, ExpertOutput, OtherVehicle, PathPlanner, Priority,
+    ClearanceSpeed, DriverInput, DriverStatus, ExpertConfig, ExpertDriver, ExpertError, ExpertOutput, OtherVehicle, PathPlanner, Priority,
 };
 pub use episode::{run_episode, ExpertPair};
 pub use hybrid_astar::{PlanError, PlanStats, Planner, PlannerConfig, SearchDirection};

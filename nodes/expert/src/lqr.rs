@@ -137,8 +137,8 @@ pub struct LqrWeights {
 impl Default for LqrWeights {
     fn default() -> Self {
         Self {
-            lateral: 40.0,
-            heading: 20.0,
+            lateral: 80.0,
+            heading: 40.0,
             steer: 1.0,
             speed: 4.0,
             steer_rate: 0.4,
@@ -385,9 +385,15 @@ mod tests {
                 x = model.stage(&straight[0], &straight[1]).a * x + model.stage(&straight[0], &straight[1]).b * u;
             }
             assert!(x.amax() < 1e-3, "sign {sign}: {x}");
-            // The preview steers toward the coming left turn before it starts.
-            let u = sol.gains[0].input(&SVector::zeros());
-            assert!(u[0] > 0.0, "sign {sign}: omega {}", u[0]);
+            // The preview turns the wheels toward the coming left turn before it starts: on
+            // the optimal trajectory from zero error the wheels are well over by step 8.
+            let mut x = SVector::<f64, 4>::zeros();
+            for (k, st) in stages.iter().enumerate().take(8) {
+                let u = sol.gains[k].input(&x);
+                x = st.a * x + st.b * u + st.c;
+            }
+            let steer_at_step = x[2] + refs[8].steer_rad;
+            assert!(steer_at_step > 0.3 * refs[8].steer_rad, "sign {sign}: steering {steer_at_step} at the step");
         }
     }
 

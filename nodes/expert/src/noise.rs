@@ -63,16 +63,17 @@ impl BehaviourPolicy {
 
     /// Projects `proposal` and applies the noise (draws from the generator every tick).
     pub fn select(&mut self, proposal: Action) -> Selection {
+        self.select_masked(proposal, true)
+    }
+
+    /// As [`BehaviourPolicy::select`], but the random action is only used when
+    /// `allow_noise` (e.g. not while holding still for the other car, if so configured).
+    /// Draws from the generator either way, so the noise pattern stays aligned with ticks.
+    pub fn select_masked(&mut self, proposal: Action, allow_noise: bool) -> Selection {
         let coin: f64 = self.rng.random();
         let n = self.grid.len() as u16;
         let random_index: u16 = self.rng.random_range(0..n);
-        self.apply(proposal, coin < self.epsilon, random_index)
-    }
-
-    /// Projects `proposal` without noise and without drawing (for ticks where the policy
-    /// must not explore, e.g. holding still while waiting).
-    pub fn select_noise_free(&mut self, proposal: Action) -> Selection {
-        self.apply(proposal, false, 0)
+        self.apply(proposal, allow_noise && coin < self.epsilon, random_index)
     }
 
     fn apply(&self, proposal: Action, noise: bool, random_index: u16) -> Selection {

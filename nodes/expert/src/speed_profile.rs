@@ -21,10 +21,11 @@ pub struct SpeedProfileConfig {
     pub cruise_forward_mps: f64,
     /// Cruise speed on reverse segments, m/s.
     pub cruise_reverse_mps: f64,
-    /// Acceleration limit of the profile, m/s^2. 1.2 = 0.6 of the car's 2 m/s^2: a grid atom
+    /// Acceleration limit of the profile, m/s^2. 1.6 = 0.8 of the car's 2 m/s^2: a grid atom
     /// (0.2 steps), so the projected action matches the profile without dithering.
     pub accel_mps2: f64,
-    /// Deceleration limit of the profile (toward every stop), m/s^2.
+    /// Deceleration limit of the profile (toward every stop), m/s^2. 1.2 (a grid atom)
+    /// leaves 0.8 m/s^2 of braking for the stop law to absorb noisy actions.
     pub decel_mps2: f64,
     /// Lateral acceleration limit, m/s^2: `v <= sqrt(a_lat / |kappa|)`.
     pub max_lateral_accel_mps2: f64,
@@ -41,9 +42,9 @@ pub struct SpeedProfileConfig {
 impl Default for SpeedProfileConfig {
     fn default() -> Self {
         Self {
-            cruise_forward_mps: 2.2,
-            cruise_reverse_mps: 1.2,
-            accel_mps2: 1.2,
+            cruise_forward_mps: 2.4,
+            cruise_reverse_mps: 1.4,
+            accel_mps2: 1.6,
             decel_mps2: 1.2,
             max_lateral_accel_mps2: 1.0,
             steer_rate_fraction: 0.7,
@@ -179,7 +180,28 @@ impl SpeedProfile {
         params: &VehicleParams,
         start_speed_mps: f64,
     ) -> Result<Self, ProfileError> {
+        Self::with_caps(path, cfg, params, start_speed_mps, None)
+    }
+
+    /// As [`SpeedProfile::new`], with an extra speed limit per path point (e.g. from the
+    /// clearance to obstacles); `caps_mps` must have one entry per point.
+    pub fn with_caps(
+        path: &Path,
+        cfg: &SpeedProfileConfig,
+        params: &VehicleParams,
+        start_speed_mps: f64,
+        caps_mps: Option<&[f64]>,
+    ) -> Result<Self, ProfileError> {
         cfg.validate()?;
+        if let Some(c) = caps_mps
+            && c.len() != path.points.len()
+        {
+            return Err(ProfileError::Config(format!(
+                "{} speed caps for {} path points",
+                c.len(),
+                path.points.len()
+            )));
+        }
         if path.points.is_empty() {
             return Err(ProfileError::EmptyPath);
         }
@@ -194,7 +216,8 @@ impl SpeedProfile {
         let mut start = 0;
         for seg in path.segments() {
             let v0 = if start == 0 { start_speed_mps.max(0.0) } else { 0.0 };
-            segments.push(segment_profile(seg, start, cfg, params, v0));
+            let caps = caps_mps.map(|c| &c[start..start + seg.len()]);
+            segments.push(segment_profile(seg, start, cfg, params, v0, caps));
             start += seg.len();
         }
         Ok(Self { segments })
@@ -212,6 +235,7 @@ fn segment_profile(
     cfg: &SpeedProfileConfig,
     params: &VehicleParams,
     v_start: f64,
+    extra_caps: Option<&[f64]>,
 ) -> SegmentProfile {
     let n = pts.len();
     let gear = pts[0].gear;
@@ -258,7 +282,8 @@ fn segment_profile(
         let rate_cap = if dd > 1e-9 { rate * cfg.steer_window_m / dd } else { f64::INFINITY };
         let k = curvature_1pm[i].abs();
         let lat_cap = if k > 1e-9 { (cfg.max_lateral_accel_mps2 / k).sqrt() } else { f64::INFINITY };
-        cap.push(cruise.min(rate_cap).min(lat_cap).max(cfg.min_speed_mps));
+        let extra = extra_caps.map_or(f64::INFINITY, |c| c[i]);
+        cap.push(cruise.min(rate_cap).min(lat_cap).min(extra).max(cfg.min_speed_mps));
     }
     // Forward pass (acceleration limit), backward pass (deceleration to the stop).
     let mut v = vec![0.0; n];

@@ -60,7 +60,7 @@ impl Default for TrackerConfig {
             dt_s: 0.1,
             search_window_m: 2.0,
             stop_speed_mps: 0.05,
-            cusp_tolerance_m: 0.3,
+            cusp_tolerance_m: 0.12,
             stop_brake_fraction: 0.8,
             presteer_tolerance_rad: 0.1,
             creep_speed_mps: 0.12,
@@ -186,8 +186,20 @@ impl Tracker {
         params: &VehicleParams,
         start_speed_mps: f64,
     ) -> Result<Self, TrackError> {
+        Self::with_speed_caps(path, cfg, params, start_speed_mps, None)
+    }
+
+    /// As [`Tracker::new`], with an extra speed limit per path point (see
+    /// [`SpeedProfile::with_caps`]).
+    pub fn with_speed_caps(
+        path: Path,
+        cfg: &TrackerConfig,
+        params: &VehicleParams,
+        start_speed_mps: f64,
+        caps_mps: Option<&[f64]>,
+    ) -> Result<Self, TrackError> {
         cfg.validate()?;
-        let profile = SpeedProfile::new(&path, &cfg.profile, params, start_speed_mps)?;
+        let profile = SpeedProfile::with_caps(&path, &cfg.profile, params, start_speed_mps, caps_mps)?;
         Ok(Self {
             cfg: cfg.clone(),
             params: params.clone(),

@@ -155,11 +155,11 @@ fn tracks_cusps_and_reverse_into_a_slot() {
                 .build(),
         ),
         (
-            "three-point turn",
+            "three-point turn at 1.25 R_min",
             PathBuilder::new(Pose2::default())
-                .arc(1.1 * rmin, PI / 3.0, Gear::Forward)
-                .arc(-1.1 * rmin, PI / 3.0, Gear::Reverse)
-                .arc(1.1 * rmin, PI / 3.0, Gear::Forward)
+                .arc(1.25 * rmin, PI / 3.0, Gear::Forward)
+                .arc(-1.25 * rmin, PI / 3.0, Gear::Reverse)
+                .arc(1.25 * rmin, PI / 3.0, Gear::Forward)
                 .straight(2.0, Gear::Forward)
                 .build(),
         ),

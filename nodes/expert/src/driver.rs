@@ -1,0 +1,565 @@
+//! The expert driver: plans with Hybrid A*, tracks with the LQR tracker, applies the
+//! paper's epsilon noise, and follows the priority rule between the two cars
+//! (DESIGN.md §4, issue 3 items 3-5).
+//!
+//! One [`ExpertDriver`] per car and episode; call [`ExpertDriver::act`] once per tick
+//! with the car's own state and what it sees of the other car:
+//!
+//! ```text
+//! for each tick {
+//!     ev_out = ev_driver.act(&input_ev);
+//!     ov_out = ov_driver.act(&input_ov);
+//!     status = env.step(ev_out.executed, Some(ov_out.executed));
+//! }
+//! ```
+//!
+//! Behaviour per tick:
+//! - [`Priority::WaitForOther`]: holds still (full brake, wheels unchanged) until the
+//!   other car is `parked`, then plans with the parked car as an obstacle.
+//! - [`Priority::Go`]: plans at once, with the other (waiting) car's footprint, inflated by
+//!   `other_inflation_m`, as a static obstacle.
+//! - Replans when the lateral or heading error exceeds its bound (e.g. after noisy
+//!   actions), or when the next `blocked_lookahead_m` of the path, footprint by footprint,
+//!   touch the other car's current box grown by `blocked_margin_m`. A replan first brakes
+//!   to a standstill and then plans from where the car stands.
+//! - A planning failure holds the car and retries every `plan_retry_interval_ticks`, at
+//!   most `max_plan_attempts` times in a row; then the status is `Failed` (the car holds).
+//!   Nothing here panics.
+
+use crate::hybrid_astar::{PlanError, Planner, PlannerConfig};
+use crate::noise::{BehaviourPolicy, NoiseError, Selection};
+use crate::path::Path;
+use crate::tracker::{TrackError, TrackPhase, Tracker, TrackerConfig, TrackingErrors};
+use seg_world::grid::ActionGrid;
+use seg_world::{Action, Obb, Pose2, VehicleParams, VehicleState, World};
+use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+/// What the driver needs from a planner: [`Planner`] implements it; tests use fakes.
+pub trait PathPlanner {
+    type Error: std::error::Error;
+
+    /// A collision-free path of rear-axle poses from `start` to `goal` among the world and
+    /// `extra_obstacles`.
+    fn plan(&mut self, world: &World, extra_obstacles: &[Obb], start: Pose2, goal: Pose2) -> Result<Path, Self::Error>;
+}
+
+impl PathPlanner for Planner {
+    type Error = PlanError;
+
+    fn plan(&mut self, world: &World, extra_obstacles: &[Obb], start: Pose2, goal: Pose2) -> Result<Path, PlanError> {
+        Planner::plan(self, world, extra_obstacles, start, goal)
+    }
+}
+
+/// Who goes first.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Priority {
+    /// Drive now; the other car waits.
+    Go,
+    /// Hold still until the other car has parked.
+    WaitForOther,
+}
+
+/// The driver's state.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum DriverStatus {
+    /// Holding still until the other car has parked.
+    Waiting,
+    /// Braking to a standstill to (re)plan, or waiting to retry a failed plan.
+    Planning,
+    /// Following a path.
+    Tracking,
+    /// At the goal, holding.
+    Done,
+    /// Planning failed too often; holding still for the rest of the episode.
+    Failed,
+}
+
+/// What the driver knows of the other car this tick.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OtherVehicle {
+    pub state: VehicleState,
+    /// Its body box (`VehicleParams::footprint` of its rear axle).
+    pub footprint: Obb,
+    /// Whether it has parked (the simulator's flag; it no longer moves).
+    pub parked: bool,
+}
+
+/// The driver's input of one tick.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DriverInput {
+    pub tick: u32,
+    pub time_s: f64,
+    /// The car's own state (rear axle).
+    pub own: VehicleState,
+    /// The other car, if the episode has one.
+    pub other: Option<OtherVehicle>,
+}
+
+/// The driver's output of one tick: everything the dataset records.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ExpertOutput {
+    /// The continuous proposal `a~_t`.
+    pub proposal: Action,
+    /// Grid index of `a*` (the projected proposal).
+    pub expert_index: u16,
+    /// `a*`.
+    pub expert_action: Action,
+    /// Grid index of the executed action.
+    pub executed_index: u16,
+    /// The action to execute (`a*`, or a uniform random grid action when `noise`).
+    pub executed: Action,
+    pub noise: bool,
+    pub status: DriverStatus,
+    /// Plans made after the first one.
+    pub replans: u32,
+    /// Tracking errors this tick (while a path is followed).
+    pub tracking: Option<TrackingErrors>,
+}
+
+/// A speed limit where the path passes close to obstacles: wherever the car's footprint
+/// grown by `margin_m` touches the world or the other car, the speed is at most
+/// `speed_mps`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ClearanceSpeed {
+    pub margin_m: f64,
+    pub speed_mps: f64,
+}
+
+/// Settings of the expert driver.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExpertConfig {
+    pub planner: PlannerConfig,
+    pub tracker: TrackerConfig,
+    /// The action grid `a*` lives on.
+    pub grid: ActionGrid,
+    /// Probability per tick of executing a uniform random grid action (paper eq. 3).
+    pub epsilon: f64,
+    /// Whether the noise also applies while waiting for the other car (the paper's
+    /// behaviour policy acts at every control step).
+    pub noise_while_waiting: bool,
+    /// Replan when the lateral error exceeds this, m.
+    pub replan_lateral_error_m: f64,
+    /// Replan when the heading error exceeds this, degrees.
+    pub replan_heading_error_deg: f64,
+    /// How far along the path ahead the other car's box is checked, m.
+    pub blocked_lookahead_m: f64,
+    /// Margin around the other car's box for the blocked-path check, m.
+    pub blocked_margin_m: f64,
+    /// Inflation of the other car's footprint as a planning obstacle, m (the planner adds
+    /// its own safety margin on top). On failure the plan is retried uninflated.
+    pub other_inflation_m: f64,
+    /// Consecutive planning failures before giving up.
+    pub max_plan_attempts: u32,
+    /// Ticks between retries of a failed plan.
+    pub plan_retry_interval_ticks: u32,
+    /// Replans allowed per episode before giving up.
+    pub max_replans: u32,
+    /// Speed limits by clearance to obstacles (slower in tight spots, where a noisy action
+    /// or a steering lag matters most); the tightest matching entry applies.
+    pub clearance_speeds: Vec<ClearanceSpeed>,
+    /// Standing still this close to the target counts as arrived without (re)planning, m.
+    pub goal_position_tolerance_m: f64,
+    /// ... with the yaw this close, degrees.
+    pub goal_yaw_tolerance_deg: f64,
+}
+
+impl Default for ExpertConfig {
+    fn default() -> Self {
+        Self {
+            // 0.8 of the steering limit (0.52 rad, a grid atom) instead of the planner's own
+            // default 0.9: it leaves the tracker 0.13 rad to correct with on full-lock arcs,
+            // which cut the collisions of the noisy (epsilon 0.2) expert by about 3x.
+            planner: PlannerConfig { steer_fraction: 0.8, ..PlannerConfig::default() },
+            tracker: TrackerConfig::default(),
+            grid: ActionGrid::default(),
+            epsilon: 0.2,
+            noise_while_waiting: true,
+            replan_lateral_error_m: 0.5,
+            replan_heading_error_deg: 20.0,
+            blocked_lookahead_m: 6.0,
+            blocked_margin_m: 0.2,
+            other_inflation_m: 0.3,
+            max_plan_attempts: 5,
+            plan_retry_interval_ticks: 5,
+            max_replans: 40,
+            clearance_speeds: vec![
+                ClearanceSpeed { margin_m: 0.15, speed_mps: 0.8 },
+                ClearanceSpeed { margin_m: 0.3, speed_mps: 1.3 },
+            ],
+            goal_position_tolerance_m: 0.3,
+            goal_yaw_tolerance_deg: 5.0,
+        }
+    }
+}
+
+/// Errors building a driver (acting never fails: failures become [`DriverStatus::Failed`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ExpertError {
+    #[error("invalid expert configuration: {0}")]
+    Config(String),
+    #[error(transparent)]
+    Planner(#[from] PlanError),
+    #[error(transparent)]
+    Tracker(#[from] TrackError),
+    #[error(transparent)]
+    Noise(#[from] NoiseError),
+}
+
+impl ExpertConfig {
+    /// Checks the driver's own settings and the tracker's (the planner checks its own).
+    pub fn validate(&self) -> Result<(), ExpertError> {
+        self.tracker.validate()?;
+        for (name, v) in [
+            ("replan_lateral_error_m", self.replan_lateral_error_m),
+            ("replan_heading_error_deg", self.replan_heading_error_deg),
+            ("blocked_lookahead_m", self.blocked_lookahead_m),
+            ("goal_position_tolerance_m", self.goal_position_tolerance_m),
+            ("goal_yaw_tolerance_deg", self.goal_yaw_tolerance_deg),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(ExpertError::Config(format!("{name} must be > 0, got {v}")));
+            }
+        }
+        for (name, v) in [("blocked_margin_m", self.blocked_margin_m), ("other_inflation_m", self.other_inflation_m)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(ExpertError::Config(format!("{name} must be >= 0, got {v}")));
+            }
+        }
+        for c in &self.clearance_speeds {
+            if !(c.margin_m.is_finite() && c.margin_m >= 0.0 && c.speed_mps.is_finite() && c.speed_mps > 0.0) {
+                return Err(ExpertError::Config(format!("clearance_speeds: bad entry {c:?}")));
+            }
+        }
+        if self.max_plan_attempts == 0 {
+            return Err(ExpertError::Config("max_plan_attempts must be >= 1".into()));
+        }
+        if !(0.0..=1.0).contains(&self.epsilon) {
+            return Err(ExpertError::Noise(NoiseError::Epsilon(self.epsilon)));
+        }
+        Ok(())
+    }
+}
+
+/// Why a new plan is needed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Replan {
+    Tracking,
+    Blocked,
+    Fault,
+}
+
+/// The expert driver of one car for one episode.
+#[derive(Debug)]
+pub struct ExpertDriver<P: PathPlanner = Planner> {
+    cfg: ExpertConfig,
+    params: VehicleParams,
+    world: Arc<World>,
+    target: Pose2,
+    priority: Priority,
+    planner: P,
+    policy: BehaviourPolicy,
+    tracker: Option<Tracker>,
+    status: DriverStatus,
+    /// The wait for the other car is over (it parked, or there is none).
+    released: bool,
+    pending: Option<Replan>,
+    plans: u32,
+    replans: u32,
+    failures: u32,
+    retry_tick: Option<u32>,
+    last_error: Option<String>,
+}
+
+impl ExpertDriver<Planner> {
+    /// A driver with the crate's Hybrid A* planner for the car with `params`, heading for
+    /// the rear-axle pose `target` in `world`, with the noise generator seeded by `seed`.
+    pub fn new(
+        cfg: ExpertConfig,
+        params: &VehicleParams,
+        world: Arc<World>,
+        target: Pose2,
+        priority: Priority,
+        seed: u64,
+    ) -> Result<Self, ExpertError> {
+        let planner = Planner::new(cfg.planner.clone(), params)?;
+        Self::with_planner(planner, cfg, params, world, target, priority, seed)
+    }
+}
+
+impl<P: PathPlanner> ExpertDriver<P> {
+    /// A driver with another planner (`cfg.planner` is then unused).
+    pub fn with_planner(
+        planner: P,
+        cfg: ExpertConfig,
+        params: &VehicleParams,
+        world: Arc<World>,
+        target: Pose2,
+        priority: Priority,
+        seed: u64,
+    ) -> Result<Self, ExpertError> {
+        cfg.validate()?;
+        params.validate().map_err(|e| ExpertError::Config(e.to_string()))?;
+        let policy = BehaviourPolicy::new(cfg.grid, cfg.epsilon, seed)?;
+        Ok(Self {
+            cfg,
+            params: params.clone(),
+            world,
+            target,
+            priority,
+            planner,
+            policy,
+            tracker: None,
+            status: DriverStatus::Planning,
+            released: priority == Priority::Go,
+            pending: None,
+            plans: 0,
+            replans: 0,
+            failures: 0,
+            retry_tick: None,
+            last_error: None,
+        })
+    }
+
+    /// The path being followed, if any.
+    pub fn path(&self) -> Option<&Path> {
+        self.tracker.as_ref().map(Tracker::path)
+    }
+
+    /// The tracker of the current path, if any.
+    pub fn tracker(&self) -> Option<&Tracker> {
+        self.tracker.as_ref()
+    }
+
+    pub fn status(&self) -> DriverStatus {
+        self.status
+    }
+
+    pub fn priority(&self) -> Priority {
+        self.priority
+    }
+
+    /// The rear-axle goal.
+    pub fn target(&self) -> Pose2 {
+        self.target
+    }
+
+    /// Plans made after the first one.
+    pub fn replans(&self) -> u32 {
+        self.replans
+    }
+
+    /// The last planning or tracking error, as text.
+    pub fn last_error(&self) -> Option<&str> {
+        self.last_error.as_deref()
+    }
+
+    pub fn config(&self) -> &ExpertConfig {
+        &self.cfg
+    }
+
+    /// The planner (e.g. for its statistics).
+    pub fn planner(&self) -> &P {
+        &self.planner
+    }
+
+    /// One control step.
+    pub fn act(&mut self, input: &DriverInput) -> ExpertOutput {
+        let own = input.own;
+        let hold = self.hold(&own);
+        if self.status == DriverStatus::Failed || (self.status == DriverStatus::Done && self.tracker.is_none()) {
+            return self.output(hold, true, None);
+        }
+        if !self.released {
+            match input.other {
+                Some(o) if !o.parked => {
+                    self.status = DriverStatus::Waiting;
+                    return self.output(hold, self.cfg.noise_while_waiting, None);
+                }
+                _ => self.released = true,
+            }
+        }
+
+        if self.pending.is_none()
+            && let Some(out) = self.track(input)
+        {
+            return out;
+        }
+        if self.plans > 0 && self.replans >= self.cfg.max_replans {
+            self.status = DriverStatus::Failed;
+            self.last_error = Some(format!("gave up after {} replans", self.replans));
+            return self.output(hold, true, None);
+        }
+
+        // (Re)plan: stand still first, then plan from where the car is.
+        self.status = DriverStatus::Planning;
+        if own.speed_mps.abs() >= self.cfg.tracker.stop_speed_mps {
+            return self.output(hold, true, None);
+        }
+        if self.retry_tick.is_some_and(|t| input.tick < t) {
+            return self.output(hold, true, None);
+        }
+        if self.at_target(&own) {
+            self.status = DriverStatus::Done;
+            self.tracker = None;
+            self.pending = None;
+            return self.output(hold, true, None);
+        }
+        match self.plan(input) {
+            Ok(()) => self.track(input).unwrap_or_else(|| self.output(hold, true, None)),
+            Err(msg) => {
+                self.failures += 1;
+                self.last_error = Some(msg);
+                if self.failures >= self.cfg.max_plan_attempts {
+                    self.status = DriverStatus::Failed;
+                } else {
+                    self.retry_tick = Some(input.tick.saturating_add(self.cfg.plan_retry_interval_ticks));
+                }
+                self.output(hold, true, None)
+            }
+        }
+    }
+
+    /// Follows the current path; `None` when there is none or a replan is needed now.
+    fn track(&mut self, input: &DriverInput) -> Option<ExpertOutput> {
+        let own = input.own;
+        let tracker = self.tracker.as_ref()?;
+        if self.status == DriverStatus::Done || tracker.is_done() {
+            self.status = DriverStatus::Done;
+            let hold = tracker.hold_action(&own);
+            let errors = tracker.errors(&own);
+            return Some(self.output(hold, true, Some(errors)));
+        }
+        let e = tracker.errors(&own);
+        if e.lateral_m.abs() > self.cfg.replan_lateral_error_m
+            || e.heading_rad.abs() > self.cfg.replan_heading_error_deg.to_radians()
+        {
+            self.pending = Some(Replan::Tracking);
+            return None;
+        }
+        if let Some(other) = &input.other
+            && self.path_blocked(tracker, &other.footprint)
+        {
+            self.pending = Some(Replan::Blocked);
+            return None;
+        }
+        let step = self.tracker.as_mut().map(|t| t.step(&own))?;
+        match step {
+            Ok(step) => {
+                self.status = if step.phase == TrackPhase::Done { DriverStatus::Done } else { DriverStatus::Tracking };
+                Some(self.output(step.proposal, true, Some(step.errors)))
+            }
+            Err(err) => {
+                self.last_error = Some(err.to_string());
+                self.pending = Some(Replan::Fault);
+                None
+            }
+        }
+    }
+
+    /// Whether the car's footprints along the next `blocked_lookahead_m` of the path touch
+    /// the other car's box grown by `blocked_margin_m`.
+    fn path_blocked(&self, tracker: &Tracker, other: &Obb) -> bool {
+        let other = other.inflated(self.cfg.blocked_margin_m);
+        let pts = &tracker.path().points;
+        let from = tracker.nearest_point().min(pts.len().saturating_sub(1));
+        let Some(s0) = pts.get(from).map(|p| p.s_m) else { return false };
+        let mut last_s = f64::NEG_INFINITY;
+        for p in &pts[from..] {
+            if p.s_m > s0 + self.cfg.blocked_lookahead_m {
+                break;
+            }
+            // Every ~0.25 m: the margin covers the car's motion in between.
+            if p.s_m - last_s < 0.25 {
+                continue;
+            }
+            last_s = p.s_m;
+            if self.params.footprint(&p.pose).intersects(&other) {
+                return true;
+            }
+        }
+        false
+    }
+
+    fn at_target(&self, own: &VehicleState) -> bool {
+        own.pose.distance(&self.target) < self.cfg.goal_position_tolerance_m
+            && own.pose.yaw_error(&self.target) < self.cfg.goal_yaw_tolerance_deg.to_radians()
+    }
+
+    /// Plans from the standing car; on success installs a new tracker.
+    fn plan(&mut self, input: &DriverInput) -> Result<(), String> {
+        let own = input.own;
+        let other = input.other.map(|o| o.footprint);
+        let inflated: Vec<Obb> = other.iter().map(|b| b.inflated(self.cfg.other_inflation_m)).collect();
+        let mut result = self.planner.plan(&self.world, &inflated, own.pose, self.target);
+        if result.is_err()
+            && self.cfg.other_inflation_m > 0.0
+            && let Some(b) = other
+        {
+            result = self.planner.plan(&self.world, &[b], own.pose, self.target);
+        }
+        let path = result.map_err(|e| format!("planning from {:?}: {e}", own.pose))?;
+        let caps = self.clearance_caps(&path, other.as_ref());
+        let tracker = Tracker::with_speed_caps(path, &self.cfg.tracker, &self.params, 0.0, Some(&caps))
+            .map_err(|e| e.to_string())?;
+        if self.plans > 0 {
+            self.replans += 1;
+        }
+        self.plans += 1;
+        self.failures = 0;
+        self.retry_tick = None;
+        self.pending = None;
+        self.tracker = Some(tracker);
+        self.status = DriverStatus::Tracking;
+        Ok(())
+    }
+
+    /// Speed limit per path point from [`ExpertConfig::clearance_speeds`].
+    fn clearance_caps(&self, path: &Path, other: Option<&Obb>) -> Vec<f64> {
+        let mut table = self.cfg.clearance_speeds.clone();
+        table.sort_by(|a, b| a.margin_m.total_cmp(&b.margin_m));
+        path.points
+            .iter()
+            .map(|p| {
+                let fp = self.params.footprint(&p.pose);
+                table
+                    .iter()
+                    .find(|c| {
+                        let grown = fp.inflated(c.margin_m);
+                        self.world.collides(&grown) || other.is_some_and(|o| grown.intersects(o))
+                    })
+                    .map_or(f64::INFINITY, |c| c.speed_mps)
+            })
+            .collect()
+    }
+
+    /// Full brake, wheels where they are, current gear.
+    fn hold(&self, own: &VehicleState) -> Action {
+        if let Some(t) = &self.tracker {
+            return t.hold_action(own);
+        }
+        let gear = if own.speed_mps < 0.0 { -1.0 } else { 1.0 };
+        Action::new(-1.0, (own.steer_rad / self.params.max_steer_rad).clamp(-1.0, 1.0), gear)
+    }
+
+    fn output(&mut self, proposal: Action, allow_noise: bool, tracking: Option<TrackingErrors>) -> ExpertOutput {
+        let sel: Selection = self.policy.select_masked(proposal, allow_noise);
+        ExpertOutput {
+            proposal: sel.proposal,
+            expert_index: sel.expert_index,
+            expert_action: sel.expert_action,
+            executed_index: sel.executed_index,
+            executed: sel.executed,
+            noise: sel.noise,
+            status: self.status,
+            replans: self.replans,
+            tracking,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

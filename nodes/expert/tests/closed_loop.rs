@@ -1,0 +1,112 @@
+//! Closed-loop episodes of the expert in the simulator (`seg_world::Env`): both cars
+//! driven by `ExpertDriver`s, the executed (grid) actions stepped by the real vehicle
+//! model with swept collision checks.
+//!
+//! `cargo test -p seg-expert --test closed_loop` runs a small set of slots and all three
+//! task types noise-free; the full sweep (all 32 slots x 3 types, `SEG_SWEEP_SEEDS` seeds
+//! each, default 1) is `-- --ignored --nocapture full_sweep`.
+
+use seg_expert::driver::ExpertConfig;
+use seg_expert::episode::run_episode;
+use seg_world::{Env, EnvConfig, Outcome, Scenario, TaskType};
+
+struct Episode {
+    outcome: Outcome,
+    time_s: f64,
+    pos_err_m: f64,
+    yaw_err_deg: f64,
+    replans: u32,
+    ev_moved_while_waiting: bool,
+}
+
+fn episode(seed: u64, task: TaskType, slot: u8, epsilon: f64) -> Episode {
+    let cfg = EnvConfig::default();
+    let scenario = Scenario::generate(&cfg, seed, task, slot).expect("scenario");
+    let mut env = Env::with_scenario(cfg, &scenario).expect("env");
+    let expert = ExpertConfig { epsilon, ..ExpertConfig::default() };
+    let mut replans = 0;
+    let mut moved_while_waiting = false;
+    let res = run_episode(&mut env, &expert, seed, |env, ev, _ov| {
+        replans = ev.replans;
+        // Type iii: until the OV has parked the EV stands (noise-free).
+        if task == TaskType::Iii && !env.ov_parked() && env.ev().speed_mps != 0.0 {
+            moved_while_waiting = true;
+        }
+    })
+    .expect("drivers");
+    Episode {
+        outcome: res.outcome,
+        time_s: res.duration_s,
+        pos_err_m: res.position_error_m,
+        yaw_err_deg: res.yaw_error_deg,
+        replans,
+        ev_moved_while_waiting: moved_while_waiting,
+    }
+}
+
+fn sweep(slots: &[u8], seeds: &[u64], epsilon: f64) -> Vec<String> {
+    let mut failures = Vec::new();
+    for task in TaskType::ALL {
+        let (mut n, mut ok, mut coll, mut t_sum, mut pe, mut ye, mut max_t) = (0, 0, 0, 0.0, 0.0f64, 0.0f64, 0.0f64);
+        for &slot in slots {
+            for &seed in seeds {
+                let e = episode(seed, task, slot, epsilon);
+                n += 1;
+                if e.outcome == Outcome::Success {
+                    ok += 1;
+                    t_sum += e.time_s;
+                    pe = pe.max(e.pos_err_m);
+                    ye = ye.max(e.yaw_err_deg);
+                    max_t = max_t.max(e.time_s);
+                } else {
+                    failures.push(format!(
+                        "type {} S{slot} seed {seed}: {} after {:.1} s (pos {:.2} m, yaw {:.1} deg, replans {})",
+                        task.as_str(),
+                        e.outcome,
+                        e.time_s,
+                        e.pos_err_m,
+                        e.yaw_err_deg,
+                        e.replans
+                    ));
+                }
+                if e.outcome == Outcome::Collision {
+                    coll += 1;
+                }
+                if epsilon == 0.0 && e.ev_moved_while_waiting {
+                    failures.push(format!("type iii S{slot} seed {seed}: the EV moved before the OV parked"));
+                }
+            }
+        }
+        eprintln!(
+            "type {:>3} eps {epsilon}: {ok}/{n} success, {coll} collisions, mean time {:.1} s (max {:.1}), max pos err {:.2} m, max yaw err {:.1} deg",
+            task.as_str(),
+            t_sum / f64::from(ok.max(1)),
+            max_t,
+            pe,
+            ye
+        );
+    }
+    failures
+}
+
+#[test]
+fn noise_free_expert_parks_in_and_out_of_distribution_slots() {
+    let failures = sweep(&[15, 16, 11, 1, 32], &[1], 0.0);
+    assert!(failures.is_empty(), "{failures:#?}");
+}
+
+#[test]
+#[ignore = "long: all 32 slots x 3 task types"]
+fn full_sweep() {
+    let n: u64 = std::env::var("SEG_SWEEP_SEEDS").ok().and_then(|s| s.parse().ok()).unwrap_or(1);
+    let eps: f64 = std::env::var("SEG_SWEEP_EPSILON").ok().and_then(|s| s.parse().ok()).unwrap_or(0.0);
+    let slots: Vec<u8> = (1..=32).collect();
+    let seeds: Vec<u64> = (100..100 + n).collect();
+    let failures = sweep(&slots, &seeds, eps);
+    for f in &failures {
+        eprintln!("{f}");
+    }
+    if eps == 0.0 {
+        assert!(failures.is_empty(), "{} failures", failures.len());
+    }
+}
