@@ -9,10 +9,11 @@
 //! setting in TOML, repeatable), `--repeat N` (plan each case N times; figures are per plan).
 
 use seg_expert::collision::{CollisionChecker, FootprintShape};
-use seg_expert::fixtures::{default_lot, ev_starts, ov_starts, parked_world, slot_goal};
+use seg_expert::heuristic::GridHeuristic;
+use seg_expert::fixtures::{default_lot, ev_starts, ov_starts, parked_world, scenario_problems, slot_goal};
 use seg_expert::reeds_shepp::{self, CostModel};
 use seg_expert::{Planner, PlannerConfig};
-use seg_world::{Gear, Obb, Pose2, VehicleParams};
+use seg_world::{Gear, Obb, Pose2, TaskType, VehicleParams};
 use std::time::Instant;
 
 /// One target slot with its start poses, extra obstacles and extra empty slots.
@@ -177,6 +178,37 @@ fn main() {
         .collect();
     summary("OV -> S17/S18", &run(&mut planner, &ov_cases, &params, &opts));
 
+    // The world crate's scenarios: every plan of types i, ii and iii, 32 slots x 4 seeds.
+    let env_cfg = seg_world::EnvConfig::default();
+    let mut f = Figures::default();
+    for seed in 0..4u64 {
+        for slot in 1..=32u8 {
+            for task in [TaskType::I, TaskType::Ii, TaskType::Iii] {
+                let problems = match scenario_problems(&env_cfg, seed, task, slot) {
+                    Ok(p) => p,
+                    Err(e) => {
+                        f.failures.push(format!("scenario {seed}/{task:?}/S{slot}: {e}"));
+                        continue;
+                    }
+                };
+                for p in problems {
+                    let t = Instant::now();
+                    let r = planner.plan(&p.world, &p.extra, p.start, p.goal);
+                    let ms = t.elapsed().as_secs_f64() * 1e3;
+                    match r {
+                        Ok(_) => {
+                            f.times_ms.push(ms);
+                            f.expansions.push(planner.last_stats().expansions as f64);
+                            f.fallbacks += planner.last_stats().fallbacks;
+                        }
+                        Err(e) => f.failures.push(format!("{}: {e}", p.what)),
+                    }
+                }
+            }
+        }
+    }
+    summary("world scenarios i/ii/iii x 32 x 4", &f);
+
     // Micro figures.
     let goal = slot_goal(&lot, &params, 15).unwrap_or_default();
     let model = CostModel { forward_factor: 1.0, reverse_factor: 1.5, gear_switch_cost_m: 4.0, turn_cost_per_m: 0.0 };
@@ -215,6 +247,21 @@ fn main() {
     });
     let (sat_ns, sat_hits) = time_per(&mut |p| checker.collides(&shape.at_pose(&p)));
     let (parry_ns, parry_hits) = time_per(&mut |p| world.collides(&params.footprint(&p).inflated(0.15)));
+    let reps = 50u32;
+    let t = Instant::now();
+    for _ in 0..reps {
+        std::hint::black_box(CollisionChecker::new(&world, &[]));
+    }
+    let checker_ms = t.elapsed().as_secs_f64() * 1e3 / f64::from(reps);
+    let t = Instant::now();
+    let free_radius = 0.5 * params.width_m.min(2.0 * params.rear_overhang_m) - checker.clearance().slack_m();
+    for _ in 0..reps {
+        std::hint::black_box(GridHeuristic::new(checker.clearance(), free_radius, [goal.x_m, goal.y_m]));
+    }
+    let grid_ms = t.elapsed().as_secs_f64() * 1e3 / f64::from(reps);
+    println!(
+        "micro: per obstacle set: collision checker with clearance map {checker_ms:.2} ms; per target: grid Dijkstra {grid_ms:.2} ms"
+    );
     println!(
         "micro: Reeds-Shepp heuristic (cheapest cost over 48 words) {rs_ns:.0} ns (checksum {acc:.0}); footprint check: \
          planner {fast_ns:.0} ns, exact SAT {sat_ns:.0} ns, World::collides (parry2d) {parry_ns:.0} ns \

@@ -4,7 +4,9 @@
 //! the world's own parry2d test.
 
 use crate::path::Path;
-use seg_world::{wrap_angle, Lot, LotConfig, Obb, Pose2, VehicleParams, World};
+use seg_world::env::{Env, EnvConfig};
+use seg_world::scenario::{Scenario, TaskType};
+use seg_world::{wrap_angle, Lot, LotConfig, Obb, Pose2, SimError, VehicleParams, World};
 
 /// A small deterministic generator (splitmix64) for jitter, so fixtures need no RNG crate.
 #[derive(Clone, Debug)]
@@ -84,6 +86,55 @@ fn region_starts(region: &seg_world::Region, params: &VehicleParams, nu: usize, 
         }
     }
     out
+}
+
+/// One planning problem of a world scenario.
+#[derive(Clone, Debug)]
+pub struct Problem {
+    /// What is planned, e.g. `"seed 3 type ii: EV -> S16 (OV waiting)"`.
+    pub what: String,
+    pub world: World,
+    /// Other vehicles standing still meanwhile (footprints).
+    pub extra: Vec<Obb>,
+    /// Rear-axle poses.
+    pub start: Pose2,
+    pub goal: Pose2,
+}
+
+/// The plans an expert makes in the scenario `(seed, task_type, ev_slot)` of the world
+/// crate, in the order they happen: type i, the EV alone; type ii, the EV while the OV
+/// waits at its start, then the OV with the EV parked; type iii, the OV while the EV
+/// waits at its start, then the EV with the OV parked.
+pub fn scenario_problems(cfg: &EnvConfig, seed: u64, task_type: TaskType, ev_slot: u8) -> Result<Vec<Problem>, SimError> {
+    let sc = Scenario::generate(cfg, seed, task_type, ev_slot)?;
+    let env = Env::with_scenario(cfg.clone(), &sc)?;
+    let v = &cfg.vehicle;
+    let world = env.world().clone();
+    let ev_goal = v.rear_axle_from_center(&env.ev_target());
+    let tag = format!("seed {seed} type {}", task_type.as_str());
+    let ev = |extra: Vec<Obb>, note: &str| Problem {
+        what: format!("{tag}: EV -> S{ev_slot}{note}"),
+        world: world.clone(),
+        extra,
+        start: sc.ev_start,
+        goal: ev_goal,
+    };
+    let (Some(ov_start), Some(ov_target), Some(ov_slot)) = (sc.ov_start, env.ov_target(), sc.ov_slot) else {
+        return Ok(vec![ev(Vec::new(), "")]);
+    };
+    let ov_goal = v.rear_axle_from_center(&ov_target);
+    let ov = |extra: Vec<Obb>, note: &str| Problem {
+        what: format!("{tag}: OV -> S{ov_slot}{note}"),
+        world: world.clone(),
+        extra,
+        start: ov_start,
+        goal: ov_goal,
+    };
+    Ok(if task_type.ov_has_priority() {
+        vec![ov(vec![v.footprint(&sc.ev_start)], " (EV waiting)"), ev(vec![v.footprint(&ov_goal)], " (OV parked)")]
+    } else {
+        vec![ev(vec![v.footprint(&ov_start)], " (OV waiting)"), ov(vec![v.footprint(&ev_goal)], " (EV parked)")]
+    })
 }
 
 /// Where a path fails the dense check.

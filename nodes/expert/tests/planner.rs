@@ -3,7 +3,7 @@
 //! test), ending at the goal; the waiting-OV and OV cases; clear errors, never a hang.
 
 use seg_expert::collision::Blocker;
-use seg_expert::fixtures::{check_path, default_lot, ev_starts, ov_starts, parked_world, slot_goal};
+use seg_expert::fixtures::{check_path, default_lot, ev_starts, ov_starts, parked_world, scenario_problems, slot_goal};
 use seg_expert::hybrid_astar::SearchDirection;
 use seg_expert::{Path, PlanError, Planner, PlannerConfig};
 use seg_world::{Gear, Lot, Obb, ObstacleKind, Pose2, VehicleParams, World};
@@ -74,6 +74,23 @@ fn every_slot_from_the_ev_start_region() {
         }
     }
     eprintln!("slowest plan: S{} in {:?} (debug-ish test profile)", worst.1, worst.0);
+}
+
+#[test]
+fn world_scenarios_of_every_task_type() {
+    // The world crate's own scenarios (jittered, some cars parked nose-out, random starts),
+    // every plan an expert makes in them: 32 seeds, every slot once, types i, ii and iii.
+    let cfg = seg_world::EnvConfig::default();
+    let mut planner = Planner::new(PlannerConfig::default(), &cfg.vehicle).expect("planner");
+    for seed in 0..32u64 {
+        let slot = 1 + (seed * 7 % 32) as u8;
+        for task in [seg_world::TaskType::I, seg_world::TaskType::Ii, seg_world::TaskType::Iii] {
+            for p in scenario_problems(&cfg, 100 + seed, task, slot).expect("scenario") {
+                let path = planner.plan(&p.world, &p.extra, p.start, p.goal).unwrap_or_else(|e| panic!("{}: {e}", p.what));
+                assert_valid(&p.world, &p.extra, &cfg.vehicle, &planner, &path, &p.start, &p.goal, &p.what);
+            }
+        }
+    }
 }
 
 #[test]
