@@ -1,0 +1,208 @@
+//! Checkpoints: one safetensors file with every network's weights, named
+//! `<part>.<variable>` (e.g. `encoder.goal.weight`, `actor.0.bias`, `critic.w1`), and
+//! its metadata as JSON in the safetensors header (`__metadata__["seg_checkpoint"]`).
+//! A copy of the metadata is written beside it as `<stem>.json` for people and
+//! scripts; loading reads the header only, so the `.safetensors` file is self-contained.
+
+use crate::actor::PolicyHead;
+use crate::config::NetConfig;
+use crate::normalise::Normaliser;
+use crate::NetError;
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+use tch::{Device, Kind, Tensor, nn};
+
+/// Format tag of [`CheckpointMeta::format`].
+pub const CHECKPOINT_FORMAT: &str = "seg-checkpoint/1";
+/// Key of the metadata JSON in the safetensors header.
+pub const META_KEY: &str = "seg_checkpoint";
+
+/// What a checkpoint is: everything needed to rebuild the networks and use them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CheckpointMeta {
+    /// [`CHECKPOINT_FORMAT`].
+    pub format: String,
+    /// Training algorithm (`cql`, `sac`, `sac-n`, `bc`, `td3-bc`, `bc-pretrain`).
+    pub algorithm: String,
+    /// The policy head stored as part `actor`.
+    pub policy: PolicyHead,
+    /// Architecture sizes, `K`, `L` and the action grid.
+    pub net: NetConfig,
+    /// Members of the critic ensemble stored as part `critic` (0: none).
+    pub critics: usize,
+    /// Input normalisation.
+    pub normaliser: Normaliser,
+    /// Parts stored (`encoder`, `actor`, `critic`, `target_encoder`, ...).
+    pub parts: Vec<String>,
+    /// Gradient steps taken (both stages).
+    pub steps: u64,
+    /// The data set trained on (path and content hash), if any.
+    pub dataset: Option<DatasetRef>,
+    /// The source revision that trained it (`git describe --always --dirty`, or `unknown`).
+    pub git_revision: String,
+    /// The full training configuration (free-form JSON).
+    pub config: serde_json::Value,
+}
+
+/// The data set a checkpoint was trained on.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetRef {
+    /// Path as given on the command line.
+    pub path: String,
+    /// Content hash (the data set's own, from its metadata, or of the file).
+    pub hash: String,
+}
+
+fn bad(path: &Path, reason: impl Into<String>) -> NetError {
+    NetError::BadCheckpoint { path: path.to_path_buf(), reason: reason.into() }
+}
+
+/// Writes the named parts and the metadata to `path` (atomically: a sibling temporary
+/// file renamed into place), plus the JSON copy `<stem>.json`.
+pub fn save(path: &Path, meta: &CheckpointMeta, parts: &[(&str, &nn::VarStore)]) -> Result<(), NetError> {
+    let mut named: BTreeMap<String, (Vec<usize>, Vec<u8>)> = BTreeMap::new();
+    for (part, vs) in parts {
+        for (name, t) in vs.variables() {
+            let t = t.detach().to_device(Device::Cpu).to_kind(Kind::Float).contiguous();
+            let shape: Vec<usize> = t.size().iter().map(|&d| d as usize).collect();
+            let values = Vec::<f32>::try_from(&t.reshape([-1]))?;
+            let bytes = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+            named.insert(format!("{part}.{name}"), (shape, bytes));
+        }
+    }
+    let json = serde_json::to_string(meta).map_err(|e| bad(path, format!("metadata: {e}")))?;
+    let views = named
+        .iter()
+        .map(|(k, (shape, bytes))| {
+            TensorView::new(Dtype::F32, shape.clone(), bytes).map(|v| (k.clone(), v)).map_err(|e| bad(path, e.to_string()))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| NetError::io(dir, e))?;
+    }
+    let info = HashMap::from([(META_KEY.to_owned(), json)]);
+    safetensors::tensor::serialize_to_file(views, Some(info), path).map_err(|e| bad(path, format!("writing: {e}")))?;
+    let pretty = serde_json::to_string_pretty(meta).map_err(|e| bad(path, format!("metadata: {e}")))?;
+    let side = json_path(path);
+    std::fs::write(&side, pretty + "\n").map_err(|e| NetError::io(side, e))?;
+    Ok(())
+}
+
+/// The JSON copy of a checkpoint's metadata: `<stem>.json` beside it.
+pub fn json_path(path: &Path) -> PathBuf {
+    path.with_extension("json")
+}
+
+/// A loaded checkpoint: metadata and every tensor (CPU, f32).
+#[derive(Debug)]
+pub struct Checkpoint {
+    /// Where it was read from.
+    pub path: PathBuf,
+    /// Its metadata.
+    pub meta: CheckpointMeta,
+    tensors: HashMap<String, Tensor>,
+}
+
+impl Checkpoint {
+    /// Reads a checkpoint file.
+    pub fn read(path: &Path) -> Result<Self, NetError> {
+        let bytes = std::fs::read(path).map_err(|e| NetError::io(path, e))?;
+        let st = SafeTensors::deserialize(&bytes).map_err(|e| bad(path, format!("safetensors: {e}")))?;
+        let (_, header) = SafeTensors::read_metadata(&bytes).map_err(|e| bad(path, format!("safetensors: {e}")))?;
+        let json = header
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get(META_KEY))
+            .ok_or_else(|| bad(path, format!("no `{META_KEY}` entry in the safetensors metadata")))?;
+        let meta: CheckpointMeta = serde_json::from_str(json).map_err(|e| bad(path, format!("metadata: {e}")))?;
+        if meta.format != CHECKPOINT_FORMAT {
+            return Err(NetError::Mismatch {
+                path: path.to_path_buf(),
+                what: "format".into(),
+                expected: CHECKPOINT_FORMAT.into(),
+                found: meta.format,
+            });
+        }
+        let mut tensors = HashMap::new();
+        for (name, view) in st.tensors() {
+            if view.dtype() != Dtype::F32 {
+                return Err(bad(path, format!("tensor {name} is {:?}, expected F32", view.dtype())));
+            }
+            let values: Vec<f32> =
+                view.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+            let shape: Vec<i64> = view.shape().iter().map(|&d| d as i64).collect();
+            tensors.insert(name, Tensor::from_slice(&values).view(shape.as_slice()));
+        }
+        Ok(Self { path: path.to_path_buf(), meta, tensors })
+    }
+
+    /// Whether the checkpoint stores `part`.
+    pub fn has_part(&self, part: &str) -> bool {
+        self.meta.parts.iter().any(|p| p == part)
+    }
+
+    /// Copies part `part` of the checkpoint into `vs`. Every variable of `vs` must be in
+    /// the file with the same shape, and the file's part must have no extra tensors:
+    /// anything else is an architecture mismatch, reported with the tensor's name.
+    pub fn load_part(&self, part: &str, vs: &mut nn::VarStore) -> Result<(), NetError> {
+        if !self.has_part(part) {
+            return Err(NetError::MissingTensor { path: self.path.clone(), name: format!("{part}.* (part {part})") });
+        }
+        let vars = vs.variables();
+        let prefix = format!("{part}.");
+        for name in self.tensors.keys().filter_map(|k| k.strip_prefix(&prefix)) {
+            if !vars.contains_key(name) {
+                return Err(NetError::Mismatch {
+                    path: self.path.clone(),
+                    what: format!("part {part}"),
+                    expected: "the configured architecture".into(),
+                    found: format!("an extra tensor {prefix}{name}"),
+                });
+            }
+        }
+        tch::no_grad(|| -> Result<(), NetError> {
+            for (name, mut var) in vars {
+                let full = format!("{prefix}{name}");
+                let src = self
+                    .tensors
+                    .get(&full)
+                    .ok_or_else(|| NetError::MissingTensor { path: self.path.clone(), name: full.clone() })?;
+                if src.size() != var.size() {
+                    return Err(NetError::Mismatch {
+                        path: self.path.clone(),
+                        what: format!("tensor {full} shape"),
+                        expected: format!("{:?}", var.size()),
+                        found: format!("{:?}", src.size()),
+                    });
+                }
+                var.f_copy_(&src.to_device(var.device()))?;
+            }
+            Ok(())
+        })
+    }
+}
+
+/// Fails with [`NetError::Mismatch`] unless the checkpoint's `K` and `L` are the
+/// caller's (a policy fed with other scans would silently misbehave).
+pub fn expect_shape(meta: &CheckpointMeta, path: &Path, k: usize, l: usize) -> Result<(), NetError> {
+    let mismatch = |what: &str, expected: usize, found: usize| NetError::Mismatch {
+        path: path.to_path_buf(),
+        what: what.to_owned(),
+        expected: expected.to_string(),
+        found: found.to_string(),
+    };
+    if meta.net.k != k {
+        return Err(mismatch("K (scans per state)", k, meta.net.k));
+    }
+    if meta.net.l != l {
+        return Err(mismatch("L (beams per scan)", l, meta.net.l));
+    }
+    if meta.normaliser.beams() != l {
+        return Err(mismatch("normaliser beam count", l, meta.normaliser.beams()));
+    }
+    Ok(())
+}

@@ -1,0 +1,100 @@
+//! Architecture sizes (stored in every checkpoint).
+
+use crate::NetError;
+use seg_world::ActionGrid;
+use serde::{Deserialize, Serialize};
+
+/// Sizes of the encoder and heads. Defaults are CPU-friendly (see the crate README for
+/// the measured cost); the paper gives no sizes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NetConfig {
+    /// `K`: scans per state (DESIGN.md §3, default 4); the encoder sees `K - 1` differences.
+    pub k: usize,
+    /// `L`: beams per scan (default 360).
+    pub l: usize,
+    /// Hidden width of the per-step difference MLP and of the current-scan MLP.
+    pub scan_hidden: usize,
+    /// Width of `F_temp`, `F_spat`, `F_goal`, the LSTM state and `z`.
+    pub d_model: usize,
+    /// Attention heads of the cross-attention (`d_model` must be a multiple).
+    pub heads: usize,
+    /// `z = LayerNorm(F_goal + MHCA(..))` when true, `z = MHCA(..)` when false. The
+    /// residual keeps the goal in `z`: with a memory of two tokens, the attention output
+    /// alone is a convex mix of two value vectors and carries the goal only through
+    /// `heads x 2` attention weights.
+    pub attn_residual: bool,
+    /// Hidden widths of the policy MLP (input `z ++ m`).
+    pub actor_hidden: Vec<usize>,
+    /// Hidden widths of each critic MLP (input `z ++ m ++ a`).
+    pub critic_hidden: Vec<usize>,
+    /// The discrete action grid the policy's actions are projected onto.
+    pub grid: ActionGrid,
+}
+
+impl Default for NetConfig {
+    fn default() -> Self {
+        Self {
+            k: 4,
+            l: 360,
+            scan_hidden: 128,
+            d_model: 64,
+            heads: 4,
+            attn_residual: true,
+            actor_hidden: vec![256, 256],
+            critic_hidden: vec![256, 256],
+            grid: ActionGrid::default(),
+        }
+    }
+}
+
+/// Width of the ego motion `m = (v, dv/dt)`.
+pub const MOTION_DIM: usize = 2;
+/// Width of the target pose `p = (dx, dy, dyaw)`.
+pub const POSE_DIM: usize = 3;
+/// Width of an action `(a1, a2, a3)`.
+pub const ACTION_DIM: usize = 3;
+
+impl NetConfig {
+    /// A tiny architecture for tests (runs in milliseconds per step).
+    pub fn tiny(k: usize, l: usize) -> Self {
+        Self {
+            k,
+            l,
+            scan_hidden: 16,
+            d_model: 16,
+            heads: 2,
+            attn_residual: true,
+            actor_hidden: vec![32, 32],
+            critic_hidden: vec![32, 32],
+            grid: ActionGrid::default(),
+        }
+    }
+
+    /// Checks that the sizes can build a network.
+    pub fn validate(&self) -> Result<(), NetError> {
+        let bad = |m: String| Err(NetError::Config(m));
+        if self.k < 2 {
+            return bad(format!("k = {} but the encoder needs >= 2 scans (it sees K - 1 differences)", self.k));
+        }
+        if self.l == 0 || self.scan_hidden == 0 || self.d_model == 0 || self.heads == 0 {
+            return bad(format!(
+                "l, scan_hidden, d_model and heads must be > 0 (got {}, {}, {}, {})",
+                self.l, self.scan_hidden, self.d_model, self.heads
+            ));
+        }
+        if !self.d_model.is_multiple_of(self.heads) {
+            return bad(format!("d_model = {} is not a multiple of heads = {}", self.d_model, self.heads));
+        }
+        if self.actor_hidden.contains(&0) || self.critic_hidden.contains(&0) {
+            return bad("hidden widths must be > 0".to_owned());
+        }
+        ActionGrid::new(self.grid.n).map_err(|e| NetError::Config(e.to_string()))?;
+        Ok(())
+    }
+
+    /// Width of the heads' state input `z ++ m`.
+    pub fn state_dim(&self) -> usize {
+        self.d_model + MOTION_DIM
+    }
+}

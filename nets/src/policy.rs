@@ -1,0 +1,113 @@
+//! Networks held with their variable stores, and the inference-side [`Policy`]
+//! (encoder + policy head + normalisation + grid), loadable from a checkpoint.
+
+use crate::actor::{Actor, PolicyHead};
+use crate::checkpoint::{Checkpoint, CheckpointMeta, expect_shape};
+use crate::encoder::Encoder;
+use crate::grid::GridProjector;
+use crate::normalise::{NormTensors, Obs};
+use crate::NetError;
+use std::path::Path;
+use tch::{Device, Tensor, nn};
+
+/// A network with the variable store that owns its parameters (one store per part, so
+/// that each part gets its own optimiser, learning rate and checkpoint prefix).
+#[derive(Debug)]
+pub struct Part<M> {
+    /// The parameters.
+    pub vs: nn::VarStore,
+    /// The module (its tensors share storage with `vs`).
+    pub net: M,
+}
+
+impl<M> Part<M> {
+    /// Builds a module in a fresh store on `device`.
+    pub fn build(device: Device, f: impl FnOnce(&nn::Path) -> Result<M, NetError>) -> Result<Self, NetError> {
+        let vs = nn::VarStore::new(device);
+        let net = f(&vs.root())?;
+        Ok(Self { vs, net })
+    }
+
+    /// A frozen copy (a target network): same architecture built by `f`, weights
+    /// copied from `self`, no gradients.
+    pub fn frozen_copy(&self, f: impl FnOnce(&nn::Path) -> Result<M, NetError>) -> Result<Self, NetError> {
+        let mut copy = Self::build(self.vs.device(), f)?;
+        copy.vs.copy(&self.vs)?;
+        copy.vs.freeze();
+        Ok(copy)
+    }
+}
+
+/// What the policy node runs: `a = Pi(pi(phi(normalise(s)), m))`.
+#[derive(Debug)]
+pub struct Policy {
+    /// The checkpoint's metadata.
+    pub meta: CheckpointMeta,
+    encoder: Part<Encoder>,
+    actor: Part<Actor>,
+    norm: NormTensors,
+    grid: GridProjector,
+}
+
+impl Policy {
+    /// Loads parts `encoder` and `actor` of a checkpoint.
+    pub fn load(path: &Path, device: Device) -> Result<Self, NetError> {
+        let ck = Checkpoint::read(path)?;
+        Self::from_checkpoint(&ck, device)
+    }
+
+    /// Like [`Self::load`], and fails unless the checkpoint is for `K = k`, `L = l`.
+    pub fn load_expecting(path: &Path, device: Device, k: usize, l: usize) -> Result<Self, NetError> {
+        let ck = Checkpoint::read(path)?;
+        expect_shape(&ck.meta, path, k, l)?;
+        Self::from_checkpoint(&ck, device)
+    }
+
+    /// Builds the networks of `ck.meta` and copies the weights in.
+    pub fn from_checkpoint(ck: &Checkpoint, device: Device) -> Result<Self, NetError> {
+        let meta = ck.meta.clone();
+        meta.net.validate().map_err(|e| NetError::BadCheckpoint { path: ck.path.clone(), reason: e.to_string() })?;
+        expect_shape(&meta, &ck.path, meta.net.k, meta.net.l)?;
+        let mut encoder = Part::build(device, |p| Encoder::new(p, &meta.net))?;
+        let mut actor = Part::build(device, |p| Ok(Actor::new(p, &meta.net, meta.policy)))?;
+        ck.load_part("encoder", &mut encoder.vs)?;
+        ck.load_part("actor", &mut actor.vs)?;
+        encoder.vs.freeze();
+        actor.vs.freeze();
+        let norm = meta.normaliser.tensors(device);
+        let grid = GridProjector::new(meta.net.grid, device);
+        Ok(Self { meta, encoder, actor, norm, grid })
+    }
+
+    /// Scans per state.
+    pub fn k(&self) -> usize {
+        self.meta.net.k
+    }
+
+    /// Beams per scan.
+    pub fn l(&self) -> usize {
+        self.meta.net.l
+    }
+
+    /// The policy head kind.
+    pub fn head(&self) -> PolicyHead {
+        self.actor.net.head()
+    }
+
+    /// The continuous action `pi(s)` in `[-1, 1]^3`, `[B, 3]` (the Gaussian head acts
+    /// with its mean).
+    pub fn act(&self, obs: &Obs) -> Result<Tensor, NetError> {
+        obs.check(self.k(), self.l())?;
+        Ok(tch::no_grad(|| {
+            let f = self.norm.apply(obs);
+            let z = self.encoder.net.forward(&f);
+            self.actor.net.act(&Tensor::cat(&[z, f.motion], 1))
+        }))
+    }
+
+    /// The executed action `Pi(pi(s))`: `(grid index [B] i64, grid action [B, 3])`.
+    pub fn act_grid(&self, obs: &Obs) -> Result<(Tensor, Tensor), NetError> {
+        let a = self.act(obs)?;
+        Ok(self.grid.project(&a))
+    }
+}

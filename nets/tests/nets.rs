@@ -1,0 +1,279 @@
+//! Tests of the networks: grid projection, the vectorised ensemble, the encoder's
+//! wiring, the Gaussian head's density, checkpoints.
+
+use seg_nets::checkpoint::{self, CHECKPOINT_FORMAT, CheckpointMeta};
+use seg_nets::{
+    Actor, Checkpoint, CriticEnsemble, Encoder, GridProjector, NetConfig, NetError, Normaliser, Obs, Part, Policy,
+    PolicyHead,
+};
+use seg_world::{Action, ActionGrid};
+use tch::{Device, Kind, Tensor};
+
+fn obs(b: i64, k: usize, l: usize) -> Obs {
+    Obs {
+        scans_m: Tensor::rand([b, k as i64, l as i64], (Kind::Float, Device::Cpu)) * 20.0,
+        pose: Tensor::randn([b, 3], (Kind::Float, Device::Cpu)) * 5.0,
+        motion: Tensor::randn([b, 2], (Kind::Float, Device::Cpu)),
+    }
+}
+
+#[test]
+fn grid_projection_is_the_exact_nearest_neighbour_of_all_242_actions() {
+    let g = GridProjector::new(ActionGrid::default(), Device::Cpu);
+    assert_eq!(g.len(), 242);
+    // Random actions, some outside [-1, 1], plus the exact atoms and the midpoints between them.
+    let mut a = Tensor::rand([4000, 3], (Kind::Float, Device::Cpu)) * 3.0 - 1.5;
+    let atoms = g.table().shallow_clone();
+    let mids = (&atoms + 0.1).clamp(-1.0, 1.0);
+    a = Tensor::cat(&[a, atoms, mids], 0);
+    let (idx, proj) = g.project(&a);
+    // Brute force over the whole table: squared distance of the projection == the minimum.
+    let d_all = (a.clamp(-1.0, 1.0).unsqueeze(1) - g.table().unsqueeze(0)).square().sum_dim_intlist(-1, false, Kind::Float);
+    let d_min = d_all.amin(1, false);
+    let d_proj = (a.clamp(-1.0, 1.0) - &proj).square().sum_dim_intlist(-1, false, Kind::Float);
+    let worst = f64::try_from((d_proj - d_min).max()).unwrap();
+    assert!(worst <= 1e-6, "projection is {worst} farther than the nearest grid action");
+    // The grid action of the index is the projection, and indices are in range.
+    assert!(g.action(&idx).equal(&proj));
+    assert!(i64::try_from(idx.min()).unwrap() >= 0 && i64::try_from(idx.max()).unwrap() < 242);
+    // Same index as seg-world's ActionGrid away from ties (ties: both neighbours are nearest).
+    let world = ActionGrid::default();
+    let rows = Vec::<f32>::try_from(a.reshape([-1])).unwrap();
+    let ours = Vec::<i64>::try_from(&idx).unwrap();
+    let mut ties = 0;
+    for (r, &i) in rows.chunks_exact(3).zip(&ours) {
+        let (wi, _) = world.project(Action::new(f64::from(r[0]), f64::from(r[1]), f64::from(r[2])));
+        if i64::from(wi) != i {
+            ties += 1;
+            let wa = world.action(wi).unwrap().to_array();
+            let oa = world.action(i as u16).unwrap().to_array();
+            let c: Vec<f64> = r.iter().map(|&v| f64::from(v).clamp(-1.0, 1.0)).collect();
+            let d = |x: [f64; 3]| (0..3).map(|k| (x[k] - c[k]).powi(2)).sum::<f64>();
+            assert!((d(wa) - d(oa)).abs() < 1e-6, "row {r:?}: ours {i}, seg-world {wi}");
+        }
+    }
+    // Only ties may differ: the 242 midpoint rows are ties by construction.
+    assert!(ties <= 242 + 10, "{ties} disagreements with seg-world");
+    // Gear atoms are {-1, +1}; 0 goes forward (a3 >= 0), as in the simulator.
+    let (_, p) = g.project(&Tensor::from_slice(&[0.0f32, 0.0, 0.0, 0.0, 0.0, -1e-3]).view([2, 3]));
+    assert_eq!(Vec::<f32>::try_from(p.select(1, 2)).unwrap(), vec![1.0, -1.0]);
+    // NaN projects like 0.
+    let (_, p) = g.project(&Tensor::from_slice(&[f32::NAN, 0.55, -2.0]).view([1, 3]));
+    assert_eq!(Vec::<f32>::try_from(p.reshape([-1])).unwrap(), vec![0.0, 0.6, -1.0]);
+}
+
+#[test]
+fn vectorised_ensemble_equals_its_members_one_by_one() {
+    tch::manual_seed(1);
+    let cfg = NetConfig { critic_hidden: vec![24, 16], ..NetConfig::tiny(3, 10) };
+    let part = Part::build(Device::Cpu, |p| Ok(CriticEnsemble::new(p, &cfg, 20))).unwrap();
+    let q = &part.net;
+    assert_eq!(q.len(), 20);
+    let (b, c) = (7, 5);
+    let state = Tensor::randn([b, cfg.state_dim() as i64], (Kind::Float, Device::Cpu));
+    let actions = Tensor::rand([b, c, 3], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+    let all = q.forward(&state, &actions);
+    assert_eq!(all.size(), vec![20, b, c]);
+    let frozen = q.forward_frozen(&state, &actions);
+    assert!(frozen.allclose(&all, 0.0, 0.0, false));
+    let input = Tensor::cat(&[state.unsqueeze(1).expand([b, c, -1], false), actions.shallow_clone()], 2)
+        .reshape([b * c, -1]);
+    for j in 0..20 {
+        let one = CriticEnsemble::member_forward(&q.member(j), &input).view([b, c]);
+        let diff = f64::try_from((one - all.get(j as i64)).abs().max()).unwrap();
+        assert!(diff < 1e-5, "member {j} differs by {diff}");
+    }
+    // Members differ from each other (independent initialisation).
+    assert!(!all.get(0).allclose(&all.get(1), 1e-3, 1e-3, false));
+}
+
+#[test]
+fn frozen_forward_sends_no_gradient_to_the_critic() {
+    let cfg = NetConfig::tiny(2, 6);
+    let part = Part::build(Device::Cpu, |p| Ok(CriticEnsemble::new(p, &cfg, 2))).unwrap();
+    let state = Tensor::randn([4, cfg.state_dim() as i64], (Kind::Float, Device::Cpu)).set_requires_grad(true);
+    let actions = Tensor::zeros([4, 1, 3], (Kind::Float, Device::Cpu)).set_requires_grad(true);
+    part.net.forward_frozen(&state, &actions).sum(Kind::Float).backward();
+    for (name, v) in part.vs.variables() {
+        assert!(!v.grad().defined(), "{name} got a gradient");
+    }
+    assert!(f64::try_from(actions.grad().abs().sum(Kind::Float)).unwrap() > 0.0);
+}
+
+#[test]
+fn encoder_output_depends_on_every_input() {
+    tch::manual_seed(2);
+    let cfg = NetConfig::tiny(4, 12);
+    let enc = Part::build(Device::Cpu, |p| Encoder::new(p, &cfg)).unwrap();
+    let norm = Normaliser::fixed(12, 50.0).tensors(Device::Cpu);
+    let o = obs(5, 4, 12);
+    let o = Obs {
+        scans_m: o.scans_m.set_requires_grad(true),
+        pose: o.pose.set_requires_grad(true),
+        motion: o.motion,
+    };
+    let f = norm.apply(&o);
+    let z = enc.net.forward(&f);
+    assert_eq!(z.size(), vec![5, cfg.d_model as i64]);
+    z.square().sum(Kind::Float).backward();
+    let g = o.scans_m.grad();
+    // The oldest scan enters only through the first difference, the latest through the
+    // last difference and the spatial branch: all must matter.
+    for step in 0..4 {
+        let s = f64::try_from(g.select(1, step).abs().sum(Kind::Float)).unwrap();
+        assert!(s > 0.0, "scan {step} of the stack has no influence on z");
+    }
+    assert!(f64::try_from(o.pose.grad().abs().sum(Kind::Float)).unwrap() > 0.0, "pose has no influence on z");
+    // Each sample's z depends only on its own inputs.
+    let z0 = enc.net.forward(&norm.apply(&Obs {
+        scans_m: o.scans_m.narrow(0, 0, 1).detach(),
+        pose: o.pose.narrow(0, 0, 1).detach(),
+        motion: o.motion.narrow(0, 0, 1),
+    }));
+    assert!(z0.allclose(&z.narrow(0, 0, 1).detach(), 1e-5, 1e-6, false));
+}
+
+#[test]
+fn gaussian_head_log_density_matches_the_change_of_variables() {
+    tch::manual_seed(3);
+    let cfg = NetConfig::tiny(2, 4);
+    let actor = Part::build(Device::Cpu, |p| Ok(Actor::new(p, &cfg, PolicyHead::Gaussian))).unwrap();
+    let x = Tensor::randn([64, cfg.state_dim() as i64], (Kind::Float, Device::Cpu));
+    let s = actor.net.sample(&x);
+    let (mu, log_std) = actor.net.gaussian(&x);
+    // Recover u = atanh(a), then log N(u; mu, sigma) - log(1 - a^2), in f64.
+    let a = s.action.to_kind(Kind::Double);
+    let u: Tensor = ((&a + 1.0) / (-&a + 1.0)).log() * 0.5;
+    let sd = log_std.to_kind(Kind::Double).exp();
+    let z = (&u - mu.to_kind(Kind::Double)) / &sd;
+    let logn = z.square() * -0.5 - sd.log() - 0.5 * (2.0 * std::f64::consts::PI).ln();
+    let want = (logn - (-a.square() + 1.0).log()).sum_dim_intlist(-1, false, Kind::Double);
+    // Rows whose tanh saturates in f32 cannot be inverted; check the others.
+    let ok = a.abs().amax(1, false).lt(0.99);
+    assert!(i64::try_from(ok.sum(Kind::Int64)).unwrap() > 16);
+    let err = (want - s.log_prob.to_kind(Kind::Double)).abs().masked_select(&ok);
+    let diff = f64::try_from(err.max()).unwrap();
+    assert!(diff < 1e-2, "log-density off by {diff}");
+    assert!(f64::try_from(s.action.abs().max()).unwrap() <= 1.0);
+    // Acting is deterministic: tanh(mu).
+    assert!(actor.net.act(&x).allclose(&mu.tanh(), 1e-6, 1e-6, false));
+}
+
+fn save_policy(dir: &std::path::Path, cfg: &NetConfig, head: PolicyHead) -> (std::path::PathBuf, Obs, Tensor) {
+    let enc = Part::build(Device::Cpu, |p| Encoder::new(p, cfg)).unwrap();
+    let actor = Part::build(Device::Cpu, |p| Ok(Actor::new(p, cfg, head))).unwrap();
+    let critic = Part::build(Device::Cpu, |p| Ok(CriticEnsemble::new(p, cfg, 2))).unwrap();
+    let normaliser = Normaliser::fixed(cfg.l, 50.0);
+    let meta = CheckpointMeta {
+        format: CHECKPOINT_FORMAT.into(),
+        algorithm: "test".into(),
+        policy: head,
+        net: cfg.clone(),
+        critics: 2,
+        normaliser: normaliser.clone(),
+        parts: vec!["encoder".into(), "actor".into(), "critic".into()],
+        steps: 0,
+        dataset: None,
+        git_revision: "unknown".into(),
+        config: serde_json::json!({}),
+    };
+    let path = dir.join("ck.safetensors");
+    checkpoint::save(&path, &meta, &[("encoder", &enc.vs), ("actor", &actor.vs), ("critic", &critic.vs)]).unwrap();
+    let o = obs(9, cfg.k, cfg.l);
+    let norm = normaliser.tensors(Device::Cpu);
+    let a = tch::no_grad(|| {
+        let f = norm.apply(&o);
+        let z = enc.net.forward(&f);
+        actor.net.act(&Tensor::cat(&[z, f.motion.shallow_clone()], 1))
+    });
+    (path, o, a)
+}
+
+fn temp_dir(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("seg-nets-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn save_then_load_gives_identical_actions() {
+    tch::manual_seed(4);
+    let dir = temp_dir("roundtrip");
+    for head in [PolicyHead::Deterministic, PolicyHead::Gaussian] {
+        let cfg = NetConfig::tiny(3, 20);
+        let (path, o, a) = save_policy(&dir, &cfg, head);
+        let p = Policy::load_expecting(&path, Device::Cpu, 3, 20).unwrap();
+        assert_eq!(p.head(), head);
+        let b = p.act(&o).unwrap();
+        assert!(a.equal(&b), "{head:?}: actions differ after save -> load");
+        let (idx, ga) = p.act_grid(&o).unwrap();
+        assert_eq!(idx.size(), vec![9]);
+        assert_eq!(ga.size(), vec![9, 3]);
+        assert!(checkpoint::json_path(&path).exists());
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn loading_names_the_path_and_the_mismatch() {
+    tch::manual_seed(5);
+    let dir = temp_dir("mismatch");
+    let cfg = NetConfig::tiny(3, 20);
+    let (path, _, _) = save_policy(&dir, &cfg, PolicyHead::Deterministic);
+    let p = path.display().to_string();
+    // Wrong K / L for the caller.
+    let e = Policy::load_expecting(&path, Device::Cpu, 4, 20).unwrap_err().to_string();
+    assert!(e.contains(&p) && e.contains("K (scans per state)") && e.contains('4') && e.contains('3'), "{e}");
+    let e = Policy::load_expecting(&path, Device::Cpu, 3, 360).unwrap_err().to_string();
+    assert!(e.contains("L (beams per scan)") && e.contains("360"), "{e}");
+    // Wrong architecture: a bigger encoder than the file's.
+    let ck = Checkpoint::read(&path).unwrap();
+    let big = NetConfig { d_model: 32, ..cfg.clone() };
+    let mut enc = Part::build(Device::Cpu, |p| Encoder::new(p, &big)).unwrap();
+    let e = ck.load_part("encoder", &mut enc.vs).unwrap_err();
+    assert!(matches!(e, NetError::Mismatch { .. }), "{e}");
+    assert!(e.to_string().contains("shape") && e.to_string().contains(&p), "{e}");
+    // Missing part.
+    let mut enc = Part::build(Device::Cpu, |p| Encoder::new(p, &cfg)).unwrap();
+    let e = ck.load_part("target_encoder", &mut enc.vs).unwrap_err().to_string();
+    assert!(e.contains("target_encoder"), "{e}");
+    // Not a checkpoint / no file.
+    let junk = dir.join("junk.safetensors");
+    std::fs::write(&junk, b"hello").unwrap();
+    let e = Policy::load(&junk, Device::Cpu).unwrap_err().to_string();
+    assert!(e.contains("junk.safetensors"), "{e}");
+    let e = Policy::load(&dir.join("nope.safetensors"), Device::Cpu).unwrap_err().to_string();
+    assert!(e.contains("nope.safetensors"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn normaliser_fit_standardises() {
+    let frames = Tensor::randn([500, 6], (Kind::Float, Device::Cpu)) * 3.0 + 10.0;
+    let pose = Tensor::randn([400, 3], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
+    let motion = Tensor::randn([400, 2], (Kind::Float, Device::Cpu)) * 0.5;
+    let diffs = Tensor::randn([100, 2, 6], (Kind::Float, Device::Cpu)) * 0.1;
+    let n = Normaliser::fit(&frames, &diffs, &pose, &motion).unwrap();
+    assert_eq!(n.beams(), 6);
+    assert!((n.scan_mean_m[0] - 10.0).abs() < 0.5 && (n.scan_std_m[0] - 3.0).abs() < 0.5, "{n:?}");
+    assert!((n.diff_std_m - 0.1).abs() < 0.02 && (n.pose_std[2] - 2.0).abs() < 0.3, "{n:?}");
+    let t = n.tensors(Device::Cpu);
+    let o = Obs { scans_m: frames.view([250, 2, 6]), pose: pose.narrow(0, 0, 250), motion: motion.narrow(0, 0, 250) };
+    let f = t.apply(&o);
+    let m = f64::try_from(f.scan.mean(Kind::Float)).unwrap();
+    assert!(m.abs() < 0.3, "normalised scan mean {m}");
+    assert_eq!(f.diffs.size(), vec![250, 1, 6]);
+    // A constant column is centred, not blown up.
+    let flat = Tensor::ones([10, 6], (Kind::Float, Device::Cpu));
+    let n = Normaliser::fit(&flat, &diffs, &pose, &motion).unwrap();
+    assert!(n.scan_std_m.iter().all(|&s| s >= 1e-3));
+}
+
+#[test]
+fn config_validation_catches_bad_sizes() {
+    assert!(NetConfig { k: 1, ..NetConfig::default() }.validate().is_err());
+    assert!(NetConfig { d_model: 30, heads: 4, ..NetConfig::default() }.validate().is_err());
+    NetConfig::default().validate().unwrap();
+    let e = Part::build(Device::Cpu, |p| Encoder::new(p, &NetConfig { k: 1, ..NetConfig::default() })).unwrap_err();
+    assert!(e.to_string().contains("k = 1"), "{e}");
+}
