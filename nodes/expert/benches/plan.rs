@@ -10,9 +10,9 @@
 
 use seg_expert::collision::{CollisionChecker, FootprintShape};
 use seg_expert::heuristic::GridHeuristic;
-use seg_expert::fixtures::{default_lot, ev_starts, ov_starts, parked_world, scenario_problems, slot_goal};
+use seg_expert::fixtures::{default_lot, ev_starts, ov_starts, parked_world, scenario_problems, slot_goal, SplitMix};
 use seg_expert::reeds_shepp::{self, CostModel};
-use seg_expert::{Planner, PlannerConfig};
+use seg_expert::{Planner, PlannerConfig, SearchDirection};
 use seg_world::{Gear, Obb, Pose2, TaskType, VehicleParams};
 use std::time::Instant;
 
@@ -28,7 +28,8 @@ struct Case {
 struct Figures {
     times_ms: Vec<f64>,
     expansions: Vec<f64>,
-    fallbacks: usize,
+    /// Plans found by the forward tree (the rest: by the backward one).
+    forward_wins: usize,
     failures: Vec<String>,
 }
 
@@ -54,7 +55,7 @@ fn summary(name: &str, f: &Figures) {
     let t = sorted(&f.times_ms);
     let e = sorted(&f.expansions);
     println!(
-        "{name:<36} plans {:>4} | time ms: median {:>6.2}  p95 {:>6.2}  max {:>7.2} | expansions: median {:>5.0}  p95 {:>5.0}  max {:>5.0} | fallbacks {} | failures {}",
+        "{name:<36} plans {:>4} | time ms: median {:>6.2}  p95 {:>6.2}  max {:>7.2} | expansions: median {:>5.0}  p95 {:>5.0}  max {:>5.0} | forward tree {} | failures {}",
         t.len(),
         percentile(&t, 0.5),
         percentile(&t, 0.95),
@@ -62,7 +63,7 @@ fn summary(name: &str, f: &Figures) {
         percentile(&e, 0.5),
         percentile(&e, 0.95),
         e.last().copied().unwrap_or(f64::NAN),
-        f.fallbacks,
+        f.forward_wins,
         f.failures.len(),
     );
     for m in f.failures.iter().take(10) {
@@ -89,7 +90,7 @@ fn run(planner: &mut Planner, cases: &[Case], params: &VehicleParams, opts: &Opt
                     Ok(_) => {
                         f.times_ms.push(ms);
                         f.expansions.push(stats.expansions as f64);
-                        f.fallbacks += stats.fallbacks;
+                        f.forward_wins += usize::from(stats.found_by == Some(SearchDirection::Forward));
                         slot_ms.push(ms);
                         slot_exp.push(stats.expansions);
                     }
@@ -199,7 +200,7 @@ fn main() {
                         Ok(_) => {
                             f.times_ms.push(ms);
                             f.expansions.push(planner.last_stats().expansions as f64);
-                            f.fallbacks += planner.last_stats().fallbacks;
+                            f.forward_wins += usize::from(planner.last_stats().found_by == Some(SearchDirection::Forward));
                         }
                         Err(e) => f.failures.push(format!("{}: {e}", p.what)),
                     }
@@ -208,6 +209,51 @@ fn main() {
         }
     }
     summary("world scenarios i/ii/iii x 32 x 4", &f);
+
+    // Replans from anywhere: random collision-free poses in the aisle (any heading) and
+    // partly inside the target slot (a noisy approach), to random slots.
+    let mut f = Figures::default();
+    let mut rng = SplitMix(7);
+    let (bmin, bmax) = lot.bounds();
+    let half_aisle = 0.5 * lot.config.aisle_width_m;
+    let mut tried = 0;
+    while tried < 400 {
+        let slot = 1 + (rng.next_u64() % 32) as u8;
+        let world = parked_world(&lot, &params, &[slot], Some(rng.next_u64()));
+        let Some(goal) = slot_goal(&lot, &params, slot) else { continue };
+        let start = if tried % 4 == 3 {
+            // Backed out of the goal along the slot axis by 1-4 m, a little off.
+            let back = rng.uniform(1.0, 4.0);
+            let g = goal.advanced(-back);
+            Pose2::new(g.x_m + rng.uniform(-0.3, 0.3), g.y_m, g.yaw_rad + rng.uniform(-0.2, 0.2))
+        } else {
+            Pose2::new(
+                rng.uniform(bmin[0] + 3.0, bmax[0] - 3.0),
+                rng.uniform(-half_aisle + 1.0, half_aisle - 1.0),
+                rng.uniform(-std::f64::consts::PI, std::f64::consts::PI),
+            )
+        };
+        let shape = FootprintShape::new(&params, 0.0);
+        if CollisionChecker::new(&world, &[]).collides(&shape.at_pose(&start)) {
+            continue;
+        }
+        tried += 1;
+        let t = Instant::now();
+        let r = planner.plan(&world, &[], start, goal);
+        let ms = t.elapsed().as_secs_f64() * 1e3;
+        match r {
+            Ok(_) => {
+                f.times_ms.push(ms);
+                f.expansions.push(planner.last_stats().expansions as f64);
+                f.forward_wins += usize::from(planner.last_stats().found_by == Some(SearchDirection::Forward));
+                if opts.verbose && planner.last_stats().expansions > 1000 {
+                    println!("  slow: S{slot} from {start:?}: {:?}", planner.last_stats());
+                }
+            }
+            Err(e) => f.failures.push(format!("S{slot} from {start:?}: {e}")),
+        }
+    }
+    summary("replans from random poses (400)", &f);
 
     // Micro figures.
     let goal = slot_goal(&lot, &params, 15).unwrap_or_default();

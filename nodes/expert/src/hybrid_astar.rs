@@ -53,9 +53,10 @@ pub enum SearchDirection {
     /// expansion to a start in the open aisle succeeds early, so this is much faster for
     /// parking goals.
     Backward,
-    /// Root the tree at the tighter of start and goal (least clearance around the
-    /// footprint), and if that search fails within 60 % of the budget, try the other
-    /// direction with the rest.
+    /// Both trees, interleaved in slices of 32 expansions (the one rooted at the tighter
+    /// of start and goal first); the first to connect wins. A maneuver is found fastest
+    /// by the tree rooted where it happens: in a tight slot (backward) or at a start that
+    /// faces the wrong way (forward).
     Auto,
 }
 
@@ -244,8 +245,8 @@ pub struct PlanStats {
     /// The margin actually used: the configured one, shrunk as far as needed for the start
     /// and goal footprints to be free.
     pub margin_m: f64,
-    /// How often `Auto` fell back to the other direction.
-    pub fallbacks: usize,
+    /// The tree that found the path: `Forward` or `Backward` (`None` on failure).
+    pub found_by: Option<SearchDirection>,
     /// Short gear runs replaced by a shortcut.
     pub polished: usize,
 }
@@ -390,13 +391,35 @@ pub struct Planner {
     radius_m: f64,
     planning_steer_rad: f64,
     primitives: Vec<Primitive>,
+    /// The forward (0) and backward (1) search trees, kept for their buffers.
+    trees: [Tree; 2],
+    /// The last collision checker and the last two grid heuristics, by fingerprint.
+    checker_cache: Option<(u64, Arc<CollisionChecker>)>,
+    grid_cache: [Option<(u64, Arc<GridHeuristic>)>; 2],
+    stats: PlanStats,
+}
+
+/// One search tree: a direction, its target and its buffers.
+#[derive(Clone, Debug, Default)]
+struct Tree {
+    /// Backward search (time-reversed problem, from the goal toward the start).
+    flipped: bool,
+    from: Pose2,
+    to: Pose2,
+    grid: Option<Arc<GridHeuristic>>,
     nodes: Vec<Node>,
     open: BinaryHeap<OpenItem>,
     table: StateTable,
-    /// The last collision checker and grid heuristic, by fingerprint.
-    checker_cache: Option<(u64, Arc<CollisionChecker>)>,
-    grid_cache: Option<(u64, Arc<GridHeuristic>)>,
-    stats: PlanStats,
+    expansions: usize,
+    /// The open list ran empty.
+    exhausted: bool,
+}
+
+/// How a slice of search ended.
+enum Step {
+    Found(Path),
+    Exhausted,
+    Paused,
 }
 
 /// Geometry of the key grid of one plan.
@@ -527,11 +550,9 @@ impl Planner {
             radius_m,
             planning_steer_rad,
             primitives,
-            nodes: Vec::new(),
-            open: BinaryHeap::new(),
-            table: StateTable::default(),
+            trees: [Tree::default(), Tree { flipped: true, ..Tree::default() }],
             checker_cache: None,
-            grid_cache: None,
+            grid_cache: [None, None],
             stats: PlanStats::default(),
         })
     }
@@ -572,7 +593,7 @@ impl Planner {
         self.stats = PlanStats::default();
         let result = self.plan_inner(world, extra_obstacles, start, goal, t0);
         self.stats.elapsed = t0.elapsed();
-        self.stats.nodes = self.nodes.len();
+        self.stats.nodes = self.trees.iter().map(|t| t.nodes.len()).sum();
         result
     }
 
@@ -603,54 +624,16 @@ impl Planner {
         self.stats.margin_m = margin_m;
         let shape = FootprintShape::new(&self.params, margin_m);
 
-        let max_time = Duration::from_secs_f64(self.cfg.max_time_s);
-        let first = match self.cfg.direction {
-            SearchDirection::Forward => false,
-            SearchDirection::Backward => true,
-            // Root the tree at the tighter end: it is where the search has to be careful.
-            SearchDirection::Auto => tightness(&checker, &shape, &goal) >= tightness(&checker, &shape, &start),
+        let deadline = t0 + Duration::from_secs_f64(self.cfg.max_time_s);
+        // Root the first tree at the tighter end: it is where the search has to be careful.
+        let backward_first = tightness(&checker, &shape, &goal) >= tightness(&checker, &shape, &start);
+        let dirs: &[usize] = match self.cfg.direction {
+            SearchDirection::Forward => &[0],
+            SearchDirection::Backward => &[1],
+            SearchDirection::Auto if backward_first => &[1, 0],
+            SearchDirection::Auto => &[0, 1],
         };
         let ctx = SearchContext { checker: &checker, obstacles, shape, start, goal, t0 };
-        if self.cfg.direction != SearchDirection::Auto {
-            return self.search(&ctx, first, self.cfg.max_expansions, t0 + max_time);
-        }
-        let share = 0.6;
-        let budget = (self.cfg.max_expansions as f64 * share).ceil() as usize;
-        match self.search(&ctx, first, budget, t0 + max_time.mul_f64(share)) {
-            Err(PlanError::NotFound { expansions, .. }) => {
-                self.stats.fallbacks += 1;
-                let rest = self.cfg.max_expansions.saturating_sub(expansions).max(1);
-                match self.search(&ctx, !first, rest, t0 + max_time) {
-                    Err(PlanError::NotFound { expansions: more, elapsed }) => {
-                        Err(PlanError::NotFound { expansions: expansions + more, elapsed })
-                    }
-                    other => other,
-                }
-            }
-            other => other,
-        }
-    }
-
-    /// One Hybrid A* search, forward (`flipped = false`) or backward, within an expansion
-    /// budget and a deadline.
-    fn search(
-        &mut self,
-        ctx: &SearchContext<'_>,
-        flipped: bool,
-        max_expansions: usize,
-        deadline: Instant,
-    ) -> Result<Path, PlanError> {
-        let SearchContext { checker, obstacles, shape, start, goal, t0 } = *ctx;
-        let shape = &shape;
-        // The backward search solves the time-reversed problem: from the goal to the start.
-        let (from, to) = if flipped { (goal, start) } else { (start, goal) };
-        let dir = usize::from(flipped);
-
-        let grid = self.grid_heuristic(obstacles, checker, &to);
-        if grid.distance_m(from.x_m, from.y_m).is_infinite() {
-            return Err(PlanError::Unreachable { start, goal });
-        }
-
         let (bmin, bmax) = checker.bounds();
         let keys = KeyGrid {
             origin: bmin,
@@ -659,20 +642,68 @@ impl Planner {
             ny: ((bmax[1] - bmin[1]) / self.cfg.xy_resolution_m).ceil() as usize + 1,
             yaw_bins: self.cfg.yaw_bins,
         };
-        self.table.reset(keys.size());
-        self.nodes.clear();
-        self.open.clear();
+        // Interleave the trees in slices; the first to connect wins. The second tree is
+        // only set up when the first did not connect within its first slice (most plans).
+        let slice = if dirs.len() > 1 { 32 } else { usize::MAX };
+        let mut started = [false; 2];
+        loop {
+            let mut active = false;
+            for &d in dirs {
+                if !started[d] {
+                    self.init_tree(d, &ctx, &keys)?;
+                    started[d] = true;
+                }
+                if self.trees[d].exhausted {
+                    continue;
+                }
+                active = true;
+                match self.step_tree(d, &ctx, &keys, slice, deadline)? {
+                    Step::Found(path) => {
+                        self.stats.found_by =
+                            Some(if d == 1 { SearchDirection::Backward } else { SearchDirection::Forward });
+                        return Ok(path);
+                    }
+                    Step::Exhausted => self.trees[d].exhausted = true,
+                    Step::Paused => {}
+                }
+            }
+            if !active {
+                return Err(PlanError::NotFound { expansions: self.stats.expansions, elapsed: t0.elapsed() });
+            }
+        }
+    }
 
+    /// Resets tree `d` and puts its root in the open list.
+    fn init_tree(&mut self, d: usize, ctx: &SearchContext<'_>, keys: &KeyGrid) -> Result<(), PlanError> {
+        let flipped = d == 1;
+        // The backward search solves the time-reversed problem: from the goal to the start.
+        let (from, to) = if flipped { (ctx.goal, ctx.start) } else { (ctx.start, ctx.goal) };
+        let grid = self.grid_heuristic(ctx.obstacles, ctx.checker, &to);
+        let h2d = grid.distance_m(from.x_m, from.y_m);
+        if h2d.is_infinite() {
+            return Err(PlanError::Unreachable { start: ctx.start, goal: ctx.goal });
+        }
         let Some(root_key) = keys.key(&from, 0) else {
             let blocker = Blocker::OutOfBounds;
             return Err(if flipped {
-                PlanError::GoalInCollision { pose: goal, blocker }
+                PlanError::GoalInCollision { pose: ctx.goal, blocker }
             } else {
-                PlanError::StartInCollision { pose: start, blocker }
+                PlanError::StartInCollision { pose: ctx.start, blocker }
             });
         };
-        let h0 = self.heuristic_with(grid.distance_m(from.x_m, from.y_m), &from, &to, NO_GEAR, flipped);
-        self.nodes.push(Node {
+        let h0 = self.heuristic_with(h2d, &from, &to, NO_GEAR, flipped);
+        let w = self.cfg.heuristic_weight;
+        let t = &mut self.trees[d];
+        t.flipped = flipped;
+        t.from = from;
+        t.to = to;
+        t.grid = Some(grid);
+        t.table.reset(keys.size());
+        t.nodes.clear();
+        t.open.clear();
+        t.expansions = 0;
+        t.exhausted = false;
+        t.nodes.push(Node {
             pose: from,
             g: 0.0,
             h: h0,
@@ -683,16 +714,48 @@ impl Planner {
             steer_index: u8::MAX,
             key: root_key,
         });
-        self.table.set_open(root_key, 0);
-        self.open.push(OpenItem { f: self.cfg.heuristic_weight * h0, node: 0 });
+        t.table.set_open(root_key, 0);
+        t.open.push(OpenItem { f: w * h0, node: 0 });
+        Ok(())
+    }
 
+    /// Runs up to `slice` expansions of tree `d`. Errors when the plan's expansion or
+    /// time budget is spent.
+    fn step_tree(
+        &mut self,
+        d: usize,
+        ctx: &SearchContext<'_>,
+        keys: &KeyGrid,
+        slice: usize,
+        deadline: Instant,
+    ) -> Result<Step, PlanError> {
+        let mut tree = std::mem::take(&mut self.trees[d]);
+        let result = self.expand(&mut tree, ctx, keys, slice, deadline);
+        self.trees[d] = tree;
+        result
+    }
+
+    fn expand(
+        &mut self,
+        tree: &mut Tree,
+        ctx: &SearchContext<'_>,
+        keys: &KeyGrid,
+        slice: usize,
+        deadline: Instant,
+    ) -> Result<Step, PlanError> {
+        let checker = ctx.checker;
+        let shape = &ctx.shape;
+        let (flipped, to) = (tree.flipped, tree.to);
+        let dir = usize::from(flipped);
+        let Some(grid) = tree.grid.clone() else { return Ok(Step::Exhausted) };
         let w = self.cfg.heuristic_weight;
-        let mut expansions = 0usize;
         let steer_span = (self.cfg.steer_count.max(2) - 1) as f64;
-        while let Some(item) = self.open.pop() {
+        let mut done_here = 0usize;
+        while done_here < slice {
+            let Some(item) = tree.open.pop() else { return Ok(Step::Exhausted) };
             let ni = item.node;
-            let mut node = self.nodes[ni as usize];
-            match self.table.get(node.key) {
+            let mut node = tree.nodes[ni as usize];
+            match tree.table.get(node.key) {
                 Some((best, false)) if best == ni => {}
                 _ => continue,
             }
@@ -700,24 +763,28 @@ impl Planner {
                 // Lazy heuristic: the Reeds-Shepp term only for nodes that reach the top.
                 node.h = self.heuristic_with(node.h, &node.pose, &to, node.gear, flipped);
                 node.h_exact = true;
-                self.nodes[ni as usize] = node;
+                tree.nodes[ni as usize] = node;
                 let f = node.g + w * node.h;
                 if f > item.f + 1e-9 {
-                    self.open.push(OpenItem { f, node: ni });
+                    tree.open.push(OpenItem { f, node: ni });
                     continue;
                 }
             }
-            self.table.close(node.key);
-            expansions += 1;
+            tree.table.close(node.key);
+            tree.expansions += 1;
+            done_here += 1;
             self.stats.expansions += 1;
-            if expansions > max_expansions || (expansions.is_multiple_of(32) && Instant::now() > deadline) {
-                return Err(PlanError::NotFound { expansions, elapsed: t0.elapsed() });
+            if self.stats.expansions > self.cfg.max_expansions
+                || (self.stats.expansions.is_multiple_of(32) && Instant::now() > deadline)
+            {
+                return Err(PlanError::NotFound { expansions: self.stats.expansions, elapsed: ctx.t0.elapsed() });
             }
 
-            let analytic = node.h <= self.cfg.analytic_near_goal_m || expansions % self.cfg.analytic_interval == 1;
+            let analytic =
+                node.h <= self.cfg.analytic_near_goal_m || tree.expansions % self.cfg.analytic_interval == 1;
             if analytic && let Some(rs) = self.analytic_expansion(checker, shape, &node, &to, flipped) {
-                let path = self.build_path(ni, &rs, flipped);
-                return Ok(self.polish_short_runs(path, checker, shape));
+                let path = self.build_path(tree, ni, &rs);
+                return Ok(Step::Found(self.polish_short_runs(path, checker, shape)));
             }
 
             let (ps, pc) = node.pose.yaw_rad.sin_cos();
@@ -731,7 +798,7 @@ impl Planner {
                 );
                 let gear = gear_code(prim.gear);
                 let Some(key) = keys.key(&child, gear) else { continue };
-                let existing = self.table.get(key);
+                let existing = tree.table.get(key);
                 if matches!(existing, Some((_, true))) {
                     continue;
                 }
@@ -740,11 +807,11 @@ impl Planner {
                     if node.gear != gear {
                         g += self.cfg.gear_switch_cost_m;
                     }
-                    let d = (f64::from(node.steer_index) - f64::from(prim.steer_index)).abs();
-                    g += self.cfg.steer_change_cost * d / steer_span;
+                    let dsteer = (f64::from(node.steer_index) - f64::from(prim.steer_index)).abs();
+                    g += self.cfg.steer_change_cost * dsteer / steer_span;
                 }
                 if let Some((other, _)) = existing
-                    && self.nodes[other as usize].g <= g
+                    && tree.nodes[other as usize].g <= g
                 {
                     continue;
                 }
@@ -769,8 +836,8 @@ impl Planner {
                     continue;
                 }
                 let h_exact = child.distance(&to) > self.cfg.rs_heuristic_range_m;
-                let idx = self.nodes.len() as u32;
-                self.nodes.push(Node {
+                let idx = tree.nodes.len() as u32;
+                tree.nodes.push(Node {
                     pose: child,
                     g,
                     h: h2d,
@@ -778,14 +845,14 @@ impl Planner {
                     parent: ni,
                     primitive: pi as u16,
                     gear,
-                    steer_index: self.primitives[pi].steer_index,
+                    steer_index: prim.steer_index,
                     key,
                 });
-                self.table.set_open(key, idx);
-                self.open.push(OpenItem { f: g + w * h2d, node: idx });
+                tree.table.set_open(key, idx);
+                tree.open.push(OpenItem { f: g + w * h2d, node: idx });
             }
         }
-        Err(PlanError::NotFound { expansions, elapsed: t0.elapsed() })
+        Ok(Step::Paused)
     }
 
     /// The configured margin, shrunk (bisection) until every pose in `poses` is free.
@@ -845,15 +912,17 @@ impl Planner {
         let mut hasher = DefaultHasher::new();
         (obstacles, cell, free_radius.to_bits()).hash(&mut hasher);
         let fingerprint = hasher.finish();
-        if let Some((fp, g)) = &self.grid_cache
-            && *fp == fingerprint
-        {
-            return Arc::clone(g);
+        for (fp, g) in self.grid_cache.iter().flatten() {
+            if *fp == fingerprint {
+                return Arc::clone(g);
+            }
         }
         let t = Instant::now();
         let grid = Arc::new(GridHeuristic::new(map, free_radius, [target.x_m, target.y_m]));
         self.stats.precompute += t.elapsed();
-        self.grid_cache = Some((fingerprint, Arc::clone(&grid)));
+        // Keep the two most recent (the forward and the backward target of a plan).
+        self.grid_cache.swap(0, 1);
+        self.grid_cache[0] = Some((fingerprint, Arc::clone(&grid)));
         grid
     }
 
@@ -988,20 +1057,21 @@ impl Planner {
 
     /// The path through the search tree to `last`, then the analytic path; reversed (and
     /// its gears swapped) for the backward search.
-    fn build_path(&self, last: u32, rs: &RsPath, flipped: bool) -> Path {
+    fn build_path(&self, tree: &Tree, last: u32, rs: &RsPath) -> Path {
+        let flipped = tree.flipped;
         let mut chain = Vec::new();
         let mut i = last;
         while i != NO_PARENT {
             chain.push(i);
-            i = self.nodes[i as usize].parent;
+            i = tree.nodes[i as usize].parent;
         }
         chain.reverse();
         let step = self.cfg.path_step_m;
         // Samples in search order: (pose, gear, curvature) of the motion into each pose.
-        let mut samples: Vec<PathSample> = vec![(self.nodes[chain[0] as usize].pose, Gear::Forward, 0.0)];
+        let mut samples: Vec<PathSample> = vec![(tree.nodes[chain[0] as usize].pose, Gear::Forward, 0.0)];
         for w in chain.windows(2) {
-            let parent = self.nodes[w[0] as usize].pose;
-            let node = &self.nodes[w[1] as usize];
+            let parent = tree.nodes[w[0] as usize].pose;
+            let node = &tree.nodes[w[1] as usize];
             let prim = &self.primitives[usize::from(node.primitive)];
             let n = ((prim.length_m / step).ceil() as usize).max(1);
             let ds = prim.gear.sign() * prim.length_m / n as f64;
@@ -1010,7 +1080,7 @@ impl Planner {
             }
             samples.push((node.pose, prim.gear, prim.curvature_1pm));
         }
-        samples.extend(rs.sample(&self.nodes[last as usize].pose, self.radius_m, step).into_iter().skip(1));
+        samples.extend(rs.sample(&tree.nodes[last as usize].pose, self.radius_m, step).into_iter().skip(1));
         if flipped {
             // Driving the samples backwards: the motion into old sample i is the reverse of
             // the motion into old sample i + 1 (same steering, the other gear).

@@ -94,6 +94,34 @@ fn world_scenarios_of_every_task_type() {
 }
 
 #[test]
+fn replans_from_arbitrary_poses() {
+    // After noise or a blocked path the expert replans from wherever the car is: any
+    // heading in the aisle (some need a multi-point turn), or half backed out of the slot.
+    let (lot, params, mut planner) = setup();
+    let mut rng = seg_expert::fixtures::SplitMix(11);
+    let exact = seg_expert::collision::FootprintShape::new(&params, 0.0);
+    let mut done = 0;
+    while done < 16 {
+        let slot = 1 + (rng.next_u64() % 32) as u8;
+        let world = parked_world(&lot, &params, &[slot], Some(rng.next_u64()));
+        let goal = slot_goal(&lot, &params, slot).expect("slot");
+        let start = if done % 4 == 3 {
+            let g = goal.advanced(-rng.uniform(1.0, 4.0));
+            Pose2::new(g.x_m + rng.uniform(-0.3, 0.3), g.y_m, g.yaw_rad + rng.uniform(-0.2, 0.2))
+        } else {
+            Pose2::new(rng.uniform(-5.0, 60.0), rng.uniform(-2.5, 2.5), rng.uniform(-3.1, 3.1))
+        };
+        let checker = seg_expert::collision::CollisionChecker::new(&world, &[]);
+        if checker.collides(&exact.at_pose(&start)) {
+            continue;
+        }
+        done += 1;
+        let path = planner.plan(&world, &[], start, goal).unwrap_or_else(|e| panic!("S{slot} from {start:?}: {e}"));
+        assert_valid(&world, &[], &params, &planner, &path, &start, &goal, &format!("replan S{slot} from {start:?}"));
+    }
+}
+
+#[test]
 fn every_slot_with_the_forward_search_too() {
     let (lot, params, _) = setup();
     let cfg = PlannerConfig { direction: SearchDirection::Forward, ..PlannerConfig::default() };
