@@ -2,4 +2,5 @@
 
 pub mod render;
 pub mod report;
+pub mod rollout;
 pub mod scene;

@@ -52,3 +52,62 @@ pub fn scan_env(lidar: &Lidar, env: &Env) -> Scan {
     let others: Vec<_> = env.ov_footprint().into_iter().collect();
     lidar.scan(env.world(), &env.ev_center(), &others)
 }
+
+/// Draws a finished episode: the lot, targets, the EV's (and OV's) trajectory coloured by
+/// speed, the EV's planned paths (the first solid, replans dashed), start and final poses.
+pub fn draw_episode(cfg: &seg_world::EnvConfig, rec: &crate::rollout::EpisodeRecord, px_per_m: f32) -> anyhow::Result<TopView> {
+    use crate::render::speed_color;
+    let env = Env::with_scenario(cfg.clone(), &rec.scenario)?;
+    let params = &cfg.vehicle;
+    let mut v = TopView::new(env.lot(), px_per_m)?;
+    v.lot(env.world());
+    let sc = &rec.scenario;
+    v.hatched(&env.lot().slot(sc.ev_slot)?.area(), EV);
+    if let Some(s) = sc.ov_slot {
+        v.hatched(&env.lot().slot(s)?.area(), OV);
+    }
+    // Start poses as outlines.
+    v.stroke(&params.footprint(&sc.ev_start).corners(), EV, 1.5, true);
+    if let Some(p) = sc.ov_start {
+        v.stroke(&params.footprint(&p).corners(), OV, 1.5, true);
+    }
+    for (i, path) in rec.ev_paths.iter().enumerate() {
+        let pts: Vec<[f64; 2]> = path.points.iter().map(|p| [p.pose.x_m, p.pose.y_m]).collect();
+        if i == 0 {
+            v.stroke(&pts, [60, 60, 60, 200], 1.5, false);
+        } else {
+            v.stroke_dashed(&pts, [60, 60, 60, 160], 1.2, 0.5);
+        }
+    }
+    let vmax = params.max_speed_mps;
+    let center = |s: &seg_world::VehicleState| s.pose.advanced(params.center_offset_m());
+    for w in rec.ticks.windows(2) {
+        if let (Some(a), Some(b)) = (w[0].ov, w[1].ov) {
+            let (p, q) = (center(&a), center(&b));
+            v.stroke(&[[p.x_m, p.y_m], [q.x_m, q.y_m]], [31, 119, 180, 160], 2.0, false);
+        }
+        let (p, q) = (center(&w[0].ev), center(&w[1].ev));
+        v.stroke(&[[p.x_m, p.y_m], [q.x_m, q.y_m]], speed_color(w[0].ev.speed_mps, vmax), 3.0, false);
+    }
+    // Key frames every 5 s.
+    for t in rec.ticks.iter().step_by(50).skip(1) {
+        v.stroke(&params.footprint(&t.ev.pose).corners(), [214, 39, 40, 120], 1.0, true);
+    }
+    v.car(&params.footprint(&rec.ev_final.pose), EV, [120, 20, 20, 255]);
+    if let Some(ov) = rec.ov_final {
+        v.car(&params.footprint(&ov.pose), OV, [15, 60, 100, 255]);
+    }
+    let r = &rec.result;
+    v.caption(&format!(
+        "TYPE {}  S{}  SEED {}  {}  T {:.1} S  POS ERR {:.2} M  YAW ERR {:.1} DEG  PLANS {}",
+        sc.task_type.as_str(),
+        sc.ev_slot,
+        sc.seed,
+        r.outcome.as_str().to_uppercase(),
+        r.duration_s,
+        r.position_error_m,
+        r.yaw_error_deg,
+        rec.ev_paths.len()
+    ));
+    Ok(v)
+}
