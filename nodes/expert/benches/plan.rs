@@ -6,7 +6,10 @@
 //! Run: `cargo bench -p seg-expert --bench plan`. Options (after `--`):
 //! `--quick` (6 instead of 15 start poses per slot), `--verbose` (per-slot figures),
 //! `--slots 16,17` (only these slots, only the EV run), `--set 'key = value'` (planner
-//! setting in TOML, repeatable), `--repeat N` (plan each case N times; figures are per plan).
+//! setting in TOML, repeatable), `--repeat N` (the fastest of N runs of each plan of the
+//! slot runs: filters out time stolen by other processes), `--cold` (clear the planner's
+//! caches before every plan of the slot runs: each pays for its collision checker and
+//! grid heuristics, as the first plan in a new world does).
 
 use seg_expert::collision::{CollisionChecker, FootprintShape};
 use seg_expert::heuristic::GridHeuristic;
@@ -36,6 +39,9 @@ struct Figures {
 struct Options {
     verbose: bool,
     repeat: usize,
+    /// Clear the planner's caches before every plan (each pays for its collision checker
+    /// and grid heuristics).
+    cold: bool,
 }
 
 fn percentile(sorted: &[f64], q: f64) -> f64 {
@@ -81,21 +87,36 @@ fn run(planner: &mut Planner, cases: &[Case], params: &VehicleParams, opts: &Opt
         let Some(goal) = slot_goal(&lot, params, case.slot) else { continue };
         let (mut slot_ms, mut slot_exp) = (Vec::new(), Vec::new());
         for s in &case.starts {
-            for _ in 0..opts.repeat {
+            // With --repeat N the figure is the fastest of N identical (deterministic) plans,
+            // which filters out time stolen by other processes on a busy machine.
+            let mut best: Option<(f64, usize, bool)> = None;
+            for _ in 0..opts.repeat.max(1) {
+                if opts.cold {
+                    planner.clear_caches();
+                }
                 let t = Instant::now();
                 let r = planner.plan(&world, &case.extra, *s, goal);
                 let ms = t.elapsed().as_secs_f64() * 1e3;
                 let stats = planner.last_stats();
                 match r {
                     Ok(_) => {
-                        f.times_ms.push(ms);
-                        f.expansions.push(stats.expansions as f64);
-                        f.forward_wins += usize::from(stats.found_by == Some(SearchDirection::Forward));
-                        slot_ms.push(ms);
-                        slot_exp.push(stats.expansions);
+                        let fwd = stats.found_by == Some(SearchDirection::Forward);
+                        if best.is_none_or(|b| ms < b.0) {
+                            best = Some((ms, stats.expansions, fwd));
+                        }
                     }
-                    Err(e) => f.failures.push(format!("S{} from {s:?}: {e}", case.slot)),
+                    Err(e) => {
+                        f.failures.push(format!("S{} from {s:?}: {e}", case.slot));
+                        break;
+                    }
                 }
+            }
+            if let Some((ms, expansions, fwd)) = best {
+                f.times_ms.push(ms);
+                f.expansions.push(expansions as f64);
+                f.forward_wins += usize::from(fwd);
+                slot_ms.push(ms);
+                slot_exp.push(expansions);
             }
         }
         if opts.verbose {
@@ -126,6 +147,7 @@ fn main() {
     let opts = Options {
         verbose: args.iter().any(|a| a == "--verbose"),
         repeat: values_of("--repeat").first().and_then(|r| r.parse().ok()).unwrap_or(1),
+        cold: args.iter().any(|a| a == "--cold"),
     };
     let params = VehicleParams::default();
     let lot = default_lot();

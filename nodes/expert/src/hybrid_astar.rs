@@ -24,7 +24,9 @@
 //!   (0.15 m margin, 0.1 m step) the inflated boxes cover the swept volume between samples:
 //!   the farthest body point (the front corner, `rho = 3.9 m` from the rear axle) moves at
 //!   most `step * (1 + rho / r) = 0.19 m` between samples, less than twice the margin, so
-//!   the uninflated car never touches anything in between.
+//!   the uninflated car never touches anything in between. When a start or goal lies
+//!   inside the margin (a replan next to a car), the plan's margin shrinks to what that
+//!   pose allows and the check spacing shrinks with it, keeping the cover.
 //!
 //! Bounded: `max_expansions` and `max_time_s`; failure is an error value, never a hang.
 
@@ -245,6 +247,9 @@ pub struct PlanStats {
     /// The margin actually used: the configured one, shrunk as far as needed for the start
     /// and goal footprints to be free.
     pub margin_m: f64,
+    /// The collision-check spacing used (finer than `collision_step_m` when the margin
+    /// had to shrink).
+    pub check_step_m: f64,
     /// The tree that found the path: `Forward` or `Backward` (`None` on failure).
     pub found_by: Option<SearchDirection>,
     /// Short gear runs replaced by a shortcut.
@@ -391,6 +396,8 @@ pub struct Planner {
     radius_m: f64,
     planning_steer_rad: f64,
     primitives: Vec<Primitive>,
+    /// The collision-check spacing the primitives were built for.
+    primitive_step_m: f64,
     /// The forward (0) and backward (1) search trees, kept for their buffers.
     trees: [Tree; 2],
     /// The last collision checker and the last two grid heuristics, by fingerprint.
@@ -543,13 +550,15 @@ impl Planner {
         }
         let planning_steer_rad = cfg.steer_fraction * params.max_steer_rad;
         let radius_m = params.wheelbase_m / planning_steer_rad.tan();
-        let primitives = build_primitives(&cfg, params, planning_steer_rad);
+        let primitive_step_m = cfg.collision_step_m;
+        let primitives = build_primitives(&cfg, params, planning_steer_rad, primitive_step_m);
         Ok(Self {
             cfg,
             params: params.clone(),
             radius_m,
             planning_steer_rad,
             primitives,
+            primitive_step_m,
             trees: [Tree::default(), Tree { flipped: true, ..Tree::default() }],
             checker_cache: None,
             grid_cache: [None, None],
@@ -574,6 +583,14 @@ impl Planner {
     /// Figures of the last plan (successful or not).
     pub fn last_stats(&self) -> &PlanStats {
         &self.stats
+    }
+
+    /// Forgets the cached collision checker and grid heuristics (the next plan builds
+    /// them again, as for a new world). Only benchmarks need this: the caches are keyed
+    /// on the obstacles and targets, so they are never stale.
+    pub fn clear_caches(&mut self) {
+        self.checker_cache = None;
+        self.grid_cache = [None, None];
     }
 
     /// Plans a collision-free path of rear-axle poses from `start` to `goal` among the
@@ -623,6 +640,13 @@ impl Planner {
         let margin_m = self.effective_margin(&checker, &[start, goal]);
         self.stats.margin_m = margin_m;
         let shape = FootprintShape::new(&self.params, margin_m);
+        // Samples close enough that the inflated boxes cover the car between them.
+        let step_m = self.check_step_m(margin_m);
+        self.stats.check_step_m = step_m;
+        if (step_m - self.primitive_step_m).abs() > 1e-12 {
+            self.primitives = build_primitives(&self.cfg, &self.params, self.planning_steer_rad, step_m);
+            self.primitive_step_m = step_m;
+        }
 
         let deadline = t0 + Duration::from_secs_f64(self.cfg.max_time_s);
         // Root the first tree at the tighter end: it is where the search has to be careful.
@@ -855,6 +879,18 @@ impl Planner {
         Ok(Step::Paused)
     }
 
+    /// The collision-check spacing for a margin: at most `collision_step_m`, and small
+    /// enough that no body point moves more than twice the margin between two samples
+    /// (`step * (1 + rho / r) <= 2 * margin`, `rho` the farthest body point from the rear
+    /// axle, `r` the turning radius), so that the inflated sample boxes cover the car's
+    /// swept area; never below 5 mm.
+    fn check_step_m(&self, margin_m: f64) -> f64 {
+        let p = &self.params;
+        let rho = (p.length_m - p.rear_overhang_m).hypot(0.5 * p.width_m);
+        let cover = 2.0 * margin_m / (1.0 + rho / self.radius_m);
+        self.cfg.collision_step_m.min(cover).max(0.005)
+    }
+
     /// The configured margin, shrunk (bisection) until every pose in `poses` is free.
     fn effective_margin(&self, checker: &CollisionChecker, poses: &[Pose2]) -> f64 {
         let mut margin = self.cfg.safety_margin_m;
@@ -985,7 +1021,7 @@ impl Planner {
     fn rs_path_free(&mut self, checker: &CollisionChecker, shape: &FootprintShape, from: &Pose2, rs: &RsPath) -> bool {
         const STRIDE: usize = 8;
         let poser = rs.poser(from, self.radius_m);
-        let n = (rs.length_m / self.cfg.collision_step_m).ceil() as usize;
+        let n = (rs.length_m / self.primitive_step_m).ceil() as usize;
         if n == 0 {
             return true;
         }
@@ -1104,7 +1140,7 @@ impl Planner {
     }
 }
 
-fn build_primitives(cfg: &PlannerConfig, params: &VehicleParams, steer_max_rad: f64) -> Vec<Primitive> {
+fn build_primitives(cfg: &PlannerConfig, params: &VehicleParams, steer_max_rad: f64, step_m: f64) -> Vec<Primitive> {
     let n = cfg.steer_count;
     let mut out = Vec::with_capacity(2 * n);
     for gear in [Gear::Forward, Gear::Reverse] {
@@ -1113,7 +1149,7 @@ fn build_primitives(cfg: &PlannerConfig, params: &VehicleParams, steer_max_rad: 
             let kappa = steer.tan() / params.wheelbase_m;
             let len = cfg.primitive_length_m;
             let o = Pose2::new(0.0, 0.0, 0.0);
-            let m = ((len / cfg.collision_step_m).ceil() as usize).max(1);
+            let m = ((len / step_m).ceil() as usize).max(1);
             let ds = gear.sign() * len / m as f64;
             let end = RelPose::from_pose(&advance(&o, kappa, gear.sign() * len));
             let mut checks = vec![end];

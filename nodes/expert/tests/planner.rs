@@ -267,6 +267,9 @@ fn a_start_inside_the_margin_still_plans() {
     let path = planner.plan(&world, &[], start, goal).expect("plan");
     let m = planner.last_stats().margin_m;
     assert!(m < 0.06 && m > 0.03, "margin {m}");
+    // The check spacing shrank with the margin (the inflated samples still cover the car).
+    let step = planner.last_stats().check_step_m;
+    assert!(step < 0.06 && step > 0.01, "check step {step}");
     assert_valid(&world, &[], &params, &planner, &path, &start, &goal, "near-car start");
 }
 
