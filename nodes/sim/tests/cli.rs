@@ -1,4 +1,5 @@
 //! The `seg-sim` command line as a user runs it.
+#![allow(clippy::unwrap_used)] // test helpers: a panic with the error is the failure report
 
 use std::process::Command;
 
