@@ -47,8 +47,8 @@ impl Default for SpeedProfileConfig {
             accel_mps2: 1.6,
             decel_mps2: 1.2,
             max_lateral_accel_mps2: 1.0,
-            steer_rate_fraction: 0.7,
-            steer_window_m: 1.5,
+            steer_rate_fraction: 0.6,
+            steer_window_m: 1.0,
             min_speed_mps: 0.25,
         }
     }
