@@ -55,8 +55,9 @@ pub enum SearchDirection {
     /// expansion to a start in the open aisle succeeds early, so this is much faster for
     /// parking goals.
     Backward,
-    /// Both trees, interleaved in slices of 32 expansions (the one rooted at the tighter
-    /// of start and goal first); the first to connect wins. A maneuver is found fastest
+    /// Both trees, interleaved in slices (`first_tree_slice` expansions of the one rooted
+    /// at the tighter of start and goal, then `second_tree_slice` of the other, and so
+    /// on); the first to connect wins. A maneuver is found fastest
     /// by the tree rooted where it happens: in a tight slot (backward) or at a start that
     /// faces the wrong way (forward).
     Auto,
@@ -111,7 +112,11 @@ pub struct PlannerConfig {
     pub short_segment_m: f64,
     /// ...so each one adds this to an analytic candidate's cost.
     pub short_segment_cost_m: f64,
-    /// Give up after this many expansions.
+    /// `Auto`: expansions per turn of the tree rooted at the tighter end...
+    pub first_tree_slice: usize,
+    /// ...and of the other tree (which is only set up after the first's first turn).
+    pub second_tree_slice: usize,
+    /// Give up after this many expansions (both trees together).
     pub max_expansions: usize,
     /// Give up after this much wall time, seconds.
     pub max_time_s: f64,
@@ -140,6 +145,8 @@ impl Default for PlannerConfig {
             analytic_candidates: 6,
             short_segment_m: 0.5,
             short_segment_cost_m: 8.0,
+            first_tree_slice: 64,
+            second_tree_slice: 16,
             max_expansions: 50_000,
             max_time_s: 1.0,
         }
@@ -203,9 +210,16 @@ impl PlannerConfig {
                 self.xy_resolution_m * std::f64::consts::SQRT_2
             )));
         }
-        if self.analytic_interval == 0 || self.analytic_candidates == 0 || self.max_expansions == 0 {
+        if self.analytic_interval == 0
+            || self.analytic_candidates == 0
+            || self.max_expansions == 0
+            || self.first_tree_slice == 0
+            || self.second_tree_slice == 0
+        {
             return Err(PlanError::Config(
-                "planner.analytic_interval, analytic_candidates and max_expansions must be >= 1".into(),
+                "planner.analytic_interval, analytic_candidates, max_expansions, first_tree_slice and \
+                 second_tree_slice must be >= 1"
+                    .into(),
             ));
         }
         Ok(())
@@ -668,11 +682,12 @@ impl Planner {
         };
         // Interleave the trees in slices; the first to connect wins. The second tree is
         // only set up when the first did not connect within its first slice (most plans).
-        let slice = if dirs.len() > 1 { 32 } else { usize::MAX };
+        let slices = if dirs.len() > 1 { [self.cfg.first_tree_slice, self.cfg.second_tree_slice] } else { [usize::MAX; 2] };
         let mut started = [false; 2];
         loop {
             let mut active = false;
-            for &d in dirs {
+            for (k, &d) in dirs.iter().enumerate() {
+                let slice = slices[k];
                 if !started[d] {
                     self.init_tree(d, &ctx, &keys)?;
                     started[d] = true;
@@ -1128,6 +1143,12 @@ impl Planner {
                 rev.push((samples[i].0, gear, kappa));
             }
             samples = rev;
+        }
+        // Exactly the requested end poses (the analytic end is within rounding of its target).
+        let (first, last) = if flipped { (tree.to, tree.from) } else { (tree.from, tree.to) };
+        samples[0].0 = first;
+        if let Some(l) = samples.last_mut() {
+            l.0 = last;
         }
         // The first point carries the motion of the first step.
         if let Some(&(_, g, k)) = samples.get(1) {

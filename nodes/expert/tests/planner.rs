@@ -19,6 +19,8 @@ fn assert_valid(world: &World, extra: &[Obb], params: &VehicleParams, planner: &
         "{what}: ends at {:?}, goal {goal:?}",
         last.pose
     );
+    // In fact exactly (the planner snaps the analytic end, which is within rounding).
+    assert!(last.pose.distance(goal) < 1e-9 && last.pose.yaw_error(goal) < 1e-9, "{what}: not exactly at the goal");
     if let Err(v) = check_path(world, extra, params, path, 0.05) {
         panic!("{what}: collides after point {} at {:?}", v.index, v.pose);
     }
