@@ -1,0 +1,226 @@
+//! Conversions between the world library's types (seg-world) and the wire types
+//! (seg-msgs). Every `f64` travels unchanged, so a node that rebuilds world state from
+//! messages has bit-identical inputs to the in-process loop.
+
+use crate::error::NodeError;
+use seg_msgs as m;
+use seg_world as w;
+
+/// `Pose2` -> `geometry_msgs/Pose2D`.
+pub fn pose_to_msg(p: &w::Pose2) -> m::Pose2D {
+    m::Pose2D { x: p.x_m, y: p.y_m, theta: p.yaw_rad }
+}
+
+/// `geometry_msgs/Pose2D` -> `Pose2`.
+pub fn pose_from_msg(p: &m::Pose2D) -> w::Pose2 {
+    w::Pose2::new(p.x, p.y, p.theta)
+}
+
+/// World task type -> wire value.
+pub fn task_type_to_msg(t: w::TaskType) -> u8 {
+    match t {
+        w::TaskType::I => m::Scenario::TASK_TYPE_I,
+        w::TaskType::Ii => m::Scenario::TASK_TYPE_II,
+        w::TaskType::Iii => m::Scenario::TASK_TYPE_III,
+    }
+}
+
+/// Wire value -> world task type.
+pub fn task_type_from_msg(v: u8) -> Result<w::TaskType, NodeError> {
+    match m::TaskType::try_from(v) {
+        Ok(m::TaskType::Solo) => Ok(w::TaskType::I),
+        Ok(m::TaskType::OvYields) => Ok(w::TaskType::Ii),
+        Ok(m::TaskType::EvYields) => Ok(w::TaskType::Iii),
+        Err(e) => Err(NodeError::Invalid(format!("scenario task_type: {e}"))),
+    }
+}
+
+/// World scenario -> `seg_msgs/Scenario` (the START event's payload).
+pub fn scenario_to_msg(s: &w::Scenario) -> m::Scenario {
+    m::Scenario {
+        seed: s.seed,
+        task_type: task_type_to_msg(s.task_type),
+        ev_slot: s.ev_slot,
+        ov_slot: s.ov_slot.unwrap_or(m::Scenario::SLOT_NONE),
+        ev_start: pose_to_msg(&s.ev_start),
+        ov_start: s.ov_start.as_ref().map(pose_to_msg).unwrap_or_default(),
+        has_ov: s.ov_start.is_some(),
+        parked_slots: s.parked.iter().map(|(slot, _)| *slot).collect(),
+        parked_poses: s.parked.iter().map(|(_, p)| pose_to_msg(p)).collect(),
+        time_limit_s: s.time_limit_s,
+    }
+}
+
+/// `seg_msgs/Scenario` -> world scenario (exact inverse of [`scenario_to_msg`]).
+pub fn scenario_from_msg(s: &m::Scenario) -> Result<w::Scenario, NodeError> {
+    if s.parked_slots.len() != s.parked_poses.len() {
+        return Err(NodeError::Invalid(format!(
+            "scenario has {} parked slots but {} parked poses",
+            s.parked_slots.len(),
+            s.parked_poses.len()
+        )));
+    }
+    Ok(w::Scenario {
+        seed: s.seed,
+        task_type: task_type_from_msg(s.task_type)?,
+        ev_slot: s.ev_slot,
+        ov_slot: s.has_ov.then_some(s.ov_slot),
+        ev_start: pose_from_msg(&s.ev_start),
+        ov_start: s.has_ov.then(|| pose_from_msg(&s.ov_start)),
+        parked: s.parked_slots.iter().zip(&s.parked_poses).map(|(slot, p)| (*slot, pose_from_msg(p))).collect(),
+        time_limit_s: s.time_limit_s,
+    })
+}
+
+/// World agent -> wire value.
+pub fn agent_to_msg(a: w::Agent) -> u8 {
+    match a {
+        w::Agent::Ego => m::VehicleState::AGENT_EGO,
+        w::Agent::Ov => m::VehicleState::AGENT_OV,
+    }
+}
+
+/// A driven car's state as a `seg_msgs/VehicleState` (`gear` is the gear of the last
+/// applied action, forward after reset).
+pub fn vehicle_state_to_msg(
+    s: &w::VehicleState,
+    agent: w::Agent,
+    header: m::Header,
+    episode: u32,
+    tick: u32,
+    gear: w::Gear,
+) -> m::VehicleState {
+    m::VehicleState {
+        header,
+        episode,
+        tick,
+        agent: agent_to_msg(agent),
+        pose: pose_to_msg(&s.pose),
+        speed_mps: s.speed_mps,
+        accel_mps2: s.accel_mps2,
+        steer_rad: s.steer_rad,
+        gear: match gear {
+            w::Gear::Forward => m::VehicleState::GEAR_FORWARD,
+            w::Gear::Reverse => m::VehicleState::GEAR_REVERSE,
+        },
+    }
+}
+
+/// `seg_msgs/VehicleState` -> the world's kinematic state.
+pub fn vehicle_state_from_msg(s: &m::VehicleState) -> w::VehicleState {
+    w::VehicleState {
+        pose: pose_from_msg(&s.pose),
+        speed_mps: s.speed_mps,
+        steer_rad: s.steer_rad,
+        accel_mps2: s.accel_mps2,
+    }
+}
+
+/// A command's normalised action.
+pub fn action_from_cmd(c: &m::ControlCommand) -> w::Action {
+    w::Action::new(c.accel, c.steer, c.gear)
+}
+
+/// World collision kind -> (`collision_kind`, `collision_slot`) wire values.
+pub fn collision_kind_to_msg(with: &w::ObstacleKind) -> (u8, u8) {
+    match with {
+        w::ObstacleKind::Wall => (m::StepStatus::COLLISION_WALL, m::EpisodeMetrics::SLOT_NONE),
+        w::ObstacleKind::ParkedCar { slot } => (m::StepStatus::COLLISION_PARKED_CAR, *slot),
+        w::ObstacleKind::Vehicle(_) => (m::StepStatus::COLLISION_VEHICLE, m::EpisodeMetrics::SLOT_NONE),
+    }
+}
+
+/// World outcome -> wire value.
+pub fn outcome_to_msg(o: Option<w::Outcome>) -> u8 {
+    match o {
+        None => m::StepStatus::OUTCOME_NONE,
+        Some(w::Outcome::Success) => m::StepStatus::OUTCOME_SUCCESS,
+        Some(w::Outcome::TargetFailure) => m::StepStatus::OUTCOME_TARGET_FAILURE,
+        Some(w::Outcome::Collision) => m::StepStatus::OUTCOME_COLLISION,
+        Some(w::Outcome::Timeout) => m::StepStatus::OUTCOME_TIMEOUT,
+    }
+}
+
+/// One step's status as `seg_msgs/StepStatus` (`r_unsafe` is the caller's: it needs the
+/// expert's action; `reward` is the sum of the four terms).
+pub fn step_status_to_msg(s: &w::StepStatus, header: m::Header, episode: u32, tick: u32, r_unsafe: f64) -> m::StepStatus {
+    let (agent, kind) = match &s.collision {
+        Some(c) => (agent_to_msg(c.agent), collision_kind_to_msg(&c.with).0),
+        None => (m::StepStatus::AGENT_NONE, m::StepStatus::COLLISION_NONE),
+    };
+    m::StepStatus {
+        header,
+        episode,
+        tick,
+        collision: s.collision.is_some(),
+        collision_agent: agent,
+        collision_kind: kind,
+        ev_parked: s.ev_parked,
+        ov_parked: s.ov_parked,
+        near_target: s.near_target,
+        done: s.done.is_some(),
+        outcome: outcome_to_msg(s.done),
+        distance_to_target: s.distance_to_target_m,
+        r_goal: s.reward.goal,
+        r_progress: s.reward.progress,
+        r_collision: s.reward.collision,
+        r_unsafe,
+        reward: s.reward.sum() + r_unsafe,
+    }
+}
+
+/// An episode's result as (`outcome`, `seg_msgs/EpisodeMetrics`) for the END event.
+pub fn episode_result_to_msg(r: &w::EpisodeResult) -> (u8, m::EpisodeMetrics) {
+    let (agent, kind, slot) = match &r.collision {
+        Some(c) => {
+            let (kind, slot) = collision_kind_to_msg(&c.with);
+            (agent_to_msg(c.agent), kind, slot)
+        }
+        None => (m::EpisodeMetrics::AGENT_NONE, m::EpisodeMetrics::COLLISION_NONE, m::EpisodeMetrics::SLOT_NONE),
+    };
+    (
+        outcome_to_msg(Some(r.outcome)),
+        m::EpisodeMetrics {
+            duration_s: r.duration_s,
+            position_error_m: r.position_error_m,
+            yaw_error_deg: r.yaw_error_deg,
+            lateral_error_m: r.lateral_error_m,
+            longitudinal_error_m: r.longitudinal_error_m,
+            strict_success: r.strict_success,
+            collision_agent: agent,
+            collision_kind: kind,
+            collision_slot: slot,
+        },
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scenarios_round_trip_exactly() {
+        let cfg = w::EnvConfig::default();
+        for (seed, t) in [(1, w::TaskType::I), (2, w::TaskType::Ii), (3, w::TaskType::Iii)] {
+            let s = w::Scenario::generate(&cfg, seed, t, 15).unwrap();
+            let back = scenario_from_msg(&scenario_to_msg(&s)).unwrap();
+            assert_eq!(back, s);
+            // Through the codec too.
+            let bytes = m::encode(&scenario_to_msg(&s)).unwrap();
+            assert_eq!(scenario_from_msg(&m::decode::<m::Scenario>(&bytes).unwrap()).unwrap(), s);
+        }
+    }
+
+    #[test]
+    fn vehicle_state_round_trips_exactly() {
+        let s = w::VehicleState {
+            pose: w::Pose2::new(1.0 / 3.0, -2.5e-7, 3.1),
+            speed_mps: -0.1,
+            steer_rad: 0.6,
+            accel_mps2: f64::MIN_POSITIVE,
+        };
+        let msg = vehicle_state_to_msg(&s, w::Agent::Ov, m::Header::default(), 1, 2, w::Gear::Reverse);
+        assert_eq!(vehicle_state_from_msg(&msg), s);
+        assert_eq!(msg.gear, m::VehicleState::GEAR_REVERSE);
+    }
+}

@@ -1,0 +1,49 @@
+//! The shared node crate of the SEG-Parking graph (DESIGN.md §6): what every node
+//! process needs around its own logic.
+//!
+//! - [`CommonArgs`]: the common command line (namespace, zenoh config/mode/endpoints,
+//!   params file and `--set` overrides, remaps, log level), flattened into each node's
+//!   clap args; [`CommonArgs::zenoh_config`] with the embedded default (peer on
+//!   loopback, multicast scouting off, no router).
+//! - [`Node`]: the session plus namespace, remaps, liveliness token
+//!   (`{ns}/alive/{role}`), shutdown token and per-topic counters; typed
+//!   [`Publisher`]/[`Subscriber`] over the seg-msgs codec (malformed payloads are counted
+//!   and dropped, never fatal); [`RawSubscriber`] for recording.
+//! - [`Shutdown`]: SIGINT/SIGTERM -> a token long waits poll.
+//! - [`load_params`]: TOML file + `--set` overrides -> the node's serde params.
+//! - [`lockstep`]: tick stamps, the per-tick [`Gather`] with its timeout error, and the
+//!   recorder acknowledgement ([`AckServer`], [`wait_for_ack`]).
+//! - [`convert`]: seg-world <-> seg-msgs, exact (every `f64` unchanged).
+//! - [`init_tracing`].
+//!
+//! Everything here is synchronous (zenoh's `Wait` API); zenoh runs its own runtime
+//! threads underneath, so nodes need no async runtime of their own.
+
+pub mod args;
+pub mod convert;
+pub mod error;
+pub mod lockstep;
+pub mod logging;
+pub mod node;
+pub mod params;
+pub mod pubsub;
+pub mod shutdown;
+
+pub use args::{CommonArgs, DEFAULT_NAMESPACE, Mode, embedded_default};
+pub use error::NodeError;
+pub use lockstep::{AckServer, Gather, RECORDER_ACK_TOPIC, query_ack, tick_stamp, wait_for_ack};
+pub use logging::init_tracing;
+pub use node::{ALIVE_SEGMENT, Node, Presence, open_session, parse_remaps};
+pub use params::{apply_set, load_params};
+pub use pubsub::{MALFORMED_WARN_INTERVAL, Publisher, RawSample, RawSubscriber, Stamped, Subscriber, TopicStats};
+pub use shutdown::Shutdown;
+
+/// A `tcp/127.0.0.1:PORT` endpoint on a port the OS says is free now (bind to `:0`, read
+/// the port, release it). For tests and benchmarks that need a fixed listener address;
+/// another process could take the port in between, which on loopback is rare.
+pub fn free_tcp_endpoint() -> Result<String, NodeError> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0")
+        .map_err(|e| NodeError::zenoh("finding a free loopback port", e))?;
+    let port = listener.local_addr().map_err(|e| NodeError::zenoh("finding a free loopback port", e))?.port();
+    Ok(format!("tcp/127.0.0.1:{port}"))
+}

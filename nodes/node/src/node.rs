@@ -1,0 +1,302 @@
+//! [`Node`]: one node's zenoh session, namespace, remaps, shutdown token, liveliness and
+//! topic counters, with the helpers that create typed publishers and subscribers.
+
+use crate::args::CommonArgs;
+use crate::error::NodeError;
+use crate::pubsub::{Publisher, RawSubscriber, Subscriber, TopicStats};
+use crate::shutdown::Shutdown;
+use seg_msgs::Message;
+use std::collections::BTreeSet;
+use std::fmt::Write as _;
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Condvar, Mutex, PoisonError};
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+use zenoh::sample::SampleKind;
+
+/// The key-expression segment under which nodes declare liveliness: `{ns}/alive/{role}`.
+pub const ALIVE_SEGMENT: &str = "alive";
+
+/// Opens a zenoh session from the common args (config file or embedded default, then
+/// `--mode`/`--listen`/`--connect`).
+pub fn open_session(args: &CommonArgs) -> Result<zenoh::Session, NodeError> {
+    let config = args.zenoh_config()?;
+    zenoh::open(config).wait().map_err(|e| NodeError::zenoh("opening the zenoh session", e))
+}
+
+/// Parses `--remap FROM=TO` arguments (names relative to the namespace; a TO starting
+/// with `/` is absolute).
+pub fn parse_remaps(remaps: &[String]) -> Result<Vec<(String, String)>, NodeError> {
+    remaps
+        .iter()
+        .map(|r| {
+            let (from, to) = r.split_once('=').ok_or_else(|| NodeError::BadArgument {
+                arg: format!("--remap {r}"),
+                message: "expected FROM=TO".to_owned(),
+            })?;
+            let (from, to) = (from.trim().trim_matches('/'), to.trim());
+            if from.is_empty() || to.trim_matches('/').is_empty() {
+                return Err(NodeError::BadArgument { arg: format!("--remap {r}"), message: "empty name".to_owned() });
+            }
+            Ok((from.to_owned(), to.to_owned()))
+        })
+        .collect()
+}
+
+/// One running node: its role (e.g. `sim`, `lidar`, `expert-ego`), namespace, session
+/// and bookkeeping. Declare every subscriber and publisher first, then [`Node::announce`]
+/// (the liveliness token tells the others this node is ready to receive).
+#[derive(Debug)]
+pub struct Node {
+    role: String,
+    namespace: String,
+    session: zenoh::Session,
+    remaps: Vec<(String, String)>,
+    shutdown: Shutdown,
+    stats: Mutex<Vec<Arc<TopicStats>>>,
+    token: Option<zenoh::liveliness::LivelinessToken>,
+}
+
+impl Node {
+    /// Opens the session described by `args` for a node of `role`.
+    pub fn open(role: &str, args: &CommonArgs, shutdown: Shutdown) -> Result<Node, NodeError> {
+        let remaps = parse_remaps(&args.remap)?;
+        let session = open_session(args)?;
+        tracing::info!(role, namespace = args.namespace(), zid = %session.zid(), "zenoh session open");
+        Ok(Node::with_session(role, args.namespace(), session, remaps, shutdown))
+    }
+
+    /// Wraps an open session (tests, several nodes in one process).
+    pub fn with_session(
+        role: &str,
+        namespace: &str,
+        session: zenoh::Session,
+        remaps: Vec<(String, String)>,
+        shutdown: Shutdown,
+    ) -> Node {
+        Node {
+            role: role.to_owned(),
+            namespace: namespace.trim_matches('/').to_owned(),
+            session,
+            remaps,
+            shutdown,
+            stats: Mutex::new(Vec::new()),
+            token: None,
+        }
+    }
+
+    /// The node's role.
+    pub fn role(&self) -> &str {
+        &self.role
+    }
+
+    /// The namespace (no leading or trailing `/`).
+    pub fn namespace(&self) -> &str {
+        &self.namespace
+    }
+
+    /// The zenoh session.
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+
+    /// The shutdown token.
+    pub fn shutdown(&self) -> &Shutdown {
+        &self.shutdown
+    }
+
+    /// The full key expression of a topic named relative to the namespace (e.g.
+    /// `ego/cmd` -> `seg/w0/ego/cmd`), after remapping. A name that already starts with
+    /// the namespace is taken as full.
+    pub fn key(&self, name: &str) -> String {
+        let name = name.trim_start_matches('/');
+        let rel = name
+            .strip_prefix(&self.namespace)
+            .and_then(|r| r.strip_prefix('/'))
+            .unwrap_or(name);
+        for (from, to) in &self.remaps {
+            if from == rel {
+                return match to.strip_prefix('/') {
+                    Some(abs) => abs.to_owned(),
+                    None => format!("{}/{}", self.namespace, to.trim_end_matches('/')),
+                };
+            }
+        }
+        format!("{}/{rel}", self.namespace)
+    }
+
+    fn register(&self, key: &str, type_name: &'static str, direction: &'static str) -> Arc<TopicStats> {
+        let stats = Arc::new(TopicStats::new(key, type_name, direction));
+        self.stats.lock().unwrap_or_else(PoisonError::into_inner).push(Arc::clone(&stats));
+        stats
+    }
+
+    /// A typed publisher on topic `name` (relative to the namespace).
+    pub fn publisher<T: Message>(&self, name: &str) -> Result<Publisher<T>, NodeError> {
+        let key = self.key(name);
+        let stats = self.register(&key, T::TYPE_NAME, "pub");
+        Publisher::declare(&self.session, &key, stats)
+    }
+
+    /// A typed subscriber on topic `name` (relative to the namespace).
+    pub fn subscriber<T: Message + Send + 'static>(&self, name: &str) -> Result<Subscriber<T>, NodeError> {
+        let key = self.key(name);
+        let stats = self.register(&key, T::TYPE_NAME, "sub");
+        Subscriber::declare(&self.session, &key, stats)
+    }
+
+    /// An undecoded subscriber on a full key expression (wildcards allowed, e.g.
+    /// `seg/w0/**`).
+    pub fn raw_subscriber(&self, key_expr: &str) -> Result<RawSubscriber, NodeError> {
+        RawSubscriber::declare(&self.session, key_expr)
+    }
+
+    /// The liveliness key of a role: `{ns}/alive/{role}`.
+    pub fn alive_key(&self, role: &str) -> String {
+        format!("{}/{ALIVE_SEGMENT}/{role}", self.namespace)
+    }
+
+    /// Declares this node's liveliness token `{ns}/alive/{role}`. Call it after every
+    /// subscriber and publisher is declared.
+    pub fn announce(&mut self) -> Result<(), NodeError> {
+        let key = self.alive_key(&self.role);
+        let token = self
+            .session
+            .liveliness()
+            .declare_token(key.clone())
+            .wait()
+            .map_err(|e| NodeError::zenoh(format!("declaring liveliness token `{key}`"), e))?;
+        tracing::info!(token = %key, "announced");
+        self.token = Some(token);
+        Ok(())
+    }
+
+    /// A live view of which roles have a liveliness token up in this namespace.
+    pub fn presence(&self) -> Result<Presence, NodeError> {
+        Presence::declare(&self.session, &self.namespace)
+    }
+
+    /// Waits until every role in `roles` has its liveliness token up (or `timeout`
+    /// passes, or shutdown is requested).
+    pub fn wait_for_roles(&self, roles: &[String], timeout: Duration) -> Result<(), NodeError> {
+        if roles.is_empty() {
+            return Ok(());
+        }
+        let presence = self.presence()?;
+        presence.wait_for(roles, timeout, &self.shutdown)
+    }
+
+    /// Counters of every topic this node declared.
+    pub fn topic_stats(&self) -> Vec<Arc<TopicStats>> {
+        self.stats.lock().unwrap_or_else(PoisonError::into_inner).clone()
+    }
+
+    /// Malformed payloads dropped so far on the topic `key` (a full key expression).
+    pub fn malformed_on(&self, key: &str) -> u64 {
+        self.topic_stats().iter().filter(|s| s.topic == key).map(|s| s.malformed()).sum()
+    }
+
+    /// A one-line summary of the topic counters, e.g. for the log at shutdown.
+    pub fn summary(&self) -> String {
+        let mut line = format!("{}: ", self.role);
+        for (i, s) in self.topic_stats().iter().enumerate() {
+            if i > 0 {
+                line.push_str(", ");
+            }
+            let _ = write!(line, "{} {} {}", s.direction, s.topic, s.ok.load(Ordering::Relaxed));
+            let (bad, stale) = (s.malformed(), s.stale());
+            if bad > 0 {
+                let _ = write!(line, " (+{bad} malformed dropped)");
+            }
+            if stale > 0 {
+                let _ = write!(line, " (+{stale} stale dropped)");
+            }
+        }
+        line
+    }
+
+    /// Logs [`Node::summary`], withdraws the liveliness token and closes the session.
+    pub fn close(mut self) {
+        tracing::info!("{}", self.summary());
+        if let Some(token) = self.token.take()
+            && let Err(e) = token.undeclare().wait()
+        {
+            tracing::warn!("undeclaring the liveliness token: {e}");
+        }
+        if let Err(e) = self.session.close().wait() {
+            tracing::warn!("closing the zenoh session: {e}");
+        }
+    }
+}
+
+/// Which roles are alive (liveliness tokens `{ns}/alive/{role}` up), kept current by a
+/// liveliness subscriber with history.
+#[derive(Debug)]
+pub struct Presence {
+    _sub: zenoh::pubsub::Subscriber<()>,
+    state: Arc<(Mutex<BTreeSet<String>>, Condvar)>,
+    namespace: String,
+}
+
+impl Presence {
+    fn declare(session: &zenoh::Session, namespace: &str) -> Result<Presence, NodeError> {
+        let prefix = format!("{namespace}/{ALIVE_SEGMENT}/");
+        let key = format!("{prefix}**");
+        let state: Arc<(Mutex<BTreeSet<String>>, Condvar)> = Arc::default();
+        let cb_state = Arc::clone(&state);
+        let sub = session
+            .liveliness()
+            .declare_subscriber(key.clone())
+            .history(true)
+            .callback(move |sample: zenoh::sample::Sample| {
+                let Some(role) = sample.key_expr().as_str().strip_prefix(&prefix) else { return };
+                let (set, cvar) = &*cb_state;
+                let mut set = set.lock().unwrap_or_else(PoisonError::into_inner);
+                match sample.kind() {
+                    SampleKind::Put => {
+                        set.insert(role.to_owned());
+                    }
+                    SampleKind::Delete => {
+                        set.remove(role);
+                    }
+                }
+                cvar.notify_all();
+            })
+            .wait()
+            .map_err(|e| NodeError::zenoh(format!("declaring liveliness subscriber `{key}`"), e))?;
+        Ok(Presence { _sub: sub, state, namespace: namespace.to_owned() })
+    }
+
+    /// The roles alive now.
+    pub fn alive(&self) -> BTreeSet<String> {
+        self.state.0.lock().unwrap_or_else(PoisonError::into_inner).clone()
+    }
+
+    /// Whether `role` is alive now.
+    pub fn is_alive(&self, role: &str) -> bool {
+        self.state.0.lock().unwrap_or_else(PoisonError::into_inner).contains(role)
+    }
+
+    /// Waits until every role in `roles` is alive.
+    pub fn wait_for(&self, roles: &[String], timeout: Duration, shutdown: &Shutdown) -> Result<(), NodeError> {
+        let deadline = Instant::now() + timeout;
+        let (set, cvar) = &*self.state;
+        let mut guard = set.lock().unwrap_or_else(PoisonError::into_inner);
+        loop {
+            let missing: Vec<String> = roles.iter().filter(|r| !guard.contains(r.as_str())).cloned().collect();
+            if missing.is_empty() {
+                return Ok(());
+            }
+            if shutdown.is_triggered() {
+                return Err(NodeError::Shutdown);
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(NodeError::NotReady { namespace: self.namespace.clone(), missing, timeout });
+            }
+            // Wake at least every 100 ms to notice a shutdown request.
+            let slice = (deadline - now).min(Duration::from_millis(100));
+            guard = cvar.wait_timeout(guard, slice).unwrap_or_else(PoisonError::into_inner).0;
+        }
+    }
+}

@@ -1,0 +1,336 @@
+//! Typed publish/subscribe over the seg-msgs CDR codec, with per-topic counters of
+//! received and malformed messages.
+//!
+//! - [`Publisher<T>`]: reliable delivery (the default, and TCP underneath) with
+//!   `CongestionControl::Block` (a slow subscriber slows the publisher down, nothing is
+//!   dropped) and express (unbatched) sending, for lock-step latency.
+//! - [`Subscriber<T>`]: decodes every sample in zenoh's receive callback and queues the
+//!   good ones (unbounded: in lock-step at most a few are ever queued); a payload that
+//!   does not decode as `T` is counted and dropped with a rate-limited warning, never a
+//!   panic and never the end of the subscription.
+//! - [`RawSubscriber`]: the key expression and the payload bytes as they came (for the
+//!   recorder).
+
+use crate::error::NodeError;
+use seg_msgs::{Message, Time};
+use std::collections::VecDeque;
+use std::marker::PhantomData;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, TryRecvError};
+use std::sync::{Arc, Mutex, PoisonError};
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+use zenoh::qos::CongestionControl;
+
+/// How often at most a malformed-payload warning is logged per topic.
+pub const MALFORMED_WARN_INTERVAL: Duration = Duration::from_secs(1);
+
+/// Counters of one subscribed (or published) topic, shared with the node's summary.
+#[derive(Debug)]
+pub struct TopicStats {
+    /// Key expression.
+    pub topic: String,
+    /// ROS 2 type name expected on it.
+    pub type_name: &'static str,
+    /// `"sub"` or `"pub"`.
+    pub direction: &'static str,
+    /// Messages decoded (sub) or sent (pub).
+    pub ok: AtomicU64,
+    /// Payloads that did not decode (sub only).
+    pub malformed: AtomicU64,
+    /// Messages dropped as stale by a lock-step wait (an older stamp than expected).
+    pub stale: AtomicU64,
+    last_warn: Mutex<Option<Instant>>,
+}
+
+impl TopicStats {
+    pub(crate) fn new(topic: &str, type_name: &'static str, direction: &'static str) -> Self {
+        TopicStats {
+            topic: topic.to_owned(),
+            type_name,
+            direction,
+            ok: AtomicU64::new(0),
+            malformed: AtomicU64::new(0),
+            stale: AtomicU64::new(0),
+            last_warn: Mutex::new(None),
+        }
+    }
+
+    /// Decoded/sent messages so far.
+    pub fn ok(&self) -> u64 {
+        self.ok.load(Ordering::Relaxed)
+    }
+
+    /// Malformed payloads dropped so far.
+    pub fn malformed(&self) -> u64 {
+        self.malformed.load(Ordering::Relaxed)
+    }
+
+    /// Stale messages dropped so far.
+    pub fn stale(&self) -> u64 {
+        self.stale.load(Ordering::Relaxed)
+    }
+
+    fn record_malformed(&self, len: usize, err: &dyn std::fmt::Display) {
+        let n = self.malformed.fetch_add(1, Ordering::Relaxed) + 1;
+        let mut last = self.last_warn.lock().unwrap_or_else(PoisonError::into_inner);
+        let now = Instant::now();
+        if last.is_none_or(|t| now.duration_since(t) >= MALFORMED_WARN_INTERVAL) {
+            *last = Some(now);
+            tracing::warn!(
+                topic = %self.topic,
+                "dropped a malformed {} payload ({len} bytes): {err} ({n} malformed on this topic so far)",
+                self.type_name
+            );
+        }
+    }
+}
+
+/// A message that carries the sim time of the tick it belongs to.
+pub trait Stamped {
+    /// The sim-time stamp.
+    fn stamp(&self) -> Time;
+}
+
+macro_rules! stamped_by_header {
+    ($($ty:ty),*) => {
+        $(impl Stamped for $ty {
+            fn stamp(&self) -> Time {
+                self.header.stamp
+            }
+        })*
+    };
+}
+
+stamped_by_header!(
+    seg_msgs::LaserScan,
+    seg_msgs::VehicleState,
+    seg_msgs::ControlCommand,
+    seg_msgs::ExpertAction,
+    seg_msgs::StepStatus,
+    seg_msgs::EpisodeEvent
+);
+
+impl Stamped for seg_msgs::Clock {
+    fn stamp(&self) -> Time {
+        self.clock
+    }
+}
+
+/// A typed publisher of `T` on one key expression.
+#[derive(Debug)]
+pub struct Publisher<T: Message> {
+    inner: zenoh::pubsub::Publisher<'static>,
+    stats: Arc<TopicStats>,
+    _type: PhantomData<fn(&T)>,
+}
+
+impl<T: Message> Publisher<T> {
+    pub(crate) fn declare(session: &zenoh::Session, key: &str, stats: Arc<TopicStats>) -> Result<Self, NodeError> {
+        let inner = session
+            .declare_publisher(key.to_owned())
+            .congestion_control(CongestionControl::Block)
+            .express(true)
+            .wait()
+            .map_err(|e| NodeError::zenoh(format!("declaring publisher on `{key}`"), e))?;
+        Ok(Publisher { inner, stats, _type: PhantomData })
+    }
+
+    /// Encodes and sends `msg`.
+    pub fn put(&self, msg: &T) -> Result<(), NodeError> {
+        let bytes = seg_msgs::encode(msg).map_err(|e| NodeError::Encode {
+            topic: self.stats.topic.clone(),
+            type_name: T::TYPE_NAME,
+            message: e.to_string(),
+        })?;
+        self.put_bytes(bytes)
+    }
+
+    /// Sends raw bytes on this topic (tests use it to inject garbage).
+    pub fn put_bytes(&self, bytes: Vec<u8>) -> Result<(), NodeError> {
+        self.inner
+            .put(bytes)
+            .wait()
+            .map_err(|e| NodeError::zenoh(format!("publishing on `{}`", self.stats.topic), e))?;
+        self.stats.ok.fetch_add(1, Ordering::Relaxed);
+        Ok(())
+    }
+
+    /// The key expression.
+    pub fn topic(&self) -> &str {
+        &self.stats.topic
+    }
+
+    /// Whether at least one subscriber currently matches this publisher.
+    pub fn has_subscribers(&self) -> bool {
+        self.inner.matching_status().wait().is_ok_and(|s| s.matching())
+    }
+}
+
+/// A typed subscriber of `T` on one key expression (see the module docs).
+#[derive(Debug)]
+pub struct Subscriber<T: Message> {
+    _inner: zenoh::pubsub::Subscriber<()>,
+    rx: Receiver<T>,
+    pending: VecDeque<T>,
+    stats: Arc<TopicStats>,
+}
+
+impl<T: Message + Send + 'static> Subscriber<T> {
+    pub(crate) fn declare(session: &zenoh::Session, key: &str, stats: Arc<TopicStats>) -> Result<Self, NodeError> {
+        let (tx, rx) = mpsc::channel::<T>();
+        let cb_stats = Arc::clone(&stats);
+        let inner = session
+            .declare_subscriber(key.to_owned())
+            .callback(move |sample: zenoh::sample::Sample| {
+                let bytes = sample.payload().to_bytes();
+                match seg_msgs::decode::<T>(&bytes) {
+                    Ok(msg) => {
+                        cb_stats.ok.fetch_add(1, Ordering::Relaxed);
+                        // The receiver is gone only while the node shuts down.
+                        let _ = tx.send(msg);
+                    }
+                    Err(e) => cb_stats.record_malformed(bytes.len(), &e),
+                }
+            })
+            .wait()
+            .map_err(|e| NodeError::zenoh(format!("declaring subscriber on `{key}`"), e))?;
+        Ok(Subscriber { _inner: inner, rx, pending: VecDeque::new(), stats })
+    }
+}
+
+impl<T: Message> Subscriber<T> {
+    /// The key expression.
+    pub fn topic(&self) -> &str {
+        &self.stats.topic
+    }
+
+    /// The topic's counters.
+    pub fn stats(&self) -> &TopicStats {
+        &self.stats
+    }
+
+    /// The next message if one is queued.
+    pub fn try_recv(&mut self) -> Option<T> {
+        if let Some(m) = self.pending.pop_front() {
+            return Some(m);
+        }
+        self.rx.try_recv().ok()
+    }
+
+    /// The next message, waiting at most `timeout`; `Ok(None)` on timeout.
+    pub fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<T>, NodeError> {
+        if let Some(m) = self.pending.pop_front() {
+            return Ok(Some(m));
+        }
+        match self.rx.recv_timeout(timeout) {
+            Ok(m) => Ok(Some(m)),
+            Err(RecvTimeoutError::Timeout) => Ok(None),
+            Err(RecvTimeoutError::Disconnected) => Err(NodeError::Closed { topic: self.stats.topic.clone() }),
+        }
+    }
+
+    /// Drains the queue and returns the newest message, if any came (free-running mode:
+    /// hold the latest).
+    pub fn latest(&mut self) -> Option<T> {
+        let mut last = self.pending.pop_back();
+        self.pending.clear();
+        loop {
+            match self.rx.try_recv() {
+                Ok(m) => last = Some(m),
+                Err(TryRecvError::Empty | TryRecvError::Disconnected) => return last,
+            }
+        }
+    }
+
+    /// Puts a message back at the front of the queue (it will be returned next).
+    pub fn unread(&mut self, msg: T) {
+        self.pending.push_front(msg);
+    }
+}
+
+impl<T: Message + Stamped> Subscriber<T> {
+    /// Lock-step receive: the message stamped `stamp`, waiting until `deadline`.
+    /// Messages with an older stamp are dropped (counted as stale); a newer one is kept
+    /// for later and the wait goes on. `Ok(None)` when the deadline passes.
+    pub fn recv_stamped(&mut self, stamp: Time, deadline: Instant) -> Result<Option<T>, NodeError> {
+        loop {
+            let now = Instant::now();
+            let msg = match self.pending.iter().position(|m| m.stamp() == stamp) {
+                Some(i) => return Ok(self.pending.remove(i)),
+                None if now >= deadline => match self.rx.try_recv() {
+                    Ok(m) => m,
+                    Err(_) => return Ok(None),
+                },
+                None => match self.rx.recv_timeout(deadline - now) {
+                    Ok(m) => m,
+                    Err(RecvTimeoutError::Timeout) => return Ok(None),
+                    Err(RecvTimeoutError::Disconnected) => {
+                        return Err(NodeError::Closed { topic: self.stats.topic.clone() });
+                    }
+                },
+            };
+            match msg.stamp().cmp(&stamp) {
+                std::cmp::Ordering::Equal => return Ok(Some(msg)),
+                std::cmp::Ordering::Less => {
+                    self.stats.stale.fetch_add(1, Ordering::Relaxed);
+                    tracing::debug!(topic = %self.stats.topic, "dropped a stale message (stamp {:?} < {:?})", msg.stamp(), stamp);
+                }
+                std::cmp::Ordering::Greater => self.pending.push_back(msg),
+            }
+        }
+    }
+}
+
+/// One sample as it came: key expression and payload bytes.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RawSample {
+    /// The key expression it was published on.
+    pub key: String,
+    /// The payload (CDR for every topic of the namespace).
+    pub payload: Vec<u8>,
+}
+
+/// A subscriber that hands over samples undecoded (e.g. to record them).
+#[derive(Debug)]
+pub struct RawSubscriber {
+    _inner: zenoh::pubsub::Subscriber<()>,
+    rx: Receiver<RawSample>,
+    key: String,
+}
+
+impl RawSubscriber {
+    pub(crate) fn declare(session: &zenoh::Session, key: &str) -> Result<Self, NodeError> {
+        let (tx, rx) = mpsc::channel::<RawSample>();
+        let inner = session
+            .declare_subscriber(key.to_owned())
+            .callback(move |sample: zenoh::sample::Sample| {
+                let _ = tx.send(RawSample {
+                    key: sample.key_expr().as_str().to_owned(),
+                    payload: sample.payload().to_bytes().into_owned(),
+                });
+            })
+            .wait()
+            .map_err(|e| NodeError::zenoh(format!("declaring subscriber on `{key}`"), e))?;
+        Ok(RawSubscriber { _inner: inner, rx, key: key.to_owned() })
+    }
+
+    /// The key expression subscribed to.
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+
+    /// The next sample, waiting at most `timeout`; `Ok(None)` on timeout.
+    pub fn recv_timeout(&self, timeout: Duration) -> Result<Option<RawSample>, NodeError> {
+        match self.rx.recv_timeout(timeout) {
+            Ok(s) => Ok(Some(s)),
+            Err(RecvTimeoutError::Timeout) => Ok(None),
+            Err(RecvTimeoutError::Disconnected) => Err(NodeError::Closed { topic: self.key.clone() }),
+        }
+    }
+
+    /// The next sample if one is queued.
+    pub fn try_recv(&self) -> Option<RawSample> {
+        self.rx.try_recv().ok()
+    }
+}

@@ -1,0 +1,178 @@
+//! In-process peers on loopback (OS-chosen ports, multicast off), each test under a hard
+//! timeout: typed round trip, garbage dropped and counted, lock-step timeout error,
+//! readiness error, recorder acknowledgement.
+
+// Test helpers outside #[test] fns unwrap too: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used)]
+
+use seg_msgs::{ControlCommand, Header, Time};
+use seg_node::{AckServer, CommonArgs, Gather, Node, NodeError, Shutdown, free_tcp_endpoint, wait_for_ack};
+use std::time::{Duration, Instant};
+
+/// Runs `f` on a thread and fails the test if it takes longer than `limit`.
+fn with_timeout<F: FnOnce() + Send + 'static>(limit: Duration, f: F) {
+    let (tx, rx) = std::sync::mpsc::channel();
+    let handle = std::thread::spawn(move || {
+        f();
+        let _ = tx.send(());
+    });
+    match rx.recv_timeout(limit) {
+        Ok(()) => handle.join().unwrap(),
+        Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
+            // The thread panicked: re-raise its panic.
+            if let Err(p) = handle.join() {
+                std::panic::resume_unwind(p);
+            }
+        }
+        Err(std::sync::mpsc::RecvTimeoutError::Timeout) => panic!("test exceeded its hard timeout of {limit:?}"),
+    }
+}
+
+/// Two nodes: `a` listens on a free port, `b` connects to it.
+fn pair(ns: &str, role_a: &str, role_b: &str) -> (Node, Node) {
+    let ep = free_tcp_endpoint().unwrap();
+    let a = Node::open(role_a, &CommonArgs::with_endpoints(ns, std::slice::from_ref(&ep), &[]), Shutdown::new()).unwrap();
+    let b = Node::open(role_b, &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], &[ep]), Shutdown::new())
+        .unwrap();
+    (a, b)
+}
+
+fn cmd(tick: u32, accel: f64) -> ControlCommand {
+    ControlCommand {
+        header: Header::new(Time::of_tick(u64::from(tick), 100_000_000), "map"),
+        episode: 0,
+        tick,
+        agent: ControlCommand::AGENT_EGO,
+        accel,
+        steer: -0.25,
+        gear: 1.0,
+        grid_index: ControlCommand::GRID_INDEX_NONE,
+        source: ControlCommand::SOURCE_EXPERT,
+    }
+}
+
+#[test]
+fn typed_message_round_trips() {
+    with_timeout(Duration::from_secs(30), || {
+        let (a, mut b) = pair("test/rt", "sender", "receiver");
+        let mut sub = b.subscriber::<ControlCommand>("ego/cmd").unwrap();
+        b.announce().unwrap();
+        a.wait_for_roles(&["receiver".into()], Duration::from_secs(10)).unwrap();
+        let publ = a.publisher::<ControlCommand>("ego/cmd").unwrap();
+        assert_eq!(publ.topic(), "test/rt/ego/cmd");
+        let sent = cmd(3, 0.5);
+        publ.put(&sent).unwrap();
+        let got = sub.recv_timeout(Duration::from_secs(10)).unwrap().expect("no message");
+        assert_eq!(got, sent);
+        assert_eq!(sub.stats().ok(), 1);
+        assert_eq!(sub.stats().malformed(), 0);
+        a.close();
+        b.close();
+    });
+}
+
+#[test]
+fn garbage_is_counted_and_dropped_and_later_messages_still_arrive() {
+    with_timeout(Duration::from_secs(30), || {
+        let (a, mut b) = pair("test/garbage", "sender", "receiver");
+        let mut sub = b.subscriber::<ControlCommand>("ego/cmd").unwrap();
+        b.announce().unwrap();
+        a.wait_for_roles(&["receiver".into()], Duration::from_secs(10)).unwrap();
+        let publ = a.publisher::<ControlCommand>("ego/cmd").unwrap();
+        let garbage: Vec<Vec<u8>> = vec![vec![], vec![0xff; 3], b"not cdr at all".to_vec(), vec![0, 1, 0, 0, 9]];
+        for g in &garbage {
+            publ.put_bytes(g.clone()).unwrap();
+        }
+        let good = cmd(1, -1.0);
+        publ.put(&good).unwrap();
+        let got = sub.recv_timeout(Duration::from_secs(10)).unwrap().expect("the good message after the garbage");
+        assert_eq!(got, good);
+        assert_eq!(sub.stats().malformed(), garbage.len() as u64);
+        assert!(b.summary().contains("malformed"), "{}", b.summary());
+        a.close();
+        b.close();
+    });
+}
+
+#[test]
+fn gather_takes_the_right_tick_and_times_out_naming_topic_and_producer() {
+    with_timeout(Duration::from_secs(30), || {
+        let (mut a, b) = pair("test/gather", "driver", "sim");
+        let publ = a.publisher::<ControlCommand>("ego/cmd").unwrap();
+        a.announce().unwrap();
+        let mut sub = b.subscriber::<ControlCommand>("ego/cmd").unwrap();
+        b.wait_for_roles(&["driver".into()], Duration::from_secs(10)).unwrap();
+        // Let the subscription reach the publisher's side.
+        let t0 = Instant::now();
+        while !publ.has_subscribers() && t0.elapsed() < Duration::from_secs(10) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        // A stale tick 0, then tick 2 (early), then tick 1.
+        for t in [0, 2, 1] {
+            publ.put(&cmd(t, f64::from(t))).unwrap();
+        }
+        let stamp = |t: u64| Time::of_tick(t, 100_000_000);
+        std::thread::sleep(Duration::from_millis(100));
+        let g = Gather::new(stamp(1), Duration::from_secs(5), "tick 1 of episode 0");
+        assert_eq!(g.take(&mut sub, "driver").unwrap().tick, 1);
+        let g = Gather::new(stamp(2), Duration::from_secs(5), "tick 2 of episode 0");
+        assert_eq!(g.take(&mut sub, "driver").unwrap().tick, 2);
+        assert_eq!(sub.stats().stale(), 1);
+        let g = Gather::new(stamp(3), Duration::from_millis(200), "tick 3 of episode 0");
+        let err = g.take(&mut sub, "expert-ego").unwrap_err();
+        assert!(matches!(err, NodeError::Timeout { .. }), "{err}");
+        let text = err.to_string();
+        assert!(text.contains("test/gather/ego/cmd") && text.contains("expert-ego") && text.contains("tick 3"), "{text}");
+        a.close();
+        b.close();
+    });
+}
+
+#[test]
+fn missing_participant_is_named() {
+    with_timeout(Duration::from_secs(30), || {
+        let (mut a, b) = pair("test/ready", "lidar", "sim");
+        a.announce().unwrap();
+        let err = b.wait_for_roles(&["lidar".into(), "expert-ov".into()], Duration::from_millis(500)).unwrap_err();
+        let text = err.to_string();
+        assert!(text.contains("expert-ov") && !text.contains("\"lidar\""), "{text}");
+        a.close();
+        b.close();
+    });
+}
+
+#[test]
+fn recorder_ack_is_seen_by_the_sim() {
+    with_timeout(Duration::from_secs(30), || {
+        let (mut rec, sim) = pair("test/ack", "recorder", "sim");
+        let ack = AckServer::declare(&rec).unwrap();
+        rec.announce().unwrap();
+        sim.wait_for_roles(&["recorder".into()], Duration::from_secs(10)).unwrap();
+        let err = wait_for_ack(&sim, 0, Duration::from_millis(300)).unwrap_err().to_string();
+        assert!(err.contains("recorder/ack"), "{err}");
+        ack.set_written(0);
+        ack.set_written(2);
+        wait_for_ack(&sim, 2, Duration::from_secs(5)).unwrap();
+        rec.close();
+        sim.close();
+    });
+}
+
+#[test]
+fn remaps_and_keys() {
+    let session_args = CommonArgs::with_endpoints("seg/w3", &["tcp/127.0.0.1:0".into()], &[]);
+    let node = Node::with_session(
+        "x",
+        "seg/w3",
+        zenoh::Wait::wait(zenoh::open(session_args.zenoh_config().unwrap())).unwrap(),
+        seg_node::parse_remaps(&["ego/cmd=ego/cmd_raw".into(), "clock=/global/clock".into()]).unwrap(),
+        Shutdown::new(),
+    );
+    assert_eq!(node.key("ego/state"), "seg/w3/ego/state");
+    assert_eq!(node.key("seg/w3/ego/state"), "seg/w3/ego/state");
+    assert_eq!(node.key("ego/cmd"), "seg/w3/ego/cmd_raw");
+    assert_eq!(node.key("clock"), "global/clock");
+    assert_eq!(node.alive_key("sim"), "seg/w3/alive/sim");
+    assert!(seg_node::parse_remaps(&["nope".into()]).is_err());
+    node.close();
+}
