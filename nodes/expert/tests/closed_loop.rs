@@ -4,7 +4,8 @@
 //!
 //! `cargo test -p seg-expert --test closed_loop` runs a small set of slots and all three
 //! task types noise-free; the full sweep (all 32 slots x 3 types, `SEG_SWEEP_SEEDS` seeds
-//! each, default 1) is `-- --ignored --nocapture full_sweep`.
+//! each, default 1; `SEG_SWEEP_SLOTS=15,16` and `SEG_SWEEP_EPSILON=0.2` to change the set)
+//! is `-- --ignored --nocapture full_sweep`.
 
 use seg_expert::driver::ExpertConfig;
 use seg_expert::episode::run_episode;
@@ -16,7 +17,8 @@ struct Episode {
     pos_err_m: f64,
     yaw_err_deg: f64,
     replans: u32,
-    ev_moved_while_waiting: bool,
+    /// The lower-priority car moved before the other had parked.
+    waiter_moved: bool,
 }
 
 fn episode(seed: u64, task: TaskType, slot: u8, epsilon: f64) -> Episode {
@@ -28,8 +30,12 @@ fn episode(seed: u64, task: TaskType, slot: u8, epsilon: f64) -> Episode {
     let mut moved_while_waiting = false;
     let res = run_episode(&mut env, &expert, seed, |env, ev, _ov| {
         replans = ev.replans;
-        // Type iii: until the OV has parked the EV stands (noise-free).
+        // Type iii: until the OV has parked the EV stands (noise-free); type ii: the OV
+        // stands for the whole episode (it ends when the EV has parked).
         if task == TaskType::Iii && !env.ov_parked() && env.ev().speed_mps != 0.0 {
+            moved_while_waiting = true;
+        }
+        if task == TaskType::Ii && env.ov().is_some_and(|o| o.speed_mps != 0.0) {
             moved_while_waiting = true;
         }
     })
@@ -40,7 +46,7 @@ fn episode(seed: u64, task: TaskType, slot: u8, epsilon: f64) -> Episode {
         pos_err_m: res.position_error_m,
         yaw_err_deg: res.yaw_error_deg,
         replans,
-        ev_moved_while_waiting: moved_while_waiting,
+        waiter_moved: moved_while_waiting,
     }
 }
 
@@ -72,8 +78,11 @@ fn sweep(slots: &[u8], seeds: &[u64], epsilon: f64) -> Vec<String> {
                 if e.outcome == Outcome::Collision {
                     coll += 1;
                 }
-                if epsilon == 0.0 && e.ev_moved_while_waiting {
-                    failures.push(format!("type iii S{slot} seed {seed}: the EV moved before the OV parked"));
+                if epsilon == 0.0 && e.waiter_moved {
+                    failures.push(format!(
+                        "type {} S{slot} seed {seed}: the waiting car moved before the other had parked",
+                        task.as_str()
+                    ));
                 }
             }
         }
@@ -100,8 +109,11 @@ fn noise_free_expert_parks_in_and_out_of_distribution_slots() {
 fn full_sweep() {
     let n: u64 = std::env::var("SEG_SWEEP_SEEDS").ok().and_then(|s| s.parse().ok()).unwrap_or(1);
     let eps: f64 = std::env::var("SEG_SWEEP_EPSILON").ok().and_then(|s| s.parse().ok()).unwrap_or(0.0);
-    let slots: Vec<u8> = (1..=32).collect();
+    let slots: Vec<u8> = std::env::var("SEG_SWEEP_SLOTS")
+        .ok()
+        .map_or_else(|| (1..=32).collect(), |s| s.split(',').filter_map(|x| x.trim().parse().ok()).collect());
     let seeds: Vec<u64> = (100..100 + n).collect();
+    assert!(!slots.is_empty(), "SEG_SWEEP_SLOTS names no slot");
     let failures = sweep(&slots, &seeds, eps);
     for f in &failures {
         eprintln!("{f}");
