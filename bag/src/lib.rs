@@ -19,7 +19,9 @@
 
 pub mod error;
 pub mod info;
+pub mod play;
 pub mod reader;
+pub mod record;
 pub mod recover;
 pub mod scan;
 pub mod synth;

@@ -17,7 +17,8 @@ pub struct SynthEpisode {
     pub ev_slot: u8,
     /// How it ends.
     pub outcome: Outcome,
-    /// Steps it takes (it publishes `ticks + 1` states: tick 0 is the reset state).
+    /// Steps it takes: every per-tick topic gets `ticks` messages (ticks `0..ticks`),
+    /// as in the lock-step protocol (seg-node README).
     pub ticks: u32,
 }
 
@@ -94,7 +95,9 @@ impl Out {
     }
 }
 
-/// Every message of the run, in publication order; sim time runs on over episodes.
+/// Every message of the run, in the lock-step protocol's publication order (START;
+/// per tick: clock, states, scan, expert and command per driver, status; END); sim
+/// time runs on over episodes.
 pub fn synthesize(spec: &SynthSpec) -> Result<Vec<SynthMessage>, EncodeError> {
     let mut out = Out(Vec::new());
     let mut global_tick = 0u64;
@@ -125,7 +128,7 @@ pub fn synthesize(spec: &SynthSpec) -> Result<Vec<SynthMessage>, EncodeError> {
                 ..EpisodeEvent::default()
             },
         )?;
-        for tick in 0..=ep.ticks {
+        for tick in 0..ep.ticks {
             let stamp = Time::of_tick(global_tick, spec.dt_ns);
             let header = Header::new(stamp, "map");
             let t = f64::from(tick) * 0.1;
@@ -162,24 +165,6 @@ pub fn synthesize(spec: &SynthSpec) -> Result<Vec<SynthMessage>, EncodeError> {
                 ..LaserScan::default()
             };
             out.push(suffix::EGO_SCAN, stamp, &scan)?;
-            if tick > 0 {
-                let done = tick == ep.ticks;
-                let status = StepStatus {
-                    header: header.clone(),
-                    episode,
-                    tick,
-                    done,
-                    outcome: if done { ep.outcome.to_wire() } else { StepStatus::OUTCOME_NONE },
-                    distance_to_target: 10.0 - t,
-                    r_progress: 0.1,
-                    reward: 0.1,
-                    ..StepStatus::default()
-                };
-                out.push(suffix::STATUS, stamp, &status)?;
-            }
-            if tick == ep.ticks {
-                break;
-            }
             for &(agent, _, expert_topic, cmd_topic) in agents {
                 let expert = ExpertAction {
                     header: header.clone(),
@@ -212,9 +197,23 @@ pub fn synthesize(spec: &SynthSpec) -> Result<Vec<SynthMessage>, EncodeError> {
                 };
                 out.push(cmd_topic, stamp, &cmd)?;
             }
+            let done = tick + 1 == ep.ticks;
+            let status = StepStatus {
+                header: header.clone(),
+                episode,
+                tick,
+                done,
+                outcome: if done { ep.outcome.to_wire() } else { StepStatus::OUTCOME_NONE },
+                distance_to_target: 10.0 - t,
+                r_progress: 0.1,
+                reward: 0.1,
+                ..StepStatus::default()
+            };
+            out.push(suffix::STATUS, stamp, &status)?;
             global_tick += 1;
         }
-        let end_stamp = Time::of_tick(global_tick, spec.dt_ns);
+        // END carries the last tick's stamp (the terminal state is not a tick).
+        let end_stamp = if ep.ticks == 0 { start_stamp } else { Time::of_tick(global_tick - 1, spec.dt_ns) };
         out.push(
             suffix::EPISODE,
             end_stamp,
@@ -233,8 +232,6 @@ pub fn synthesize(spec: &SynthSpec) -> Result<Vec<SynthMessage>, EncodeError> {
                 ticks: ep.ticks,
             },
         )?;
-        // The next episode's reset state gets the next tick's time.
-        global_tick += 1;
     }
     Ok(out.0)
 }
