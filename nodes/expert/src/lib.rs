@@ -15,6 +15,7 @@ pub mod collision;
 pub mod heuristic;
 pub mod hybrid_astar;
 pub mod fixtures;
+pub mod node;
 
 pub use path::{Path, PathPoint};
 pub use lqr::{LqrError, LqrWeights};

@@ -22,6 +22,9 @@ enum Command {
     /// Run closed-loop episodes in-process and print the paper's metrics table
     /// (method x task type).
     Rollout(RolloutArgs),
+    /// Run the simulator node of the zenoh graph (lock-step or free-running; see
+    /// nodes/node/README.md). Params: `--params FILE`, `--set key=value`.
+    Node(seg_sim::node::NodeArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -101,6 +104,7 @@ fn main() -> anyhow::Result<()> {
     match cli.command {
         Command::Render(a) => render(&a),
         Command::Rollout(a) => rollout(&a),
+        Command::Node(a) => seg_sim::node::main(&a),
     }
 }
 
