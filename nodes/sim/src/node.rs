@@ -61,6 +61,8 @@ pub struct SimParams {
     /// Lock-step: also wait for `ego/expert` (an expert ego driver), which gives the
     /// unsafe-action reward term of `status`. Set false for a policy driver.
     pub wait_for_expert: bool,
+    /// Further roles to wait for before episode 0 (a viewer, a test probe, ...).
+    pub participants: Vec<String>,
     /// Write a JSON summary of every episode (outcome, ticks, final poses) here.
     pub summary_path: Option<PathBuf>,
 }
@@ -82,6 +84,7 @@ impl Default for SimParams {
             ov_driver: "ov_expert".to_owned(),
             recorder: "recorder".to_owned(),
             wait_for_expert: true,
+            participants: Vec::new(),
             summary_path: None,
         }
     }
@@ -97,8 +100,10 @@ impl SimParams {
         }
         roles.push(self.lidar.clone());
         roles.push(self.recorder.clone());
+        roles.extend(self.participants.iter().cloned());
         roles.retain(|r| !r.is_empty());
-        roles.dedup();
+        let mut seen = std::collections::BTreeSet::new();
+        roles.retain(|r| seen.insert(r.clone()));
         roles
     }
 
