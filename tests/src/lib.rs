@@ -6,7 +6,9 @@
 //! binary, so [`node_binaries`] runs `cargo build -p seg-sim -p seg-lidar -p seg-expert`
 //! once (same profile and target directory as the running test; up to date in about a
 //! second) and takes the binaries from the target directory beside the test
-//! executable (`target/<profile>/deps/<test>` -> `target/<profile>/seg-sim`).
+//! executable (`target/<profile>/deps/<test>` -> `target/<profile>/seg-sim`). Under CI
+//! (`CI` set) binaries already there are used as they are: `cargo test --workspace`
+//! has built them.
 
 use anyhow::{Context, bail};
 use std::path::{Path, PathBuf};
@@ -40,6 +42,14 @@ pub fn node_binaries() -> anyhow::Result<Binaries> {
 
 fn build_binaries() -> anyhow::Result<Binaries> {
     let dir = profile_dir()?;
+    let b = Binaries { sim: dir.join("seg-sim"), lidar: dir.join("seg-lidar"), expert: dir.join("seg-expert") };
+    // Under CI, `cargo test --workspace` has just built these binaries (cargo builds a
+    // package's binaries for its integration tests) with the workspace's feature set;
+    // a `cargo build -p ...` of three packages would resolve features differently and
+    // rebuild zenoh for nothing.
+    if std::env::var_os("CI").is_some() && [&b.sim, &b.lidar, &b.expert].iter().all(|p| p.exists()) {
+        return Ok(b);
+    }
     let release = dir.file_name().is_some_and(|n| n == "release");
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
     let target_dir = dir.parent().context("profile dir has no parent")?;
@@ -54,7 +64,6 @@ fn build_binaries() -> anyhow::Result<Binaries> {
     if !status.success() {
         bail!("cargo build of the node binaries failed ({status})");
     }
-    let b = Binaries { sim: dir.join("seg-sim"), lidar: dir.join("seg-lidar"), expert: dir.join("seg-expert") };
     for p in [&b.sim, &b.lidar, &b.expert] {
         if !p.exists() {
             bail!("node binary {} not found after building", p.display());
