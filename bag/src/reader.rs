@@ -595,6 +595,11 @@ impl Cursor<'_> {
                     self.reader.insert_chunk_record_data(offset, &self.buf).map_err(|e| BagError::mcap(&**path, e))?;
                 }
                 IndexedReadEvent::Message { header, data } => {
+                    // The indexed reader filters by topic, except when a file has none
+                    // of the topics asked for: then it yields everything.
+                    if self.channel_ids.as_ref().is_some_and(|ids| !ids.contains(&header.channel_id)) {
+                        continue;
+                    }
                     let channel = self.file.channels.get(&header.channel_id);
                     if let Some(channel) = channel {
                         return Ok(Some(BagMessage {
@@ -656,6 +661,11 @@ impl Iterator for Messages<'_> {
             }
             let file = self.bag.files.get(self.next_file)?;
             self.next_file += 1;
+            if let Some(topics) = &self.topics
+                && !file.channels.values().any(|c| topics.contains(&c.topic))
+            {
+                continue;
+            }
             match self.open_cursor(file) {
                 Ok(c) => self.cursor = Some(c),
                 Err(e) => return Some(Err(e)),

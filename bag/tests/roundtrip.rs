@@ -222,10 +222,17 @@ fn a_folder_is_read_file_by_file_in_name_order() {
         w.finish().unwrap();
     }
     std::fs::write(dir.path().join("notes.txt"), "not a recording").unwrap();
+    // A third file without /clock: topic reads skip it.
+    let mut w = BagWriter::create(dir.path().join("c.mcap"), WriterOptions::default()).unwrap();
+    w.write_message("/status", &StepStatus::default(), 5).unwrap();
+    w.finish().unwrap();
     let bag = Bag::open(dir.path()).unwrap();
-    assert_eq!(bag.files().len(), 2);
+    assert_eq!(bag.files().len(), 3);
     let times: Vec<u64> = bag.messages().map(|m| m.unwrap().log_time_ns).collect();
-    assert_eq!(times, [200, 201, 202, 100, 101, 102]);
+    assert_eq!(times, [200, 201, 202, 100, 101, 102, 5]);
+    let clocks: Vec<u64> = bag.read::<Clock>("/clock").unwrap().map(|m| m.unwrap().log_time_ns).collect();
+    assert_eq!(clocks, [200, 201, 202, 100, 101, 102]);
+    assert_eq!(bag.read_all::<StepStatus>("/status").unwrap().len(), 1);
     let empty = tempfile::tempdir().unwrap();
     assert!(matches!(Bag::open(empty.path()), Err(BagError::NoFiles { .. })));
 }
