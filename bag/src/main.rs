@@ -207,7 +207,7 @@ fn recover_cmd(a: &RecoverArgs) -> Result<()> {
         report.valid_len, report.input_len, report.end
     );
     if report.lost_bytes() > 0 {
-        println!("  lost:  the last {} bytes (an incomplete record: at most the last chunk)", report.lost_bytes());
+        println!("  lost:  the last {} bytes (the incomplete record above: at most one chunk)", report.lost_bytes());
     } else {
         println!("  lost:  nothing");
     }

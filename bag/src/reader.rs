@@ -88,6 +88,9 @@ impl BagFile {
         match read_summary(&mut file, len) {
             Ok(Some(summary)) if usable(&summary) => Ok(Self::from_summary(path, file, summary)),
             Ok(_) => Self::from_walk(path, "it has no summary (an unfinalised recording?)"),
+            Err(mcap::McapError::BadMagic | mcap::McapError::BadFooter | mcap::McapError::UnexpectedEof) => {
+                Self::from_walk(path, "it has no footer (an unfinalised or truncated recording?)")
+            }
             Err(e) => Self::from_walk(path, &format!("its summary cannot be read ({e})")),
         }
     }

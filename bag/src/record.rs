@@ -40,6 +40,9 @@ pub struct RecorderParams {
     pub drain_max_s: f64,
     /// Seconds between progress lines in the log (*default* 10; 0 = none).
     pub progress_interval_s: f64,
+    /// Write message indexes after each chunk (*default* true; false saves 16 bytes per
+    /// message, e.g. for a small committed sample).
+    pub message_indexes: bool,
 }
 
 impl Default for RecorderParams {
@@ -52,6 +55,7 @@ impl Default for RecorderParams {
             drain_quiet_ms: 200,
             drain_max_s: 3.0,
             progress_interval_s: 10.0,
+            message_indexes: true,
         }
     }
 }
@@ -63,6 +67,7 @@ impl RecorderParams {
             chunk_size: self.chunk_size_kib.max(1) * 1024,
             max_chunk_age: secs(self.max_chunk_age_s),
             compression_level: self.compression_level,
+            message_indexes: self.message_indexes,
             ..WriterOptions::default()
         }
     }

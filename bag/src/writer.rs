@@ -40,6 +40,10 @@ pub struct WriterOptions {
     pub compress: bool,
     /// zstd level (0 = zstd's default, 3). *Default* 0.
     pub compression_level: u32,
+    /// Write a message index after each chunk (*default* true). Readers of this crate
+    /// do not need them (they index chunks themselves); other tools use them to seek.
+    /// Turning them off saves 16 bytes per message.
+    pub message_indexes: bool,
     /// The MCAP header's `library` field.
     pub library: String,
 }
@@ -51,6 +55,7 @@ impl Default for WriterOptions {
             max_chunk_age: Duration::from_secs(1),
             compress: true,
             compression_level: 0,
+            message_indexes: true,
             library: format!("seg-bag/{} ({})", env!("CARGO_PKG_VERSION"), mcap::LIBRARY_IDENTIFIER),
         }
     }
@@ -141,6 +146,7 @@ impl<W: Write + Seek> BagWriter<W> {
             .compression(compression)
             .compression_level(options.compression_level)
             .compression_threads(0)
+            .emit_message_indexes(options.message_indexes)
             // Chunks are closed by `note_written` (size or age), never mid-write by mcap.
             .chunk_size(None)
             // Buffer each chunk in memory and write it whole: the file on disk then always

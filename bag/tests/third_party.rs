@@ -96,3 +96,18 @@ fn python_reads_a_recovered_file() {
     assert!(r.messages > 0 && r.messages < msgs.len() as u64);
     compare_with_python(&python, &out);
 }
+
+#[test]
+fn python_reads_a_file_without_message_indexes() {
+    let Some(python) = venv_python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("lean.mcap");
+    let msgs = synthesize(&SynthSpec::per_task_type(1, 8)).unwrap();
+    let options = WriterOptions { chunk_size: 16 * 1024, message_indexes: false, ..WriterOptions::default() };
+    let mut w = BagWriter::create(&path, options).unwrap();
+    write_all(&mut w, &msgs).unwrap();
+    w.finish().unwrap();
+    let bag = Bag::open(&path).unwrap();
+    assert_eq!(bag.messages().count(), msgs.len());
+    compare_with_python(&python, &path);
+}
