@@ -29,7 +29,9 @@ pub mod types;
 pub mod writer;
 
 pub use error::BagError;
-pub use reader::{Bag, BagFile, BagMessage, ChannelInfo, FileState, Messages, Stamped, TopicSummary, Typed};
+pub use info::BagInfo;
+pub use reader::{
+    Bag, BagFile, BagMessage, ChannelInfo, FileState, Messages, Stamped, TopicSummary, Typed,
+};
 pub use recover::{RecoverReport, recover};
 pub use writer::{BagWriter, ChannelId, ChannelKind, WriteSummary, WriterOptions};
-pub use info::BagInfo;
