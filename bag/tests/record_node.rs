@@ -222,6 +222,25 @@ fn sigint_finalises_the_file_with_everything_received() {
     });
 }
 
+/// Messages in the complete chunks of `path` (0 while it does not exist).
+fn complete_messages(path: &Path) -> u64 {
+    if !path.exists() {
+        return 0;
+    }
+    let mut complete = 0u64;
+    let mut in_chunks = 0u64;
+    walk(path, |item| {
+        match item {
+            Item::Message { .. } => in_chunks += 1,
+            Item::ChunkEnd(_) => complete = in_chunks,
+            _ => {}
+        }
+        Ok(())
+    })
+    .unwrap();
+    complete
+}
+
 #[test]
 fn sigkill_mid_run_leaves_a_file_that_recover_turns_into_a_valid_mcap() {
     with_timeout(Duration::from_secs(90), || {
@@ -240,27 +259,24 @@ fn sigkill_mid_run_leaves_a_file_that_recover_turns_into_a_valid_mcap() {
         let msgs = synthesize(&SynthSpec::per_task_type(2, 20)).unwrap();
         let (first, second) = msgs.split_at(msgs.len() / 2);
         publish(&sim, ns, first);
-        // Let the first half reach the disk (chunks close after 0.1 s at most), then
-        // kill while the second half is being received.
-        std::thread::sleep(Duration::from_millis(600));
+        // Wait until the first half is on disk in complete chunks (they close after
+        // 0.1 s at most), then kill while the second half is being received.
+        let killed = dir.path().join("run.mcap");
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while complete_messages(&killed) < first.len() as u64 {
+            assert!(
+                Instant::now() < deadline,
+                "the first half never reached the disk"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
         publish(&sim, ns, &second[..second.len() / 2]);
         child.kill().unwrap(); // SIGKILL
         let _ = child.wait();
         sim.close();
 
-        let killed = dir.path().join("run.mcap");
         // What the file holds: every complete chunk.
-        let mut complete = 0u64;
-        let mut in_chunks = 0u64;
-        walk(&killed, |item| {
-            match item {
-                Item::Message { .. } => in_chunks += 1,
-                Item::ChunkEnd(_) => complete = in_chunks,
-                _ => {}
-            }
-            Ok(())
-        })
-        .unwrap();
+        let complete = complete_messages(&killed);
         assert!(
             complete >= first.len() as u64,
             "only {complete} of the {} flushed messages",
