@@ -2,6 +2,7 @@
 # Sets up everything the SEG-Parking stack needs on a fresh machine, idempotently:
 #   - a project Python venv (.venv) with the third-party checkers used by the tests
 #     (rosbags: an independent ROS 2 CDR implementation; mcap + mcap-ros2-support)
+#     and torch, whose libtorch the learning crates (seg-nets, seg-train) link
 #   - a build of the workspace (dev profile: what the tests and the tools use).
 # Re-running it is cheap: pip skips what is installed, cargo what is built.
 set -euo pipefail
@@ -10,7 +11,9 @@ cd "$(dirname "$0")/.."
 say() { printf '\033[1m[setup]\033[0m %s\n' "$*"; }
 
 PY=${PYTHON:-python3}
-PIP_PKGS=(rosbags==0.11.9 mcap==1.6.0 mcap-ros2-support==0.6.0)
+# torch: exactly the version tch 0.24 is built for (from PyPI; pip's cache, ~/.cache/pip or
+# $PIP_CACHE_DIR, keeps re-installs cheap). Also the PyTorch reference of the trainer's benchmark.
+PIP_PKGS=(rosbags==0.11.9 mcap==1.6.0 mcap-ros2-support==0.6.0 torch==2.11.0)
 
 if [ ! -x .venv/bin/python ]; then
   say "creating Python venv in .venv"
@@ -22,6 +25,14 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   say "installing Python packages: ${PIP_PKGS[*]}"
   .venv/bin/python -m pip install --quiet --disable-pip-version-check "${PIP_PKGS[@]}"
   printf '%s\n' "$want" > "$stamp"
+fi
+
+# .cargo/config.toml points LIBTORCH at .venv/libtorch: link it to the installed torch
+# package's folder (include/ and lib/), whatever the venv's Python version.
+torch_dir=$(.venv/bin/python -c 'import os, torch; print(os.path.dirname(torch.__file__))')
+if [ "$(readlink .venv/libtorch 2>/dev/null || true)" != "$torch_dir" ]; then
+  say "linking .venv/libtorch -> $torch_dir"
+  ln -sfn "$torch_dir" .venv/libtorch
 fi
 
 say "building the workspace"
