@@ -3,7 +3,8 @@
 //! session of the test's own.
 //!
 //! Binaries: `env!("CARGO_BIN_EXE_...")` exists only inside the package that owns the
-//! binary, so [`node_binaries`] runs `cargo build -p seg-sim -p seg-lidar -p seg-expert`
+//! binary, so [`node_binaries`] runs `cargo build -p seg-sim -p seg-lidar -p seg-expert
+//! -p seg-launch -p seg-bag`
 //! once (same profile and target directory as the running test; up to date in about a
 //! second) and takes the binaries from the target directory beside the test
 //! executable (`target/<profile>/deps/<test>` -> `target/<profile>/seg-sim`). Under CI
@@ -22,6 +23,14 @@ pub struct Binaries {
     pub sim: PathBuf,
     pub lidar: PathBuf,
     pub expert: PathBuf,
+    pub launch: PathBuf,
+    pub bag: PathBuf,
+}
+
+impl Binaries {
+    fn all(&self) -> [&PathBuf; 5] {
+        [&self.sim, &self.lidar, &self.expert, &self.launch, &self.bag]
+    }
 }
 
 /// The profile directory (`target/debug`, `target/release`) of the running executable.
@@ -42,19 +51,25 @@ pub fn node_binaries() -> anyhow::Result<Binaries> {
 
 fn build_binaries() -> anyhow::Result<Binaries> {
     let dir = profile_dir()?;
-    let b = Binaries { sim: dir.join("seg-sim"), lidar: dir.join("seg-lidar"), expert: dir.join("seg-expert") };
+    let b = Binaries {
+        sim: dir.join("seg-sim"),
+        lidar: dir.join("seg-lidar"),
+        expert: dir.join("seg-expert"),
+        launch: dir.join("seg-launch"),
+        bag: dir.join("seg-bag"),
+    };
     // Under CI, `cargo test --workspace` has just built these binaries (cargo builds a
     // package's binaries for its integration tests) with the workspace's feature set;
     // a `cargo build -p ...` of three packages would resolve features differently and
     // rebuild zenoh for nothing.
-    if std::env::var_os("CI").is_some() && [&b.sim, &b.lidar, &b.expert].iter().all(|p| p.exists()) {
+    if std::env::var_os("CI").is_some() && b.all().iter().all(|p| p.exists()) {
         return Ok(b);
     }
     let release = dir.file_name().is_some_and(|n| n == "release");
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
     let target_dir = dir.parent().context("profile dir has no parent")?;
     let mut cmd = Command::new(cargo);
-    cmd.args(["build", "-q", "-p", "seg-sim", "-p", "seg-lidar", "-p", "seg-expert"])
+    cmd.args(["build", "-q", "-p", "seg-sim", "-p", "seg-lidar", "-p", "seg-expert", "-p", "seg-launch", "-p", "seg-bag"])
         .env("CARGO_TARGET_DIR", target_dir)
         .current_dir(env!("CARGO_MANIFEST_DIR"));
     if release {
@@ -64,7 +79,7 @@ fn build_binaries() -> anyhow::Result<Binaries> {
     if !status.success() {
         bail!("cargo build of the node binaries failed ({status})");
     }
-    for p in [&b.sim, &b.lidar, &b.expert] {
+    for p in b.all() {
         if !p.exists() {
             bail!("node binary {} not found after building", p.display());
         }

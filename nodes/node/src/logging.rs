@@ -12,5 +12,7 @@ pub fn init_tracing(filter: Option<&str>) {
     };
     let spec = if spec.contains("zenoh") { spec } else { format!("{spec},zenoh=warn,zenoh_transport=warn") };
     let filter = EnvFilter::try_new(&spec).unwrap_or_else(|_| EnvFilter::new("info,zenoh=warn"));
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+    // Colours only on a terminal (log files and the launcher's prefixed output stay plain).
+    let ansi = std::io::IsTerminal::is_terminal(&std::io::stderr()) && std::env::var_os("NO_COLOR").is_none();
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_ansi(ansi).with_writer(std::io::stderr).try_init();
 }
