@@ -1,0 +1,377 @@
+//! Training configuration: serde structs with defaults in code (the paper's values
+//! where it gives them, else the algorithm's own paper's; see the README), loadable
+//! from TOML and overridable with `--set key=value`.
+
+use seg_nets::NetConfig;
+use serde::{Deserialize, Serialize};
+
+/// Errors of the configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// A `--set` argument without `=`.
+    #[error("--set {0:?}: expected key=value")]
+    BadSet(String),
+    /// A key path that does not lead to a table.
+    #[error("--set {key}: {reason}")]
+    BadKey {
+        /// The dotted key.
+        key: String,
+        /// Why.
+        reason: String,
+    },
+    /// The configuration does not deserialise (unknown key, wrong type).
+    #[error("{source_name}: {message}")]
+    Parse {
+        /// Where the configuration came from (file name or `--set`).
+        source_name: String,
+        /// The parser's message (names the key and, for files, the line).
+        message: String,
+    },
+    /// A value out of range.
+    #[error("invalid configuration: {0}")]
+    Invalid(String),
+    /// Reading the file.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+}
+
+/// What the BC loss imitates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BcTarget {
+    /// The executed action `a_t` of the data set (the paper's eq. 4: `(s, a) ~ D`).
+    Executed,
+    /// The expert's action `a*_t` (noise-free labels).
+    Expert,
+}
+
+/// Stage 1: BC pretraining of the encoder and the action head `f` (paper §IV-C, §V-A).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BcConfig {
+    /// Adam learning rate (paper: 1e-4).
+    pub lr: f64,
+    /// Adam weight decay, L2 (paper: 1e-5).
+    pub weight_decay: f64,
+    /// Labels of the BC loss.
+    pub target: BcTarget,
+}
+
+impl Default for BcConfig {
+    fn default() -> Self {
+        Self { lr: 1e-4, weight_decay: 1e-5, target: BcTarget::Executed }
+    }
+}
+
+/// How stage 2 initialises the policy head.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActorInit {
+    /// Fresh random weights (the paper carries over only the encoder).
+    Fresh,
+    /// A copy of the BC action head `f` (deterministic heads only).
+    BcHead,
+}
+
+/// Stage 2 optimisers (paper §V-A, used for every algorithm so that they compare).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RlConfig {
+    /// Actor learning rate (paper: 1e-4).
+    pub actor_lr: f64,
+    /// Critic learning rate (paper: 3e-4).
+    pub critic_lr: f64,
+    /// Encoder fine-tuning learning rate (paper: 1e-5).
+    pub encoder_lr: f64,
+    /// SAC temperature learning rate (SAC paper: 3e-4).
+    pub alpha_lr: f64,
+    /// Discount (paper: 0.95).
+    pub gamma: f64,
+    /// Polyak rate of the target networks, `theta' <- (1 - rho) theta' + rho theta`
+    /// (not in the paper; 0.005 as in SAC, TD3, CQL).
+    pub polyak: f64,
+    /// Policy head initialisation of the RL methods (BC always continues the head).
+    pub actor_init: ActorInit,
+}
+
+impl Default for RlConfig {
+    fn default() -> Self {
+        Self {
+            actor_lr: 1e-4,
+            critic_lr: 3e-4,
+            encoder_lr: 1e-5,
+            alpha_lr: 3e-4,
+            gamma: 0.95,
+            polyak: 0.005,
+            actor_init: ActorInit::Fresh,
+        }
+    }
+}
+
+/// CQL (paper eq. 6).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CqlConfig {
+    /// `alpha`: weight of the conservative term (paper: 1).
+    pub alpha: f64,
+    /// `tau`: temperature of the log-sum-exp (paper: 1).
+    pub tau: f64,
+    /// Candidates per state drawn uniformly from the grid.
+    pub n_uniform: usize,
+    /// Candidates per state from the current policy: `Pi(pi(s))` and
+    /// `n_policy - 1` projections of `pi(s) + N(0, policy_noise^2)`.
+    pub n_policy: usize,
+    /// Spread of the perturbed policy candidates (one grid step is 0.2).
+    pub policy_noise: f64,
+}
+
+impl Default for CqlConfig {
+    fn default() -> Self {
+        Self { alpha: 1.0, tau: 1.0, n_uniform: 8, n_policy: 2, policy_noise: 0.2 }
+    }
+}
+
+/// TD3-BC (Fujimoto & Gu 2021), values of that paper.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Td3BcConfig {
+    /// `alpha` of `lambda = alpha / mean|Q|` (2.5).
+    pub alpha: f64,
+    /// Target policy smoothing noise (0.2).
+    pub policy_noise: f64,
+    /// Its clip (0.5).
+    pub noise_clip: f64,
+    /// Actor and target updates every this many critic updates (2).
+    pub policy_delay: usize,
+}
+
+impl Default for Td3BcConfig {
+    fn default() -> Self {
+        Self { alpha: 2.5, policy_noise: 0.2, noise_clip: 0.5, policy_delay: 2 }
+    }
+}
+
+/// SAC (Haarnoja et al. 2018) and SAC-N (An et al. 2021).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SacConfig {
+    /// Initial temperature (1, as the SAC-N reference code).
+    pub init_alpha: f64,
+    /// Entropy target; `None` means `-|A| = -3` (SAC paper).
+    pub target_entropy: Option<f64>,
+    /// Critics of SAC-N (paper: 20).
+    pub n_critics_sac_n: usize,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        Self { init_alpha: 1.0, target_entropy: None, n_critics_sac_n: 20 }
+    }
+}
+
+/// Everything `seg-train fit` uses.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Seed of the torch generator (initialisation, noise, candidates) and the batch sampler.
+    pub seed: u64,
+    /// Intra-op threads of libtorch (0: libtorch's default, one per core).
+    pub threads: usize,
+    /// `cpu` or `cuda` (`cuda:N`).
+    pub device: String,
+    /// Mini-batch size (paper: 256).
+    pub batch_size: usize,
+    /// Stage 1 epochs (paper: 20).
+    pub epochs_bc: usize,
+    /// Stage 2 epochs (paper: 80).
+    pub epochs_rl: usize,
+    /// Also write a checkpoint after every stage 2 epoch.
+    pub checkpoint_every_epoch: bool,
+    /// Network sizes (`k` and `l` are taken from the data set).
+    pub net: NetConfig,
+    /// Stage 1.
+    pub bc: BcConfig,
+    /// Stage 2 optimisers and targets.
+    pub rl: RlConfig,
+    /// CQL.
+    pub cql: CqlConfig,
+    /// TD3-BC.
+    pub td3bc: Td3BcConfig,
+    /// SAC and SAC-N.
+    pub sac: SacConfig,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            seed: 0,
+            threads: 0,
+            device: "cpu".to_owned(),
+            batch_size: 256,
+            epochs_bc: 20,
+            epochs_rl: 80,
+            checkpoint_every_epoch: false,
+            net: NetConfig::default(),
+            bc: BcConfig::default(),
+            rl: RlConfig::default(),
+            cql: CqlConfig::default(),
+            td3bc: Td3BcConfig::default(),
+            sac: SacConfig::default(),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Defaults, then the TOML text `base` (if any), then each `key=value` of `sets`
+    /// (values parsed as TOML, else taken as strings).
+    pub fn resolve(base: Option<(&str, &str)>, sets: &[String]) -> Result<Self, ConfigError> {
+        let mut tree = toml::Value::try_from(Self::default())
+            .map_err(|e| ConfigError::Invalid(format!("serialising defaults: {e}")))?;
+        if let Some((name, text)) = base {
+            let file: toml::Value = toml::from_str(text)
+                .map_err(|e| ConfigError::Parse { source_name: name.to_owned(), message: e.to_string() })?;
+            merge(&mut tree, file);
+            // Check the file alone first, so that an error names the file.
+            let _: Self = tree
+                .clone()
+                .try_into()
+                .map_err(|e: toml::de::Error| ConfigError::Parse { source_name: name.to_owned(), message: e.to_string() })?;
+        }
+        for s in sets {
+            let (key, value) = s.split_once('=').ok_or_else(|| ConfigError::BadSet(s.clone()))?;
+            set_path(&mut tree, key.trim(), parse_value(value.trim()))?;
+            let _: Self = tree.clone().try_into().map_err(|e: toml::de::Error| ConfigError::Parse {
+                source_name: format!("--set {s}"),
+                message: e.to_string(),
+            })?;
+        }
+        let cfg: Self = tree
+            .try_into()
+            .map_err(|e: toml::de::Error| ConfigError::Parse { source_name: "config".into(), message: e.to_string() })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Range checks.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |m: String| Err(ConfigError::Invalid(m));
+        if self.batch_size == 0 {
+            return bad("batch_size must be > 0".into());
+        }
+        if !(0.0..1.0).contains(&self.rl.gamma) {
+            return bad(format!("rl.gamma = {} must be in [0, 1)", self.rl.gamma));
+        }
+        if !(self.rl.polyak > 0.0 && self.rl.polyak <= 1.0) {
+            return bad(format!("rl.polyak = {} must be in (0, 1]", self.rl.polyak));
+        }
+        if self.cql.tau <= 0.0 || self.cql.alpha < 0.0 {
+            return bad("cql.tau must be > 0 and cql.alpha >= 0".into());
+        }
+        if self.cql.n_uniform + self.cql.n_policy == 0 {
+            return bad("CQL needs at least one candidate (cql.n_uniform + cql.n_policy)".into());
+        }
+        if self.td3bc.policy_delay == 0 {
+            return bad("td3bc.policy_delay must be >= 1".into());
+        }
+        if self.sac.n_critics_sac_n == 0 || self.sac.init_alpha <= 0.0 {
+            return bad("sac.n_critics_sac_n must be >= 1 and sac.init_alpha > 0".into());
+        }
+        Ok(())
+    }
+
+    /// The configuration as TOML text.
+    pub fn to_toml(&self) -> Result<String, ConfigError> {
+        toml::to_string_pretty(self).map_err(|e| ConfigError::Invalid(format!("serialising: {e}")))
+    }
+}
+
+fn parse_value(s: &str) -> toml::Value {
+    toml::from_str::<toml::Table>(&format!("v = {s}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(s.to_owned()))
+}
+
+fn merge(dst: &mut toml::Value, src: toml::Value) {
+    match (dst, src) {
+        (toml::Value::Table(d), toml::Value::Table(s)) => {
+            for (k, v) in s {
+                match d.get_mut(&k) {
+                    Some(slot) => merge(slot, v),
+                    None => {
+                        d.insert(k, v);
+                    }
+                }
+            }
+        }
+        (d, s) => *d = s,
+    }
+}
+
+fn set_path(tree: &mut toml::Value, key: &str, value: toml::Value) -> Result<(), ConfigError> {
+    let parts: Vec<&str> = key.split('.').collect();
+    let mut cur = tree;
+    for (i, p) in parts.iter().enumerate() {
+        let toml::Value::Table(t) = cur else {
+            return Err(ConfigError::BadKey { key: key.into(), reason: format!("{} is not a table", parts[..i].join(".")) });
+        };
+        if i + 1 == parts.len() {
+            t.insert((*p).to_owned(), value);
+            return Ok(());
+        }
+        cur = t
+            .entry((*p).to_owned())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    }
+    Err(ConfigError::BadKey { key: key.into(), reason: "empty key".into() })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_papers() {
+        let c = TrainConfig::default();
+        assert_eq!((c.batch_size, c.epochs_bc, c.epochs_rl), (256, 20, 80));
+        assert_eq!((c.bc.lr, c.bc.weight_decay), (1e-4, 1e-5));
+        assert_eq!((c.rl.actor_lr, c.rl.critic_lr, c.rl.encoder_lr, c.rl.gamma), (1e-4, 3e-4, 1e-5, 0.95));
+        assert_eq!((c.cql.alpha, c.cql.tau), (1.0, 1.0));
+        assert_eq!(c.td3bc.alpha, 2.5);
+        assert_eq!(c.sac.n_critics_sac_n, 20);
+        c.validate().unwrap();
+    }
+
+    #[test]
+    fn set_overrides_nested_keys_and_rejects_unknown_ones() {
+        let c = TrainConfig::resolve(None, &["cql.alpha=0.5".into(), "net.d_model=32".into(), "device=cpu".into()])
+            .unwrap();
+        assert_eq!(c.cql.alpha, 0.5);
+        assert_eq!(c.net.d_model, 32);
+        let e = TrainConfig::resolve(None, &["cql.alhpa=0.5".into()]).unwrap_err().to_string();
+        assert!(e.contains("alhpa"), "{e}");
+        let e = TrainConfig::resolve(None, &["rl.gamma=1.5".into()]).unwrap_err().to_string();
+        assert!(e.contains("gamma"), "{e}");
+        assert!(matches!(TrainConfig::resolve(None, &["novalue".into()]), Err(ConfigError::BadSet(_))));
+    }
+
+    #[test]
+    fn file_errors_name_the_file() {
+        let e = TrainConfig::resolve(Some(("my.toml", "[cql]\nalpah = 1\n")), &[]).unwrap_err().to_string();
+        assert!(e.contains("my.toml") && e.contains("alpah"), "{e}");
+        let c = TrainConfig::resolve(Some(("my.toml", "seed = 7\n[td3bc]\nalpha = 1.0\n")), &[]).unwrap();
+        assert_eq!((c.seed, c.td3bc.alpha), (7, 1.0));
+    }
+
+    #[test]
+    fn toml_round_trip() {
+        let c = TrainConfig::default();
+        let back = TrainConfig::resolve(Some(("x", &c.to_toml().unwrap())), &[]).unwrap();
+        assert_eq!(back, c);
+    }
+}

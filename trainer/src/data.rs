@@ -1,0 +1,521 @@
+//! The offline data set in memory, and its file format: the contract between the data
+//! set builder (`seg-train dataset`, module `dataset`) and the trainer.
+//!
+//! One safetensors file. `F` frames (each scan stored once), `N` transitions:
+//!
+//! | tensor | dtype | shape | meaning |
+//! |---|---|---|---|
+//! | `frames` | f32 | `[F, L]` | lidar scans, metres |
+//! | `obs_idx` | i64 | `[N, K]` | frame indices of `s_t`'s scan stack, oldest first |
+//! | `next_obs_idx` | i64 | `[N, K]` | the same for `s_t+1` |
+//! | `pose`, `next_pose` | f32 | `[N, 3]` | target slot in the EV frame `(dx m, dy m, dyaw rad)` |
+//! | `motion`, `next_motion` | f32 | `[N, 2]` | `(v m/s, dv/dt m/s^2)` |
+//! | `action` | f32 | `[N, 3]` | the executed grid action `a_t` |
+//! | `action_index` | i64 | `[N]` | its grid index (`seg_world::ActionGrid` layout) |
+//! | `expert_action` | f32 | `[N, 3]` | the expert's grid action `a*_t` |
+//! | `reward` | f32 | `[N]` | `r_t` (DESIGN.md §7) |
+//! | `done` | f32 | `[N]` | 1 when `s_t+1` is terminal by parking or collision; 0 on timeout or otherwise |
+//! | `episode` | i64 | `[N]` | episode number |
+//! | `task_type` | u8 or i64 | `[N]` | 0, 1, 2 for task types i, ii, iii |
+//!
+//! The header's `__metadata__` holds `{"seg_dataset": <DatasetMeta as JSON>}`.
+//! [`write`] writes this layout from plain vectors, [`Dataset::load`] reads it back
+//! into tensors and checks every shape, dtype and index.
+
+use rand::Rng;
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use seg_nets::Obs;
+use seg_world::{ActionGrid, RewardConfig};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+use tch::{Device, Kind, Tensor};
+
+/// Format tag of [`DatasetMeta::format`].
+pub const DATASET_FORMAT: &str = "seg-dataset/1";
+/// Key of the metadata JSON in the safetensors header.
+pub const META_KEY: &str = "seg_dataset";
+
+/// Errors reading or writing a data set file.
+#[derive(Debug, thiserror::Error)]
+pub enum DataError {
+    /// Reading or writing the file.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file or the arrays break the format.
+    #[error("{path}: {reason}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong (names the tensor or field).
+        reason: String,
+    },
+    /// A libtorch error.
+    #[error("libtorch: {0}")]
+    Torch(#[from] tch::TchError),
+}
+
+/// Summary statistics of the rewards.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RewardStats {
+    /// Mean reward per transition.
+    pub mean: f64,
+    /// Standard deviation.
+    pub std: f64,
+    /// Smallest reward.
+    pub min: f64,
+    /// Largest reward.
+    pub max: f64,
+    /// Mean of each term (`goal`, `progress`, `collision`, `unsafe`), when known.
+    pub term_means: BTreeMap<String, f64>,
+}
+
+/// One source recording.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SourceFile {
+    /// Path as given to the builder.
+    pub path: String,
+    /// Size in bytes.
+    pub bytes: u64,
+    /// Content hash (`sha256:<hex>`).
+    pub hash: String,
+}
+
+/// The data set's JSON summary (in the safetensors header).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetMeta {
+    /// [`DATASET_FORMAT`].
+    pub format: String,
+    /// Scans per state.
+    pub k: usize,
+    /// Beams per scan.
+    pub l: usize,
+    /// Lidar maximum range, metres (a beam with no hit reads this).
+    pub range_max_m: f32,
+    /// Control period, seconds.
+    pub dt_s: f64,
+    /// The action grid of `action`, `action_index`, `expert_action`.
+    pub action_grid: ActionGrid,
+    /// Reward constants the rewards were computed with.
+    pub reward: RewardConfig,
+    /// Number of episodes.
+    pub episodes: usize,
+    /// Number of transitions `N`.
+    pub transitions: usize,
+    /// Number of frames `F`.
+    pub frames: usize,
+    /// Episodes per task type (`i`, `ii`, `iii`).
+    #[serde(default)]
+    pub episodes_per_task_type: BTreeMap<String, usize>,
+    /// Transitions per task type.
+    #[serde(default)]
+    pub transitions_per_task_type: BTreeMap<String, usize>,
+    /// Episodes per outcome (`success`, `target_failure`, `collision`, `timeout`, ...).
+    #[serde(default)]
+    pub outcomes: BTreeMap<String, usize>,
+    /// Reward statistics.
+    #[serde(default)]
+    pub reward_stats: RewardStats,
+    /// The recordings it was built from.
+    #[serde(default)]
+    pub sources: Vec<SourceFile>,
+    /// Hash identifying the content (the builder's choice, e.g. over sources and config).
+    #[serde(default)]
+    pub hash: String,
+}
+
+/// The data set as plain vectors (row-major), what a builder fills in and [`write`]s.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DatasetArrays {
+    /// `[F, L]`.
+    pub frames: Vec<f32>,
+    /// `[N, K]`.
+    pub obs_idx: Vec<i64>,
+    /// `[N, K]`.
+    pub next_obs_idx: Vec<i64>,
+    /// `[N, 3]`.
+    pub pose: Vec<f32>,
+    /// `[N, 3]`.
+    pub next_pose: Vec<f32>,
+    /// `[N, 2]`.
+    pub motion: Vec<f32>,
+    /// `[N, 2]`.
+    pub next_motion: Vec<f32>,
+    /// `[N, 3]`.
+    pub action: Vec<f32>,
+    /// `[N]`.
+    pub action_index: Vec<i64>,
+    /// `[N, 3]`.
+    pub expert_action: Vec<f32>,
+    /// `[N]`.
+    pub reward: Vec<f32>,
+    /// `[N]`.
+    pub done: Vec<f32>,
+    /// `[N]`.
+    pub episode: Vec<i64>,
+    /// `[N]`, 0 / 1 / 2.
+    pub task_type: Vec<u8>,
+}
+
+fn fmt_err(path: &Path, reason: impl Into<String>) -> DataError {
+    DataError::Format { path: path.to_path_buf(), reason: reason.into() }
+}
+
+/// Writes a data set file (atomically). Checks every length against `meta` first.
+pub fn write(path: &Path, meta: &DatasetMeta, a: &DatasetArrays) -> Result<(), DataError> {
+    let (n, f, k, l) = (meta.transitions, meta.frames, meta.k, meta.l);
+    let f32s: [(&str, &Vec<f32>, Vec<usize>); 9] = [
+        ("frames", &a.frames, vec![f, l]),
+        ("pose", &a.pose, vec![n, 3]),
+        ("next_pose", &a.next_pose, vec![n, 3]),
+        ("motion", &a.motion, vec![n, 2]),
+        ("next_motion", &a.next_motion, vec![n, 2]),
+        ("action", &a.action, vec![n, 3]),
+        ("expert_action", &a.expert_action, vec![n, 3]),
+        ("reward", &a.reward, vec![n]),
+        ("done", &a.done, vec![n]),
+    ];
+    let i64s: [(&str, &Vec<i64>, Vec<usize>); 4] = [
+        ("obs_idx", &a.obs_idx, vec![n, k]),
+        ("next_obs_idx", &a.next_obs_idx, vec![n, k]),
+        ("action_index", &a.action_index, vec![n]),
+        ("episode", &a.episode, vec![n]),
+    ];
+    let mut bufs: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = Vec::new();
+    let check = |name: &str, len: usize, shape: &[usize]| {
+        let want: usize = shape.iter().product();
+        if len == want { Ok(()) } else { Err(fmt_err(path, format!("{name} has {len} values, expected {shape:?} = {want}"))) }
+    };
+    for (name, v, shape) in f32s {
+        check(name, v.len(), &shape)?;
+        bufs.push((name.to_owned(), Dtype::F32, shape, v.iter().flat_map(|x| x.to_le_bytes()).collect()));
+    }
+    for (name, v, shape) in i64s {
+        check(name, v.len(), &shape)?;
+        bufs.push((name.to_owned(), Dtype::I64, shape, v.iter().flat_map(|x| x.to_le_bytes()).collect()));
+    }
+    check("task_type", a.task_type.len(), &[n])?;
+    bufs.push(("task_type".to_owned(), Dtype::U8, vec![n], a.task_type.clone()));
+    let json = serde_json::to_string(meta).map_err(|e| fmt_err(path, format!("metadata: {e}")))?;
+    let views = bufs
+        .iter()
+        .map(|(name, dt, shape, b)| {
+            TensorView::new(*dt, shape.clone(), b).map(|v| (name.clone(), v)).map_err(|e| fmt_err(path, e.to_string()))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| DataError::Io { path: dir.to_path_buf(), source: e })?;
+    }
+    safetensors::tensor::serialize_to_file(views, Some(HashMap::from([(META_KEY.to_owned(), json)])), path)
+        .map_err(|e| fmt_err(path, format!("writing: {e}")))
+}
+
+/// A batch of transitions, with the scan stacks gathered from the frames.
+#[derive(Debug)]
+pub struct Batch {
+    /// `s_t`.
+    pub obs: Obs,
+    /// `s_t+1`.
+    pub next_obs: Obs,
+    /// Executed grid action, `[B, 3]`.
+    pub action: Tensor,
+    /// Its grid index, `[B]` i64.
+    pub action_index: Tensor,
+    /// Expert grid action `a*`, `[B, 3]`.
+    pub expert_action: Tensor,
+    /// `[B]`.
+    pub reward: Tensor,
+    /// `[B]`, 1 on terminal transitions.
+    pub done: Tensor,
+}
+
+/// A data set in memory, as tensors on one device.
+#[derive(Debug)]
+pub struct Dataset {
+    /// The file it came from.
+    pub path: PathBuf,
+    /// Its summary.
+    pub meta: DatasetMeta,
+    /// `sha256:<hex>` of the file's bytes.
+    pub file_hash: String,
+    /// `[F, L]` f32.
+    pub frames: Tensor,
+    /// `[N, K]` i64.
+    pub obs_idx: Tensor,
+    /// `[N, K]` i64.
+    pub next_obs_idx: Tensor,
+    /// `[N, 3]`.
+    pub pose: Tensor,
+    /// `[N, 3]`.
+    pub next_pose: Tensor,
+    /// `[N, 2]`.
+    pub motion: Tensor,
+    /// `[N, 2]`.
+    pub next_motion: Tensor,
+    /// `[N, 3]`.
+    pub action: Tensor,
+    /// `[N]` i64.
+    pub action_index: Tensor,
+    /// `[N, 3]`.
+    pub expert_action: Tensor,
+    /// `[N]`.
+    pub reward: Tensor,
+    /// `[N]`.
+    pub done: Tensor,
+    /// `[N]` i64.
+    pub episode: Tensor,
+    /// `[N]` i64 (0, 1, 2).
+    pub task_type: Tensor,
+}
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    let d = sha2::Sha256::digest(bytes);
+    let hex = d.iter().fold(String::with_capacity(64), |mut acc, b| {
+        use std::fmt::Write;
+        let _ = write!(acc, "{b:02x}");
+        acc
+    });
+    format!("sha256:{hex}")
+}
+
+fn tensor_of(path: &Path, st: &SafeTensors<'_>, name: &str, shape: &[usize]) -> Result<Tensor, DataError> {
+    let view = st.tensor(name).map_err(|_| fmt_err(path, format!("missing tensor `{name}`")))?;
+    if view.shape() != shape {
+        return Err(fmt_err(path, format!("tensor `{name}` has shape {:?}, expected {shape:?}", view.shape())));
+    }
+    let dims: Vec<i64> = shape.iter().map(|&d| d as i64).collect();
+    let data = view.data();
+    let t = match view.dtype() {
+        Dtype::F32 => {
+            let v: Vec<f32> = data.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+            Tensor::from_slice(&v)
+        }
+        Dtype::I64 => {
+            let v: Vec<i64> = data
+                .chunks_exact(8)
+                .map(|c| i64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]))
+                .collect();
+            Tensor::from_slice(&v)
+        }
+        Dtype::U8 => Tensor::from_slice(data).to_kind(Kind::Int64),
+        other => return Err(fmt_err(path, format!("tensor `{name}` has dtype {other:?}"))),
+    };
+    Ok(t.view(dims.as_slice()))
+}
+
+impl Dataset {
+    /// Reads and checks a data set file (CPU tensors).
+    pub fn load(path: &Path) -> Result<Self, DataError> {
+        let bytes = std::fs::read(path).map_err(|e| DataError::Io { path: path.to_path_buf(), source: e })?;
+        let st = SafeTensors::deserialize(&bytes).map_err(|e| fmt_err(path, format!("not a safetensors file: {e}")))?;
+        let (_, header) =
+            SafeTensors::read_metadata(&bytes).map_err(|e| fmt_err(path, format!("not a safetensors file: {e}")))?;
+        let json = header
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get(META_KEY))
+            .ok_or_else(|| fmt_err(path, format!("no `{META_KEY}` entry in the safetensors metadata")))?;
+        let meta: DatasetMeta = serde_json::from_str(json).map_err(|e| fmt_err(path, format!("metadata: {e}")))?;
+        if meta.format != DATASET_FORMAT {
+            return Err(fmt_err(path, format!("format is {:?}, expected {DATASET_FORMAT:?}", meta.format)));
+        }
+        let (n, f, k, l) = (meta.transitions, meta.frames, meta.k, meta.l);
+        let t = |name: &str, shape: &[usize]| tensor_of(path, &st, name, shape);
+        let float = |name: &str, shape: &[usize]| -> Result<Tensor, DataError> {
+            let x = t(name, shape)?;
+            if x.kind() == Kind::Float { Ok(x) } else { Err(fmt_err(path, format!("tensor `{name}` must be f32"))) }
+        };
+        let long = |name: &str, shape: &[usize]| -> Result<Tensor, DataError> {
+            let x = t(name, shape)?;
+            if x.kind() == Kind::Int64 { Ok(x) } else { Err(fmt_err(path, format!("tensor `{name}` must be i64"))) }
+        };
+        let ds = Self {
+            path: path.to_path_buf(),
+            file_hash: sha256_hex(&bytes),
+            frames: float("frames", &[f, l])?,
+            obs_idx: long("obs_idx", &[n, k])?,
+            next_obs_idx: long("next_obs_idx", &[n, k])?,
+            pose: float("pose", &[n, 3])?,
+            next_pose: float("next_pose", &[n, 3])?,
+            motion: float("motion", &[n, 2])?,
+            next_motion: float("next_motion", &[n, 2])?,
+            action: float("action", &[n, 3])?,
+            action_index: long("action_index", &[n])?,
+            expert_action: float("expert_action", &[n, 3])?,
+            reward: float("reward", &[n])?,
+            done: float("done", &[n])?,
+            episode: long("episode", &[n])?,
+            task_type: t("task_type", &[n])?,
+            meta,
+        };
+        ds.validate()?;
+        Ok(ds)
+    }
+
+    /// A data set from in-memory arrays (the same checks as [`Self::load`]); `label`
+    /// stands in for the path in errors.
+    pub fn from_arrays(label: &Path, meta: DatasetMeta, a: &DatasetArrays) -> Result<Self, DataError> {
+        let (n, f, k, l) = (meta.transitions as i64, meta.frames as i64, meta.k as i64, meta.l as i64);
+        let check = |name: &str, len: usize, shape: &[i64]| -> Result<(), DataError> {
+            let want: i64 = shape.iter().product();
+            if len as i64 == want {
+                Ok(())
+            } else {
+                Err(fmt_err(label, format!("{name} has {len} values, expected {shape:?}")))
+            }
+        };
+        let ft = |name: &str, v: &[f32], shape: &[i64]| -> Result<Tensor, DataError> {
+            check(name, v.len(), shape)?;
+            Ok(Tensor::from_slice(v).view(shape))
+        };
+        let it = |name: &str, v: &[i64], shape: &[i64]| -> Result<Tensor, DataError> {
+            check(name, v.len(), shape)?;
+            Ok(Tensor::from_slice(v).view(shape))
+        };
+        check("task_type", a.task_type.len(), &[n])?;
+        let ds = Self {
+            path: label.to_path_buf(),
+            file_hash: String::new(),
+            frames: ft("frames", &a.frames, &[f, l])?,
+            obs_idx: it("obs_idx", &a.obs_idx, &[n, k])?,
+            next_obs_idx: it("next_obs_idx", &a.next_obs_idx, &[n, k])?,
+            pose: ft("pose", &a.pose, &[n, 3])?,
+            next_pose: ft("next_pose", &a.next_pose, &[n, 3])?,
+            motion: ft("motion", &a.motion, &[n, 2])?,
+            next_motion: ft("next_motion", &a.next_motion, &[n, 2])?,
+            action: ft("action", &a.action, &[n, 3])?,
+            action_index: it("action_index", &a.action_index, &[n])?,
+            expert_action: ft("expert_action", &a.expert_action, &[n, 3])?,
+            reward: ft("reward", &a.reward, &[n])?,
+            done: ft("done", &a.done, &[n])?,
+            episode: it("episode", &a.episode, &[n])?,
+            task_type: Tensor::from_slice(&a.task_type).to_kind(Kind::Int64),
+            meta,
+        };
+        ds.validate()?;
+        Ok(ds)
+    }
+
+    /// Checks value ranges: frame indices inside `[0, F)`, grid indices inside the grid,
+    /// `done` in {0, 1}, nothing NaN.
+    pub fn validate(&self) -> Result<(), DataError> {
+        let p = &self.path;
+        if self.meta.transitions == 0 {
+            return Err(fmt_err(p, "the data set has no transitions"));
+        }
+        let f = self.meta.frames as i64;
+        for (name, idx) in [("obs_idx", &self.obs_idx), ("next_obs_idx", &self.next_obs_idx)] {
+            let (lo, hi) = (i64::try_from(idx.min())?, i64::try_from(idx.max())?);
+            if lo < 0 || hi >= f {
+                return Err(fmt_err(p, format!("{name} holds frame indices {lo}..={hi}, outside 0..{f}")));
+            }
+        }
+        let g = self.meta.action_grid.len() as i64;
+        let (lo, hi) = (i64::try_from(self.action_index.min())?, i64::try_from(self.action_index.max())?);
+        if lo < 0 || hi >= g {
+            return Err(fmt_err(p, format!("action_index holds {lo}..={hi}, outside the grid 0..{g}")));
+        }
+        let binary = i64::try_from(self.done.eq(0.0).logical_or(&self.done.eq(1.0)).logical_not().sum(Kind::Int64))?;
+        if binary != 0 {
+            return Err(fmt_err(p, format!("done holds {binary} values other than 0 and 1")));
+        }
+        for (name, x) in [
+            ("frames", &self.frames),
+            ("pose", &self.pose),
+            ("next_pose", &self.next_pose),
+            ("motion", &self.motion),
+            ("next_motion", &self.next_motion),
+            ("action", &self.action),
+            ("expert_action", &self.expert_action),
+            ("reward", &self.reward),
+        ] {
+            let bad = i64::try_from(x.isfinite().logical_not().sum(Kind::Int64))?;
+            if bad != 0 {
+                return Err(fmt_err(p, format!("{name} holds {bad} non-finite values")));
+            }
+        }
+        Ok(())
+    }
+
+    /// Number of transitions.
+    pub fn len(&self) -> usize {
+        self.meta.transitions
+    }
+
+    /// True when there are no transitions.
+    pub fn is_empty(&self) -> bool {
+        self.meta.transitions == 0
+    }
+
+    /// Moves every tensor to `device`.
+    pub fn to_device(self, device: Device) -> Self {
+        let d = |t: Tensor| t.to_device(device);
+        Self {
+            frames: d(self.frames),
+            obs_idx: d(self.obs_idx),
+            next_obs_idx: d(self.next_obs_idx),
+            pose: d(self.pose),
+            next_pose: d(self.next_pose),
+            motion: d(self.motion),
+            next_motion: d(self.next_motion),
+            action: d(self.action),
+            action_index: d(self.action_index),
+            expert_action: d(self.expert_action),
+            reward: d(self.reward),
+            done: d(self.done),
+            episode: d(self.episode),
+            task_type: d(self.task_type),
+            ..self
+        }
+    }
+
+    /// The scan stacks of frame-index rows `idx` `[B, K]` -> `[B, K, L]`.
+    pub fn stacks(&self, idx: &Tensor) -> Tensor {
+        let (b, k) = (idx.size()[0], idx.size()[1]);
+        self.frames.index_select(0, &idx.reshape([-1])).view([b, k, self.meta.l as i64])
+    }
+
+    /// The transitions of rows `idx` (`[B]` i64 on the data set's device).
+    pub fn batch(&self, idx: &Tensor) -> Batch {
+        let sel = |t: &Tensor| t.index_select(0, idx);
+        Batch {
+            obs: Obs { scans_m: self.stacks(&sel(&self.obs_idx)), pose: sel(&self.pose), motion: sel(&self.motion) },
+            next_obs: Obs {
+                scans_m: self.stacks(&sel(&self.next_obs_idx)),
+                pose: sel(&self.next_pose),
+                motion: sel(&self.next_motion),
+            },
+            action: sel(&self.action),
+            action_index: sel(&self.action_index),
+            expert_action: sel(&self.expert_action),
+            reward: sel(&self.reward),
+            done: sel(&self.done),
+        }
+    }
+
+    /// `batch` transitions drawn uniformly with replacement.
+    pub fn sample_batch<R: Rng>(&self, rng: &mut R, batch: usize) -> Batch {
+        let n = self.len() as i64;
+        let idx: Vec<i64> = (0..batch).map(|_| rng.random_range(0..n)).collect();
+        self.batch(&Tensor::from_slice(&idx).to_device(self.frames.device()))
+    }
+
+    /// Consecutive-scan differences of up to `max_rows` states (for normalisation).
+    pub fn diff_sample(&self, max_rows: i64) -> Tensor {
+        let n = self.len() as i64;
+        let step = (n / max_rows.max(1)).max(1);
+        let rows = Tensor::arange_start_step(0, n, step, (Kind::Int64, self.frames.device()));
+        let stacks = self.stacks(&self.obs_idx.index_select(0, &rows));
+        let k = stacks.size()[1];
+        stacks.narrow(1, 1, k - 1) - stacks.narrow(1, 0, k - 1)
+    }
+}

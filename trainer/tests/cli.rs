@@ -1,0 +1,75 @@
+//! `seg-train` end to end: `synth`, then `fit --algo cql --steps 300` on it (a smoke
+//! run with the default networks, small batches), outputs checked and the checkpoint
+//! loaded by the policy side; and clear errors for bad arguments.
+
+// Test helpers outside #[test] fns panic on failure too (clippy.toml allows unwrap in tests only).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use common::temp_dir;
+use std::process::Command;
+
+fn seg_train() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_seg-train"))
+}
+
+#[test]
+fn fit_cql_300_steps_on_a_synthetic_data_set() {
+    let dir = temp_dir("cli-fit");
+    let data = dir.join("synth.safetensors");
+    let st = seg_train()
+        .args(["synth", "--out", data.to_str().unwrap(), "--episodes", "6", "--steps-per-episode", "30"])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let out = dir.join("run");
+    let o = seg_train()
+        .args(["fit", "--algo", "cql", "--data", data.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .args(["--steps", "300", "--seed", "3", "--threads", "1", "--set", "batch_size=16", "--no-progress"])
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "seg-train fit failed:\n{log}");
+    for f in ["config.toml", "metrics.csv", "curves.png", "pretrain.safetensors", "checkpoint.safetensors", "checkpoint.json", "summary.json"] {
+        assert!(out.join(f).exists(), "{f} missing; log:\n{log}");
+    }
+    let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().collect();
+    assert!(rows[0].starts_with("stage,epoch,steps,wall_s,steps_per_s,bc_loss,critic_loss"));
+    assert!(rows.iter().any(|r| r.starts_with("bc,")) && rows.iter().any(|r| r.starts_with("cql,")));
+    assert!(rows.last().unwrap().split(',').nth(2) == Some("300"), "last row {:?}", rows.last());
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["steps_bc"].as_u64().unwrap() + summary["steps_rl"].as_u64().unwrap(), 300);
+    let p = seg_nets::Policy::load(&out.join("checkpoint.safetensors"), tch::Device::Cpu).unwrap();
+    assert_eq!((p.k(), p.l(), p.meta.algorithm.as_str(), p.meta.steps), (4, 360, "cql", 300));
+    assert!(p.meta.dataset.as_ref().unwrap().hash.starts_with("sha256:"));
+    // Stage 2 of another algorithm from this run's pretraining.
+    let o = seg_train()
+        .args(["fit", "--algo", "td3-bc", "--data", data.to_str().unwrap(), "--out", dir.join("td3").to_str().unwrap()])
+        .args(["--pretrained", out.join("pretrain.safetensors").to_str().unwrap()])
+        .args(["--steps", "20", "--threads", "1", "--set", "batch_size=16", "--no-progress"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_arguments_fail_with_clear_errors() {
+    let dir = temp_dir("cli-bad");
+    let missing = dir.join("nope.safetensors");
+    let o = seg_train()
+        .args(["fit", "--algo", "cql", "--data", missing.to_str().unwrap(), "--out", dir.join("o").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nope.safetensors"));
+    let o = seg_train()
+        .args(["fit", "--algo", "cql", "--data", "x", "--out", "y", "--set", "cql.alhpa=2"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("alhpa"));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -1,0 +1,279 @@
+//! Tests that catch silent learning bugs (issue 5's must-shows): gradient isolation
+//! between actor and critics, every parameter trained and no target touched, BC fits,
+//! the value of a constant-reward probe, checkpoint round trips.
+
+// Test helpers outside #[test] fns panic on failure too (clippy.toml allows unwrap in tests only).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use common::{normaliser, synth, temp_dir, tiny_cfg};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use seg_nets::{Policy, PolicyHead};
+use seg_train::config::TrainConfig;
+use seg_train::synthetic::SynthConfig;
+use seg_train::{Algo, Learner, Metric};
+use tch::{Device, Kind, nn};
+
+const RL: [Algo; 4] = [Algo::Cql, Algo::Sac, Algo::SacN, Algo::Td3Bc];
+
+fn small_data() -> SynthConfig {
+    SynthConfig { episodes: 4, steps_per_episode: 24, k: 3, l: 16, ..SynthConfig::default() }
+}
+
+/// `(name, sum |grad|)` of every variable; an undefined gradient counts as 0.
+fn grads(vs: &nn::VarStore) -> Vec<(String, f64)> {
+    let mut v: Vec<(String, f64)> = vs
+        .variables()
+        .into_iter()
+        .map(|(n, t)| {
+            let g = t.grad();
+            (n, if g.defined() { f64::try_from(g.abs().sum(Kind::Float)).unwrap() } else { 0.0 })
+        })
+        .collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
+fn all_zero(vs: &nn::VarStore) -> bool {
+    grads(vs).iter().all(|(_, g)| *g == 0.0)
+}
+
+fn all_nonzero(vs: &nn::VarStore, what: &str) {
+    for (n, g) in grads(vs) {
+        assert!(g > 0.0, "{what}: {n} got no gradient");
+    }
+}
+
+fn cvs(l: &Learner) -> &nn::VarStore {
+    &l.critic.as_ref().unwrap().vs
+}
+
+fn learner(algo: Algo, cfg: &TrainConfig, ds: &seg_train::Dataset) -> Learner {
+    let cfg = TrainConfig { sac: seg_train::config::SacConfig { n_critics_sac_n: 5, ..cfg.sac.clone() }, ..cfg.clone() };
+    Learner::rl(algo, &cfg, normaliser(ds), None).unwrap()
+}
+
+#[test]
+fn actor_loss_leaves_critic_gradients_zero_and_critic_loss_leaves_actor_gradients_zero() {
+    tch::manual_seed(10);
+    let ds = synth(&small_data());
+    let cfg = tiny_cfg(3, 16);
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    for algo in RL {
+        let mut l = learner(algo, &cfg, &ds);
+        let b = ds.sample_batch(&mut rng, 16);
+        // Actor loss alone: gradients on the actor only.
+        let losses = l.losses(&b);
+        l.zero_grad();
+        losses.actor.as_ref().unwrap().backward();
+        all_nonzero(&l.actor.vs, &format!("{algo:?} actor loss -> actor"));
+        assert!(all_zero(cvs(&l)), "{algo:?}: the actor loss reached the critics: {:?}", grads(cvs(&l)));
+        assert!(all_zero(&l.encoder.vs), "{algo:?}: the actor loss reached the encoder");
+        if let Some(a) = &l.log_alpha {
+            assert!(all_zero(&a.vs), "{algo:?}: the actor loss reached log_alpha");
+        }
+        // Critic loss alone: gradients on the critics and the encoder, none on the actor.
+        let losses = l.losses(&b);
+        l.zero_grad();
+        losses.critic.as_ref().unwrap().backward();
+        all_nonzero(cvs(&l), &format!("{algo:?} critic loss -> critic"));
+        all_nonzero(&l.encoder.vs, &format!("{algo:?} critic loss -> encoder"));
+        assert!(all_zero(&l.actor.vs), "{algo:?}: the critic loss reached the actor: {:?}", grads(&l.actor.vs));
+        // Temperature loss alone: log_alpha only.
+        if l.log_alpha.is_some() {
+            let losses = l.losses(&b);
+            l.zero_grad();
+            losses.alpha.as_ref().unwrap().backward();
+            all_nonzero(&l.log_alpha.as_ref().unwrap().vs, "alpha loss -> log_alpha");
+            assert!(all_zero(&l.actor.vs) && all_zero(cvs(&l)) && all_zero(&l.encoder.vs));
+        }
+    }
+}
+
+#[test]
+fn every_trainable_parameter_gets_a_gradient_and_targets_none() {
+    tch::manual_seed(11);
+    let ds = synth(&small_data());
+    let cfg = tiny_cfg(3, 16);
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let pre = Learner::pretrain(&cfg, normaliser(&ds)).unwrap();
+    let mut cases: Vec<(String, Learner)> = vec![("pretrain".into(), pre)];
+    for algo in RL.into_iter().chain([Algo::Bc]) {
+        cases.push((format!("{algo:?}"), learner(algo, &cfg, &ds)));
+    }
+    for (name, mut l) in cases {
+        let b = ds.sample_batch(&mut rng, 16);
+        let losses = l.losses(&b);
+        l.zero_grad();
+        losses.total().unwrap().backward();
+        all_nonzero(&l.encoder.vs, &format!("{name} encoder"));
+        all_nonzero(&l.actor.vs, &format!("{name} actor"));
+        if let Some(c) = &l.critic {
+            all_nonzero(&c.vs, &format!("{name} critic"));
+        }
+        if let Some(a) = &l.log_alpha {
+            all_nonzero(&a.vs, &format!("{name} log_alpha"));
+        }
+        if let Some(t) = &l.targets {
+            for vs in [&t.encoder.vs, &t.actor.vs, &t.critic.vs] {
+                for (n, v) in vs.variables() {
+                    assert!(!v.requires_grad(), "{name}: target {n} is trainable");
+                    assert!(!v.grad().defined(), "{name}: target {n} got a gradient");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn targets_follow_by_polyak_and_td3bc_delays_the_actor() {
+    tch::manual_seed(12);
+    let ds = synth(&small_data());
+    let cfg = tiny_cfg(3, 16);
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let mut l = learner(Algo::Td3Bc, &cfg, &ds);
+    let snapshot = |vs: &nn::VarStore| -> Vec<(String, tch::Tensor)> {
+        let mut v: Vec<_> = vs.variables().into_iter().map(|(n, t)| (n, t.detach().copy())).collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v
+    };
+    let same = |a: &[(String, tch::Tensor)], b: &[(String, tch::Tensor)]| a.iter().zip(b).all(|(x, y)| x.1.equal(&y.1));
+    let actor0 = snapshot(&l.actor.vs);
+    let target0 = snapshot(&l.targets.as_ref().unwrap().critic.vs);
+    l.update(&ds.sample_batch(&mut rng, 16)).unwrap(); // step 0: actor + targets
+    let actor1 = snapshot(&l.actor.vs);
+    let target1 = snapshot(&l.targets.as_ref().unwrap().critic.vs);
+    assert!(!same(&actor0, &actor1), "step 0 must update the actor");
+    assert!(!same(&target0, &target1), "step 0 must move the targets");
+    let s = l.update(&ds.sample_batch(&mut rng, 16)).unwrap(); // step 1: critics only
+    assert!(same(&actor1, &snapshot(&l.actor.vs)), "TD3-BC updated the actor on a delayed step");
+    assert!(same(&target1, &snapshot(&l.targets.as_ref().unwrap().critic.vs)), "targets moved on a delayed step");
+    assert!(s.get(Metric::ActorLoss).is_none() && s.get(Metric::CriticLoss).is_some());
+    // Polyak: target' = target + rho (online - target) exactly (CQL moves every step).
+    let mut c = learner(Algo::Cql, &cfg, &ds);
+    c.update(&ds.sample_batch(&mut rng, 16)).unwrap();
+    let on = snapshot(&c.critic.as_ref().unwrap().vs);
+    let before = snapshot(&c.targets.as_ref().unwrap().critic.vs);
+    c.update(&ds.sample_batch(&mut rng, 16)).unwrap();
+    let on2 = snapshot(&c.critic.as_ref().unwrap().vs);
+    let after = snapshot(&c.targets.as_ref().unwrap().critic.vs);
+    let rho = cfg.rl.polyak;
+    for i in 0..after.len() {
+        let want = &before[i].1 + (&on2[i].1 - &before[i].1) * rho;
+        assert!(after[i].1.allclose(&want, 1e-6, 1e-7, false), "{} is not a Polyak step", after[i].0);
+        assert!(!on[i].1.equal(&on2[i].1));
+    }
+}
+
+#[test]
+fn bc_drives_the_error_on_a_tiny_dataset_near_zero() {
+    tch::manual_seed(13);
+    let ds = synth(&SynthConfig { episodes: 2, steps_per_episode: 16, k: 3, l: 16, ..SynthConfig::default() });
+    let mut cfg = tiny_cfg(3, 16);
+    cfg.bc.lr = 2e-3;
+    cfg.net.actor_hidden = vec![64, 64];
+    let mut l = Learner::pretrain(&cfg, normaliser(&ds)).unwrap();
+    let all = tch::Tensor::arange(ds.len() as i64, (Kind::Int64, Device::Cpu));
+    let b = ds.batch(&all);
+    let first = l.losses(&b).stats().unwrap().get(Metric::BcErr).unwrap();
+    let mut last = first;
+    for _ in 0..1000 {
+        last = l.update(&b).unwrap().get(Metric::BcErr).unwrap();
+    }
+    assert!(first > 0.3, "initial BC error {first} suspiciously small");
+    assert!(last < 0.05, "BC error only went from {first} to {last}");
+}
+
+fn probe_q(algo: Algo) -> (f64, f64) {
+    tch::manual_seed(14);
+    let r = 1.0f32;
+    let ds = synth(&SynthConfig {
+        episodes: 4,
+        steps_per_episode: 16,
+        k: 2,
+        l: 8,
+        constant_reward: Some(r),
+        ..SynthConfig::default()
+    });
+    let mut cfg = tiny_cfg(2, 8);
+    // gamma 0.9 (Q = 10 r) and fast targets: the fixed point is reached in hundreds of
+    // steps; the TD machinery under test is the same for any gamma.
+    cfg.rl.gamma = 0.9;
+    cfg.rl.polyak = 0.2;
+    cfg.cql.alpha = 0.0;
+    cfg.rl.critic_lr = 3e-3;
+    cfg.rl.encoder_lr = 1e-3;
+    let mut l = learner(algo, &cfg, &ds);
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut q = Vec::new();
+    let trace = std::env::var_os("SEG_PROBE_TRACE").is_some();
+    for i in 0..800 {
+        let s = l.update(&ds.sample_batch(&mut rng, 32)).unwrap();
+        q.push(s.get(Metric::QData).unwrap());
+        if trace && i % 50 == 0 {
+            eprintln!("{algo:?} step {i}: Q {:.3}, Q(pi) {:?}, td {:?}", q[i], s.get(Metric::QPolicy), s.get(Metric::TdLoss));
+        }
+    }
+    let tail = &q[q.len() - 50..];
+    (tail.iter().sum::<f64>() / tail.len() as f64, f64::from(r) / (1.0 - cfg.rl.gamma))
+}
+
+#[test]
+fn constant_reward_probe_q_approaches_r_over_one_minus_gamma() {
+    for algo in [Algo::Cql, Algo::Td3Bc] {
+        let (q, want) = probe_q(algo);
+        assert!((q - want).abs() < 0.05 * want, "{algo:?}: Q = {q}, expected r / (1 - gamma) = {want}");
+    }
+}
+
+#[test]
+fn save_then_load_gives_identical_actions() {
+    tch::manual_seed(15);
+    let ds = synth(&small_data());
+    let cfg = tiny_cfg(3, 16);
+    let dir = temp_dir("learn-roundtrip");
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    for algo in [Algo::Cql, Algo::Sac] {
+        let mut l = learner(algo, &cfg, &ds);
+        for _ in 0..3 {
+            l.update(&ds.sample_batch(&mut rng, 16)).unwrap();
+        }
+        let path = dir.join(format!("{}.safetensors", algo.name()));
+        l.save(&path, None, l.steps).unwrap();
+        let p = Policy::load(&path, Device::Cpu).unwrap();
+        assert_eq!(p.head(), if algo == Algo::Sac { PolicyHead::Gaussian } else { PolicyHead::Deterministic });
+        assert_eq!(p.meta.algorithm, algo.name());
+        let b = ds.sample_batch(&mut rng, 20);
+        let ours = tch::no_grad(|| {
+            let f = l.normaliser.tensors(Device::Cpu).apply(&b.obs);
+            let z = l.encoder.net.forward(&f);
+            l.actor.net.act(&tch::Tensor::cat(&[z, f.motion], 1))
+        });
+        assert!(p.act(&b.obs).unwrap().equal(&ours), "{algo:?}: actions differ after save -> load");
+        // The learner reloads its own checkpoint too (the --pretrained path).
+        let ck = seg_nets::Checkpoint::read(&path).unwrap();
+        let mut fresh = learner(algo, &cfg, &ds);
+        fresh.load(&ck).unwrap();
+        let mut other = tiny_cfg(3, 16);
+        other.net.d_model = 8;
+        let mut wrong = learner(algo, &other, &ds);
+        let e = wrong.load(&ck).unwrap_err().to_string();
+        assert!(e.contains("architecture") && e.contains(&path.display().to_string()), "{e}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn sac_n_ensemble_min_is_over_all_members() {
+    tch::manual_seed(16);
+    let ds = synth(&small_data());
+    let cfg = tiny_cfg(3, 16);
+    let l = learner(Algo::SacN, &cfg, &ds);
+    assert_eq!(l.critic.as_ref().unwrap().net.len(), 5);
+    let full = Learner::rl(Algo::SacN, &cfg, normaliser(&ds), None).unwrap();
+    assert_eq!(full.critic.as_ref().unwrap().net.len(), 20);
+    assert_eq!(Learner::rl(Algo::Cql, &cfg, normaliser(&ds), None).unwrap().critic.unwrap().net.len(), 2);
+    assert!(Learner::rl(Algo::Bc, &cfg, normaliser(&ds), None).unwrap().critic.is_none());
+}
