@@ -42,7 +42,7 @@ impl Default for NetConfig {
             heads: 4,
             attn_residual: true,
             actor_hidden: vec![256, 256],
-            critic_hidden: vec![256, 256],
+            critic_hidden: vec![128, 128],
             grid: ActionGrid::default(),
         }
     }

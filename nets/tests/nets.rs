@@ -1,6 +1,9 @@
 //! Tests of the networks: grid projection, the vectorised ensemble, the encoder's
 //! wiring, the Gaussian head's density, checkpoints.
 
+// Test helpers outside #[test] fns panic on failure too (clippy.toml allows unwrap in tests only).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use seg_nets::checkpoint::{self, CHECKPOINT_FORMAT, CheckpointMeta};
 use seg_nets::{
     Actor, Checkpoint, CriticEnsemble, Encoder, GridProjector, NetConfig, NetError, Normaliser, Obs, Part, Policy,
