@@ -13,7 +13,9 @@ say() { printf '\033[1m[setup]\033[0m %s\n' "$*"; }
 PY=${PYTHON:-python3}
 # torch: exactly the version tch 0.24 is built for (from PyPI; pip's cache, ~/.cache/pip or
 # $PIP_CACHE_DIR, keeps re-installs cheap). Also the PyTorch reference of the trainer's benchmark.
-PIP_PKGS=(rosbags==0.11.9 mcap==1.6.0 mcap-ros2-support==0.6.0 torch==2.11.0)
+# rerun-sdk: the rerun viewer (`rerun`, same version as the Rust SDK of seg-viewer) and the
+# Python reader the viewer's tests check saved .rrd files with.
+PIP_PKGS=(rosbags==0.11.9 mcap==1.6.0 mcap-ros2-support==0.6.0 torch==2.11.0 rerun-sdk==0.36.3)
 
 if [ ! -x .venv/bin/python ]; then
   say "creating Python venv in .venv"
