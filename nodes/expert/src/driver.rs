@@ -272,6 +272,9 @@ pub struct ExpertDriver<P: PathPlanner = Planner> {
     failures: u32,
     retry_tick: Option<u32>,
     last_error: Option<String>,
+    /// Consecutive ticks the car has been still (|v| < the tracker's stop speed) before
+    /// this one.
+    still_ticks: u32,
 }
 
 impl ExpertDriver<Planner> {
@@ -321,6 +324,7 @@ impl<P: PathPlanner> ExpertDriver<P> {
             failures: 0,
             retry_tick: None,
             last_error: None,
+            still_ticks: 0,
         })
     }
 
@@ -368,6 +372,13 @@ impl<P: PathPlanner> ExpertDriver<P> {
 
     /// One control step.
     pub fn act(&mut self, input: &DriverInput) -> ExpertOutput {
+        let out = self.act_inner(input);
+        let still = input.own.speed_mps.abs() < self.cfg.tracker.stop_speed_mps;
+        self.still_ticks = if still { self.still_ticks.saturating_add(1) } else { 0 };
+        out
+    }
+
+    fn act_inner(&mut self, input: &DriverInput) -> ExpertOutput {
         let own = input.own;
         let hold = self.hold(&own);
         if self.status == DriverStatus::Failed || (self.status == DriverStatus::Done && self.tracker.is_none()) {
@@ -503,8 +514,9 @@ impl<P: PathPlanner> ExpertDriver<P> {
         }
         let path = result.map_err(|e| format!("planning from {:?}: {e}", own.pose))?;
         let caps = self.clearance_caps(&path, other.as_ref());
-        let tracker = Tracker::with_speed_caps(path, &self.cfg.tracker, &self.params, 0.0, Some(&caps))
+        let mut tracker = Tracker::with_speed_caps(path, &self.cfg.tracker, &self.params, 0.0, Some(&caps))
             .map_err(|e| e.to_string())?;
+        tracker.set_still_ticks(self.still_ticks);
         if self.plans > 0 {
             self.replans += 1;
         }

@@ -28,7 +28,11 @@
 //!   inside the margin (a replan next to a car), the plan's margin shrinks to what that
 //!   pose allows and the check spacing shrinks with it, keeping the cover.
 //!
-//! Bounded: `max_expansions` and `max_time_s`; failure is an error value, never a hang.
+//! Bounded by `max_expansions`, a node count: the search, and so the plan, is a function of
+//! its inputs alone, whatever the machine's load. `max_time_s` is only a safety net far
+//! above any normal plan (a slow debug build under load); when it fires the result is
+//! the distinct [`PlanError::TimedOut`], never a silently different plan. Failure is an
+//! error value, never a hang.
 
 use crate::collision::{Blocker, CollisionChecker, FootprintShape};
 use crate::heuristic::GridHeuristic;
@@ -116,9 +120,14 @@ pub struct PlannerConfig {
     pub first_tree_slice: usize,
     /// ...and of the other tree (which is only set up after the first's first turn).
     pub second_tree_slice: usize,
-    /// Give up after this many expansions (both trees together).
+    /// Give up after this many expansions (both trees together): the search budget. It
+    /// is a node count, so whether a plan is found, and which, does not depend on time.
     pub max_expansions: usize,
-    /// Give up after this much wall time, seconds.
+    /// Safety net only: give up after this much wall time, seconds, with
+    /// [`PlanError::TimedOut`]. Far above any plan within `max_expansions` (50 000
+    /// expansions take ~1.5 s in a release build), so it fires only on a badly
+    /// overloaded machine or a misconfiguration, and then as an error, never as a
+    /// different plan.
     pub max_time_s: f64,
 }
 
@@ -148,7 +157,7 @@ impl Default for PlannerConfig {
             first_tree_slice: 64,
             second_tree_slice: 16,
             max_expansions: 50_000,
-            max_time_s: 1.0,
+            max_time_s: 30.0,
         }
     }
 }
@@ -241,8 +250,15 @@ pub enum PlanError {
         "the goal {goal:?} is unreachable from {start:?}: the rear axle's free space (2D grid) does not connect them"
     )]
     Unreachable { start: Pose2, goal: Pose2 },
-    #[error("no path found within the bounds: {expansions} expansions in {elapsed:?}")]
+    #[error("no path found within the search budget: {expansions} expansions (max_expansions) in {elapsed:?}")]
     NotFound { expansions: usize, elapsed: Duration },
+    /// The wall-clock safety net fired before the expansion budget was spent: the result
+    /// would depend on the machine's speed, so it is an error of its own.
+    #[error(
+        "planning hit the wall-clock safety limit (planner.max_time_s = {limit_s} s) after {expansions} expansions in \
+         {elapsed:?}, before the expansion budget: the machine is badly overloaded or max_time_s is too low"
+    )]
+    TimedOut { expansions: usize, elapsed: Duration, limit_s: f64 },
 }
 
 /// Figures of the last call to [`Planner::plan`].
@@ -623,6 +639,11 @@ impl Planner {
         let t0 = Instant::now();
         self.stats = PlanStats::default();
         let result = self.plan_inner(world, extra_obstacles, start, goal, t0);
+        if let Err(e @ PlanError::TimedOut { .. }) = &result {
+            // The safety net fired, not the budget: whoever gets this error now depends on
+            // the machine's speed. Loud, so that it is never mistaken for "no path".
+            tracing::warn!("planning from {start:?} to {goal:?}: {e}");
+        }
         self.stats.elapsed = t0.elapsed();
         self.stats.nodes = self.trees.iter().map(|t| t.nodes.len()).sum();
         result
@@ -813,10 +834,15 @@ impl Planner {
             tree.expansions += 1;
             done_here += 1;
             self.stats.expansions += 1;
-            if self.stats.expansions > self.cfg.max_expansions
-                || (self.stats.expansions.is_multiple_of(32) && Instant::now() > deadline)
-            {
+            if self.stats.expansions > self.cfg.max_expansions {
                 return Err(PlanError::NotFound { expansions: self.stats.expansions, elapsed: ctx.t0.elapsed() });
+            }
+            if self.stats.expansions.is_multiple_of(32) && Instant::now() > deadline {
+                return Err(PlanError::TimedOut {
+                    expansions: self.stats.expansions,
+                    elapsed: ctx.t0.elapsed(),
+                    limit_s: self.cfg.max_time_s,
+                });
             }
 
             let analytic =

@@ -8,15 +8,19 @@
 //!    lateral, heading and arc-length errors;
 //! 2. when the car stands still within `cusp_tolerance_m` of the segment's end, moves on
 //!    to the next segment (or, at the last one, holds: accel -1, wheels where they are);
-//! 3. when it stands still with the wheels far from the feed-forward angle (typically
-//!    just after a cusp), steers in place first (accel -1 while the wheels turn);
+//! 3. when it is slow with the wheels far from the feed-forward angle (typically just
+//!    after a cusp, where the wheels flip from one lock to the other), turns them first:
+//!    standing (accel -1) for up to `presteer_still_ticks` ticks, then creeping at
+//!    `creep_speed_mps` (a stop of 10 ticks near the slot would count as "parked");
 //! 4. otherwise rolls the nominal speed forward over the horizon (the profile, floored at
 //!    `min_speed_mps` until the stop), linearises the error model at every horizon step
 //!    (signed speed, curvature, feed-forward steering), runs the backward Riccati pass and
 //!    applies the first input: steering command `delta + omega dt`, acceleration
 //!    `a_ref + (a - a_ref)`;
-//! 5. brakes fully (accel -1) once the remaining distance is within the braking distance
-//!    at `stop_brake_fraction` of the car's deceleration, plus one step of travel.
+//! 5. once the remaining distance is within the braking distance at
+//!    `stop_brake_fraction` of the car's deceleration, plus one step of travel, brakes
+//!    with the deceleration that stops the car at the end (`u^2 / 2d`; full brake past
+//!    it).
 
 use crate::lqr::{HorizonPoint, LqrError, LqrWeights, TrackingModel, TRACK_N};
 use crate::path::Path;
@@ -46,9 +50,22 @@ pub struct TrackerConfig {
     /// Starting a segment (slow) with the wheels further than this from the feed-forward
     /// angle turns them first while creeping, rad.
     pub presteer_tolerance_rad: f64,
-    /// Speed while turning the wheels at the start of a segment, m/s: above the
-    /// simulator's standstill threshold (0.05 m/s), so a cusp is never a long stop.
+    /// Speed while turning the wheels at the start of a segment once the standing budget
+    /// below is spent, m/s: above the simulator's standstill threshold (0.05 m/s), so a
+    /// cusp is never a long stop.
     pub creep_speed_mps: f64,
+    /// At most this many consecutive still ticks (`|v| < stop_speed_mps`, the stop at the
+    /// cusp included) while turning the wheels in place; then the car creeps. Turning them
+    /// while rolling drives the first centimetres of the segment with the wrong wheel
+    /// angle: a full flip between the planning locks takes ~1 s and costs ~0.025 rad of
+    /// heading per cusp, which a full-lock arc right after the cusp cannot win back (the
+    /// tracker has only the 0.13 rad above the planning lock). 3 (0.3 s standing, then
+    /// creeping) removes the noise-free collisions as 6 does and costs less time: over
+    /// 1 152 noise-free episodes and 864 with epsilon 0.2 (S15/S16) it had fewer
+    /// collisions and a higher noisy TSR than 6 and than the tracker without standing
+    /// pre-steer; see the README. Both stay well below the simulator's 10 still ticks that
+    /// count as parked near the slot.
+    pub presteer_still_ticks: u32,
 }
 
 impl Default for TrackerConfig {
@@ -64,6 +81,7 @@ impl Default for TrackerConfig {
             stop_brake_fraction: 0.8,
             presteer_tolerance_rad: 0.1,
             creep_speed_mps: 0.12,
+            presteer_still_ticks: 3,
         }
     }
 }
@@ -165,6 +183,8 @@ pub struct Tracker {
     /// Nearest point, relative to the current segment's start.
     nearest: usize,
     done: bool,
+    /// Consecutive steps that found the car still (`|v| < stop_speed_mps`).
+    still_ticks: u32,
     refs: Vec<HorizonPoint>,
 }
 
@@ -209,6 +229,7 @@ impl Tracker {
             segment: 0,
             nearest: 0,
             done: false,
+            still_ticks: 0,
             refs: Vec::with_capacity(cfg.horizon_steps + 1),
         })
     }
@@ -231,6 +252,13 @@ impl Tracker {
     /// Index into the path of the current nearest point.
     pub fn nearest_point(&self) -> usize {
         self.profile.segments.get(self.segment).map_or(0, |s| s.start) + self.nearest
+    }
+
+    /// Tells a new tracker that the car has already stood still for `ticks` ticks (e.g.
+    /// while the driver planned), so that its standing pre-steer keeps within
+    /// `presteer_still_ticks` in all.
+    pub fn set_still_ticks(&mut self, ticks: u32) {
+        self.still_ticks = ticks;
     }
 
     /// Whether the goal has been reached and the car is holding there.
@@ -294,6 +322,7 @@ impl Tracker {
     /// One control step for the car in `state`.
     pub fn step(&mut self, state: &VehicleState) -> Result<TrackStep, TrackError> {
         let moving = state.speed_mps.abs() >= self.cfg.stop_speed_mps;
+        self.still_ticks = if moving { 0 } else { self.still_ticks.saturating_add(1) };
         // Advance over finished segments.
         let proj = loop {
             let seg = &self.profile.segments[self.segment];
@@ -334,9 +363,13 @@ impl Tracker {
             && remaining > self.cfg.cusp_tolerance_m
         {
             // Slow (typically just after a cusp) with the wheels far from the feed-forward:
-            // turn them while rolling at creep speed. Rolling rather than standing keeps
-            // every stop short, so that no stop near the slot looks like "parked".
-            let accel = ((self.cfg.creep_speed_mps - u) / (self.cfg.dt_s * self.params.max_accel_mps2)).clamp(-1.0, 1.0);
+            // turn them standing while the stop is short, then while rolling at creep
+            // speed, so that no stop near the slot looks like "parked".
+            let accel = if !moving && self.still_ticks <= self.cfg.presteer_still_ticks {
+                -1.0
+            } else {
+                ((self.cfg.creep_speed_mps - u) / (self.cfg.dt_s * self.params.max_accel_mps2)).clamp(-1.0, 1.0)
+            };
             return Ok(TrackStep {
                 proposal: Action::new(accel, self.steer_to_action(here.steer_rad), sign),
                 phase: TrackPhase::PreSteer,
@@ -371,10 +404,22 @@ impl Tracker {
         let max_d = self.params.max_steer_rate_rad_s * dt;
         let steer_cmd = state.steer_rad + (inp[0] * dt).clamp(-max_d, max_d);
         let mut accel = ((a_ref + inp[1]) / self.params.max_accel_mps2).clamp(-1.0, 1.0);
+        if u < self.cfg.creep_speed_mps {
+            // Never stall short of the end: near a stop the LQR's small speed correction
+            // rounds to a zero grid action (e.g. after a noisy tick pushed the car back).
+            let creep = (self.cfg.creep_speed_mps - u) / (dt * self.params.max_accel_mps2);
+            accel = accel.max(creep.min(1.0));
+        }
         let brake_dist = u.max(0.0).powi(2) / (2.0 * self.cfg.stop_brake_fraction * self.params.max_accel_mps2);
         let stopping = remaining <= 0.0 || remaining - u.max(0.0) * dt <= brake_dist;
         if stopping {
-            accel = -1.0;
+            // The deceleration that stops the car at the segment's end (full brake when
+            // that is more than the car has, or past the end). Braking harder than needed
+            // stops it short of a cusp, where the pose differs from the next segment's by
+            // the shortfall times both curvatures: a heading error the next, often
+            // full-lock, segment starts with.
+            let a_req = if remaining > 0.005 { u.max(0.0).powi(2) / (2.0 * remaining) } else { f64::INFINITY };
+            accel = -(a_req / self.params.max_accel_mps2).min(1.0);
         }
         Ok(TrackStep {
             proposal: Action::new(accel, self.steer_to_action(steer_cmd), sign),

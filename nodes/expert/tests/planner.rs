@@ -224,38 +224,121 @@ fn boxed_in_slot_is_unreachable_at_once() {
     // A barrier across the slot's mouth, from neighbour to neighbour.
     let barrier = Obb::from_aabb([s.center.x_m - 2.0, 3.55], [s.center.x_m + 2.0, 3.65]);
     let start = ev_starts(&lot, &params, 1, 1)[0];
-    let t = Instant::now();
     let err = planner.plan(&world, &[barrier], start, goal).expect_err("boxed in");
     assert!(matches!(err, PlanError::Unreachable { .. }), "{err}");
-    assert!(t.elapsed() < Duration::from_millis(500), "took {:?}", t.elapsed());
+    // At once: before any search.
+    assert_eq!(planner.last_stats().expansions, 0);
     assert!(err.to_string().contains("unreachable"), "{err}");
 }
 
+/// The impossible problem: a block fills the aisle in front of S15 up to 2.4 m from the
+/// slot fronts. The rear axle (and the car, driving straight) fits along the corridor, so
+/// the 2D grid sees a way in, but no car with a 4.3 m turning radius can turn into the
+/// slot from there.
+fn impossible_s15(lot: &Lot, params: &VehicleParams) -> (World, Obb, Pose2, Pose2) {
+    let world = parked_world(lot, params, &[15], None);
+    let goal = slot_goal(lot, params, 15).expect("slot");
+    let s = lot.slot(15).expect("slot");
+    let block = Obb::from_aabb([s.center.x_m - 9.0, -3.5], [s.center.x_m + 9.0, 3.5 - 2.4]);
+    let start = ev_starts(lot, params, 1, 1)[0];
+    (world, block, start, goal)
+}
+
 #[test]
-fn kinematically_impossible_goal_fails_within_the_time_bound() {
+fn kinematically_impossible_goal_fails_at_the_expansion_budget() {
     let params = VehicleParams::default();
     let lot = default_lot();
-    let cfg = PlannerConfig { max_time_s: 0.3, ..PlannerConfig::default() };
+    let (world, block, start, goal) = impossible_s15(&lot, &params);
+    // The budget is a node count: the error comes after exactly max_expansions + 1.
+    for (budget, direction) in [(3_000, SearchDirection::Auto), (200, SearchDirection::Forward)] {
+        let cfg = PlannerConfig { max_expansions: budget, direction, ..PlannerConfig::default() };
+        let mut planner = Planner::new(cfg, &params).expect("planner");
+        let err = planner.plan(&world, &[block], start, goal).expect_err("impossible");
+        assert!(matches!(err, PlanError::NotFound { expansions, .. } if expansions == budget + 1), "{err}");
+        assert!(err.to_string().contains("no path found within the search budget"), "{err}");
+    }
+}
+
+#[test]
+fn the_wall_clock_safety_net_is_its_own_error() {
+    let params = VehicleParams::default();
+    let lot = default_lot();
+    let (world, block, start, goal) = impossible_s15(&lot, &params);
+    // The default net is far above any plan: 30 s against milliseconds.
+    assert!(PlannerConfig::default().max_time_s >= 10.0);
+    // A net of 1 us fires at the first check (every 32 expansions), long before the
+    // 50 000-expansion budget of this unsolvable problem is spent.
+    let cfg = PlannerConfig { max_time_s: 1e-6, ..PlannerConfig::default() };
     let mut planner = Planner::new(cfg, &params).expect("planner");
-    let world = parked_world(&lot, &params, &[15], None);
-    let goal = slot_goal(&lot, &params, 15).expect("slot");
-    let s = lot.slot(15).expect("slot");
-    // A block fills the aisle in front of S15 up to 2.4 m from the slot fronts: the rear
-    // axle (and the car, driving straight) fits along the corridor, so the 2D grid sees a
-    // way in, but no car with a 4.3 m turning radius can turn into the slot from there.
-    let block = Obb::from_aabb([s.center.x_m - 9.0, -3.5], [s.center.x_m + 9.0, 3.5 - 2.4]);
-    let start = ev_starts(&lot, &params, 1, 1)[0];
-    let t = Instant::now();
     let err = planner.plan(&world, &[block], start, goal).expect_err("impossible");
-    let took = t.elapsed();
-    assert!(matches!(err, PlanError::NotFound { .. }), "expected NotFound, got {err}");
-    assert!(took < Duration::from_millis(800), "took {took:?} for a 0.3 s bound");
-    assert!(err.to_string().contains("no path found"), "{err}");
-    // The expansion bound works as well.
-    let cfg = PlannerConfig { max_expansions: 200, direction: SearchDirection::Forward, ..PlannerConfig::default() };
-    let mut planner = Planner::new(cfg, &params).expect("planner");
-    let err = planner.plan(&world, &[block], start, goal).expect_err("impossible");
-    assert!(matches!(err, PlanError::NotFound { expansions: 201, .. }), "{err}");
+    let PlanError::TimedOut { expansions, limit_s, .. } = err else { panic!("expected TimedOut, got {err}") };
+    assert!(expansions < 50_000 && expansions.is_multiple_of(32), "{expansions}");
+    assert!((limit_s - 1e-6).abs() < 1e-18);
+    assert!(err.to_string().contains("planner.max_time_s"), "{err}");
+}
+
+/// A replan that needs thousands of expansions: the first of the seeded random replans
+/// (as in `replans_from_arbitrary_poses`) above 1 000.
+fn a_long_replan(lot: &Lot, params: &VehicleParams) -> (World, Pose2, Pose2, usize) {
+    let mut planner = Planner::new(PlannerConfig::default(), params).expect("planner");
+    let mut rng = seg_expert::fixtures::SplitMix(5);
+    let exact = seg_expert::collision::FootprintShape::new(params, 0.0);
+    for _ in 0..400 {
+        let slot = 1 + (rng.next_u64() % 32) as u8;
+        let world = parked_world(lot, params, &[slot], Some(rng.next_u64()));
+        let goal = slot_goal(lot, params, slot).expect("slot");
+        let start = Pose2::new(rng.uniform(-5.0, 60.0), rng.uniform(-2.5, 2.5), rng.uniform(-3.1, 3.1));
+        if seg_expert::collision::CollisionChecker::new(&world, &[]).collides(&exact.at_pose(&start)) {
+            continue;
+        }
+        if planner.plan(&world, &[], start, goal).is_ok() && planner.last_stats().expansions > 1_000 {
+            return (world, start, goal, planner.last_stats().expansions);
+        }
+    }
+    panic!("no replan above 1 000 expansions in 400 tries");
+}
+
+#[test]
+fn the_same_problem_gives_the_same_plan_whatever_the_load_or_the_time_limit() {
+    let params = VehicleParams::default();
+    let lot = default_lot();
+    let (world, start, goal, expansions) = a_long_replan(&lot, &params);
+    let plan = |cfg: PlannerConfig, warm_up: bool| {
+        let mut planner = Planner::new(cfg, &params).expect("planner");
+        if warm_up {
+            // Other plans first: caches and reused buffers in another state.
+            for slot in [3u8, 30] {
+                let w = parked_world(&lot, &params, &[slot], None);
+                let g = slot_goal(&lot, &params, slot).expect("slot");
+                planner.plan(&w, &[], ev_starts(&lot, &params, 1, 1)[0], g).expect("warm-up plan");
+            }
+        }
+        let path = planner.plan(&world, &[], start, goal).expect("plan");
+        (path, planner.last_stats().expansions)
+    };
+    let reference = plan(PlannerConfig::default(), false);
+    assert_eq!(reference.1, expansions);
+    assert_eq!(reference, plan(PlannerConfig::default(), true), "a warm planner planned differently");
+    assert_eq!(reference, plan(PlannerConfig { max_time_s: 1e6, ..PlannerConfig::default() }, false));
+    // Under load: three plans at once beside two threads that only burn the CPU.
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let results = std::thread::scope(|s| {
+        for _ in 0..2 {
+            s.spawn(|| {
+                let mut x = 0u64;
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    x = std::hint::black_box(x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1));
+                }
+            });
+        }
+        let handles: Vec<_> = (0..3).map(|k| s.spawn(move || plan(PlannerConfig::default(), k % 2 == 1))).collect();
+        let out: Vec<_> = handles.into_iter().map(|h| h.join().expect("planning thread")).collect();
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        out
+    });
+    for (k, r) in results.iter().enumerate() {
+        assert_eq!(*r, reference, "plan #{k} under load differs");
+    }
 }
 
 #[test]

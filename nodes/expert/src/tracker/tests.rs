@@ -173,7 +173,9 @@ fn tracks_cusps_and_reverse_into_a_slot() {
         assert!(r.final_pos_err_m < 0.15, "{name}: {r:?}");
         assert!(r.final_yaw_err_rad < 3f64.to_radians(), "{name}: {r:?}");
         // A cusp is a short stop: the simulator calls 10 still ticks near the slot "parked".
-        assert!(r.max_still_ticks <= 3, "{name}: {r:?}");
+        // The wheels turn standing for at most `presteer_still_ticks` (3) ticks, plus the
+        // tick that found the car still.
+        assert!(r.max_still_ticks <= 4, "{name}: {r:?}");
     }
 }
 
