@@ -1,0 +1,215 @@
+//! The `eval` and `init` commands, as a library so that `seg-train eval` forwards to
+//! the same code.
+
+use crate::eval::{
+    DEFAULT_EPISODES_PER_CELL, EVAL_SEED, EvalOptions, EvalRun, GraphOptions, Split, evaluate,
+    evaluate_graph, render_episodes,
+};
+use anyhow::Context;
+use seg_sim::report::Table;
+use seg_world::TaskType;
+use std::path::{Path, PathBuf};
+
+/// `eval`: closed-loop evaluation of a checkpoint, the paper's tables.
+#[derive(Debug, Clone, clap::Args)]
+pub struct EvalArgs {
+    /// The checkpoint: a `.safetensors` file or a training run folder (its
+    /// `checkpoint.safetensors`).
+    #[arg(long)]
+    pub ckpt: PathBuf,
+    /// Target slots: id = {15, 16}, ood = {11, 12}, all = both (one table each).
+    #[arg(long, value_enum, default_value = "all")]
+    pub split: Split,
+    /// Episodes per (task type, slot) cell.
+    #[arg(long, default_value_t = DEFAULT_EPISODES_PER_CELL)]
+    pub episodes_per_cell: u32,
+    /// Task types, comma separated.
+    #[arg(long, value_delimiter = ',', default_value = "i,ii,iii")]
+    pub types: Vec<TaskType>,
+    /// Base seed of the held-out evaluation episodes.
+    #[arg(long, default_value_t = EVAL_SEED)]
+    pub seed: u64,
+    /// Run the episodes through the node graph (launch/eval.toml) instead of in-process.
+    #[arg(long)]
+    pub graph: bool,
+    /// The graph's run directory (default: a temporary folder).
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// The graph file for --graph.
+    #[arg(long)]
+    pub graph_file: Option<PathBuf>,
+    /// Print one JSON object per table (the shape of `seg-sim rollout --json`) instead
+    /// of Markdown.
+    #[arg(long)]
+    pub json: bool,
+    /// Write a top-view PNG per episode here (in-process only).
+    #[arg(long)]
+    pub render_dir: Option<PathBuf>,
+    /// Write the tables (Markdown, CSV, JSON), every episode and the inference times here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Name of the method in the tables (default: the checkpoint's algorithm).
+    #[arg(long)]
+    pub method: Option<String>,
+    /// Worker threads of the in-process evaluation (results do not depend on it).
+    #[arg(long, default_value_t = std::thread::available_parallelism().map_or(1, std::num::NonZero::get))]
+    pub jobs: usize,
+    /// No per-episode progress lines.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl EvalArgs {
+    /// The evaluation options of these args.
+    pub fn options(&self) -> EvalOptions {
+        EvalOptions {
+            types: self.types.clone(),
+            split: self.split,
+            episodes_per_cell: self.episodes_per_cell,
+            seed: self.seed,
+            jobs: self.jobs,
+            record: self.render_dir.is_some(),
+            method: self.method.clone(),
+        }
+    }
+}
+
+/// Runs an evaluation as `args` say; prints the tables; returns the run and its tables.
+pub fn run_eval(args: &EvalArgs) -> anyhow::Result<(EvalRun, Vec<Table>)> {
+    anyhow::ensure!(!args.types.is_empty(), "--types is empty");
+    anyhow::ensure!(
+        args.episodes_per_cell > 0,
+        "--episodes-per-cell must be > 0"
+    );
+    let opts = args.options();
+    let total = opts.specs().len();
+    let started = std::time::Instant::now();
+    let run = if args.graph {
+        anyhow::ensure!(
+            args.render_dir.is_none(),
+            "--render-dir needs the in-process evaluation (drop --graph)"
+        );
+        let run_dir = args.run_dir.clone().unwrap_or_else(|| {
+            std::env::temp_dir().join(format!("seg-policy-eval-{}", std::process::id()))
+        });
+        let mut g = GraphOptions::beside_current_exe(run_dir)?;
+        if let Some(f) = &args.graph_file {
+            g.graph_file.clone_from(f);
+        }
+        evaluate_graph(&args.ckpt, &opts, &g)?
+    } else {
+        let quiet = args.quiet;
+        let progress = move |n: usize, e: &crate::eval::EvalEpisode| {
+            if !quiet {
+                eprintln!(
+                    "[{n:>4}/{total}] type {:<3} S{:<2} seed {:>20}  {:<14} {:>5.1} s",
+                    e.task_type,
+                    e.slot,
+                    e.seed,
+                    e.result.outcome.as_str(),
+                    e.result.duration_s
+                );
+            }
+        };
+        evaluate(&args.ckpt, &opts, &progress)?
+    };
+    eprintln!(
+        "{total} episodes in {:.1} s ({})",
+        started.elapsed().as_secs_f64(),
+        if args.graph { "graph" } else { "in-process" }
+    );
+    if run.times.count() > 0 {
+        eprintln!("{}", run.times.summary());
+    }
+    if let Some(dir) = &args.render_dir {
+        let files = render_episodes(dir, &run.method, &run.records)?;
+        eprintln!("{} pictures in {}", files.len(), dir.display());
+    }
+    let tables = run.tables(&args.types, args.split);
+    if let Some(dir) = &args.out {
+        write_outputs(dir, &run, &tables)?;
+        eprintln!("tables in {}", dir.display());
+    }
+    for t in &tables {
+        if args.json {
+            println!("{}", serde_json::to_string(t)?);
+        } else {
+            println!("{}", t.to_markdown());
+        }
+    }
+    Ok((run, tables))
+}
+
+/// File stem of a table: `id` for {15, 16}, `ood` for {11, 12}, else `slots-a-b`.
+pub fn table_stem(t: &Table) -> String {
+    match t.split.as_str() {
+        "15,16" => "id".to_owned(),
+        "11,12" => "ood".to_owned(),
+        s => format!("slots-{}", s.replace(',', "-")),
+    }
+}
+
+/// Writes `eval-{id,ood}.md|.csv|.json`, `episodes.json` and `inference.json` into `dir`.
+pub fn write_outputs(dir: &Path, run: &EvalRun, tables: &[Table]) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let write = |name: String, text: String| -> anyhow::Result<()> {
+        let p = dir.join(name);
+        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
+    };
+    for t in tables {
+        let stem = table_stem(t);
+        write(format!("eval-{stem}.md"), t.to_markdown())?;
+        write(format!("eval-{stem}.csv"), t.to_csv())?;
+        write(
+            format!("eval-{stem}.json"),
+            serde_json::to_string_pretty(t)? + "\n",
+        )?;
+    }
+    write(
+        "episodes.json".to_owned(),
+        serde_json::to_string(&run.episodes)? + "\n",
+    )?;
+    write(
+        "inference.json".to_owned(),
+        serde_json::to_string_pretty(&run.times.summary())? + "\n",
+    )?;
+    Ok(())
+}
+
+/// `init`: a randomly initialised checkpoint (fixed seed), to try the node and the
+/// evaluation without training.
+#[derive(Debug, Clone, clap::Args)]
+pub struct InitArgs {
+    /// Output `.safetensors` file (a `.json` copy of the metadata is written beside it).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Seed of the weights.
+    #[arg(long, default_value_t = 1)]
+    pub seed: i64,
+    /// The tiny test architecture instead of the default sizes.
+    #[arg(long)]
+    pub tiny: bool,
+    /// `K` (scans per state).
+    #[arg(long, default_value_t = 4)]
+    pub k: usize,
+    /// `L` (beams per scan).
+    #[arg(long, default_value_t = 360)]
+    pub l: usize,
+}
+
+/// Runs `init`.
+pub fn run_init(a: &InitArgs) -> anyhow::Result<()> {
+    let net = if a.tiny {
+        seg_nets::NetConfig::tiny(a.k, a.l)
+    } else {
+        seg_nets::NetConfig {
+            k: a.k,
+            l: a.l,
+            ..seg_nets::NetConfig::default()
+        }
+    };
+    let range = seg_lidar::LidarConfig::default().range_max_m as f32;
+    crate::random::write_random_checkpoint(&a.out, &net, a.seed, "random", range)?;
+    eprintln!("wrote {}", a.out.display());
+    Ok(())
+}

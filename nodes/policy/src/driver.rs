@@ -1,0 +1,177 @@
+//! [`PolicyDriver`]: a checkpoint's policy driving the EV, one grid action per tick.
+//!
+//! The policy sees the state exactly as the data set builder (`seg-train dataset`,
+//! `trainer/src/dataset/build.rs`) builds it for training:
+//!
+//! - `D_t`: the last `K` scans of the EV, oldest first, padded at the episode start by
+//!   repeating the first scan ([`seg_lidar::ObservationBuilder`]); the scans are the
+//!   lidar node's (in the graph) or [`seg_sim::scene::scan_env`]'s (in-process), which
+//!   are the same;
+//! - `p_t`: [`seg_lidar::observation::target_in_ev_frame`] of the EV state and the
+//!   episode's target (slot centre, nose-in heading, `Env::ev_target`);
+//! - `m_t`: `(v, dv/dt)` of the EV state.
+//!
+//! The executed action is `Pi(pi(s))`, the grid projection of the policy's action
+//! ([`seg_nets::Policy::act_grid`]).
+
+use crate::timing::InferenceTimes;
+use anyhow::Context;
+use seg_lidar::{LidarConfig, Observation, ObservationBuilder, ObservationConfig, Scan};
+use seg_nets::{Obs, Policy};
+use seg_world::{Action, Pose2, VehicleParams, VehicleState};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use tch::{Device, Tensor};
+
+/// File name of the final checkpoint in a training run folder (`seg-train fit --out DIR`).
+pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
+
+/// `DIR` (a training run: `DIR/checkpoint.safetensors`) or a checkpoint file; a clear
+/// error when neither exists.
+pub fn resolve_checkpoint(path: &Path) -> anyhow::Result<PathBuf> {
+    if path.is_dir() {
+        let file = path.join(CHECKPOINT_FILE);
+        anyhow::ensure!(
+            file.is_file(),
+            "checkpoint folder {} has no {CHECKPOINT_FILE} (is it a finished `seg-train fit` run?)",
+            path.display()
+        );
+        return Ok(file);
+    }
+    anyhow::ensure!(
+        path.is_file(),
+        "checkpoint {} does not exist",
+        path.display()
+    );
+    Ok(path.to_path_buf())
+}
+
+/// Libtorch runs single-threaded in the policy: batch-1 inference gains nothing from
+/// more threads, the evaluation runs episodes on threads of its own, and one thread
+/// gives the same floating-point results in every process.
+pub fn single_threaded_torch() {
+    tch::set_num_threads(1);
+}
+
+/// One grid action of the policy.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PolicyAction {
+    /// Grid index of the action.
+    pub index: u16,
+    /// The grid action (executed).
+    pub action: Action,
+}
+
+/// The policy of a checkpoint with the observation state of the current episode.
+#[derive(Debug)]
+pub struct PolicyDriver {
+    policy: Policy,
+    path: PathBuf,
+    builder: ObservationBuilder,
+    vehicle: VehicleParams,
+    target: Option<Pose2>,
+    obs: Observation,
+    times: InferenceTimes,
+}
+
+impl PolicyDriver {
+    /// Loads the checkpoint at `path` (a file or a run folder) for the default lidar
+    /// (`L` beams) and observation (`K` scans); the checkpoint must match them.
+    pub fn load(path: &Path) -> anyhow::Result<Self> {
+        Self::load_for(
+            path,
+            &ObservationConfig::default(),
+            &LidarConfig::default(),
+            VehicleParams::default(),
+        )
+    }
+
+    /// [`Self::load`] for a given observation shape, lidar and EV.
+    pub fn load_for(
+        path: &Path,
+        obs: &ObservationConfig,
+        lidar: &LidarConfig,
+        vehicle: VehicleParams,
+    ) -> anyhow::Result<Self> {
+        let file = resolve_checkpoint(path)?;
+        let policy = Policy::load_expecting(&file, Device::Cpu, obs.k, lidar.beams)
+            .with_context(|| format!("loading the policy checkpoint {}", file.display()))?;
+        let builder = ObservationBuilder::new(obs, lidar).context("observation settings")?;
+        Ok(Self {
+            policy,
+            path: file,
+            builder,
+            vehicle,
+            target: None,
+            obs: Observation::default(),
+            times: InferenceTimes::default(),
+        })
+    }
+
+    /// The checkpoint file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The checkpoint's training algorithm (`cql`, `sac`, ...): the method's name in
+    /// the tables.
+    pub fn algorithm(&self) -> &str {
+        &self.policy.meta.algorithm
+    }
+
+    /// The loaded policy.
+    pub fn policy(&self) -> &Policy {
+        &self.policy
+    }
+
+    /// Starts an episode with this target (car-centre pose in the slot): the next tick
+    /// pads the scan stack.
+    pub fn start_episode(&mut self, target: Pose2) {
+        self.builder.reset();
+        self.target = Some(target);
+    }
+
+    /// The observation of the last tick.
+    pub fn observation(&self) -> &Observation {
+        &self.obs
+    }
+
+    /// Per-tick inference times so far (observation + network + projection).
+    pub fn times(&self) -> &InferenceTimes {
+        &self.times
+    }
+
+    /// One tick: the EV's scan and state (before the step) -> the grid action.
+    pub fn act(&mut self, scan: &Scan, ego: &VehicleState) -> anyhow::Result<PolicyAction> {
+        let started = Instant::now();
+        let target = self
+            .target
+            .context("PolicyDriver::act before start_episode (no target)")?;
+        self.builder
+            .push_into(scan, ego, &self.vehicle, &target, &mut self.obs)
+            .context("building the observation")?;
+        let a = act_on(&self.policy, &self.obs)?;
+        self.times.record(started.elapsed());
+        Ok(a)
+    }
+}
+
+/// `Pi(pi(s))` of one observation.
+pub fn act_on(policy: &Policy, o: &Observation) -> anyhow::Result<PolicyAction> {
+    let (k, l) = (o.k as i64, o.beams as i64);
+    let obs = Obs {
+        scans_m: Tensor::from_slice(&o.scans).reshape([1, k, l]),
+        pose: Tensor::from_slice(&o.target_pose).reshape([1, 3]),
+        motion: Tensor::from_slice(&o.ego_motion).reshape([1, 2]),
+    };
+    let (index, _) = policy.act_grid(&obs)?;
+    let index = index.int64_value(&[0]);
+    let index = u16::try_from(index).context("grid index out of range")?;
+    // The grid's own atoms (f64), as the expert's grid actions are: exactly the values
+    // the data set's actions take.
+    let action =
+        policy.meta.net.grid.action(index).with_context(|| {
+            format!("grid index {index} is outside the checkpoint's action grid")
+        })?;
+    Ok(PolicyAction { index, action })
+}

@@ -1,0 +1,705 @@
+//! Closed-loop evaluation (paper §V, DESIGN.md §8): a checkpoint's policy drives the EV
+//! in every (task type, target slot) cell, the OV is driven by its noise-free expert as
+//! in data collection, and the episodes are scored with the paper's metrics.
+//!
+//! - Splits: in-distribution [`ID_SLOTS`] = {15, 16}, out-of-distribution
+//!   [`OOD_SLOTS`] = {11, 12}; time limits 45 / 45 / 60 s (types i / ii / iii: the
+//!   world's `ScenarioConfig` defaults).
+//! - Seeds: the episodes of a cell are `seg_sim::rollout::episode_specs` of base seed
+//!   [`EVAL_SEED`], the same derivation as collection and `seg-sim rollout`, from a
+//!   base seed that no collection uses (collection uses small base seeds,
+//!   `launch/collect.toml`'s `seed = 1`); [`check_disjoint`] checks the scenario seeds
+//!   themselves against a data set's, and a test checks them against every seed that
+//!   `collect.toml`'s base seed gives.
+//! - In-process ([`evaluate`]) runs the same code as the graph (the lidar's cast, the
+//!   [`PolicyDriver`], the OV's expert built as `seg-expert node --agent ov` builds it);
+//!   [`evaluate_graph`] runs the same episodes through `launch/eval.toml`.
+
+use crate::driver::{PolicyDriver, single_threaded_torch};
+use crate::timing::InferenceTimes;
+use anyhow::Context;
+use seg_expert::{DriverStatus, ExpertOutput, ExpertPair};
+use seg_lidar::{Lidar, LidarConfig};
+use seg_sim::report::{Table, TableRow};
+use seg_sim::rollout::{EpisodeRecord, EpisodeSpec, TickRecord, episode_specs};
+use seg_world::{Agent, Env, EnvConfig, EpisodeResult, MetricsRow, Scenario, TaskType};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// In-distribution target slots (the data set's).
+pub const ID_SLOTS: [u8; 2] = [15, 16];
+/// Out-of-distribution target slots.
+pub const OOD_SLOTS: [u8; 2] = [11, 12];
+/// Base seed of the evaluation episodes ("EVAL" in ASCII, above every collection base
+/// seed: collection base seeds are below 2^32).
+pub const EVAL_SEED: u64 = 0x4556_414C_0000_0001;
+/// Episodes per (task type, slot) cell, as the paper.
+pub const DEFAULT_EPISODES_PER_CELL: u32 = 24;
+
+/// Which target slots to evaluate.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Split {
+    /// In-distribution, slots {15, 16}.
+    Id,
+    /// Out-of-distribution, slots {11, 12}.
+    Ood,
+    /// Both, one table each.
+    All,
+}
+
+impl Split {
+    /// The slot groups of the split, one table each.
+    pub fn groups(self) -> Vec<Vec<u8>> {
+        match self {
+            Split::Id => vec![ID_SLOTS.to_vec()],
+            Split::Ood => vec![OOD_SLOTS.to_vec()],
+            Split::All => vec![ID_SLOTS.to_vec(), OOD_SLOTS.to_vec()],
+        }
+    }
+
+    /// Every slot of the split.
+    pub fn slots(self) -> Vec<u8> {
+        self.groups().concat()
+    }
+}
+
+/// What to evaluate.
+#[derive(Clone, Debug)]
+pub struct EvalOptions {
+    /// Task types.
+    pub types: Vec<TaskType>,
+    /// Target slots.
+    pub split: Split,
+    /// Episodes per (type, slot) cell.
+    pub episodes_per_cell: u32,
+    /// Base seed of the episodes.
+    pub seed: u64,
+    /// Worker threads (results do not depend on it).
+    pub jobs: usize,
+    /// Keep every tick (for pictures).
+    pub record: bool,
+    /// Name of the method in the tables (default: the checkpoint's algorithm).
+    pub method: Option<String>,
+}
+
+impl Default for EvalOptions {
+    fn default() -> Self {
+        Self {
+            types: TaskType::ALL.to_vec(),
+            split: Split::All,
+            episodes_per_cell: DEFAULT_EPISODES_PER_CELL,
+            seed: EVAL_SEED,
+            jobs: 1,
+            record: false,
+            method: None,
+        }
+    }
+}
+
+impl EvalOptions {
+    /// The episodes, in the sim node's order (types, then slots, then index).
+    pub fn specs(&self) -> Vec<EpisodeSpec> {
+        episode_specs(
+            &self.types,
+            &self.split.slots(),
+            self.episodes_per_cell,
+            self.seed,
+        )
+    }
+}
+
+/// One evaluated episode, as both evaluation paths report it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalEpisode {
+    /// Task type.
+    pub task_type: TaskType,
+    /// Target slot.
+    pub slot: u8,
+    /// Index in its cell.
+    pub index: u32,
+    /// Scenario seed.
+    pub seed: u64,
+    /// Steps.
+    pub ticks: u32,
+    /// The result (outcome, errors, time).
+    pub result: EpisodeResult,
+    /// The EV's executed actions.
+    pub ev_actions: Vec<[f64; 3]>,
+}
+
+/// An evaluation's outcome.
+#[derive(Debug)]
+pub struct EvalRun {
+    /// The method's name in the tables.
+    pub method: String,
+    /// Every episode, in [`EvalOptions::specs`] order.
+    pub episodes: Vec<EvalEpisode>,
+    /// The full records (ticks kept when [`EvalOptions::record`]); empty for the graph.
+    pub records: Vec<EpisodeRecord>,
+    /// Per-tick inference times over all episodes (in-process only).
+    pub times: InferenceTimes,
+}
+
+impl EvalRun {
+    /// One table per slot group of `split` (method x task type).
+    pub fn tables(&self, types: &[TaskType], split: Split) -> Vec<Table> {
+        split
+            .groups()
+            .iter()
+            .map(|slots| table(&self.method, types, slots, &self.episodes))
+            .collect()
+    }
+}
+
+/// The paper's table for `slots`: one row per task type.
+pub fn table(method: &str, types: &[TaskType], slots: &[u8], episodes: &[EvalEpisode]) -> Table {
+    let rows = types
+        .iter()
+        .map(|&t| {
+            let res: Vec<EpisodeResult> = episodes
+                .iter()
+                .filter(|e| e.task_type == t && slots.contains(&e.slot))
+                .map(|e| e.result.clone())
+                .collect();
+            TableRow {
+                method: method.to_owned(),
+                task_type: t,
+                metrics: MetricsRow::from_episodes(&res),
+            }
+        })
+        .collect();
+    Table {
+        split: Table::split_name(slots),
+        rows,
+    }
+}
+
+/// Runs one episode with `driver` on the EV; the OV (types ii, iii) by its noise-free
+/// expert, built as the `seg-expert node --agent ov` of the graph builds it.
+pub fn run_policy_episode(
+    env_cfg: &EnvConfig,
+    lidar: &Lidar,
+    driver: &mut PolicyDriver,
+    spec: EpisodeSpec,
+    record: bool,
+) -> anyhow::Result<(EvalEpisode, EpisodeRecord)> {
+    let scenario =
+        Scenario::generate(env_cfg, spec.seed, spec.task_type, spec.slot).with_context(|| {
+            format!(
+                "scenario type {} slot S{} seed {}",
+                spec.task_type, spec.slot, spec.seed
+            )
+        })?;
+    let mut env = Env::with_scenario(env_cfg.clone(), &scenario)?;
+    let mut ov =
+        seg_expert::node::driver_for(Agent::Ov, &env, 0.0).context("building the OV's expert")?;
+    driver.start_episode(env.ev_target());
+    let mut ticks = Vec::new();
+    let mut actions = Vec::new();
+    while !env.done() {
+        let scan = seg_sim::scene::scan_env(lidar, &env);
+        let ev = *env.ev();
+        let a = driver.act(&scan, &ev).with_context(|| {
+            format!(
+                "tick {} of type {} S{} seed {}",
+                env.tick(),
+                spec.task_type,
+                spec.slot,
+                spec.seed
+            )
+        })?;
+        let (ev_in, ov_in) = ExpertPair::inputs(&env);
+        let ov_out = ov.as_mut().zip(ov_in.as_ref()).map(|(d, i)| d.act(i));
+        let status = env.step(a.action, ov_out.as_ref().map(|o| o.executed));
+        actions.push(a.action.to_array());
+        if record {
+            let ev_out = ExpertOutput {
+                proposal: a.action,
+                expert_index: a.index,
+                expert_action: a.action,
+                executed_index: a.index,
+                executed: a.action,
+                noise: false,
+                status: DriverStatus::Tracking,
+                replans: 0,
+                tracking: None,
+            };
+            ticks.push(TickRecord {
+                tick: ev_in.tick.into(),
+                time_s: ev_in.time_s,
+                ev,
+                ov: ov_in.map(|i| i.own),
+                ev_out,
+                ov_out,
+                status,
+            });
+        }
+    }
+    let result = env
+        .episode_result()
+        .cloned()
+        .context("the episode ended without a result")?;
+    let ep = EvalEpisode {
+        task_type: spec.task_type,
+        slot: spec.slot,
+        index: spec.index,
+        seed: spec.seed,
+        ticks: u32::try_from(env.tick()).unwrap_or(u32::MAX),
+        result: result.clone(),
+        ev_actions: actions,
+    };
+    let rec = EpisodeRecord {
+        spec,
+        scenario,
+        result,
+        ev_final: *env.ev(),
+        ov_final: env.ov().copied(),
+        ticks,
+        ev_paths: Vec::new(),
+        ov_paths: Vec::new(),
+    };
+    Ok((ep, rec))
+}
+
+type ResultSlot = Mutex<Option<anyhow::Result<(EvalEpisode, EpisodeRecord)>>>;
+
+/// Evaluates the checkpoint at `ckpt` (file or run folder) in-process on `opts.jobs`
+/// threads (one policy per thread, libtorch single-threaded); `progress` is called
+/// after each episode with the number done.
+pub fn evaluate(
+    ckpt: &Path,
+    opts: &EvalOptions,
+    progress: &(dyn Fn(usize, &EvalEpisode) + Sync),
+) -> anyhow::Result<EvalRun> {
+    single_threaded_torch();
+    let specs = opts.specs();
+    anyhow::ensure!(
+        !specs.is_empty(),
+        "nothing to evaluate (no task types or episodes)"
+    );
+    // Load once up front so that a bad checkpoint fails before any thread starts.
+    let first = PolicyDriver::load(ckpt)?;
+    let method = opts
+        .method
+        .clone()
+        .unwrap_or_else(|| first.algorithm().to_owned());
+    let env_cfg = EnvConfig::default();
+    let jobs = opts.jobs.max(1).min(specs.len());
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let results: Vec<ResultSlot> = specs.iter().map(|_| Mutex::new(None)).collect();
+    let times = Mutex::new(InferenceTimes::default());
+    let first = Mutex::new(Some(first));
+    std::thread::scope(|s| -> anyhow::Result<()> {
+        let mut handles = Vec::new();
+        for _ in 0..jobs {
+            handles.push(s.spawn(|| -> anyhow::Result<()> {
+                single_threaded_torch();
+                let taken = first.lock().ok().and_then(|mut f| f.take());
+                let mut driver = match taken {
+                    Some(d) => d,
+                    None => PolicyDriver::load(ckpt)?,
+                };
+                let lidar = Lidar::new(LidarConfig::default())?;
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= specs.len() {
+                        break;
+                    }
+                    let r =
+                        run_policy_episode(&env_cfg, &lidar, &mut driver, specs[i], opts.record);
+                    if let Ok((ep, _)) = &r {
+                        progress(done.fetch_add(1, Ordering::Relaxed) + 1, ep);
+                    }
+                    if let Ok(mut slot) = results[i].lock() {
+                        *slot = Some(r);
+                    }
+                }
+                if let Ok(mut t) = times.lock() {
+                    t.extend(driver.times());
+                }
+                Ok(())
+            }));
+        }
+        for h in handles {
+            h.join()
+                .map_err(|_| anyhow::anyhow!("an evaluation thread panicked"))??;
+        }
+        Ok(())
+    })?;
+    let mut episodes = Vec::with_capacity(specs.len());
+    let mut records = Vec::with_capacity(specs.len());
+    for (slot, spec) in results.into_iter().zip(&specs) {
+        let r = slot
+            .into_inner()
+            .ok()
+            .flatten()
+            .unwrap_or_else(|| Err(anyhow::anyhow!("episode {spec:?} was not run")))?;
+        episodes.push(r.0);
+        records.push(r.1);
+    }
+    let times = times.into_inner().unwrap_or_default();
+    Ok(EvalRun {
+        method,
+        episodes,
+        records,
+        times,
+    })
+}
+
+/// Fails if any evaluation episode's scenario seed is one of `dataset_seeds`.
+pub fn check_disjoint(specs: &[EpisodeSpec], dataset_seeds: &[u64]) -> anyhow::Result<()> {
+    let set: std::collections::HashSet<u64> = dataset_seeds.iter().copied().collect();
+    let shared: Vec<&EpisodeSpec> = specs.iter().filter(|s| set.contains(&s.seed)).collect();
+    anyhow::ensure!(
+        shared.is_empty(),
+        "{} evaluation episodes use scenario seeds of the data set, e.g. type {} S{} index {} seed {}",
+        shared.len(),
+        shared[0].task_type,
+        shared[0].slot,
+        shared[0].index,
+        shared[0].seed
+    );
+    Ok(())
+}
+
+/// Writes one top-view PNG per recorded episode into `dir` (trajectory coloured by
+/// speed, key frames every 5 s); returns the files.
+pub fn render_episodes(
+    dir: &Path,
+    method: &str,
+    records: &[EpisodeRecord],
+) -> anyhow::Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let cfg = EnvConfig::default();
+    let mut out = Vec::new();
+    for r in records {
+        let view = seg_sim::scene::draw_episode(&cfg, r, 20.0)?;
+        let name = format!(
+            "{method}_type-{}_S{:02}_ep{:03}_{}.png",
+            r.spec.task_type,
+            r.spec.slot,
+            r.spec.index,
+            r.result.outcome.as_str()
+        );
+        let path = dir.join(name);
+        view.save_png(&path)?;
+        out.push(path);
+    }
+    Ok(out)
+}
+
+/// How [`evaluate_graph`] runs the graph.
+#[derive(Clone, Debug)]
+pub struct GraphOptions {
+    /// The `seg-launch` executable.
+    pub launcher: PathBuf,
+    /// The graph file (`launch/eval.toml`).
+    pub graph_file: PathBuf,
+    /// The run directory (logs, params, the recording, the sim's summary).
+    pub run_dir: PathBuf,
+}
+
+impl GraphOptions {
+    /// `seg-launch` beside the running executable, `launch/eval.toml` of the working
+    /// directory (else of the source tree), and `run_dir`.
+    pub fn beside_current_exe(run_dir: PathBuf) -> anyhow::Result<Self> {
+        let exe = std::env::current_exe().context("current_exe")?;
+        let dir = exe.parent().context("the executable has no folder")?;
+        let launcher = dir.join("seg-launch");
+        anyhow::ensure!(
+            launcher.is_file(),
+            "seg-launch not found beside {} (build it: cargo build -p seg-launch)",
+            exe.display()
+        );
+        let local = PathBuf::from("launch/eval.toml");
+        let graph_file = if local.is_file() {
+            local
+        } else {
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch/eval.toml")
+        };
+        Ok(Self {
+            launcher,
+            graph_file,
+            run_dir,
+        })
+    }
+}
+
+/// Runs `opts`' episodes through the graph (`seg-launch launch/eval.toml`: sim,
+/// lidar, the policy node, the OV expert, the recorder) and reads the results back:
+/// outcome and metrics from the recording's END events, the executed actions from
+/// the sim's summary.
+pub fn evaluate_graph(
+    ckpt: &Path,
+    opts: &EvalOptions,
+    graph: &GraphOptions,
+) -> anyhow::Result<EvalRun> {
+    let ckpt = crate::driver::resolve_checkpoint(ckpt)?;
+    let ckpt =
+        std::fs::canonicalize(&ckpt).with_context(|| format!("resolving {}", ckpt.display()))?;
+    // The method name comes from the checkpoint's metadata (cheap: the header only).
+    let meta = seg_nets::Checkpoint::read(&ckpt)
+        .with_context(|| format!("reading {}", ckpt.display()))?
+        .meta;
+    let method = opts.method.clone().unwrap_or(meta.algorithm);
+    std::fs::create_dir_all(&graph.run_dir)
+        .with_context(|| format!("creating {}", graph.run_dir.display()))?;
+    let run_dir = std::fs::canonicalize(&graph.run_dir)?;
+    let summary_path = run_dir.join("summary.json");
+    let _ = std::fs::remove_file(&summary_path);
+    let toml_list = |v: Vec<String>| format!("[{}]", v.join(", "));
+    let types = toml_list(opts.types.iter().map(|t| format!("\"{t}\"")).collect());
+    let slots = toml_list(opts.split.slots().iter().map(u8::to_string).collect());
+    let sets = [
+        format!("policy.ckpt={:?}", ckpt.display().to_string()),
+        format!("sim.task_types={types}"),
+        format!("sim.slots={slots}"),
+        format!("sim.episodes_per_cell={}", opts.episodes_per_cell),
+        format!("sim.seed={}", opts.seed),
+        format!("sim.summary_path={:?}", summary_path.display().to_string()),
+    ];
+    let mut cmd = std::process::Command::new(&graph.launcher);
+    cmd.arg(&graph.graph_file).arg("--run-dir").arg(&run_dir);
+    for s in &sets {
+        cmd.arg("--set").arg(s);
+    }
+    let status = cmd
+        .status()
+        .with_context(|| format!("running {}", graph.launcher.display()))?;
+    anyhow::ensure!(
+        status.success(),
+        "the evaluation graph failed ({status}); logs in {}",
+        run_dir.join("logs").display()
+    );
+    let episodes = read_graph_results(&summary_path, &run_dir.join("eval.mcap"))?;
+    let want = opts.specs();
+    anyhow::ensure!(
+        episodes.len() == want.len(),
+        "the graph ran {} episodes, expected {}",
+        episodes.len(),
+        want.len()
+    );
+    for (e, s) in episodes.iter().zip(&want) {
+        anyhow::ensure!(
+            (e.task_type, e.slot, e.index, e.seed) == (s.task_type, s.slot, s.index, s.seed),
+            "the graph's episode order differs from the specs at seed {}",
+            e.seed
+        );
+    }
+    Ok(EvalRun {
+        method,
+        episodes,
+        records: Vec::new(),
+        times: InferenceTimes::default(),
+    })
+}
+
+/// The sim's summary (`summary_path`) and the END events of the recording.
+pub fn read_graph_results(summary_path: &Path, mcap: &Path) -> anyhow::Result<Vec<EvalEpisode>> {
+    let text = std::fs::read_to_string(summary_path)
+        .with_context(|| format!("reading {}", summary_path.display()))?;
+    let summary: seg_sim::node::RunSummary = serde_json::from_str(&text)
+        .with_context(|| format!("parsing {}", summary_path.display()))?;
+    let events = read_episode_events(mcap)?;
+    let mut out = Vec::with_capacity(summary.episodes.len());
+    for s in &summary.episodes {
+        let end = events
+            .iter()
+            .find(|e| e.episode == s.episode && e.kind == seg_msgs::EpisodeEvent::KIND_END)
+            .with_context(|| {
+                format!("{}: no END event of episode {}", mcap.display(), s.episode)
+            })?;
+        let outcome = match end.outcome() {
+            Ok(Some(o)) => {
+                world_outcome(o).with_context(|| format!("episode {}: outcome {o:?}", s.episode))?
+            }
+            other => anyhow::bail!(
+                "episode {}: END event without an outcome ({other:?})",
+                s.episode
+            ),
+        };
+        anyhow::ensure!(
+            outcome.as_str() == s.outcome,
+            "episode {}: the recording says {outcome}, the sim's summary {}",
+            s.episode,
+            s.outcome
+        );
+        let m = &end.metrics;
+        let result = EpisodeResult {
+            seed: s.seed,
+            task_type: s.task_type,
+            ev_slot: s.slot,
+            outcome,
+            collision: None,
+            position_error_m: m.position_error_m,
+            yaw_error_deg: m.yaw_error_deg,
+            lateral_error_m: m.lateral_error_m,
+            longitudinal_error_m: m.longitudinal_error_m,
+            strict_success: m.strict_success,
+            duration_s: m.duration_s,
+        };
+        out.push(EvalEpisode {
+            task_type: s.task_type,
+            slot: s.slot,
+            index: s.index,
+            seed: s.seed,
+            ticks: s.ticks,
+            result,
+            ev_actions: s.ev_actions.clone(),
+        });
+    }
+    Ok(out)
+}
+
+/// Every `/episode` event of an MCAP recording (the recorder strips the namespace).
+pub fn read_episode_events(mcap: &Path) -> anyhow::Result<Vec<seg_msgs::EpisodeEvent>> {
+    let bytes = std::fs::read(mcap).with_context(|| format!("reading {}", mcap.display()))?;
+    let mut out = Vec::new();
+    for m in mcap::MessageStream::new(&bytes)
+        .with_context(|| format!("{}: not an MCAP file", mcap.display()))?
+    {
+        let m = m.with_context(|| format!("reading {}", mcap.display()))?;
+        if m.channel.topic == "/episode" {
+            out.push(
+                seg_msgs::decode::<seg_msgs::EpisodeEvent>(&m.data)
+                    .with_context(|| format!("{}: a malformed /episode message", mcap.display()))?,
+            );
+        }
+    }
+    Ok(out)
+}
+
+fn world_outcome(o: seg_msgs::Outcome) -> Option<seg_world::Outcome> {
+    use seg_world::Outcome as W;
+    match o {
+        seg_msgs::Outcome::Success => Some(W::Success),
+        seg_msgs::Outcome::TargetFailure => Some(W::TargetFailure),
+        seg_msgs::Outcome::Collision => Some(W::Collision),
+        seg_msgs::Outcome::Timeout => Some(W::Timeout),
+        seg_msgs::Outcome::Aborted => None,
+    }
+}
+
+/// Whether two runs' episodes agree: the same episodes, outcomes, tick counts and
+/// executed actions, and the same metrics tables. `Err` names the first difference.
+pub fn compare_runs(a: &[EvalEpisode], b: &[EvalEpisode]) -> anyhow::Result<()> {
+    anyhow::ensure!(a.len() == b.len(), "{} vs {} episodes", a.len(), b.len());
+    for (x, y) in a.iter().zip(b) {
+        let id = format!(
+            "type {} S{} index {} seed {}",
+            x.task_type, x.slot, x.index, x.seed
+        );
+        anyhow::ensure!(
+            (x.task_type, x.slot, x.index, x.seed) == (y.task_type, y.slot, y.index, y.seed),
+            "{id}: other episode"
+        );
+        anyhow::ensure!(
+            x.result.outcome == y.result.outcome,
+            "{id}: {} vs {}",
+            x.result.outcome,
+            y.result.outcome
+        );
+        anyhow::ensure!(x.ticks == y.ticks, "{id}: {} vs {} ticks", x.ticks, y.ticks);
+        if let Some(k) = x
+            .ev_actions
+            .iter()
+            .zip(&y.ev_actions)
+            .position(|(p, q)| p != q)
+        {
+            anyhow::bail!(
+                "{id}: tick {k}: actions {:?} vs {:?}",
+                x.ev_actions[k],
+                y.ev_actions[k]
+            );
+        }
+        anyhow::ensure!(
+            x.result == y.result,
+            "{id}: results differ: {:?} vs {:?}",
+            x.result,
+            y.result
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `launch/collect.toml`'s sim base seed.
+    fn collect_seed() -> u64 {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch/collect.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let v: toml::Value = toml::from_str(&text).unwrap();
+        let nodes = v["node"].as_array().unwrap();
+        let sim = nodes
+            .iter()
+            .find(|n| n["name"].as_str() == Some("sim"))
+            .unwrap();
+        u64::try_from(sim["params"]["seed"].as_integer().unwrap()).unwrap()
+    }
+
+    #[test]
+    fn evaluation_seeds_never_overlap_the_data_sets() {
+        // Every scenario seed a collection with collect.toml's base seed (or any small
+        // base seed) can use: all types, all slots, the first 1000 episodes per cell.
+        let mut data = Vec::new();
+        for base in [collect_seed(), 0, 1, 2, 3, 42] {
+            data.extend(
+                episode_specs(&TaskType::ALL, &(1..=32).collect::<Vec<u8>>(), 1000, base)
+                    .iter()
+                    .map(|s| s.seed),
+            );
+        }
+        let opts = EvalOptions {
+            episodes_per_cell: 1000,
+            ..EvalOptions::default()
+        };
+        let eval = opts.specs();
+        assert_eq!(eval.len(), 3 * 4 * 1000);
+        check_disjoint(&eval, &data).unwrap();
+        // And the check does catch an overlap.
+        let clash = episode_specs(&[TaskType::I], &[15], 1, collect_seed());
+        let err = check_disjoint(&clash, &data).unwrap_err().to_string();
+        assert!(
+            err.contains("1 evaluation episodes use scenario seeds of the data set"),
+            "{err}"
+        );
+        // The evaluation's own seeds differ per cell and index.
+        let mut seeds: Vec<u64> = eval.iter().map(|s| s.seed).collect();
+        seeds.sort_unstable();
+        seeds.dedup();
+        assert_eq!(seeds.len(), eval.len());
+    }
+
+    #[test]
+    fn splits_and_specs_follow_the_paper() {
+        assert_eq!(Split::Id.slots(), vec![15, 16]);
+        assert_eq!(Split::Ood.slots(), vec![11, 12]);
+        assert_eq!(Split::All.groups(), vec![vec![15, 16], vec![11, 12]]);
+        let opts = EvalOptions {
+            split: Split::All,
+            episodes_per_cell: 2,
+            ..EvalOptions::default()
+        };
+        let specs = opts.specs();
+        assert_eq!(specs.len(), 3 * 4 * 2);
+        // The same seeds as the sim node's episode list for these params.
+        assert_eq!(
+            specs,
+            episode_specs(&TaskType::ALL, &[15, 16, 11, 12], 2, EVAL_SEED)
+        );
+        let cfg = EnvConfig::default();
+        for (t, limit) in [
+            (TaskType::I, 45.0),
+            (TaskType::Ii, 45.0),
+            (TaskType::Iii, 60.0),
+        ] {
+            assert_eq!(cfg.scenario.time_limit_s(t), limit);
+        }
+    }
+}

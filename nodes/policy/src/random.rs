@@ -1,0 +1,37 @@
+//! Randomly initialised checkpoints (fixed seed): a policy to exercise the node, the
+//! graph and the evaluation without training (`seg-policy init`).
+
+use seg_nets::checkpoint::{self, CHECKPOINT_FORMAT, CheckpointMeta};
+use seg_nets::{Actor, Encoder, NetConfig, Normaliser, Part, PolicyHead};
+use std::path::Path;
+use tch::Device;
+
+/// Writes an untrained policy of architecture `net` (weights drawn from `seed`) to
+/// `path`, with the fixed normalisation for scans of `range_max_m`.
+pub fn write_random_checkpoint(
+    path: &Path,
+    net: &NetConfig,
+    seed: i64,
+    algorithm: &str,
+    range_max_m: f32,
+) -> anyhow::Result<()> {
+    tch::manual_seed(seed);
+    let head = PolicyHead::Deterministic;
+    let enc = Part::build(Device::Cpu, |p| Encoder::new(p, net))?;
+    let actor = Part::build(Device::Cpu, |p| Ok(Actor::new(p, net, head)))?;
+    let meta = CheckpointMeta {
+        format: CHECKPOINT_FORMAT.to_owned(),
+        algorithm: algorithm.to_owned(),
+        policy: head,
+        net: net.clone(),
+        critics: 0,
+        normaliser: Normaliser::fixed(net.l, range_max_m),
+        parts: vec!["encoder".to_owned(), "actor".to_owned()],
+        steps: 0,
+        dataset: None,
+        git_revision: "unknown".to_owned(),
+        config: serde_json::json!({ "random_init_seed": seed }),
+    };
+    checkpoint::save(path, &meta, &[("encoder", &enc.vs), ("actor", &actor.vs)])?;
+    Ok(())
+}

@@ -1,0 +1,604 @@
+//! `seg-train reproduce`: the whole study of the paper in one command (issue 6).
+//!
+//! Stages, each skipped when its output is already there (so an interrupted run
+//! resumes where it stopped; the settings are stored in `OUT/reproduce.toml` and a
+//! resumed run must use the same):
+//!
+//! 1. **collect**: `seg-launch launch/collect.toml` (sim, lidar, the ego expert with
+//!    epsilon 0.2, the OV expert, the recorder) -> `OUT/collect/collect.mcap`;
+//! 2. **dataset**: the data set builder -> `OUT/dataset.safetensors`;
+//! 3. **expert**: the expert's own table on the evaluation episodes (in-process
+//!    rollout, no noise) -> `OUT/eval/expert/`;
+//! 4. **train** each method (CQL first; the others start from its stage 1, the shared
+//!    BC-pretrained encoder) -> `OUT/train/<algo>/`;
+//! 5. **eval** each method on both splits (in-process, `seg_policy::eval`) ->
+//!    `OUT/eval/<algo>/`;
+//! 6. **figures**: the paper's two qualitative episodes (type ii on S15, type iii on
+//!    S11) of CQL -> `OUT/figures/`;
+//! 7. **report**: `OUT/report.md` — both tables with the paper's numbers beside ours,
+//!    the expert's table, the training curves and the figures.
+
+use crate::config::TrainConfig;
+use crate::fit::{FitOptions, fit};
+use crate::Algo;
+use anyhow::Context;
+use seg_policy::eval::{EVAL_SEED, EvalOptions, EvalRun, Split, check_disjoint, render_episodes};
+use seg_sim::report::Table;
+use seg_world::TaskType;
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Data collection settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CollectSettings {
+    /// Episodes per (task type, slot) cell; 2 slots, so 2x per task type (paper: 50).
+    pub episodes_per_cell: u32,
+    /// Base seed of the collection episodes.
+    pub seed: u64,
+}
+
+/// Training settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainSettings {
+    /// Methods, in order (the first one trains stage 1; the others reuse it).
+    pub algos: Vec<Algo>,
+    /// Stage 1 epochs (paper: 20).
+    pub epochs_bc: usize,
+    /// Stage 2 epochs (paper: 80).
+    pub epochs_rl: usize,
+    /// Cap on the gradient steps per method (0: none).
+    pub max_steps: u64,
+    /// Further `seg-train fit --set` overrides.
+    pub sets: Vec<String>,
+}
+
+/// Evaluation settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalSettings {
+    /// Episodes per (task type, slot) cell (paper: 24).
+    pub episodes_per_cell: u32,
+    /// Task types.
+    pub types: Vec<TaskType>,
+    /// Worker threads (0: one per core).
+    pub jobs: usize,
+}
+
+/// The study's settings (`--config FILE` overrides the preset key by key).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReproduceConfig {
+    /// Data collection.
+    pub collect: CollectSettings,
+    /// Training.
+    pub train: TrainSettings,
+    /// Evaluation.
+    pub eval: EvalSettings,
+}
+
+impl ReproduceConfig {
+    /// The paper's settings: 100 episodes per task type, 20 + 80 epochs, 24 episodes per
+    /// cell, five methods.
+    pub fn paper() -> Self {
+        Self {
+            collect: CollectSettings { episodes_per_cell: 50, seed: 1 },
+            train: TrainSettings {
+                algos: vec![Algo::Cql, Algo::Sac, Algo::SacN, Algo::Bc, Algo::Td3Bc],
+                epochs_bc: 20,
+                epochs_rl: 80,
+                max_steps: 0,
+                sets: Vec::new(),
+            },
+            eval: EvalSettings { episodes_per_cell: 24, types: TaskType::ALL.to_vec(), jobs: 0 },
+        }
+    }
+
+    /// The README's main command: small enough for minutes on two cores.
+    pub fn quick() -> Self {
+        let mut c = Self::paper();
+        c.collect.episodes_per_cell = 4;
+        c.train.epochs_bc = 3;
+        c.train.epochs_rl = 4;
+        c.train.max_steps = 300;
+        c.eval.episodes_per_cell = 2;
+        c
+    }
+
+    /// `base` with the keys of the TOML `text` (from `name`) replaced.
+    pub fn with_overrides(base: &Self, name: &str, text: &str) -> anyhow::Result<Self> {
+        let mut tree = toml::Value::try_from(base).context("serialising the preset")?;
+        let over: toml::Value = toml::from_str(text).with_context(|| format!("{name}: not valid TOML"))?;
+        merge(&mut tree, over);
+        tree.try_into().with_context(|| format!("{name}: not a valid reproduce configuration"))
+    }
+}
+
+fn merge(base: &mut toml::Value, over: toml::Value) {
+    match (base, over) {
+        (toml::Value::Table(b), toml::Value::Table(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) => merge(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, v) => *slot = v,
+    }
+}
+
+/// `seg-train reproduce` arguments.
+#[derive(Clone, Debug, clap::Args)]
+pub struct ReproduceArgs {
+    /// Output folder (`runs/NAME`); an existing one is resumed.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Settings (TOML with `[collect]`, `[train]`, `[eval]` keys), over the preset.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The small preset (the README's main command) instead of the paper's settings.
+    #[arg(long)]
+    pub quick: bool,
+}
+
+/// Paths of a study's outputs.
+#[derive(Clone, Debug)]
+pub struct Layout {
+    /// The output folder.
+    pub out: PathBuf,
+}
+
+impl Layout {
+    fn p(&self, rel: &str) -> PathBuf {
+        self.out.join(rel)
+    }
+    /// The recording.
+    pub fn mcap(&self) -> PathBuf {
+        self.p("collect/collect.mcap")
+    }
+    /// The data set.
+    pub fn dataset(&self) -> PathBuf {
+        self.p("dataset.safetensors")
+    }
+    /// A method's training folder.
+    pub fn train(&self, algo: Algo) -> PathBuf {
+        self.out.join("train").join(algo.name())
+    }
+    /// A method's (or `expert`'s) evaluation folder.
+    pub fn eval(&self, method: &str) -> PathBuf {
+        self.out.join("eval").join(method)
+    }
+    /// The report.
+    pub fn report(&self) -> PathBuf {
+        self.p("report.md")
+    }
+}
+
+fn stage(name: &str) -> Instant {
+    eprintln!("==> {name}");
+    Instant::now()
+}
+
+fn done(name: &str, t: Instant) {
+    eprintln!("    {name} done in {:.1} s", t.elapsed().as_secs_f64());
+}
+
+/// The folder of `seg-launch` and the other node binaries: beside this executable.
+fn binary(name: &str) -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("current_exe")?;
+    let p = exe.parent().context("executable without a folder")?.join(name);
+    anyhow::ensure!(p.is_file(), "{} not found beside {} (cargo build -p {name})", p.display(), exe.display());
+    Ok(p)
+}
+
+/// `launch/<name>` of the working directory, else of the source tree.
+fn graph_file(name: &str) -> PathBuf {
+    let local = Path::new("launch").join(name);
+    if local.is_file() { local } else { Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch").join(name) }
+}
+
+/// Runs the study; returns the report's path.
+pub fn run(args: &ReproduceArgs) -> anyhow::Result<PathBuf> {
+    let base = if args.quick { ReproduceConfig::quick() } else { ReproduceConfig::paper() };
+    let cfg = match &args.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            ReproduceConfig::with_overrides(&base, &p.display().to_string(), &text)?
+        }
+        None => base,
+    };
+    run_with(&cfg, &args.out)
+}
+
+/// Runs the study with `cfg` into `out`.
+pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
+    anyhow::ensure!(!cfg.train.algos.is_empty(), "train.algos is empty");
+    anyhow::ensure!(!cfg.eval.types.is_empty(), "eval.types is empty");
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let l = Layout { out: out.to_path_buf() };
+    let settings = toml::to_string(cfg).context("serialising the settings")?;
+    let stored = l.p("reproduce.toml");
+    if let Ok(old) = std::fs::read_to_string(&stored) {
+        anyhow::ensure!(
+            old == settings,
+            "{} holds a study with other settings ({}); use another --out or delete it",
+            out.display(),
+            stored.display()
+        );
+    } else {
+        std::fs::write(&stored, &settings).with_context(|| format!("writing {}", stored.display()))?;
+    }
+    let started = Instant::now();
+    let mut timings: Vec<(String, f64)> = Vec::new();
+
+    // 1. collect.
+    if l.dataset().is_file() {
+        eprintln!("==> collect: skipped ({} exists)", l.dataset().display());
+    } else if l.p("collect/DONE").is_file() {
+        eprintln!("==> collect: done before");
+    } else {
+        let t = stage("collect (seg-launch launch/collect.toml)");
+        let status = std::process::Command::new(binary("seg-launch")?)
+            .arg(graph_file("collect.toml"))
+            .args(["--set", &format!("sim.episodes_per_cell={}", cfg.collect.episodes_per_cell)])
+            .args(["--set", &format!("sim.seed={}", cfg.collect.seed)])
+            .arg("--run-dir")
+            .arg(l.p("collect"))
+            .status()
+            .context("running seg-launch")?;
+        anyhow::ensure!(status.success(), "collection failed ({status}); logs in {}", l.p("collect/logs").display());
+        std::fs::write(l.p("collect/DONE"), "")?;
+        timings.push(("collect".into(), t.elapsed().as_secs_f64()));
+        done("collect", t);
+    }
+
+    // 2. dataset.
+    if l.dataset().is_file() {
+        eprintln!("==> dataset: done before");
+    } else {
+        let t = stage("dataset");
+        let dcfg = crate::dataset::DatasetConfig::load(None, &[])?;
+        let built = crate::dataset::build(&[l.mcap()], &dcfg, &crate::dataset::BuildOptions::default())?;
+        crate::dataset::write(&l.dataset(), &built)?;
+        timings.push(("dataset".into(), t.elapsed().as_secs_f64()));
+        done("dataset", t);
+    }
+    let eval_opts = |method: Option<String>, record: bool| EvalOptions {
+        types: cfg.eval.types.clone(),
+        split: Split::All,
+        episodes_per_cell: cfg.eval.episodes_per_cell,
+        seed: EVAL_SEED,
+        jobs: if cfg.eval.jobs == 0 { std::thread::available_parallelism().map_or(1, std::num::NonZero::get) } else { cfg.eval.jobs },
+        record,
+        method,
+    };
+    // The evaluation episodes never use a data set seed (the data set lists its episodes).
+    let ds_seeds: Vec<u64> = dataset_seeds(&l.dataset())?;
+    check_disjoint(&eval_opts(None, false).specs(), &ds_seeds)?;
+
+    // 3. the expert's table.
+    let expert_dir = l.eval("expert");
+    if expert_dir.join("eval-ood.json").is_file() {
+        eprintln!("==> expert: done before");
+    } else {
+        let t = stage("expert evaluation (in-process rollout, no noise)");
+        let run = expert_run(&eval_opts(Some("expert".into()), false))?;
+        let tables = run.tables(&cfg.eval.types, Split::All);
+        seg_policy::cli::write_outputs(&expert_dir, &run, &tables)?;
+        timings.push(("expert".into(), t.elapsed().as_secs_f64()));
+        done("expert", t);
+    }
+
+    // 4. train.
+    let first = cfg.train.algos[0];
+    for &algo in &cfg.train.algos {
+        let dir = l.train(algo);
+        if dir.join("summary.json").is_file() {
+            eprintln!("==> train {}: done before", algo.name());
+            continue;
+        }
+        let t = stage(&format!("train {}", algo.name()));
+        let mut sets = vec![format!("epochs_bc={}", cfg.train.epochs_bc), format!("epochs_rl={}", cfg.train.epochs_rl)];
+        sets.extend(cfg.train.sets.iter().cloned());
+        let tcfg = TrainConfig::resolve(None, &sets)?;
+        let pretrained = (algo != first).then(|| l.train(first).join("pretrain.safetensors")).filter(|p| p.is_file());
+        let opts = FitOptions {
+            algo,
+            data: l.dataset(),
+            out: dir.clone(),
+            cfg: tcfg,
+            max_steps: (cfg.train.max_steps > 0).then_some(cfg.train.max_steps),
+            pretrained,
+            progress: false,
+        };
+        let s = fit(&opts).with_context(|| format!("training {}", algo.name()))?;
+        eprintln!("    {} + {} steps ({:.1} / {:.1} steps/s)", s.steps_bc, s.steps_rl, s.steps_per_s_bc, s.steps_per_s_rl);
+        timings.push((format!("train {}", algo.name()), t.elapsed().as_secs_f64()));
+        done("train", t);
+    }
+
+    // 5. evaluate.
+    for &algo in &cfg.train.algos {
+        let dir = l.eval(algo.name());
+        if dir.join("eval-ood.json").is_file() {
+            eprintln!("==> eval {}: done before", algo.name());
+            continue;
+        }
+        let t = stage(&format!("eval {}", algo.name()));
+        let run = seg_policy::evaluate(&l.train(algo), &eval_opts(Some(algo.name().to_owned()), false), &|_, _| {})?;
+        let tables = run.tables(&cfg.eval.types, Split::All);
+        seg_policy::cli::write_outputs(&dir, &run, &tables)?;
+        eprintln!("    {}", run.times.summary());
+        timings.push((format!("eval {}", algo.name()), t.elapsed().as_secs_f64()));
+        done("eval", t);
+    }
+
+    // 6. qualitative figures (the first method: CQL).
+    let figs = l.p("figures");
+    let fig_specs = [(TaskType::Ii, 15u8), (TaskType::Iii, 11u8)];
+    let fig_names: Vec<String> = fig_specs.iter().map(|(t, s)| format!("{}_type-{t}_S{s}.png", first.name())).collect();
+    if fig_names.iter().all(|n| figs.join(n).is_file()) {
+        eprintln!("==> figures: done before");
+    } else {
+        let t = stage("figures");
+        for ((task, slot), name) in fig_specs.iter().zip(&fig_names) {
+            if !cfg.eval.types.contains(task) {
+                continue;
+            }
+            let opts = EvalOptions { types: vec![*task], split: Split::Id, episodes_per_cell: 1, jobs: 1, ..eval_opts(None, true) };
+            // episode 0 of the cell, on the figure's slot.
+            let spec = seg_sim::rollout::episode_specs(&[*task], &[*slot], 1, opts.seed)[0];
+            let mut driver = seg_policy::PolicyDriver::load(&l.train(first))?;
+            let lidar = seg_lidar::Lidar::new(seg_lidar::LidarConfig::default())?;
+            let (_, rec) = seg_policy::eval::run_policy_episode(&seg_world::EnvConfig::default(), &lidar, &mut driver, spec, true)?;
+            let files = render_episodes(&figs, first.name(), std::slice::from_ref(&rec))?;
+            for f in files {
+                std::fs::rename(&f, figs.join(name))?;
+            }
+        }
+        done("figures", t);
+    }
+
+    // 7. report.
+    let report = write_report(&l, cfg, &timings, started.elapsed().as_secs_f64())?;
+    eprintln!("report: {}", report.display());
+    Ok(report)
+}
+
+/// The scenario seeds of a data set's episodes (its build summary's episode table).
+fn dataset_seeds(path: &Path) -> anyhow::Result<Vec<u64>> {
+    let (_, build, _) = crate::dataset::read_summaries(path)?;
+    Ok(build.map(|b| b.episode_table.iter().map(|e| e.seed).collect()).unwrap_or_default())
+}
+
+/// The expert (no noise) on the evaluation episodes, as an [`EvalRun`].
+pub fn expert_run(opts: &EvalOptions) -> anyhow::Result<EvalRun> {
+    let specs = opts.specs();
+    let cfg = seg_sim::rollout::RolloutConfig::default();
+    let recs = seg_sim::rollout::run_many(&cfg, &specs, true, opts.jobs, &|_, _| {})?;
+    let episodes = recs
+        .iter()
+        .map(|r| seg_policy::EvalEpisode {
+            task_type: r.spec.task_type,
+            slot: r.spec.slot,
+            index: r.spec.index,
+            seed: r.spec.seed,
+            ticks: u32::try_from(r.ticks.len()).unwrap_or(u32::MAX),
+            result: r.result.clone(),
+            ev_actions: r.ticks.iter().map(|t| t.ev_out.executed.to_array()).collect(),
+        })
+        .collect();
+    Ok(EvalRun { method: "expert".into(), episodes, records: Vec::new(), times: seg_policy::InferenceTimes::default() })
+}
+
+/// The paper's tables (TSR, TFR, CR, TR in %, APE m, AOE deg, APT s), by method name.
+pub const PAPER_ID: [(&str, [[f64; 7]; 3]); 5] = [
+    ("sac", [[2.08, 64.58, 33.33, 0.00, 1.777, 30.776, 21.666], [0.00, 64.58, 33.33, 2.08, 1.572, 27.905, 22.409], [0.00, 6.25, 93.75, 0.00, 0.902, 16.537, 28.978]]),
+    ("sac-n", [[37.50, 43.75, 18.75, 0.00, 1.002, 11.156, 23.038], [45.83, 50.00, 4.17, 0.00, 0.919, 11.810, 23.244], [45.83, 8.33, 45.83, 0.00, 0.816, 8.109, 37.373]]),
+    ("bc", [[60.42, 0.00, 20.83, 18.75, 0.597, 7.296, 38.463], [62.50, 4.17, 20.83, 12.50, 0.628, 6.970, 38.357], [66.67, 0.00, 22.92, 10.42, 0.653, 6.160, 51.794]]),
+    ("td3-bc", [[75.00, 22.92, 2.08, 0.00, 0.624, 9.674, 27.423], [85.42, 14.58, 0.00, 0.00, 0.535, 8.153, 27.802], [72.92, 4.17, 22.92, 0.00, 0.396, 6.657, 41.450]]),
+    ("cql", [[97.92, 2.08, 0.00, 0.00, 0.576, 8.675, 26.165], [91.67, 4.17, 4.17, 0.00, 0.475, 7.925, 26.181], [97.92, 2.08, 0.00, 0.00, 0.526, 10.511, 40.962]]),
+];
+/// The paper's out-of-distribution table ({S11, S12}).
+pub const PAPER_OOD: [(&str, [[f64; 7]; 3]); 5] = [
+    ("sac", [[2.08, 10.42, 87.50, 0.00, 2.159, 36.915, 15.322], [6.25, 10.42, 83.33, 0.00, 1.859, 34.184, 20.475], [2.08, 2.08, 95.83, 0.00, 1.830, 30.944, 17.067]]),
+    ("sac-n", [[47.92, 6.25, 45.83, 0.00, 0.588, 6.244, 17.383], [58.33, 22.92, 18.75, 0.00, 0.616, 9.338, 18.278], [16.67, 2.08, 81.25, 0.00, 0.567, 5.855, 29.941]]),
+    ("bc", [[2.08, 0.00, 97.92, 0.00, 0.528, 9.743, 29.733], [4.17, 0.00, 93.75, 2.08, 0.885, 7.555, 33.967], [6.25, 0.00, 93.75, 0.00, 0.784, 5.883, 33.422]]),
+    ("td3-bc", [[18.75, 0.00, 81.25, 0.00, 0.434, 5.787, 22.141], [39.58, 2.08, 58.33, 0.00, 0.442, 4.523, 22.925], [20.83, 0.00, 79.17, 0.00, 0.336, 3.810, 33.033]]),
+    ("cql", [[91.67, 0.00, 8.33, 0.00, 0.302, 6.483, 22.104], [91.67, 0.00, 4.17, 4.17, 0.269, 4.245, 24.223], [97.92, 0.00, 2.08, 0.00, 0.363, 7.158, 36.299]]),
+];
+
+fn paper_row(split: &str, method: &str, t: TaskType) -> Option<[f64; 7]> {
+    let table = match split {
+        "15,16" => &PAPER_ID,
+        "11,12" => &PAPER_OOD,
+        _ => return None,
+    };
+    let i = TaskType::ALL.iter().position(|x| *x == t)?;
+    table.iter().find(|(m, _)| *m == method).map(|(_, rows)| rows[i])
+}
+
+/// One split's table with the paper's numbers beside ours: `ours (paper)`.
+pub fn comparison_markdown(split: &str, tables: &[Table]) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "| Method | Task type | Episodes | TSR (%) | TFR (%) | CR (%) | TR (%) | APE (m) | AOE (deg) | APT (s) | strict TSR (%) |");
+    let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    for t in tables.iter().filter(|t| t.split == split) {
+        for r in &t.rows {
+            let m = &r.metrics;
+            let p = paper_row(split, &r.method, r.task_type);
+            let cell = |ours: Option<f64>, i: usize, digits: usize| {
+                let o = ours.map_or_else(|| "-".to_owned(), |v| format!("{v:.digits$}"));
+                match p {
+                    Some(p) => format!("{o} ({:.digits$})", p[i]),
+                    None => o,
+                }
+            };
+            let pct = |v: f64| Some(100.0 * v);
+            let name = if r.method == "cql" { "CQL (paper: Ours)".to_owned() } else { r.method.to_uppercase() };
+            let _ = writeln!(
+                s,
+                "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.1} |",
+                r.task_type,
+                m.episodes,
+                cell(pct(m.tsr), 0, 1),
+                cell(pct(m.tfr), 1, 1),
+                cell(pct(m.cr), 2, 1),
+                cell(pct(m.tr), 3, 1),
+                cell(m.ape_m, 4, 3),
+                cell(m.aoe_deg, 5, 2),
+                cell(m.apt_s, 6, 1),
+                100.0 * m.strict_tsr
+            );
+        }
+    }
+    s
+}
+
+fn read_tables(dir: &Path) -> anyhow::Result<Vec<Table>> {
+    let mut out = Vec::new();
+    for stem in ["id", "ood"] {
+        let p = dir.join(format!("eval-{stem}.json"));
+        let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+        out.push(serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?);
+    }
+    Ok(out)
+}
+
+/// Writes `OUT/report.md` from the stage outputs.
+pub fn write_report(l: &Layout, cfg: &ReproduceConfig, timings: &[(String, f64)], wall_s: f64) -> anyhow::Result<PathBuf> {
+    let mut tables = Vec::new();
+    for &algo in &cfg.train.algos {
+        tables.extend(read_tables(&l.eval(algo.name()))?);
+    }
+    let expert = read_tables(&l.eval("expert"))?;
+    let mut s = String::new();
+    let _ = writeln!(s, "# SEG-Parking reproduction: {}\n", l.out.display());
+    let _ = writeln!(
+        s,
+        "Settings (`reproduce.toml`): {} collection episodes per (type, slot) cell on S15/S16 (seed {}), \
+         {} + {} epochs{}, methods {}, {} evaluation episodes per (type, slot) cell from the held-out base seed \
+         {EVAL_SEED:#x} (checked disjoint from the data set's seeds).\n",
+        cfg.collect.episodes_per_cell,
+        cfg.collect.seed,
+        cfg.train.epochs_bc,
+        cfg.train.epochs_rl,
+        if cfg.train.max_steps > 0 { format!(" (capped at {} gradient steps per method)", cfg.train.max_steps) } else { String::new() },
+        cfg.train.algos.iter().map(|a| a.name()).collect::<Vec<_>>().join(", "),
+        cfg.eval.episodes_per_cell
+    );
+    let _ = writeln!(s, "Cells read `ours (paper)`; the paper's numbers are its Tables I and II (CARLA). Rates in %.\n");
+    for (split, title) in [("15,16", "In-distribution, target slots {S15, S16}"), ("11,12", "Out-of-distribution, target slots {S11, S12}")] {
+        let _ = writeln!(s, "## {title}\n");
+        s.push_str(&comparison_markdown(split, &tables));
+        s.push('\n');
+    }
+    let _ = writeln!(s, "## The expert (hybrid A* + LQR, no noise) on the same episodes\n");
+    for t in &expert {
+        s.push_str(&t.to_markdown());
+        s.push('\n');
+    }
+    let _ = writeln!(s, "## Training curves\n");
+    for &algo in &cfg.train.algos {
+        let _ = writeln!(s, "### {}\n\n![{} curves](train/{}/curves.png)\n", algo.name(), algo.name(), algo.name());
+    }
+    let _ = writeln!(s, "## Qualitative episodes ({} policy; trajectory coloured by speed, key frames every 5 s)\n", cfg.train.algos[0].name());
+    for (t, slot) in [("ii", 15), ("iii", 11)] {
+        let name = format!("{}_type-{t}_S{slot}.png", cfg.train.algos[0].name());
+        if l.p("figures").join(&name).is_file() {
+            let _ = writeln!(s, "Type {t} on S{slot}:\n\n![type {t} S{slot}](figures/{name})\n");
+        }
+    }
+    let _ = writeln!(s, "## Inference and wall time\n");
+    for &algo in &cfg.train.algos {
+        let p = l.eval(algo.name()).join("inference.json");
+        if let Ok(text) = std::fs::read_to_string(&p)
+            && let Ok(t) = serde_json::from_str::<seg_policy::TimeSummary>(&text)
+        {
+            let _ = writeln!(s, "- {}: {t}", algo.name());
+        }
+    }
+    if !timings.is_empty() {
+        let _ = writeln!(s, "\nStages run this time (seconds): {}; total {wall_s:.0} s.", timings.iter().map(|(n, t)| format!("{n} {t:.0}")).collect::<Vec<_>>().join(", "));
+    }
+    let path = l.report();
+    std::fs::write(&path, s).with_context(|| format!("writing {}", path.display()))?;
+    Ok(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_file_overrides_the_preset_key_by_key() {
+        let c = ReproduceConfig::with_overrides(&ReproduceConfig::quick(), "x.toml", "[eval]\nepisodes_per_cell = 7\n").unwrap();
+        assert_eq!(c.eval.episodes_per_cell, 7);
+        assert_eq!(c.collect, ReproduceConfig::quick().collect);
+        let e = ReproduceConfig::with_overrides(&ReproduceConfig::quick(), "x.toml", "[eval]\nepisodes = 7\n").unwrap_err();
+        assert!(format!("{e:#}").contains("x.toml"), "{e:#}");
+        assert_eq!(ReproduceConfig::paper().collect.episodes_per_cell, 50);
+        assert_eq!(ReproduceConfig::paper().eval.episodes_per_cell, 24);
+    }
+
+    #[test]
+    fn paper_numbers_are_looked_up_by_split_method_and_type() {
+        assert_eq!(paper_row("15,16", "cql", TaskType::Ii).unwrap()[0], 91.67);
+        assert_eq!(paper_row("11,12", "cql", TaskType::I).unwrap()[2], 8.33);
+        assert_eq!(paper_row("11,12", "td3-bc", TaskType::Iii).unwrap()[6], 33.033);
+        assert!(paper_row("1,2", "cql", TaskType::I).is_none());
+    }
+
+    /// A tiny study on a synthetic data set (collection skipped: the data set is there):
+    /// two methods trained a few steps, the expert and both splits evaluated on one
+    /// episode per cell of type i; the report holds both tables with the paper's
+    /// numbers, the expert's table, the curves.
+    #[test]
+    fn tiny_study_writes_the_report_with_both_tables() {
+        let out = std::env::temp_dir().join(format!("seg-reproduce-tiny-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        std::fs::create_dir_all(&out).unwrap();
+        let (meta, arrays) = crate::synthetic::generate(&crate::synthetic::SynthConfig::default());
+        crate::data::write(&out.join("dataset.safetensors"), &meta, &arrays).unwrap();
+        let cfg = ReproduceConfig {
+            collect: CollectSettings { episodes_per_cell: 1, seed: 1 },
+            train: TrainSettings {
+                algos: vec![Algo::Cql, Algo::Bc],
+                epochs_bc: 1,
+                epochs_rl: 1,
+                max_steps: 4,
+                sets: ["net.d_model=16", "net.scan_hidden=16", "net.heads=2", "net.actor_hidden=[32, 32]", "net.critic_hidden=[32, 32]", "batch_size=32"]
+                    .iter()
+                    .map(|s| (*s).to_owned())
+                    .collect(),
+            },
+            eval: EvalSettings { episodes_per_cell: 1, types: vec![TaskType::I], jobs: 2 },
+        };
+        let report = run_with(&cfg, &out).unwrap();
+        let text = std::fs::read_to_string(&report).unwrap();
+        assert!(text.contains("## In-distribution, target slots {S15, S16}"), "{text}");
+        assert!(text.contains("## Out-of-distribution, target slots {S11, S12}"), "{text}");
+        // Our CQL row with the paper's numbers beside it, in both tables.
+        assert!(text.contains("| CQL (paper: Ours) | i | 2 |") && text.contains("(97.9)") && text.contains("(91.7)"), "{text}");
+        assert!(text.contains("| BC | i | 2 |") && text.contains("(60.4)") && text.contains("(2.1)"), "{text}");
+        assert!(text.contains("| expert | i | 2 |"), "{text}");
+        assert!(text.contains("train/cql/curves.png") && out.join("train/cql/curves.png").is_file());
+        // Resumable: a second run redoes nothing and writes the same tables.
+        let again = run_with(&cfg, &out).unwrap();
+        let text2 = std::fs::read_to_string(&again).unwrap();
+        let tables = |t: &str| t.split("## Training curves").next().unwrap().to_owned();
+        assert_eq!(tables(&text), tables(&text2));
+        // Other settings in the same folder are refused.
+        let mut other = cfg.clone();
+        other.eval.episodes_per_cell = 3;
+        let e = run_with(&other, &out).unwrap_err().to_string();
+        assert!(e.contains("other settings"), "{e}");
+        let _ = std::fs::remove_dir_all(&out);
+    }
+}

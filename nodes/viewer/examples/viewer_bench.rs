@@ -1,0 +1,104 @@
+//! Does watching slow the lock-step graph? Ticks per second of the same episodes through
+//! the graph (sim, lidar, ego expert, OV expert on loopback) without and with the
+//! `seg-viewer` process logging everything to an `.rrd` file, alternating A B A B ... in
+//! one run. Prints the figures.
+//!
+//!     cargo build --release -p seg-viewer --bins --examples -p seg-sim -p seg-lidar -p seg-expert -p seg-bag -p seg-launch
+//!     target/release/examples/viewer_bench [EPISODES_PER_CELL] [ROUNDS] [--rays]
+//!
+//! Episodes: types i/ii/iii x S15/S16 x `EPISODES_PER_CELL` (default 1), seed 1,
+//! epsilon 0.2. Time: the sim's own (first START to last END, readiness excluded). With
+//! the viewer, the sim lists `viewer` among its participants (so the viewer sees every
+//! tick) and the run ends with the viewer flushing its file, outside the timed span.
+
+#![allow(clippy::unwrap_used)]
+
+use anyhow::Context;
+use seg_e2e_tests::{Graph, GraphSpec, Proc, node_binaries, temp_dir};
+use std::time::Duration;
+
+fn run(viewer: Option<&std::path::Path>, rays: bool, per_cell: u32, round: u32) -> anyhow::Result<(u64, f64, u64)> {
+    let bins = node_binaries()?;
+    let dir = temp_dir(&format!("viewer-bench-{round}-{}", viewer.is_some()))?;
+    let summary_path = dir.join("summary.json");
+    let mut sets = vec![
+        "task_types=[\"i\", \"ii\", \"iii\"]".to_owned(),
+        "slots=[15, 16]".to_owned(),
+        format!("episodes_per_cell={per_cell}"),
+        "seed=1".to_owned(),
+        format!("summary_path={:?}", summary_path.display().to_string()),
+    ];
+    if viewer.is_some() {
+        sets.push("participants=[\"viewer\"]".to_owned());
+    }
+    let spec = GraphSpec { namespace: "vbench/w0".into(), sim_sets: sets, epsilon: 0.2, with_nodes: true };
+    let mut graph = Graph::start(&bins, &spec, &dir)?;
+    let rrd = dir.join("bench.rrd");
+    let mut viewer_proc = match viewer {
+        Some(exe) => {
+            let mut args: Vec<String> = vec!["node".into(), "--save".into(), rrd.display().to_string()];
+            args.extend(["--namespace", "vbench/w0", "--listen", "tcp/127.0.0.1:0", "--connect", graph.endpoint.as_str()].map(str::to_owned));
+            args.extend(["--set".to_owned(), "wait_for=[\"sim\", \"lidar\", \"ego_expert\", \"ov_expert\"]".to_owned()]);
+            if rays {
+                args.extend(["--set".to_owned(), "rays=true".to_owned()]);
+            }
+            Some(Proc::spawn("viewer", exe, &args, &dir)?)
+        }
+        None => None,
+    };
+    let status = graph.finish(Duration::from_mins(30))?;
+    anyhow::ensure!(status.success(), "the sim failed:\n{}", graph.sim.log_text());
+    let mut rrd_bytes = 0;
+    if let Some(p) = viewer_proc.as_mut() {
+        let st = p.interrupt(Duration::from_secs(60))?.context("the viewer did not stop")?;
+        anyhow::ensure!(st.success(), "the viewer failed:\n{}", p.log_text());
+        rrd_bytes = std::fs::metadata(&rrd)?.len();
+    }
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary_path)?)?;
+    let ticks = summary["ticks"].as_u64().context("summary ticks")?;
+    let wall_s = summary["wall_s"].as_f64().context("summary wall_s")?;
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok((ticks, wall_s, rrd_bytes))
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let rays = args.iter().any(|a| a == "--rays");
+    let nums: Vec<&String> = args.iter().filter(|a| !a.starts_with("--")).collect();
+    let per_cell: u32 = nums.first().map(|a| a.parse()).transpose().context("EPISODES_PER_CELL")?.unwrap_or(1);
+    let rounds: u32 = nums.get(1).map(|a| a.parse()).transpose().context("ROUNDS")?.unwrap_or(2);
+    let bins = node_binaries()?;
+    let viewer = bins.sim.with_file_name("seg-viewer");
+    anyhow::ensure!(
+        viewer.exists(),
+        "{} is missing: cargo build -p seg-viewer --bins (same profile as this benchmark)",
+        viewer.display()
+    );
+    let (mut without, mut with) = (Vec::new(), Vec::new());
+    let mut ticks = 0;
+    let mut rrd = 0;
+    for round in 0..rounds {
+        let (t, s, _) = run(None, rays, per_cell, round)?;
+        println!("  round {round}: without viewer {t} ticks in {s:.3} s = {:.0} ticks/s", t as f64 / s);
+        without.push(t as f64 / s);
+        let (t2, s2, bytes) = run(Some(&viewer), rays, per_cell, round)?;
+        anyhow::ensure!(t == t2, "tick counts differ: {t} vs {t2}");
+        println!("  round {round}: with viewer    {t2} ticks in {s2:.3} s = {:.0} ticks/s (rrd {bytes} B)", t2 as f64 / s2);
+        with.push(t2 as f64 / s2);
+        ticks = t;
+        rrd = bytes;
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (a, b) = (mean(&without), mean(&with));
+    let profile = if cfg!(debug_assertions) { "debug" } else { "release" };
+    let cpus = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
+    println!(
+        "viewer_bench: {} episodes ({per_cell} per cell, types i/ii/iii x S15/S16, epsilon 0.2), {ticks} ticks, {rounds} rounds; {profile} build, {cpus} CPUs{}",
+        6 * per_cell,
+        if rays { ", rays on" } else { "" }
+    );
+    println!("  lock-step graph without viewer : {a:8.0} ticks/s (mean)");
+    println!("  lock-step graph with viewer    : {b:8.0} ticks/s (mean), rrd {:.1} kB per tick", rrd as f64 / ticks as f64 / 1e3);
+    println!("  slowdown                       : {:8.1} %", 100.0 * (1.0 - b / a));
+    Ok(())
+}

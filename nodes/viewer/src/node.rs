@@ -1,0 +1,138 @@
+//! The viewer node (`seg-viewer node`): subscribes to `{ns}/**` and logs every message
+//! to rerun with [`SceneLogger`] (issue 7). It publishes nothing and is never a
+//! required participant of the lock-step protocol: it only listens, so it cannot hold
+//! the graph back (zenoh's callback queues the samples; logging happens on the node's
+//! own thread).
+
+use crate::{SceneLogger, Sink, SinkArgs, ViewerOptions, open_stream};
+use seg_node::{Node, NodeError};
+use serde::{Deserialize, Serialize};
+use std::time::{Duration, Instant};
+
+/// The viewer node's params (`--params FILE`, `--set key=value`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ViewerNodeParams {
+    /// Liveliness role.
+    pub role: String,
+    /// Draw every lidar ray, not only the hits.
+    pub rays: bool,
+    /// Roles whose liveliness tokens to wait for before announcing the viewer's own
+    /// (e.g. `["lidar", "expert-ego", "expert-ov"]`, so that a sim that lists `viewer`
+    /// among its participants starts only when the viewer hears every publisher).
+    pub wait_for: Vec<String>,
+    /// How long to wait for them.
+    pub wait_timeout_s: f64,
+    /// The recording's name in the viewer.
+    pub recording_name: String,
+    /// Log progress every this many seconds (0 = never).
+    pub progress_interval_s: f64,
+    /// The sink when no sink flag is given (so that a graph file can `--set` it):
+    /// `"spawn"`, `"save:FILE.rrd"` or `"connect:URL"`; `""`: a flag is required.
+    pub sink: String,
+}
+
+impl ViewerNodeParams {
+    /// The sink of the `sink` param.
+    pub fn sink(&self) -> anyhow::Result<Option<Sink>> {
+        let s = self.sink.trim();
+        Ok(if s.is_empty() {
+            None
+        } else if s == "spawn" {
+            Some(Sink::Spawn { executable: None })
+        } else if let Some(p) = s.strip_prefix("save:") {
+            Some(Sink::Save(p.into()))
+        } else if let Some(u) = s.strip_prefix("connect:") {
+            Some(Sink::Connect(u.to_owned()))
+        } else {
+            anyhow::bail!("param `sink`: expected \"spawn\", \"save:FILE.rrd\" or \"connect:URL\", got {s:?}")
+        })
+    }
+}
+
+impl Default for ViewerNodeParams {
+    fn default() -> Self {
+        Self {
+            role: "viewer".to_owned(),
+            rays: false,
+            wait_for: Vec::new(),
+            wait_timeout_s: 30.0,
+            recording_name: "seg-parking live".to_owned(),
+            progress_interval_s: 10.0,
+            sink: String::new(),
+        }
+    }
+}
+
+/// `seg-viewer node` command-line args.
+#[derive(Debug, clap::Args)]
+pub struct NodeArgs {
+    #[command(flatten)]
+    pub sink: SinkArgs,
+    #[command(flatten)]
+    pub common: seg_node::CommonArgs,
+}
+
+/// Runs the viewer until shutdown: every sample of `{ns}/**` into `logger`. Returns the
+/// number of messages logged. Malformed payloads are counted and dropped (a warning at
+/// most once a second).
+pub fn run(params: &ViewerNodeParams, mut node: Node, logger: &mut SceneLogger) -> Result<u64, NodeError> {
+    let key = format!("{}/**", node.namespace());
+    let sub = node.raw_subscriber(&key)?;
+    let prefix = format!("{}/", node.namespace());
+    node.wait_for_roles(&params.wait_for, Duration::from_secs_f64(params.wait_timeout_s.max(0.0)))?;
+    node.announce()?;
+    let mut last_warn: Option<Instant> = None;
+    let mut last_progress = Instant::now();
+    let progress = Duration::from_secs_f64(params.progress_interval_s.max(0.0));
+    loop {
+        let sample = match sub.recv_timeout(Duration::from_millis(100))? {
+            Some(s) => s,
+            None if node.shutdown().is_triggered() => break,
+            None => continue,
+        };
+        let topic = sample.key.strip_prefix(&prefix).unwrap_or(&sample.key);
+        if let Err(e) = logger.handle(topic, &sample.payload)
+            && last_warn.is_none_or(|t| t.elapsed() >= Duration::from_secs(1))
+        {
+            tracing::warn!("dropped: {e}");
+            last_warn = Some(Instant::now());
+        }
+        if !progress.is_zero() && last_progress.elapsed() >= progress {
+            tracing::info!("{}", logger.stats().summary());
+            last_progress = Instant::now();
+        }
+        // Drain what is queued before looking at the shutdown token again.
+        if node.shutdown().is_triggered() {
+            while let Some(s) = sub.try_recv() {
+                let topic = s.key.strip_prefix(&prefix).unwrap_or(&s.key);
+                let _ = logger.handle(topic, &s.payload);
+            }
+            break;
+        }
+    }
+    if let Err(e) = logger.stream().flush_with_timeout(Duration::from_secs(10)) {
+        tracing::warn!("rerun: flushing the recording: {e}");
+    }
+    tracing::info!("{}", logger.stats().summary());
+    node.close();
+    Ok(logger.stats().total_logged())
+}
+
+/// Entry of `seg-viewer node`: tracing, params, rerun stream, session, [`run`].
+pub fn main(args: &NodeArgs) -> anyhow::Result<()> {
+    seg_node::init_tracing(args.common.log_level.as_deref());
+    let params: ViewerNodeParams = seg_node::load_params(args.common.params.as_deref(), &args.common.set)?;
+    let sink = match (args.sink.sink(), params.sink()?) {
+        (Some(s), _) | (None, Some(s)) => s,
+        (None, None) => args.sink.require("seg-viewer node (or param `sink`)")?,
+    };
+    let rec = open_stream(&sink, &params.recording_name)?;
+    let mut logger = SceneLogger::new(rec, ViewerOptions { rays: params.rays, ..ViewerOptions::default() })?;
+    logger.log_static()?;
+    let node = Node::open(&params.role, &args.common, seg_node::Shutdown::on_signals())?;
+    run(&params, node, &mut logger)?;
+    // Dropping the stream finishes the sink (the .rrd file's footer).
+    drop(logger);
+    Ok(())
+}

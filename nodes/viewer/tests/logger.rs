@@ -1,0 +1,136 @@
+//! `SceneLogger` in-process, on a memory sink: what it counts, logs, skips and rejects.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use rerun::RecordingStreamBuilder;
+use seg_msgs::{EpisodeEvent, EpisodeMetrics, Header, LaserScan, Pose2D, Time, VehicleState};
+use seg_viewer::{LogError, SceneLogger, ViewerOptions};
+use seg_world::{EnvConfig, Scenario, TaskType};
+
+fn header(tick: i64) -> Header {
+    Header::new(Time::from_nanos(tick * 100_000_000), "map")
+}
+
+fn start_event(task_type: TaskType, slot: u8) -> EpisodeEvent {
+    let sc = Scenario::generate(&EnvConfig::default(), 3, task_type, slot).unwrap();
+    EpisodeEvent {
+        header: header(0),
+        episode: 0,
+        kind: EpisodeEvent::KIND_START,
+        scenario: seg_node::convert::scenario_to_msg(&sc),
+        outcome: 0,
+        metrics: EpisodeMetrics::default(),
+        ticks: 0,
+    }
+}
+
+fn state(tick: u32, x: f64, agent: u8) -> VehicleState {
+    VehicleState {
+        header: header(i64::from(tick)),
+        episode: 0,
+        tick,
+        agent,
+        pose: Pose2D { x, y: 0.0, theta: 0.0 },
+        speed_mps: 1.0,
+        accel_mps2: 0.0,
+        steer_rad: 0.1,
+        gear: 1,
+    }
+}
+
+fn scan(tick: u32) -> LaserScan {
+    LaserScan {
+        header: Header::new(Time::from_nanos(i64::from(tick) * 100_000_000), "ego"),
+        angle_min: 0.0,
+        angle_max: 359.0_f32.to_radians(),
+        angle_increment: 1.0_f32.to_radians(),
+        time_increment: 0.0,
+        scan_time: 0.1,
+        range_min: 0.0,
+        range_max: 50.0,
+        // Half the beams hit something at 5 m, half see nothing.
+        ranges: (0..360).map(|i| if i % 2 == 0 { 5.0 } else { 50.0 }).collect(),
+        intensities: Vec::new(),
+    }
+}
+
+fn enc<T: seg_msgs::Message>(m: &T) -> Vec<u8> {
+    seg_msgs::encode(m).unwrap()
+}
+
+#[test]
+fn logs_known_topics_counts_malformed_and_ignores_unknown() {
+    let (rec, storage) = RecordingStreamBuilder::new("test").memory().unwrap();
+    let mut logger = SceneLogger::new(rec, ViewerOptions { rays: true, ..ViewerOptions::default() }).unwrap();
+    logger.log_static().unwrap();
+    let after_static = storage.num_msgs();
+    assert!(after_static > 0, "the static lot produced no rerun message");
+
+    logger.handle("/episode", &enc(&start_event(TaskType::Ii, 15))).unwrap();
+    // A scan before its state (as can happen in a recording), then the state, then the OV.
+    logger.handle("ego/scan", &enc(&scan(0))).unwrap();
+    logger.handle("ego/state", &enc(&state(0, 2.0, VehicleState::AGENT_EGO))).unwrap();
+    logger.handle("ov/state", &enc(&state(0, 60.0, VehicleState::AGENT_OV))).unwrap();
+    for tick in 1..5 {
+        logger.handle("ego/state", &enc(&state(tick, 2.0 + 0.1 * f64::from(tick), VehicleState::AGENT_EGO))).unwrap();
+        logger.handle("ego/scan", &enc(&scan(tick))).unwrap();
+    }
+    // Garbage on a known topic: an error naming the topic, counted, and the logger goes on.
+    let err = logger.handle("ego/state", &[0, 1, 0, 0, 9, 9]).unwrap_err();
+    assert!(matches!(&err, LogError::Malformed { topic, .. } if topic == "ego/state"), "{err}");
+    assert!(err.to_string().contains("ego/state"), "{err}");
+    logger.handle("ego/state", &enc(&state(5, 3.0, VehicleState::AGENT_EGO))).unwrap();
+    // Topics the viewer does not draw.
+    logger.handle("recorder/whatever", b"anything").unwrap();
+
+    let stats = logger.stats().clone();
+    assert_eq!(stats.logged.get("ego/state"), Some(&6));
+    assert_eq!(stats.logged.get("ego/scan"), Some(&5));
+    assert_eq!(stats.logged.get("ov/state"), Some(&1));
+    assert_eq!(stats.logged.get("episode"), Some(&1));
+    assert_eq!(stats.malformed.get("ego/state"), Some(&1));
+    assert_eq!(stats.ignored.get("recorder/whatever"), Some(&1));
+    assert_eq!(stats.total_logged(), 13);
+    assert!(stats.summary().contains("malformed dropped: ego/state 1"), "{}", stats.summary());
+    assert!(storage.num_msgs() > after_static, "nothing logged for the episode");
+}
+
+#[test]
+fn invalid_scenario_is_an_error_naming_the_episode() {
+    let (rec, _storage) = RecordingStreamBuilder::new("test").memory().unwrap();
+    let mut logger = SceneLogger::new(rec, ViewerOptions::default()).unwrap();
+    let mut ev = start_event(TaskType::I, 16);
+    ev.episode = 4;
+    ev.scenario.ev_slot = 77;
+    let err = logger.handle("episode", &enc(&ev)).unwrap_err();
+    assert!(matches!(err, LogError::Scenario { episode: 4, .. }), "{err}");
+    assert!(err.to_string().contains("episode 4"), "{err}");
+    // Not counted as logged, and the next good START is fine.
+    assert_eq!(logger.stats().total_logged(), 0);
+    logger.handle("episode", &enc(&start_event(TaskType::I, 16))).unwrap();
+    assert_eq!(logger.stats().total_logged(), 1);
+}
+
+#[test]
+fn speed_colors_run_from_blue_to_red() {
+    assert_eq!(seg_viewer::speed_color(0.0, 2.5), [48, 18, 160, 255]);
+    assert_eq!(seg_viewer::speed_color(2.5, 2.5), [220, 30, 30, 255]);
+    assert_eq!(seg_viewer::speed_color(-2.5, 2.5), [220, 30, 30, 255], "reverse: by magnitude");
+    assert_eq!(seg_viewer::speed_color(9.0, 2.5), [220, 30, 30, 255], "clamped");
+}
+
+#[test]
+fn sink_param_parses_and_rejects() {
+    use seg_viewer::Sink;
+    use seg_viewer::node::ViewerNodeParams;
+    let p = |s: &str| ViewerNodeParams { sink: s.to_owned(), ..ViewerNodeParams::default() }.sink();
+    assert_eq!(p("").unwrap(), None);
+    assert_eq!(p("spawn").unwrap(), Some(Sink::Spawn { executable: None }));
+    assert_eq!(p("save:/tmp/a.rrd").unwrap(), Some(Sink::Save("/tmp/a.rrd".into())));
+    assert_eq!(
+        p("connect:rerun+http://127.0.0.1:9876/proxy").unwrap(),
+        Some(Sink::Connect("rerun+http://127.0.0.1:9876/proxy".into()))
+    );
+    let e = p("file.rrd").unwrap_err().to_string();
+    assert!(e.contains("param `sink`") && e.contains("file.rrd"), "{e}");
+}

@@ -1,0 +1,216 @@
+//! Saved `.rrd` files, read back with the rerun Python SDK (rerun-sdk==0.36.3 in the
+//! project venv): one from a live one-episode graph run watched by the `seg-viewer`
+//! process, one converted from that run's MCAP recording by `seg-bag play --rerun`, and
+//! one from `recordings/sample.mcap` when that file is there. Skipped, saying so, only
+//! when `.venv/bin/python` cannot import rerun (CI's setup installs it).
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use seg_e2e_tests::{Graph, GraphSpec, Proc, node_binaries, temp_dir};
+use seg_viewer::entities as ent;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
+}
+
+/// The venv's python if it has rerun 0.36.3, else `None` (with the reason printed).
+fn rerun_python() -> Option<PathBuf> {
+    let py = workspace_root().join(".venv/bin/python");
+    if !py.exists() {
+        eprintln!("SKIPPED: {} is missing (run scripts/setup.sh, which installs rerun-sdk==0.36.3)", py.display());
+        return None;
+    }
+    let out = Command::new(&py).args(["-c", "import rerun; print(rerun.__version__)"]).output().unwrap();
+    if !out.status.success() {
+        eprintln!(
+            "SKIPPED: {} cannot import rerun (pip install rerun-sdk==0.36.3): {}",
+            py.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        return None;
+    }
+    let version = String::from_utf8_lossy(&out.stdout).trim().to_owned();
+    assert_eq!(version, "0.36.3", "the venv's rerun-sdk must match the Rust SDK (0.36.3)");
+    Some(py)
+}
+
+/// `rrd_summary.py FILE` as JSON.
+fn summary(py: &Path, rrd: &Path) -> Value {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/rrd_summary.py");
+    let out = Command::new(py).arg(&script).arg(rrd).output().unwrap();
+    assert!(
+        out.status.success(),
+        "rrd_summary.py {} failed: {}",
+        rrd.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn rows(s: &Value, path: &str) -> u64 {
+    s["entities"][path]["rows"].as_u64().unwrap_or(0)
+}
+
+fn static_rows(s: &Value, path: &str) -> u64 {
+    s["entities"][path]["static_rows"].as_u64().unwrap_or(0)
+}
+
+/// What every seg-parking `.rrd` of whole episodes with an OV must hold.
+fn check_common(s: &Value, what: &str, episodes: u64) {
+    assert_eq!(s["recordings"][0]["application_id"], "seg_parking", "{what}: application id");
+    assert!(s["blueprints"].as_u64().unwrap() >= 1, "{what}: no blueprint store");
+    for path in ent::PER_EPISODE {
+        assert!(s["entities"].get(*path).is_some(), "{what}: entity {path} missing; entities: {:?}", s["entities"]);
+    }
+    // The static lot: 32 slots with numbers, walls; logged once.
+    for path in [ent::SLOTS, ent::SLOT_NUMBERS, ent::WALLS] {
+        assert_eq!(static_rows(s, path), 1, "{what}: {path} static rows");
+    }
+    // The timelines of every per-tick entity.
+    let timelines = s["entities"][ent::EV]["timelines"].as_array().unwrap();
+    for t in ["sim_time", "tick", "episode"] {
+        assert!(timelines.iter().any(|v| v == t), "{what}: {} lacks timeline {t}: {timelines:?}", ent::EV);
+    }
+    // START and END of each episode as text; the outcome label cleared at START, set at END.
+    assert_eq!(rows(s, ent::EPISODES_LOG), 2 * episodes, "{what}: episode log rows");
+    assert_eq!(rows(s, ent::OUTCOME), 2 * episodes, "{what}: outcome rows");
+    assert_eq!(rows(s, ent::PARKED), episodes, "{what}: parked-car rows");
+    assert_eq!(rows(s, ent::TARGET_EV), episodes, "{what}: EV target rows");
+}
+
+/// Per-tick entities: one row per tick.
+const PER_TICK: &[&str] = &[
+    ent::EV,
+    ent::OV,
+    ent::LIDAR_HITS,
+    ent::plots::EV_SPEED,
+    ent::plots::EV_STEER,
+    ent::plots::EV_ACCEL,
+    ent::plots::EV_GEAR,
+    ent::plots::OV_SPEED,
+    ent::plots::CMD_ACCEL,
+    ent::plots::REWARD_TOTAL,
+    ent::plots::REWARD_PROGRESS,
+    ent::plots::DISTANCE,
+];
+
+#[test]
+fn live_graph_and_its_recording_give_the_same_rrd() {
+    let Some(py) = rerun_python() else { return };
+    let bins = node_binaries().unwrap();
+    let viewer = PathBuf::from(env!("CARGO_BIN_EXE_seg-viewer"));
+    let dir = temp_dir("viewer-rrd").unwrap();
+    let summary_path = dir.join("summary.json");
+    let spec = GraphSpec {
+        namespace: "viewer/w0".into(),
+        sim_sets: vec![
+            "task_types=[\"ii\"]".into(),
+            "slots=[15]".into(),
+            "episodes_per_cell=1".into(),
+            "seed=1".into(),
+            "recorder=recorder".into(),
+            "participants=[\"viewer\"]".into(),
+            format!("summary_path={:?}", summary_path.display().to_string()),
+        ],
+        epsilon: 0.2,
+        with_nodes: true,
+    };
+    let mut graph = Graph::start(&bins, &spec, &dir).unwrap();
+    let node_args = |extra: &[&str]| -> Vec<String> {
+        let mut a: Vec<String> = extra.iter().map(|s| (*s).to_owned()).collect();
+        a.extend(
+            ["--namespace", "viewer/w0", "--listen", "tcp/127.0.0.1:0", "--connect", graph.endpoint.as_str()]
+                .map(str::to_owned),
+        );
+        a
+    };
+    let mcap = dir.join("run.mcap");
+    let live_rrd = dir.join("live.rrd");
+    let mut recorder = Proc::spawn("recorder", &bins.bag, &node_args(&["record", "--out", mcap.to_str().unwrap()]), &dir).unwrap();
+    let mut live = Proc::spawn(
+        "viewer",
+        &viewer,
+        &node_args(&[
+            "node",
+            "--save",
+            live_rrd.to_str().unwrap(),
+            "--set",
+            "wait_for=[\"sim\", \"lidar\", \"ego_expert\", \"ov_expert\"]",
+        ]),
+        &dir,
+    )
+    .unwrap();
+    let status = graph.finish(Duration::from_mins(5)).unwrap();
+    assert!(status.success(), "the sim failed:\n{}", graph.sim.log_text());
+    let st = live.interrupt(Duration::from_secs(30)).unwrap().expect("viewer did not stop");
+    assert!(st.success(), "viewer failed:\n{}", live.log_text());
+    let st = recorder.interrupt(Duration::from_secs(30)).unwrap().expect("recorder did not stop");
+    assert!(st.success(), "recorder failed:\n{}", recorder.log_text());
+    let run: Value = serde_json::from_str(&std::fs::read_to_string(&summary_path).unwrap()).unwrap();
+    let ticks = run["ticks"].as_u64().unwrap();
+    assert!(ticks > 10, "a one-episode run of {ticks} ticks");
+
+    // The live view: exactly one row per tick for the per-tick entities.
+    let s = summary(&py, &live_rrd);
+    check_common(&s, "live", 1);
+    for path in PER_TICK {
+        assert_eq!(rows(&s, path), ticks, "live: {path} rows (ticks {ticks})\n{}", live.log_text());
+    }
+    assert!(rows(&s, ent::EV_TRAIL) > 10 && rows(&s, ent::EV_TRAIL) <= ticks, "live: trail rows {}", rows(&s, ent::EV_TRAIL));
+    assert!((1..=ticks).contains(&rows(&s, ent::EV_PLAN)), "live: plan rows {}", rows(&s, ent::EV_PLAN));
+
+    // The recording, converted without the stack: the same picture.
+    let rec_rrd = dir.join("recording.rrd");
+    let out = Command::new(&bins.bag)
+        .args(["play", mcap.to_str().unwrap(), "--rerun", "--save", rec_rrd.to_str().unwrap()])
+        .env("NO_COLOR", "1")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "seg-bag play --rerun failed: {}", String::from_utf8_lossy(&out.stderr));
+    let r = summary(&py, &rec_rrd);
+    check_common(&r, "recording", 1);
+    for path in PER_TICK {
+        // The recorder announces as soon as it subscribes; a peer link made by gossip a
+        // moment later can cost it a first message or two of another node.
+        let n = rows(&r, path);
+        assert!(n <= ticks && n + 3 >= ticks, "recording: {path} rows {n}, ticks {ticks}");
+    }
+    for path in [ent::EV, ent::plots::EV_SPEED, ent::plots::REWARD_TOTAL] {
+        // The sim's own topics are always complete.
+        assert_eq!(rows(&r, path), ticks, "recording: {path} rows");
+    }
+}
+
+#[test]
+fn committed_sample_recording_converts() {
+    let sample = workspace_root().join("recordings/sample.mcap");
+    if !sample.exists() {
+        eprintln!("SKIPPED: {} is not there (yet)", sample.display());
+        return;
+    }
+    let Some(py) = rerun_python() else { return };
+    let bins = node_binaries().unwrap();
+    let dir = temp_dir("viewer-sample").unwrap();
+    let rrd = dir.join("sample.rrd");
+    let out = Command::new(&bins.bag)
+        .args(["play", sample.to_str().unwrap(), "--rerun", "--save", rrd.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "seg-bag play --rerun failed: {}", String::from_utf8_lossy(&out.stderr));
+    let info = Command::new(&bins.bag).args(["info", sample.to_str().unwrap(), "--json"]).output().unwrap();
+    assert!(info.status.success());
+    let info: Value = serde_json::from_slice(&info.stdout).unwrap();
+    let s = summary(&py, &rrd);
+    assert_eq!(s["recordings"][0]["application_id"], "seg_parking");
+    let episodes = s["entities"][ent::PARKED]["rows"].as_u64().unwrap();
+    assert!(episodes >= 1, "no episode in the sample");
+    assert_eq!(rows(&s, ent::EPISODES_LOG), 2 * episodes, "START + END per episode\n{info}");
+    for path in [ent::SLOTS, ent::WALLS, ent::EV, ent::LIDAR_HITS, ent::plots::EV_SPEED, ent::plots::REWARD_TOTAL] {
+        assert!(s["entities"].get(path).is_some(), "sample: {path} missing");
+    }
+    assert!(rows(&s, ent::plots::EV_SPEED) >= 10 * episodes, "sample: speed rows");
+}
