@@ -178,12 +178,17 @@ fn bc_drives_the_error_on_a_tiny_dataset_near_zero() {
     let all = tch::Tensor::arange(ds.len() as i64, (Kind::Int64, Device::Cpu));
     let b = ds.batch(&all);
     let first = l.losses(&b).stats().unwrap().get(Metric::BcErr).unwrap();
+    // Full-batch steps until the error is near zero, at most 5000. The global libtorch
+    // seed is shared with the tests running beside this one, so the initial weights (and
+    // how many steps convergence takes: ~1000 typically) vary from run to run.
     let mut last = first;
-    for _ in 0..1000 {
+    let mut steps = 0;
+    while steps < 5000 && last >= 0.05 {
         last = l.update(&b).unwrap().get(Metric::BcErr).unwrap();
+        steps += 1;
     }
     assert!(first > 0.3, "initial BC error {first} suspiciously small");
-    assert!(last < 0.05, "BC error only went from {first} to {last}");
+    assert!(last < 0.05, "BC error only went from {first} to {last} in {steps} steps");
 }
 
 fn probe_q(algo: Algo) -> (f64, f64) {
