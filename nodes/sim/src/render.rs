@@ -195,23 +195,7 @@ impl TopView {
 
     /// Draws `s` with the built-in 5x7 font, top-left at pixel `(x, y)`, `scale` px/dot.
     pub fn text(&mut self, x: f32, y: f32, s: &str, scale: u32, rgba: Rgba) {
-        let sc = scale as f32;
-        let mut cx = x;
-        let p = paint(rgba);
-        for ch in s.chars() {
-            let rows = glyph(ch);
-            for (r, bits) in rows.iter().enumerate() {
-                for col in 0..5 {
-                    if bits & (0x10 >> col) != 0
-                        && let Some(rect) =
-                            tiny_skia::Rect::from_xywh(cx + col as f32 * sc, y + r as f32 * sc, sc, sc)
-                    {
-                        self.pixmap.fill_rect(rect, &p, Transform::identity(), None);
-                    }
-                }
-            }
-            cx += 6.0 * sc;
-        }
+        draw_text(&mut self.pixmap, x, y, s, scale, rgba);
     }
 
     /// Text centred on pixel `(x, y)`.
@@ -265,6 +249,27 @@ pub fn speed_color(speed_mps: f64, max_mps: f64) -> Rgba {
         }
     }
     [out[0] as u8, out[1] as u8, out[2] as u8, 255]
+}
+
+/// Draws `s` on any pixmap with the built-in 5x7 font (digits, A-Z, a few signs; other
+/// characters as a box), top-left at pixel `(x, y)`, `scale` pixels per dot, 6 dots per
+/// character. Shared by the top views and the trainer's curve plots.
+pub fn draw_text(pixmap: &mut Pixmap, x: f32, y: f32, s: &str, scale: u32, rgba: Rgba) {
+    let sc = scale as f32;
+    let mut cx = x;
+    let p = paint(rgba);
+    for ch in s.chars() {
+        for (r, bits) in glyph(ch).iter().enumerate() {
+            for col in 0..5 {
+                if bits & (0x10 >> col) != 0
+                    && let Some(rect) = tiny_skia::Rect::from_xywh(cx + col as f32 * sc, y + r as f32 * sc, sc, sc)
+                {
+                    pixmap.fill_rect(rect, &p, Transform::identity(), None);
+                }
+            }
+        }
+        cx += 6.0 * sc;
+    }
 }
 
 fn color(c: Rgba) -> Color {
