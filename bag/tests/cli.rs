@@ -11,6 +11,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use seg_bag::play::{PlayOptions, play};
+use seg_node::testing::with_timeout;
 use seg_bag::record::{RecordConfig, RecorderParams, run};
 use seg_bag::synth::{SynthEpisode, SynthSpec, synthesize, write_all};
 use seg_bag::{Bag, BagInfo, BagWriter, WriterOptions};
@@ -194,26 +195,6 @@ fn command_line_errors_name_the_file() {
     assert!(String::from_utf8(out.stderr).unwrap().contains("--rate"));
     let out = seg_bag(&["info"]);
     assert_eq!(out.status.code(), Some(2), "clap usage error");
-}
-
-/// Runs `f` on a thread and fails the test if it takes longer than `limit`.
-fn with_timeout<F: FnOnce() + Send + 'static>(limit: Duration, f: F) {
-    let (tx, rx) = std::sync::mpsc::channel();
-    let handle = std::thread::spawn(move || {
-        f();
-        let _ = tx.send(());
-    });
-    match rx.recv_timeout(limit) {
-        Ok(()) => handle.join().unwrap(),
-        Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
-            if let Err(p) = handle.join() {
-                std::panic::resume_unwind(p);
-            }
-        }
-        Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
-            panic!("test exceeded its hard timeout of {limit:?}")
-        }
-    }
 }
 
 #[test]

@@ -11,32 +11,13 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use seg_bag::record::{RecordConfig, RecorderParams, run};
+use seg_node::testing::with_timeout;
 use seg_bag::scan::{Item, walk};
 use seg_bag::synth::{SynthMessage, SynthSpec, synthesize};
 use seg_bag::{Bag, BagInfo, FileState, recover};
 use seg_node::{CommonArgs, Node, Shutdown, free_tcp_endpoint, wait_for_ack};
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
-
-/// Runs `f` on a thread and fails the test if it takes longer than `limit`.
-fn with_timeout<F: FnOnce() + Send + 'static>(limit: Duration, f: F) {
-    let (tx, rx) = std::sync::mpsc::channel();
-    let handle = std::thread::spawn(move || {
-        f();
-        let _ = tx.send(());
-    });
-    match rx.recv_timeout(limit) {
-        Ok(()) => handle.join().unwrap(),
-        Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
-            if let Err(p) = handle.join() {
-                std::panic::resume_unwind(p);
-            }
-        }
-        Err(std::sync::mpsc::RecvTimeoutError::Timeout) => {
-            panic!("test exceeded its hard timeout of {limit:?}")
-        }
-    }
-}
 
 /// Publishes `msgs` under `ns` from `node`, one zenoh publisher per key (reliable,
 /// blocking), like the graph's nodes.

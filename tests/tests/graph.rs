@@ -7,6 +7,7 @@
 #![allow(clippy::unwrap_used)]
 
 use seg_e2e_tests::{Graph, GraphSpec, node_binaries, temp_dir};
+use seg_node::testing::with_timeout;
 use seg_msgs::{Clock, ControlCommand, EpisodeEvent, ExpertAction, LaserScan, StepStatus, Time, VehicleState};
 use seg_node::{Node, Shutdown, Stamped, Subscriber};
 use seg_sim::rollout::{RolloutConfig, episode_specs, run_expert_episode};
@@ -16,24 +17,6 @@ use std::time::{Duration, Instant};
 const DT_NANOS: i64 = 100_000_000;
 const EPSILON: f64 = 0.2;
 const GARBAGE: usize = 7;
-
-/// Runs `f` on a thread and fails the test if it takes longer than `limit`.
-fn with_timeout<F: FnOnce() + Send + 'static>(limit: Duration, f: F) {
-    let (tx, rx) = std::sync::mpsc::channel();
-    let handle = std::thread::spawn(move || {
-        f();
-        let _ = tx.send(());
-    });
-    match rx.recv_timeout(limit) {
-        Ok(()) => handle.join().unwrap(),
-        Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
-            if let Err(p) = handle.join() {
-                std::panic::resume_unwind(p);
-            }
-        }
-        Err(std::sync::mpsc::RecvTimeoutError::Timeout) => panic!("test exceeded its hard timeout of {limit:?}"),
-    }
-}
 
 fn drain<T: seg_msgs::Message>(sub: &mut Subscriber<T>) -> Vec<T> {
     let mut out = Vec::new();

@@ -28,6 +28,7 @@ pub mod node;
 pub mod params;
 pub mod pubsub;
 pub mod shutdown;
+pub mod testing;
 
 pub use args::{CommonArgs, DEFAULT_NAMESPACE, Mode, embedded_default};
 pub use error::NodeError;

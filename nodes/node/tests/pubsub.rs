@@ -6,27 +6,9 @@
 #![allow(clippy::unwrap_used)]
 
 use seg_msgs::{ControlCommand, Header, Time};
+use seg_node::testing::with_timeout;
 use seg_node::{AckServer, CommonArgs, Gather, Node, NodeError, Shutdown, free_tcp_endpoint, wait_for_ack};
 use std::time::{Duration, Instant};
-
-/// Runs `f` on a thread and fails the test if it takes longer than `limit`.
-fn with_timeout<F: FnOnce() + Send + 'static>(limit: Duration, f: F) {
-    let (tx, rx) = std::sync::mpsc::channel();
-    let handle = std::thread::spawn(move || {
-        f();
-        let _ = tx.send(());
-    });
-    match rx.recv_timeout(limit) {
-        Ok(()) => handle.join().unwrap(),
-        Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
-            // The thread panicked: re-raise its panic.
-            if let Err(p) = handle.join() {
-                std::panic::resume_unwind(p);
-            }
-        }
-        Err(std::sync::mpsc::RecvTimeoutError::Timeout) => panic!("test exceeded its hard timeout of {limit:?}"),
-    }
-}
 
 /// Two nodes: `a` listens on a free port, `b` connects to it.
 fn pair(ns: &str, role_a: &str, role_b: &str) -> (Node, Node) {
