@@ -14,8 +14,10 @@
 //! ```
 //!
 //! Behaviour per tick:
-//! - [`Priority::WaitForOther`]: holds still (full brake, wheels unchanged) until the
-//!   other car is `parked`, then plans with the parked car as an obstacle.
+//! - [`Priority::WaitForOther`]: drives like `Go` until the other car moves
+//!   ([`ExpertConfig::yield_on_motion_mps`]; at once when that is `None`), then holds
+//!   still (full brake, wheels unchanged) until the other car is `parked`, then plans
+//!   afresh with the parked car as an obstacle.
 //! - [`Priority::Go`]: plans at once, with the other (waiting) car's footprint, inflated by
 //!   `other_inflation_m`, as a static obstacle.
 //! - Replans when the lateral or heading error exceeds its bound (e.g. after noisy
@@ -165,6 +167,16 @@ pub struct ExpertConfig {
     pub goal_position_tolerance_m: f64,
     /// ... with the yaw this close, degrees.
     pub goal_yaw_tolerance_deg: f64,
+    /// A driver that must wait for the other car ([`Priority::WaitForOther`]) drives like
+    /// [`Priority::Go`] until it sees the other car move (|v| at least this, m/s); only
+    /// then does it yield: brake, hold until the other car has parked, and plan afresh.
+    /// `None`: it holds from the first tick. Why: a learner sees the other car's
+    /// priority only through its motion. With both cars at rest at tick 0, "hold" (type
+    /// iii) and "go" (type ii) were two labels of one state, and a deterministic policy
+    /// that picked "hold" deadlocked type ii, where the OV waits for the EV. The OV's
+    /// driver keeps `None` (it never learns, and a yielding OV that waits from tick 0 is
+    /// what tells the EV "go").
+    pub yield_on_motion_mps: Option<f64>,
 }
 
 impl Default for ExpertConfig {
@@ -174,7 +186,13 @@ impl Default for ExpertConfig {
             // default 0.9: it leaves the tracker 0.13 rad to correct with on full-lock arcs,
             // which cut the collisions of the noisy (epsilon 0.2) expert by about 3x.
             planner: PlannerConfig { steer_fraction: 0.8, ..PlannerConfig::default() },
-            tracker: TrackerConfig::default(),
+            // No standing pre-steer: the wheels turn while the car creeps. Standing
+            // (`presteer_still_ticks` 3, the tracker's default) had a slightly higher
+            // noisy TSR (nodes/expert/README.md), but a learner cannot imitate it: the
+            // three standing ticks and the tick the car sets off are, to the policy, one
+            // state with the labels "brake" and "go", and a policy that picks "brake"
+            // never leaves its start (the first CQL and BC runs: TSR 0-4 %).
+            tracker: TrackerConfig { presteer_still_ticks: 0, ..TrackerConfig::default() },
             grid: ActionGrid::default(),
             epsilon: 0.2,
             noise_while_waiting: true,
@@ -192,6 +210,7 @@ impl Default for ExpertConfig {
             ],
             goal_position_tolerance_m: 0.3,
             goal_yaw_tolerance_deg: 5.0,
+            yield_on_motion_mps: Some(0.05),
         }
     }
 }
@@ -223,6 +242,11 @@ impl ExpertConfig {
             if !(v.is_finite() && v > 0.0) {
                 return Err(ExpertError::Config(format!("{name} must be > 0, got {v}")));
             }
+        }
+        if let Some(v) = self.yield_on_motion_mps
+            && !(v.is_finite() && v > 0.0)
+        {
+            return Err(ExpertError::Config(format!("yield_on_motion_mps must be > 0, got {v}")));
         }
         for (name, v) in [("blocked_margin_m", self.blocked_margin_m), ("other_inflation_m", self.other_inflation_m)] {
             if !(v.is_finite() && v >= 0.0) {
@@ -266,6 +290,8 @@ pub struct ExpertDriver<P: PathPlanner = Planner> {
     status: DriverStatus,
     /// The wait for the other car is over (it parked, or there is none).
     released: bool,
+    /// A `WaitForOther` driver has seen the other car move and yields to it.
+    yielding: bool,
     pending: Option<Replan>,
     plans: u32,
     replans: u32,
@@ -318,6 +344,7 @@ impl<P: PathPlanner> ExpertDriver<P> {
             tracker: None,
             status: DriverStatus::Planning,
             released: priority == Priority::Go,
+            yielding: false,
             pending: None,
             plans: 0,
             replans: 0,
@@ -387,8 +414,18 @@ impl<P: PathPlanner> ExpertDriver<P> {
         if !self.released {
             match input.other {
                 Some(o) if !o.parked => {
-                    self.status = DriverStatus::Waiting;
-                    return self.output(hold, self.cfg.noise_while_waiting, None);
+                    let moves = self.cfg.yield_on_motion_mps.is_none_or(|v| o.state.speed_mps.abs() >= v);
+                    if moves && !self.yielding {
+                        // From here on the car yields; whatever it planned is stale once
+                        // the other car has parked.
+                        self.yielding = true;
+                        self.tracker = None;
+                        self.pending = None;
+                    }
+                    if self.yielding {
+                        self.status = DriverStatus::Waiting;
+                        return self.output(self.hold(&own), self.cfg.noise_while_waiting, None);
+                    }
                 }
                 _ => self.released = true,
             }

@@ -112,6 +112,73 @@ fn waits_with_zero_speed_until_the_other_has_parked() {
 }
 
 #[test]
+fn waiting_driver_drives_until_the_other_moves_then_yields_and_plans_afresh() {
+    let world = empty_world();
+    let params = VehicleParams::default();
+    let goal = slot_goal(&world, 3);
+    let (planner, calls) = recording();
+    let mut d = ExpertDriver::with_planner(planner, noise_free(), &params, world.clone(), goal, Priority::WaitForOther, 1)
+        .expect("driver");
+    let mut own = VehicleState::at_rest(ev_start(&world, 0.0, 0.5));
+    let mut other = VehicleState::at_rest(Pose2::new(20.0, 0.0, std::f64::consts::PI));
+    let seen = |s: &VehicleState, parked| OtherVehicle { state: *s, footprint: params.footprint(&s.pose), parked };
+    // The other car stands still: the driver plans at once and sets off.
+    for tick in 0..5 {
+        let out = d.act(&input(tick, own, Some(seen(&other, false))));
+        assert_eq!(out.status, DriverStatus::Tracking, "tick {tick}");
+        step(&params, &mut own, out.executed);
+    }
+    assert!(own.speed_mps > 0.05, "it moved off: {own:?}");
+    assert_eq!(calls.borrow().len(), 1);
+    // The other car moves: the driver yields, brakes to a standstill and holds.
+    for tick in 5..60 {
+        step(&params, &mut other, Action::new(0.3, 0.0, 1.0));
+        let out = d.act(&input(tick, own, Some(seen(&other, false))));
+        assert_eq!(out.status, DriverStatus::Waiting, "tick {tick}");
+        assert_eq!(out.executed.accel, -1.0);
+        step(&params, &mut own, out.executed);
+    }
+    assert_eq!(own.speed_mps, 0.0);
+    assert!(d.path().is_none(), "the stale path is dropped");
+    // Even standing still again, the other car keeps its right of way until it parks.
+    let out = d.act(&input(60, own, Some(seen(&VehicleState::at_rest(other.pose), false))));
+    assert_eq!(out.status, DriverStatus::Waiting);
+    // Parked: it plans anew, around the parked car, and drives.
+    let parked = seen(&VehicleState::at_rest(other.pose), true);
+    let mut moved = false;
+    for tick in 61..100 {
+        let out = d.act(&input(tick, own, Some(parked)));
+        step(&params, &mut own, out.executed);
+        moved |= own.speed_mps > 0.1;
+    }
+    assert!(moved);
+    let calls = calls.borrow();
+    assert_eq!(calls.len(), 2);
+    assert_eq!(calls[1], vec![parked.footprint.inflated(d.config().other_inflation_m)]);
+}
+
+#[test]
+fn without_yield_on_motion_a_waiting_driver_holds_from_the_first_tick() {
+    let world = empty_world();
+    let params = VehicleParams::default();
+    let goal = slot_goal(&world, 3);
+    let (planner, calls) = recording();
+    let cfg = ExpertConfig { yield_on_motion_mps: None, ..noise_free() };
+    let mut d = ExpertDriver::with_planner(planner, cfg, &params, world.clone(), goal, Priority::WaitForOther, 1)
+        .expect("driver");
+    let own = VehicleState::at_rest(ev_start(&world, 0.0, 0.5));
+    let other = VehicleState::at_rest(Pose2::new(20.0, 0.0, std::f64::consts::PI));
+    for tick in 0..20 {
+        let o = OtherVehicle { state: other, footprint: params.footprint(&other.pose), parked: false };
+        let out = d.act(&input(tick, own, Some(o)));
+        assert_eq!(out.status, DriverStatus::Waiting);
+    }
+    assert!(calls.borrow().is_empty());
+    let bad = ExpertConfig { yield_on_motion_mps: Some(0.0), ..noise_free() };
+    assert!(matches!(bad.validate(), Err(ExpertError::Config(m)) if m.contains("yield_on_motion_mps")));
+}
+
+#[test]
 fn go_driver_parks_in_an_empty_lot_and_holds() {
     let world = empty_world();
     let params = VehicleParams::default();
