@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor, nn};
 
 /// Format tag of [`CheckpointMeta::format`].
-pub const CHECKPOINT_FORMAT: &str = "seg-checkpoint/1";
+pub const CHECKPOINT_FORMAT: &str = "seg-checkpoint/2";
 /// Key of the metadata JSON in the safetensors header.
 pub const META_KEY: &str = "seg_checkpoint";
 
@@ -118,15 +118,18 @@ impl Checkpoint {
             .as_ref()
             .and_then(|m| m.get(META_KEY))
             .ok_or_else(|| bad(path, format!("no `{META_KEY}` entry in the safetensors metadata")))?;
-        let meta: CheckpointMeta = serde_json::from_str(json).map_err(|e| bad(path, format!("metadata: {e}")))?;
-        if meta.format != CHECKPOINT_FORMAT {
+        // The format first: an older checkpoint's metadata need not parse as this one's.
+        let raw: serde_json::Value = serde_json::from_str(json).map_err(|e| bad(path, format!("metadata: {e}")))?;
+        let format = raw.get("format").and_then(serde_json::Value::as_str).unwrap_or("(none)");
+        if format != CHECKPOINT_FORMAT {
             return Err(NetError::Mismatch {
                 path: path.to_path_buf(),
                 what: "format".into(),
                 expected: CHECKPOINT_FORMAT.into(),
-                found: meta.format,
+                found: format.to_owned(),
             });
         }
+        let meta: CheckpointMeta = serde_json::from_value(raw).map_err(|e| bad(path, format!("metadata: {e}")))?;
         let mut tensors = HashMap::new();
         for (name, view) in st.tensors() {
             if view.dtype() != Dtype::F32 {

@@ -48,8 +48,9 @@ impl Default for NetConfig {
     }
 }
 
-/// Width of the ego motion `m = (v, dv/dt)`.
-pub const MOTION_DIM: usize = 2;
+/// Width of the ego motion `m = (v, dv/dt, steering angle)` (the paper's two, and the
+/// steering angle: see `seg_lidar::observation`).
+pub const MOTION_DIM: usize = 3;
 /// Width of the target pose `p = (dx, dy, dyaw)`.
 pub const POSE_DIM: usize = 3;
 /// Width of an action `(a1, a2, a3)`.

@@ -28,7 +28,7 @@ impl Obs {
             return Err(NetError::Input(format!("pose has shape {:?}, expected [{b}, 3]", self.pose.size())));
         }
         if self.motion.size() != [b, MOTION_DIM as i64] {
-            return Err(NetError::Input(format!("motion has shape {:?}, expected [{b}, 2]", self.motion.size())));
+            return Err(NetError::Input(format!("motion has shape {:?}, expected [{b}, {MOTION_DIM}]", self.motion.size())));
         }
         Ok(b)
     }
@@ -50,10 +50,10 @@ pub struct Normaliser {
     pub pose_mean: [f32; 3],
     /// Standard deviation of `(dx, dy, dyaw)`.
     pub pose_std: [f32; 3],
-    /// Mean of `(v, dv/dt)`.
-    pub motion_mean: [f32; 2],
-    /// Standard deviation of `(v, dv/dt)`.
-    pub motion_std: [f32; 2],
+    /// Mean of `(v, dv/dt, steer)`.
+    pub motion_mean: [f32; MOTION_DIM],
+    /// Standard deviation of `(v, dv/dt, steer)`.
+    pub motion_std: [f32; MOTION_DIM],
 }
 
 /// Smallest standard deviation used (a constant feature is centred, not blown up).
@@ -61,7 +61,7 @@ const MIN_STD: f32 = 1e-3;
 
 impl Normaliser {
     /// Fixed scales without data: scans divided by `range_max_m`, differences by 1 m,
-    /// pose by (10 m, 10 m, pi rad), motion by (2.5 m/s, 2 m/s^2), nothing centred.
+    /// pose by (10 m, 10 m, pi rad), motion by (2.5 m/s, 2 m/s^2, 0.65 rad), nothing centred.
     pub fn fixed(l: usize, range_max_m: f32) -> Self {
         Self {
             scan_mean_m: vec![0.0; l],
@@ -69,8 +69,8 @@ impl Normaliser {
             diff_std_m: 1.0,
             pose_mean: [0.0; 3],
             pose_std: [10.0, 10.0, std::f32::consts::PI],
-            motion_mean: [0.0; 2],
-            motion_std: [2.5, 2.0],
+            motion_mean: [0.0; MOTION_DIM],
+            motion_std: [2.5, 2.0, 0.65],
         }
     }
 
@@ -92,9 +92,8 @@ impl Normaliser {
         let (pm, ps) = mean_std(pose)?;
         let (mm, ms) = mean_std(motion)?;
         let arr3 = |v: &[f32]| [v[0], v[1], v[2]];
-        let arr2 = |v: &[f32]| [v[0], v[1]];
         if pm.len() != POSE_DIM || mm.len() != MOTION_DIM {
-            return Err(NetError::Input(format!("pose/motion widths {} / {}, expected 3 / 2", pm.len(), mm.len())));
+            return Err(NetError::Input(format!("pose/motion widths {} / {}, expected {POSE_DIM} / {MOTION_DIM}", pm.len(), mm.len())));
         }
         Ok(Self {
             scan_mean_m,
@@ -102,8 +101,8 @@ impl Normaliser {
             diff_std_m,
             pose_mean: arr3(&pm),
             pose_std: arr3(&ps),
-            motion_mean: arr2(&mm),
-            motion_std: arr2(&ms),
+            motion_mean: arr3(&mm),
+            motion_std: arr3(&ms),
         })
     }
 

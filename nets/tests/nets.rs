@@ -16,7 +16,7 @@ fn obs(b: i64, k: usize, l: usize) -> Obs {
     Obs {
         scans_m: Tensor::rand([b, k as i64, l as i64], (Kind::Float, Device::Cpu)) * 20.0,
         pose: Tensor::randn([b, 3], (Kind::Float, Device::Cpu)) * 5.0,
-        motion: Tensor::randn([b, 2], (Kind::Float, Device::Cpu)),
+        motion: Tensor::randn([b, seg_nets::MOTION_DIM as i64], (Kind::Float, Device::Cpu)),
     }
 }
 
@@ -254,7 +254,7 @@ fn loading_names_the_path_and_the_mismatch() {
 fn normaliser_fit_standardises() {
     let frames = Tensor::randn([500, 6], (Kind::Float, Device::Cpu)) * 3.0 + 10.0;
     let pose = Tensor::randn([400, 3], (Kind::Float, Device::Cpu)) * 2.0 - 1.0;
-    let motion = Tensor::randn([400, 2], (Kind::Float, Device::Cpu)) * 0.5;
+    let motion = Tensor::randn([400, seg_nets::MOTION_DIM as i64], (Kind::Float, Device::Cpu)) * 0.5;
     let diffs = Tensor::randn([100, 2, 6], (Kind::Float, Device::Cpu)) * 0.1;
     let n = Normaliser::fit(&frames, &diffs, &pose, &motion).unwrap();
     assert_eq!(n.beams(), 6);

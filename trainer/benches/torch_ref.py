@@ -26,6 +26,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 ACTION_DIM = 3
+MOTION_DIM = 3  # m = (v, dv/dt, steering angle), as seg_nets::MOTION_DIM
 
 
 def mlp(sizes):
@@ -88,7 +89,7 @@ class Actor(nn.Module):
     def __init__(self, c, gaussian):
         super().__init__()
         self.gaussian = gaussian
-        self.net = mlp([c["d_model"] + 2] + c["actor_hidden"] + [2 * ACTION_DIM if gaussian else ACTION_DIM])
+        self.net = mlp([c["d_model"] + MOTION_DIM] + c["actor_hidden"] + [2 * ACTION_DIM if gaussian else ACTION_DIM])
 
     def act(self, x):
         out = self.net(x)
@@ -107,14 +108,14 @@ class Actor(nn.Module):
 class Ensemble(nn.Module):
     def __init__(self, c, n, naive):
         super().__init__()
-        dims = [c["d_model"] + 2 + ACTION_DIM] + c["critic_hidden"] + [1]
+        dims = [c["d_model"] + MOTION_DIM + ACTION_DIM] + c["critic_hidden"] + [1]
         self.ws = nn.ParameterList()
         self.bs = nn.ParameterList()
         for i in range(len(dims) - 1):
             bound = 1.0 / math.sqrt(dims[i])
             self.ws.append(nn.Parameter(torch.empty(n, dims[i], dims[i + 1]).uniform_(-bound, bound)))
             self.bs.append(nn.Parameter(torch.empty(n, 1, dims[i + 1]).uniform_(-bound, bound)))
-        self.n, self.sd, self.naive = n, c["d_model"] + 2, naive
+        self.n, self.sd, self.naive = n, c["d_model"] + MOTION_DIM, naive
 
     def forward(self, state, actions, frozen=False):
         ws = [w.detach() if frozen else w for w in self.ws]
@@ -276,8 +277,8 @@ def make_data(c, n_frames=1200, n=1000):
         "next_obs_idx": obs_idx + 1,
         "pose": torch.randn(n, 3, generator=g),
         "next_pose": torch.randn(n, 3, generator=g),
-        "motion": torch.randn(n, 2, generator=g),
-        "next_motion": torch.randn(n, 2, generator=g),
+        "motion": torch.randn(n, MOTION_DIM, generator=g),
+        "next_motion": torch.randn(n, MOTION_DIM, generator=g),
         "action": Grid().table[torch.randint(0, 242, (n,), generator=g)],
         "reward": torch.randn(n, generator=g),
         "done": (torch.rand(n, generator=g) < 0.01).float(),

@@ -174,6 +174,35 @@ impl Default for SacConfig {
     }
 }
 
+/// How training batches are drawn from the data set (every stage, every algorithm).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SamplingConfig {
+    /// A standstill run (consecutive transitions of one episode whose state has
+    /// `|v| < still_speed_mps`) longer than this many ticks is down-weighted so that the
+    /// whole run weighs this many transitions. A 20 s wait for the other car is one
+    /// decision repeated 200 times; sampled uniformly (the paper's), the waits of type
+    /// iii outnumber the ticks where the expert sets off by about 70 to 1, and the
+    /// learned policy does not leave its start. `0`: uniform sampling. On the 300-episode
+    /// data set (`--pretrained` BC, lr 1e-3, 20 epochs) the BC action at tick 0 of type
+    /// i (label 0.6) went from -0.73 (uniform) to -0.25 (0.25 m/s, 3 ticks).
+    pub still_run_cap_ticks: usize,
+    /// Speed below which a state counts as standing, m/s. 0.25, not the world's 0.05:
+    /// the epsilon noise keeps nudging a waiting car to ~0.2 m/s, and 0.05 would cut
+    /// every wait into short runs that the cap never reaches.
+    pub still_speed_mps: f64,
+    /// The standstill states whose expert action sets off (`a*_1 > 0`) are weighted up
+    /// to at least this share of the standstill draws (class balancing of the one
+    /// decision a standing car makes). `0`: off.
+    pub setoff_share: f64,
+}
+
+impl Default for SamplingConfig {
+    fn default() -> Self {
+        Self { still_run_cap_ticks: 3, still_speed_mps: 0.25, setoff_share: 0.0 }
+    }
+}
+
 /// Everything `seg-train fit` uses.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -186,6 +215,8 @@ pub struct TrainConfig {
     pub device: String,
     /// Mini-batch size (paper: 256).
     pub batch_size: usize,
+    /// Which transitions batches are drawn from, and how often.
+    pub sampling: SamplingConfig,
     /// Stage 1 epochs (paper: 20).
     pub epochs_bc: usize,
     /// Stage 2 epochs (paper: 80).
@@ -213,6 +244,7 @@ impl Default for TrainConfig {
             threads: 0,
             device: "cpu".to_owned(),
             batch_size: 256,
+            sampling: SamplingConfig::default(),
             epochs_bc: 20,
             epochs_rl: 80,
             checkpoint_every_epoch: false,
@@ -274,6 +306,12 @@ impl TrainConfig {
         }
         if self.cql.n_uniform + self.cql.n_policy == 0 {
             return bad("CQL needs at least one candidate (cql.n_uniform + cql.n_policy)".into());
+        }
+        if !(self.sampling.still_speed_mps.is_finite() && self.sampling.still_speed_mps >= 0.0) {
+            return bad(format!("sampling.still_speed_mps = {} must be >= 0", self.sampling.still_speed_mps));
+        }
+        if !(0.0..1.0).contains(&self.sampling.setoff_share) {
+            return bad(format!("sampling.setoff_share = {} must be in [0, 1)", self.sampling.setoff_share));
         }
         if self.td3bc.policy_delay == 0 {
             return bad("td3bc.policy_delay must be >= 1".into());

@@ -24,15 +24,16 @@
 
 use rand::Rng;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
-use seg_nets::Obs;
+use seg_nets::{MOTION_DIM, Obs};
 use seg_world::{ActionGrid, RewardConfig};
+use crate::config::SamplingConfig;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor};
 
 /// Format tag of [`DatasetMeta::format`].
-pub const DATASET_FORMAT: &str = "seg-dataset/1";
+pub const DATASET_FORMAT: &str = "seg-dataset/2";
 /// Key of the metadata JSON in the safetensors header.
 pub const META_KEY: &str = "seg_dataset";
 
@@ -176,8 +177,8 @@ pub fn write(path: &Path, meta: &DatasetMeta, a: &DatasetArrays) -> Result<(), D
         ("frames", &a.frames, vec![f, l]),
         ("pose", &a.pose, vec![n, 3]),
         ("next_pose", &a.next_pose, vec![n, 3]),
-        ("motion", &a.motion, vec![n, 2]),
-        ("next_motion", &a.next_motion, vec![n, 2]),
+        ("motion", &a.motion, vec![n, MOTION_DIM]),
+        ("next_motion", &a.next_motion, vec![n, MOTION_DIM]),
         ("action", &a.action, vec![n, 3]),
         ("expert_action", &a.expert_action, vec![n, 3]),
         ("reward", &a.reward, vec![n]),
@@ -346,8 +347,8 @@ impl Dataset {
             next_obs_idx: long("next_obs_idx", &[n, k])?,
             pose: float("pose", &[n, 3])?,
             next_pose: float("next_pose", &[n, 3])?,
-            motion: float("motion", &[n, 2])?,
-            next_motion: float("next_motion", &[n, 2])?,
+            motion: float("motion", &[n, MOTION_DIM])?,
+            next_motion: float("next_motion", &[n, MOTION_DIM])?,
             action: float("action", &[n, 3])?,
             action_index: long("action_index", &[n])?,
             expert_action: float("expert_action", &[n, 3])?,
@@ -390,8 +391,8 @@ impl Dataset {
             next_obs_idx: it("next_obs_idx", &a.next_obs_idx, &[n, k])?,
             pose: ft("pose", &a.pose, &[n, 3])?,
             next_pose: ft("next_pose", &a.next_pose, &[n, 3])?,
-            motion: ft("motion", &a.motion, &[n, 2])?,
-            next_motion: ft("next_motion", &a.next_motion, &[n, 2])?,
+            motion: ft("motion", &a.motion, &[n, MOTION_DIM as i64])?,
+            next_motion: ft("next_motion", &a.next_motion, &[n, MOTION_DIM as i64])?,
             action: ft("action", &a.action, &[n, 3])?,
             action_index: it("action_index", &a.action_index, &[n])?,
             expert_action: ft("expert_action", &a.expert_action, &[n, 3])?,
@@ -509,6 +510,29 @@ impl Dataset {
         self.batch(&Tensor::from_slice(&idx).to_device(self.frames.device()))
     }
 
+    /// `batch` transitions drawn with replacement by `sampler`.
+    pub fn sample_with<R: Rng>(&self, sampler: &Sampler, rng: &mut R, batch: usize) -> Batch {
+        let idx = sampler.indices(rng, self.len(), batch);
+        self.batch(&Tensor::from_slice(&idx).to_device(self.frames.device()))
+    }
+
+    /// The sampler of `cfg` for this data set.
+    pub fn sampler(&self, cfg: &SamplingConfig) -> Result<Sampler, DataError> {
+        if cfg.still_run_cap_ticks == 0 && cfg.setoff_share <= 0.0 {
+            return Ok(Sampler::uniform());
+        }
+        let v = Vec::<f32>::try_from(self.motion.select(1, 0).to_device(Device::Cpu))
+            .map_err(|e| fmt_err(&self.path, format!("reading speeds: {e}")))?;
+        let ep = Vec::<i64>::try_from(self.episode.to_device(Device::Cpu))
+            .map_err(|e| fmt_err(&self.path, format!("reading episodes: {e}")))?;
+        let a1 = Vec::<f32>::try_from(self.expert_action.select(1, 0).to_device(Device::Cpu))
+            .map_err(|e| fmt_err(&self.path, format!("reading expert actions: {e}")))?;
+        let still = cfg.still_speed_mps as f32;
+        let mut w = still_run_weights(&v, &ep, still, cfg.still_run_cap_ticks);
+        balance_setoff(&mut w, &v, &a1, still, cfg.setoff_share);
+        Ok(Sampler::weighted(&w))
+    }
+
     /// Consecutive-scan differences of up to `max_rows` states (for normalisation).
     pub fn diff_sample(&self, max_rows: i64) -> Tensor {
         let n = self.len() as i64;
@@ -517,5 +541,182 @@ impl Dataset {
         let stacks = self.stacks(&self.obs_idx.index_select(0, &rows));
         let k = stacks.size()[1];
         stacks.narrow(1, 1, k - 1) - stacks.narrow(1, 0, k - 1)
+    }
+}
+
+/// Sampling weight per transition (rows in episode order): 1, except inside a run of
+/// more than `cap` consecutive standstill states (`|v| < still`) of one episode, whose
+/// transitions get `cap / run length` each (see [`SamplingConfig`]).
+pub fn still_run_weights(speed: &[f32], episode: &[i64], still: f32, cap: usize) -> Vec<f64> {
+    let mut w = vec![1.0; speed.len()];
+    let mut i = 0;
+    while i < speed.len() {
+        if speed[i].abs() >= still {
+            i += 1;
+            continue;
+        }
+        let mut j = i;
+        while j < speed.len() && episode[j] == episode[i] && speed[j].abs() < still {
+            j += 1;
+        }
+        let len = j - i;
+        if cap > 0 && len > cap {
+            let each = cap as f64 / len as f64;
+            w[i..j].fill(each);
+        }
+        i = j;
+    }
+    w
+}
+
+/// Scales the weights of the standstill states (`|v| < still`) whose expert action sets
+/// off (`a*_1 > 0`) so that they make at least `share` of the standstill weight (no
+/// change when they already do, when there are none, or when `share <= 0`).
+pub fn balance_setoff(w: &mut [f64], speed: &[f32], expert_a1: &[f32], still: f32, share: f64) {
+    if share <= 0.0 {
+        return;
+    }
+    let share = share.min(0.999);
+    let (mut go, mut all) = (0.0, 0.0);
+    for i in 0..w.len() {
+        if speed[i].abs() < still {
+            all += w[i];
+            if expert_a1[i] > 0.0 {
+                go += w[i];
+            }
+        }
+    }
+    if go <= 0.0 || go / all >= share {
+        return;
+    }
+    let f = share * (all - go) / ((1.0 - share) * go);
+    for i in 0..w.len() {
+        if speed[i].abs() < still && expert_a1[i] > 0.0 {
+            w[i] *= f;
+        }
+    }
+}
+
+/// Draws transition indices: uniformly, or in proportion to per-transition weights.
+#[derive(Clone, Debug)]
+pub struct Sampler {
+    /// Cumulative weights (`None`: uniform).
+    cdf: Option<Vec<f64>>,
+}
+
+impl Sampler {
+    /// Every transition equally likely.
+    pub fn uniform() -> Self {
+        Self { cdf: None }
+    }
+
+    /// Transition `i` drawn with probability `weights[i] / sum(weights)`.
+    pub fn weighted(weights: &[f64]) -> Self {
+        let mut acc = 0.0;
+        let cdf = weights
+            .iter()
+            .map(|w| {
+                acc += w.max(0.0);
+                acc
+            })
+            .collect();
+        Self { cdf: Some(cdf) }
+    }
+
+    /// The share of the draws that go to `rows` (for reports and tests).
+    pub fn share(&self, rows: impl Iterator<Item = usize>, n: usize) -> f64 {
+        match &self.cdf {
+            None => rows.count() as f64 / n.max(1) as f64,
+            Some(c) => {
+                let total = c.last().copied().unwrap_or(0.0);
+                let w = |i: usize| c[i] - if i == 0 { 0.0 } else { c[i - 1] };
+                rows.map(w).sum::<f64>() / total.max(f64::MIN_POSITIVE)
+            }
+        }
+    }
+
+    /// `batch` indices in `0..n` with replacement.
+    pub fn indices<R: Rng>(&self, rng: &mut R, n: usize, batch: usize) -> Vec<i64> {
+        match &self.cdf {
+            Some(c) if c.len() == n && c.last().is_some_and(|t| *t > 0.0) => {
+                let total = c[n - 1];
+                (0..batch)
+                    .map(|_| {
+                        let u = rng.random::<f64>() * total;
+                        c.partition_point(|x| *x <= u).min(n - 1) as i64
+                    })
+                    .collect()
+            }
+            _ => (0..batch).map(|_| rng.random_range(0..n as i64)).collect(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod sampler_tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn long_standstill_runs_weigh_as_much_as_cap_ticks() {
+        // Episode 0: 2 moving, 30 still, 1 moving; episode 1: 5 still (under the cap),
+        // then 12 still split from episode 0's run by the episode boundary.
+        let mut v = vec![1.0, 1.0];
+        v.extend([0.0; 30]);
+        v.push(1.0);
+        v.extend([0.01; 5]);
+        v.push(2.0);
+        v.extend([0.0; 12]);
+        let mut ep = vec![0; 33];
+        ep.extend([1; 18]);
+        let w = still_run_weights(&v, &ep, 0.05, 10);
+        assert_eq!(w.len(), v.len());
+        assert_eq!(&w[0..2], &[1.0, 1.0]);
+        assert!((w[2..32].iter().sum::<f64>() - 10.0).abs() < 1e-9);
+        assert!(w[2..32].iter().all(|x| (*x - 1.0 / 3.0).abs() < 1e-12));
+        assert_eq!(w[32], 1.0);
+        assert!(w[33..38].iter().all(|x| *x == 1.0), "a run under the cap keeps weight 1");
+        assert!((w[39..51].iter().sum::<f64>() - 10.0).abs() < 1e-9);
+        // A run does not continue across episodes.
+        let w2 = still_run_weights(&[0.0; 12], &[0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1], 0.05, 10);
+        assert!(w2.iter().all(|x| *x == 1.0));
+        // cap 0: uniform.
+        assert!(still_run_weights(&v, &ep, 0.05, 0).iter().all(|x| *x == 1.0));
+    }
+
+    #[test]
+    fn set_off_states_are_raised_to_their_share_of_the_standstill_weight() {
+        // 6 standstill states (1 sets off), 2 moving ones.
+        let v = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0];
+        let a1 = [0.6, -1.0, -1.0, -1.0, -1.0, -1.0, 0.6, -0.2];
+        let mut w = vec![1.0; 8];
+        balance_setoff(&mut w, &v, &a1, 0.25, 0.5);
+        assert!((w[0] - 5.0).abs() < 1e-9, "{w:?}");
+        assert!(w[1..].iter().all(|x| *x == 1.0), "only standstill set-off states change: {w:?}");
+        let share = w[0] / w[..6].iter().sum::<f64>();
+        assert!((share - 0.5).abs() < 1e-9);
+        // Already above the share, or off: unchanged.
+        let mut w2 = vec![1.0; 8];
+        balance_setoff(&mut w2, &v, &a1, 0.25, 0.1);
+        assert!(w2.iter().all(|x| *x == 1.0));
+        balance_setoff(&mut w2, &v, &a1, 0.25, 0.0);
+        assert!(w2.iter().all(|x| *x == 1.0));
+    }
+
+    #[test]
+    fn weighted_draws_follow_the_weights() {
+        let s = Sampler::weighted(&[1.0, 0.0, 3.0, 1.0]);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let idx = s.indices(&mut rng, 4, 40_000);
+        let count = |k: i64| idx.iter().filter(|i| **i == k).count() as f64 / 40_000.0;
+        assert_eq!(count(1), 0.0, "a zero weight is never drawn");
+        assert!((count(0) - 0.2).abs() < 0.01, "{}", count(0));
+        assert!((count(2) - 0.6).abs() < 0.01, "{}", count(2));
+        assert!((count(3) - 0.2).abs() < 0.01, "{}", count(3));
+        assert!((s.share([2usize].into_iter(), 4) - 0.6).abs() < 1e-12);
+        let u = Sampler::uniform();
+        let idx = u.indices(&mut rng, 4, 4000);
+        assert!(idx.iter().all(|i| (0..4).contains(i)));
+        assert!((u.share([0usize, 1].into_iter(), 4) - 0.5).abs() < 1e-12);
     }
 }

@@ -15,7 +15,7 @@
 
 use crate::algo::{Algo, Learner, Metric, StepStats, check_net, device_of};
 use crate::config::TrainConfig;
-use crate::data::Dataset;
+use crate::data::{Dataset, Sampler};
 use crate::plot::{self, Curve};
 use crate::TrainError;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -150,6 +150,7 @@ impl Csv {
 
 struct Run<'a> {
     ds: &'a Dataset,
+    sampler: Sampler,
     rng: ChaCha8Rng,
     csv: Csv,
     rows: Vec<EpochRow>,
@@ -179,7 +180,7 @@ impl Run<'_> {
             let mut acc = Acc::default();
             let te = Instant::now();
             for i in 0..n {
-                let b = self.ds.sample_batch(&mut self.rng, self.batch);
+                let b = self.ds.sample_with(&self.sampler, &mut self.rng, self.batch);
                 let s = learner.update(&b)?;
                 for m in [Metric::BcLoss, Metric::CriticLoss, Metric::ActorLoss] {
                     if let Some(v) = s.get(m).filter(|v| !v.is_finite()) {
@@ -284,8 +285,22 @@ pub fn fit(opts: &FitOptions) -> Result<FitSummary, TrainError> {
         Some(ck) => ck.meta.normaliser.clone(),
         None => Normaliser::fit(&ds.frames, &ds.diff_sample(8192), &ds.pose, &ds.motion)?,
     };
+    let sampler = ds.sampler(&cfg.sampling)?;
+    if cfg.sampling.still_run_cap_ticks > 0 {
+        let still = Vec::<f32>::try_from(ds.motion.select(1, 0).to_device(tch::Device::Cpu))
+            .map_err(|e| TrainError::Other(e.to_string()))?;
+        let rows = still.iter().enumerate().filter(|(_, v)| v.abs() < cfg.sampling.still_speed_mps as f32).map(|(i, _)| i);
+        let n_still = rows.clone().count();
+        tracing::info!(
+            "sampling: standstill runs capped at {} ticks: standstill states are {:.1} % of the data, {:.1} % of the draws",
+            cfg.sampling.still_run_cap_ticks,
+            100.0 * n_still as f64 / ds.len().max(1) as f64,
+            100.0 * sampler.share(rows, ds.len())
+        );
+    }
     let mut run = Run {
         ds: &ds,
+        sampler,
         rng: ChaCha8Rng::seed_from_u64(cfg.seed),
         csv: Csv::create(opts.out.join("metrics.csv"))?,
         rows: Vec::new(),

@@ -85,7 +85,7 @@ pub fn generate(cfg: &SynthConfig) -> (DatasetMeta, DatasetArrays) {
             }
             poses.push(pose);
             if t == t_len {
-                motions.push([v, 0.0]);
+                motions.push([v, 0.0, 0.0]);
                 break;
             }
             let star = grid.project(expert(pose)).1;
@@ -96,7 +96,7 @@ pub fn generate(cfg: &SynthConfig) -> (DatasetMeta, DatasetArrays) {
             };
             let e = exec.to_array();
             let v_new = (v + 0.5 * e[0]).clamp(-1.5, 2.5) * e[2].signum();
-            motions.push([v, (v_new - v) / 0.1]);
+            motions.push([v, (v_new - v) / 0.1, 0.0]);
             acts.push((exec, star));
             pose[0] -= 0.1 * v_new.abs() + 0.05 * e[0];
             pose[1] -= 0.05 * e[1];

@@ -5,8 +5,13 @@
 //! - `p_t`: the target pose in the EV frame, `(dx, dy, dyaw)`. The EV frame is the EV box
 //!   centre with the EV heading (the lidar origin); the target is the target car-centre
 //!   pose (the slot centre with the nose-in heading); `dyaw` is wrapped to `(-pi, pi]`.
-//! - `m_t`: the ego motion `(v, dv/dt)`: signed speed (m/s) and the mean acceleration of
-//!   the last step (m/s^2), as the world's `VehicleState` reports them.
+//! - `m_t`: the ego motion `(v, dv/dt, delta)`: signed speed (m/s), the mean acceleration
+//!   of the last step (m/s^2) and the front-wheel steering angle (rad), as the world's
+//!   `VehicleState` reports them. The paper's `m_t` is `(v, dv/dt)`; the steering angle
+//!   is ours. With the steering-rate limit of our vehicle, the expert turns its wheels at
+//!   a standstill before it sets off (at the start and at every cusp): without `delta`,
+//!   those ticks and the tick it sets off are one state with two labels ("brake", "go"),
+//!   and a learned policy that picks "brake" never moves.
 //!
 //! The encoder (DESIGN.md §7) reads `d_t` ([`Observation::latest_scan`]) and the `K - 1`
 //! temporal differences `dD_t` ([`Observation::temporal_diffs_into`]).
@@ -16,6 +21,9 @@ use crate::scan::Scan;
 use crate::{LidarConfig, LidarError};
 use seg_world::{Pose2, VehicleParams, VehicleState};
 use serde::{Deserialize, Serialize};
+
+/// Width of `m_t`.
+pub const MOTION_DIM: usize = 3;
 
 /// Largest stack depth [`ObservationConfig::validate`] accepts.
 pub const MAX_K: usize = 64;
@@ -56,8 +64,8 @@ pub struct Observation {
     pub scans: Vec<f32>,
     /// `p_t = (dx_m, dy_m, dyaw_rad)` of the target in the EV frame.
     pub target_pose: [f32; 3],
-    /// `m_t = (v_mps, dv_dt_mps2)`.
-    pub ego_motion: [f32; 2],
+    /// `m_t = (v_mps, dv_dt_mps2, steer_rad)`.
+    pub ego_motion: [f32; MOTION_DIM],
 }
 
 impl Observation {
@@ -94,13 +102,13 @@ impl Observation {
         v
     }
 
-    /// Length of [`Observation::flat_into`]'s output: `(K - 1) * L + L + 3 + 2`.
+    /// Length of [`Observation::flat_into`]'s output: `(K - 1) * L + L + 3 + 3`.
     pub fn flat_len(&self) -> usize {
-        self.k * self.beams + 5
+        self.k * self.beams + 3 + MOTION_DIM
     }
 
     /// The encoder's input as one vector (cleared first):
-    /// `[dD_t ((K-1) x L) | d_t (L) | p_t (3) | m_t (2)]`.
+    /// `[dD_t ((K-1) x L) | d_t (L) | p_t (3) | m_t (3)]`.
     pub fn flat_into(&self, out: &mut Vec<f32>) {
         self.temporal_diffs_into(out);
         out.extend_from_slice(self.latest_scan());
@@ -199,9 +207,14 @@ impl ObservationBuilder {
         out.scans.extend_from_slice(&self.ring[split..]);
         out.scans.extend_from_slice(&self.ring[..split]);
         out.target_pose = target_in_ev_frame(ego, ego_params, target);
-        out.ego_motion = [ego.speed_mps as f32, ego.accel_mps2 as f32];
+        out.ego_motion = ego_motion(ego);
         Ok(())
     }
+}
+
+/// `m_t` of the EV state `ego`: `(v, dv/dt, steering angle)`.
+pub fn ego_motion(ego: &VehicleState) -> [f32; MOTION_DIM] {
+    [ego.speed_mps as f32, ego.accel_mps2 as f32, ego.steer_rad as f32]
 }
 
 /// `p_t`: `target` in the EV frame (EV box centre and heading), yaw in `(-pi, pi]`.
@@ -328,11 +341,11 @@ mod tests {
     }
 
     #[test]
-    fn ego_motion_is_speed_and_accel() {
+    fn ego_motion_is_speed_accel_and_steering_angle() {
         let mut b = builder();
-        let ev = VehicleState { speed_mps: -1.25, accel_mps2: 0.5, ..at_rest() };
+        let ev = VehicleState { speed_mps: -1.25, accel_mps2: 0.5, steer_rad: -0.375, ..at_rest() };
         let o = b.push(&scan(0.0), &ev, &VehicleParams::default(), &Pose2::default()).unwrap();
-        assert_eq!(o.ego_motion, [-1.25, 0.5]);
+        assert_eq!(o.ego_motion, [-1.25, 0.5, -0.375]);
     }
 
     #[test]

@@ -9,7 +9,7 @@
 //!   are the same;
 //! - `p_t`: [`seg_lidar::observation::target_in_ev_frame`] of the EV state and the
 //!   episode's target (slot centre, nose-in heading, `Env::ev_target`);
-//! - `m_t`: `(v, dv/dt)` of the EV state.
+//! - `m_t`: `(v, dv/dt, steering angle)` of the EV state.
 //!
 //! The executed action is `Pi(pi(s))`, the grid projection of the policy's action
 //! ([`seg_nets::Policy::act_grid`]).
@@ -162,7 +162,7 @@ pub fn act_on(policy: &Policy, o: &Observation) -> anyhow::Result<PolicyAction> 
     let obs = Obs {
         scans_m: Tensor::from_slice(&o.scans).reshape([1, k, l]),
         pose: Tensor::from_slice(&o.target_pose).reshape([1, 3]),
-        motion: Tensor::from_slice(&o.ego_motion).reshape([1, 2]),
+        motion: Tensor::from_slice(&o.ego_motion).reshape([1, o.ego_motion.len() as i64]),
     };
     let (index, _) = policy.act_grid(&obs)?;
     let index = index.int64_value(&[0]);

@@ -7,7 +7,7 @@
 //!   oldest first: the stack of `seg_lidar::ObservationBuilder` (padded at the episode
 //!   start by repeating the first scan); `next_obs_idx[t]` the same for `t + 1`.
 //! - `pose[t]` = [`seg_lidar::observation::target_in_ev_frame`] of the EV state of tick
-//!   `t` and the target slot; `motion[t]` = `(v, dv/dt)` of that state.
+//!   `t` and the target slot; `motion[t]` = `(v, dv/dt, steering angle)` of that state.
 //! - `action[t]` = the executed command of tick `t` (`/ego/cmd`), `action_index[t]` its
 //!   grid index, `expert_action[t]` = `a*` of `/ego/expert`.
 //! - `reward[t]` = `r_g + r_p + r_c + r_u` with `seg_world::reward` and the configured
@@ -150,7 +150,7 @@ fn append(
     }
     let stack = |end: usize| (0..k_stack).map(move |j| (first_frame + (end + j + 1).saturating_sub(k_stack)) as i64);
     let pose = |i: usize| target_in_ev_frame(&ep.ego[i], vehicle, &ep.target);
-    let motion = |i: usize| [ep.ego[i].speed_mps as f32, ep.ego[i].accel_mps2 as f32];
+    let motion = |i: usize| seg_lidar::observation::ego_motion(&ep.ego[i]);
     for t in 0..ep.ticks() {
         a.obs_idx.extend(stack(t));
         a.next_obs_idx.extend(stack(t + 1));

@@ -13,7 +13,7 @@
 //!   does not publish as a tick), and the lidar scan of `s_K` (`seg_lidar::Lidar`).
 //! - [`build`]: the states (`seg_lidar` semantics: `K`-stack padded at the start by
 //!   repeating the first scan, `p_t` from [`seg_lidar::observation::target_in_ev_frame`],
-//!   `m_t = (v, dv/dt)`), rewards recomputed with `seg_world::reward` and the configured
+//!   `m_t = (v, dv/dt, steering angle)`), rewards recomputed with `seg_world::reward` and the configured
 //!   constants, done flags, and the summary.
 //! - [`summary`]: the JSON summary ([`BuildSummary`], stored in the file's header next
 //!   to [`crate::data::DatasetMeta`]) and its text form.

@@ -334,13 +334,13 @@ fn transitions_states_rewards_and_done_flags_match_the_rollouts() {
                 idx.iter().flat_map(|&f| a.frames[f as usize * l..(f as usize + 1) * l].iter().copied()).collect();
             assert_eq!(stack, obs[t].scans, "stack of episode {ei} t {t}");
             assert_eq!(row3(&a.pose, i), obs[t].target_pose);
-            assert_eq!([a.motion[2 * i], a.motion[2 * i + 1]], obs[t].ego_motion);
+            assert_eq!(a.motion[3 * i..3 * i + 3], obs[t].ego_motion);
             // s_t+1 is the following tick's state (the replayed final state after the last step).
             let next_stack: Vec<f32> =
                 next.iter().flat_map(|&f| a.frames[f as usize * l..(f as usize + 1) * l].iter().copied()).collect();
             assert_eq!(next_stack, obs[t + 1].scans, "next stack of episode {ei} t {t}");
             assert_eq!(row3(&a.next_pose, i), obs[t + 1].target_pose);
-            assert_eq!([a.next_motion[2 * i], a.next_motion[2 * i + 1]], obs[t + 1].ego_motion);
+            assert_eq!(a.next_motion[3 * i..3 * i + 3], obs[t + 1].ego_motion);
             if t + 1 < n {
                 assert_eq!(next, &a.obs_idx[(i + 1) * k..(i + 2) * k]);
                 assert_eq!(row3(&a.next_pose, i), row3(&a.pose, i + 1));
