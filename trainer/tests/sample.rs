@@ -46,9 +46,9 @@ fn sample_recording_to_data_set_to_cql_smoke_run() {
     let meta = &info["seg_dataset"];
     let transitions = meta["transitions"].as_u64().unwrap();
     let episodes = meta["episodes"].as_u64().unwrap();
-    assert!(transitions > 0 && episodes >= 3, "{meta}");
+    assert!(transitions > 0 && episodes == 6, "the sample holds 2 episodes per task type: {meta}");
     for t in ["i", "ii", "iii"] {
-        assert!(meta["episodes_per_task_type"][t].as_u64().unwrap() >= 1, "no episode of type {t}: {meta}");
+        assert_eq!(meta["episodes_per_task_type"][t].as_u64(), Some(2), "episodes of type {t}: {meta}");
         assert!(meta["transitions_per_task_type"][t].as_u64().unwrap() >= 1, "no transition of type {t}: {meta}");
     }
     // K steps give K transitions and K + 1 frames per episode.
