@@ -28,12 +28,22 @@ fn episode(seed: u64, task: TaskType, slot: u8, epsilon: f64) -> Episode {
     let expert = ExpertConfig { epsilon, ..ExpertConfig::default() };
     let mut replans = 0;
     let mut moved_while_waiting = false;
+    let mut ov_moved_at: Option<u64> = None;
     let res = run_episode(&mut env, &expert, seed, |env, ev, _ov| {
         replans = ev.replans;
-        // Type iii: until the OV has parked the EV stands (noise-free); type ii: the OV
-        // stands for the whole episode (it ends when the EV has parked).
-        if task == TaskType::Iii && !env.ov_parked() && env.ev().speed_mps != 0.0 {
-            moved_while_waiting = true;
+        // Type iii: the EV sets off like the OV and yields once the OV moves
+        // (`yield_on_motion_mps`): from 3 ticks after that (its braking) until the OV has
+        // parked it stands (noise-free), having crept at most 0.1 m; type ii: the OV stands
+        // for the whole episode (it ends when the EV has parked).
+        if ov_moved_at.is_none() && env.ov().is_some_and(|o| o.speed_mps.abs() >= 0.05) {
+            ov_moved_at = Some(env.tick());
+        }
+        if task == TaskType::Iii && !env.ov_parked() {
+            let braked = ov_moved_at.is_some_and(|t| env.tick() > t + 3);
+            let crept = env.ev().pose.distance(&env.scenario().ev_start) > 0.1;
+            if (braked && env.ev().speed_mps != 0.0) || crept {
+                moved_while_waiting = true;
+            }
         }
         if task == TaskType::Ii && env.ov().is_some_and(|o| o.speed_mps != 0.0) {
             moved_while_waiting = true;
