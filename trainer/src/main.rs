@@ -25,6 +25,10 @@ enum Cmd {
     /// Build a data set from MCAP recordings (`dataset RECORDINGS... --out FILE`), or
     /// print a data set's summary (`dataset --info FILE`).
     Dataset(seg_train::dataset::DatasetArgs),
+    /// Closed-loop evaluation of a checkpoint: the paper's table per split (`seg-policy eval`).
+    Eval(seg_policy::cli::EvalArgs),
+    /// The whole study: collect, build the data set, train the five methods, evaluate, report.
+    Reproduce(seg_train::reproduce::ReproduceArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -98,6 +102,12 @@ fn main() -> anyhow::Result<()> {
         .init();
     match Cli::parse().cmd {
         Cmd::Fit(a) => run_fit(a),
+        Cmd::Eval(a) => seg_policy::cli::run_eval(&a).map(|_| ()),
+        Cmd::Reproduce(a) => {
+            let report = seg_train::reproduce::run(&a)?;
+            println!("{}", report.display());
+            Ok(())
+        }
         Cmd::Dataset(a) => {
             print!("{}", seg_train::dataset::run_cli(&a)?);
             Ok(())

@@ -52,6 +52,8 @@ pub struct TrainSettings {
     pub epochs_rl: usize,
     /// Cap on the gradient steps per method (0: none).
     pub max_steps: u64,
+    /// libtorch intra-op threads of training (0: one per core).
+    pub threads: usize,
     /// Further `seg-train fit --set` overrides.
     pub sets: Vec<String>,
 }
@@ -91,6 +93,7 @@ impl ReproduceConfig {
                 epochs_bc: 20,
                 epochs_rl: 80,
                 max_steps: 0,
+                threads: 0,
                 sets: Vec::new(),
             },
             eval: EvalSettings { episodes_per_cell: 24, types: TaskType::ALL.to_vec(), jobs: 0 },
@@ -235,7 +238,17 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         std::fs::write(&stored, &settings).with_context(|| format!("writing {}", stored.display()))?;
     }
     let started = Instant::now();
-    let mut timings: Vec<(String, f64)> = Vec::new();
+    // Stage wall times, kept across resumed runs (`timings.json`).
+    let timings_path = l.p("timings.json");
+    let mut timings: Vec<(String, f64)> =
+        std::fs::read_to_string(&timings_path).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default();
+    let mut record = |name: String, t: Instant| -> anyhow::Result<()> {
+        let secs = t.elapsed().as_secs_f64();
+        timings.retain(|(n, _)| *n != name);
+        timings.push((name, secs));
+        std::fs::write(&timings_path, serde_json::to_string_pretty(&timings)? + "\n")
+            .with_context(|| format!("writing {}", timings_path.display()))
+    };
 
     // 1. collect.
     if l.dataset().is_file() {
@@ -244,6 +257,10 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         eprintln!("==> collect: done before");
     } else {
         let t = stage("collect (seg-launch launch/collect.toml)");
+        // An interrupted collection left a partial recording: start it over.
+        if l.p("collect").exists() {
+            std::fs::remove_dir_all(l.p("collect")).with_context(|| format!("removing {}", l.p("collect").display()))?;
+        }
         let status = std::process::Command::new(binary("seg-launch")?)
             .arg(graph_file("collect.toml"))
             .args(["--set", &format!("sim.episodes_per_cell={}", cfg.collect.episodes_per_cell)])
@@ -254,7 +271,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
             .context("running seg-launch")?;
         anyhow::ensure!(status.success(), "collection failed ({status}); logs in {}", l.p("collect/logs").display());
         std::fs::write(l.p("collect/DONE"), "")?;
-        timings.push(("collect".into(), t.elapsed().as_secs_f64()));
+        record("collect".into(), t)?;
         done("collect", t);
     }
 
@@ -265,8 +282,9 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         let t = stage("dataset");
         let dcfg = crate::dataset::DatasetConfig::load(None, &[])?;
         let built = crate::dataset::build(&[l.mcap()], &dcfg, &crate::dataset::BuildOptions::default())?;
+        // (written to a temporary file and renamed: an interrupted write leaves no data set)
         crate::dataset::write(&l.dataset(), &built)?;
-        timings.push(("dataset".into(), t.elapsed().as_secs_f64()));
+        record("dataset".into(), t)?;
         done("dataset", t);
     }
     let eval_opts = |method: Option<String>, record: bool| EvalOptions {
@@ -291,7 +309,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         let run = expert_run(&eval_opts(Some("expert".into()), false))?;
         let tables = run.tables(&cfg.eval.types, Split::All);
         seg_policy::cli::write_outputs(&expert_dir, &run, &tables)?;
-        timings.push(("expert".into(), t.elapsed().as_secs_f64()));
+        record("expert".into(), t)?;
         done("expert", t);
     }
 
@@ -304,7 +322,11 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
             continue;
         }
         let t = stage(&format!("train {}", algo.name()));
-        let mut sets = vec![format!("epochs_bc={}", cfg.train.epochs_bc), format!("epochs_rl={}", cfg.train.epochs_rl)];
+        let mut sets = vec![
+            format!("epochs_bc={}", cfg.train.epochs_bc),
+            format!("epochs_rl={}", cfg.train.epochs_rl),
+            format!("threads={}", cfg.train.threads),
+        ];
         sets.extend(cfg.train.sets.iter().cloned());
         let tcfg = TrainConfig::resolve(None, &sets)?;
         let pretrained = (algo != first).then(|| l.train(first).join("pretrain.safetensors")).filter(|p| p.is_file());
@@ -319,7 +341,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         };
         let s = fit(&opts).with_context(|| format!("training {}", algo.name()))?;
         eprintln!("    {} + {} steps ({:.1} / {:.1} steps/s)", s.steps_bc, s.steps_rl, s.steps_per_s_bc, s.steps_per_s_rl);
-        timings.push((format!("train {}", algo.name()), t.elapsed().as_secs_f64()));
+        record(format!("train {}", algo.name()), t)?;
         done("train", t);
     }
 
@@ -335,40 +357,48 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         let tables = run.tables(&cfg.eval.types, Split::All);
         seg_policy::cli::write_outputs(&dir, &run, &tables)?;
         eprintln!("    {}", run.times.summary());
-        timings.push((format!("eval {}", algo.name()), t.elapsed().as_secs_f64()));
+        record(format!("eval {}", algo.name()), t)?;
         done("eval", t);
     }
 
     // 6. qualitative figures (the first method: CQL).
     let figs = l.p("figures");
-    let fig_specs = [(TaskType::Ii, 15u8), (TaskType::Iii, 11u8)];
-    let fig_names: Vec<String> = fig_specs.iter().map(|(t, s)| format!("{}_type-{t}_S{s}.png", first.name())).collect();
-    if fig_names.iter().all(|n| figs.join(n).is_file()) {
+    let todo: Vec<(TaskType, u8)> = FIGURES
+        .into_iter()
+        .filter(|(t, slot)| cfg.eval.types.contains(t) && !figs.join(figure_name(first.name(), *t, *slot)).is_file())
+        .collect();
+    if todo.is_empty() {
         eprintln!("==> figures: done before");
     } else {
         let t = stage("figures");
-        for ((task, slot), name) in fig_specs.iter().zip(&fig_names) {
-            if !cfg.eval.types.contains(task) {
-                continue;
-            }
-            let opts = EvalOptions { types: vec![*task], split: Split::Id, episodes_per_cell: 1, jobs: 1, ..eval_opts(None, true) };
-            // episode 0 of the cell, on the figure's slot.
-            let spec = seg_sim::rollout::episode_specs(&[*task], &[*slot], 1, opts.seed)[0];
-            let mut driver = seg_policy::PolicyDriver::load(&l.train(first))?;
-            let lidar = seg_lidar::Lidar::new(seg_lidar::LidarConfig::default())?;
-            let (_, rec) = seg_policy::eval::run_policy_episode(&seg_world::EnvConfig::default(), &lidar, &mut driver, spec, true)?;
-            let files = render_episodes(&figs, first.name(), std::slice::from_ref(&rec))?;
-            for f in files {
-                std::fs::rename(&f, figs.join(name))?;
+        let mut driver = seg_policy::PolicyDriver::load(&l.train(first))?;
+        let lidar = seg_lidar::Lidar::new(seg_lidar::LidarConfig::default())?;
+        for (task, slot) in todo {
+            // Episode 0 of the cell: the same scenario as the evaluation's.
+            let spec = seg_sim::rollout::episode_specs(&[task], &[slot], 1, EVAL_SEED)[0];
+            let (_, rec) =
+                seg_policy::eval::run_policy_episode(&seg_world::EnvConfig::default(), &lidar, &mut driver, spec, true)?;
+            for f in render_episodes(&figs, first.name(), std::slice::from_ref(&rec))? {
+                let to = figs.join(figure_name(first.name(), task, slot));
+                std::fs::rename(&f, &to).with_context(|| format!("renaming {} to {}", f.display(), to.display()))?;
             }
         }
+        record("figures".into(), t)?;
         done("figures", t);
     }
 
     // 7. report.
-    let report = write_report(&l, cfg, &timings, started.elapsed().as_secs_f64())?;
-    eprintln!("report: {}", report.display());
+    let report = write_report(&l, cfg, &timings)?;
+    eprintln!("report: {} (this run {:.1} s)", report.display(), started.elapsed().as_secs_f64());
     Ok(report)
+}
+
+/// The paper's two qualitative episodes: type ii on S15, type iii on S11.
+pub const FIGURES: [(TaskType, u8); 2] = [(TaskType::Ii, 15), (TaskType::Iii, 11)];
+
+/// The file name of a qualitative figure.
+pub fn figure_name(method: &str, task: TaskType, slot: u8) -> String {
+    format!("{method}_type-{task}_S{slot}.png")
 }
 
 /// The scenario seeds of a data set's episodes (its build summary's episode table).
@@ -380,7 +410,9 @@ fn dataset_seeds(path: &Path) -> anyhow::Result<Vec<u64>> {
 /// The expert (no noise) on the evaluation episodes, as an [`EvalRun`].
 pub fn expert_run(opts: &EvalOptions) -> anyhow::Result<EvalRun> {
     let specs = opts.specs();
-    let cfg = seg_sim::rollout::RolloutConfig::default();
+    // The expert of the data set without its behaviour noise (the default is 0.2).
+    let mut cfg = seg_sim::rollout::RolloutConfig::default();
+    cfg.expert.epsilon = 0.0;
     let recs = seg_sim::rollout::run_many(&cfg, &specs, true, opts.jobs, &|_, _| {})?;
     let episodes = recs
         .iter()
@@ -424,39 +456,56 @@ fn paper_row(split: &str, method: &str, t: TaskType) -> Option<[f64; 7]> {
     table.iter().find(|(m, _)| *m == method).map(|(_, rows)| rows[i])
 }
 
-/// One split's table with the paper's numbers beside ours: `ours (paper)`.
+/// The paper's order of the methods in its tables (ours last); other names after.
+const PAPER_ORDER: [&str; 5] = ["sac", "sac-n", "bc", "td3-bc", "cql"];
+
+/// A method's name as the report writes it.
+fn method_label(method: &str) -> String {
+    match method {
+        "cql" => "Ours (CQL)".to_owned(),
+        "expert" => "Expert (no noise)".to_owned(),
+        m => m.to_uppercase(),
+    }
+}
+
+/// One split's table in the paper's layout (methods in its order, a row per task type;
+/// rates in %, 2 decimals), with the paper's number beside each of ours: `ours (paper)`.
+/// Methods the paper has no row for (the expert) get ours only. Columns beyond the
+/// paper's: the number of episodes, and the strict TSR.
 pub fn comparison_markdown(split: &str, tables: &[Table]) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "| Method | Task type | Episodes | TSR (%) | TFR (%) | CR (%) | TR (%) | APE (m) | AOE (deg) | APT (s) | strict TSR (%) |");
     let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
-    for t in tables.iter().filter(|t| t.split == split) {
-        for r in &t.rows {
-            let m = &r.metrics;
-            let p = paper_row(split, &r.method, r.task_type);
-            let cell = |ours: Option<f64>, i: usize, digits: usize| {
-                let o = ours.map_or_else(|| "-".to_owned(), |v| format!("{v:.digits$}"));
-                match p {
-                    Some(p) => format!("{o} ({:.digits$})", p[i]),
-                    None => o,
-                }
-            };
-            let pct = |v: f64| Some(100.0 * v);
-            let name = if r.method == "cql" { "CQL (paper: Ours)".to_owned() } else { r.method.to_uppercase() };
-            let _ = writeln!(
-                s,
-                "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.1} |",
-                r.task_type,
-                m.episodes,
-                cell(pct(m.tsr), 0, 1),
-                cell(pct(m.tfr), 1, 1),
-                cell(pct(m.cr), 2, 1),
-                cell(pct(m.tr), 3, 1),
-                cell(m.ape_m, 4, 3),
-                cell(m.aoe_deg, 5, 2),
-                cell(m.apt_s, 6, 1),
-                100.0 * m.strict_tsr
-            );
-        }
+    let mut rows: Vec<&seg_sim::report::TableRow> = tables.iter().filter(|t| t.split == split).flat_map(|t| &t.rows).collect();
+    let rank = |m: &str| PAPER_ORDER.iter().position(|x| *x == m).unwrap_or(PAPER_ORDER.len());
+    // A stable sort: rows of one method stay in task type order.
+    rows.sort_by_key(|r| rank(&r.method));
+    for r in rows {
+        let m = &r.metrics;
+        let p = paper_row(split, &r.method, r.task_type);
+        let cell = |ours: Option<f64>, i: usize, digits: usize| {
+            let o = ours.map_or_else(|| "-".to_owned(), |v| format!("{v:.digits$}"));
+            match p {
+                Some(p) => format!("{o} ({:.digits$})", p[i]),
+                None => o,
+            }
+        };
+        let pct = |v: f64| Some(100.0 * v);
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.2} |",
+            method_label(&r.method),
+            r.task_type,
+            m.episodes,
+            cell(pct(m.tsr), 0, 2),
+            cell(pct(m.tfr), 1, 2),
+            cell(pct(m.cr), 2, 2),
+            cell(pct(m.tr), 3, 2),
+            cell(m.ape_m, 4, 3),
+            cell(m.aoe_deg, 5, 3),
+            cell(m.apt_s, 6, 3),
+            100.0 * m.strict_tsr
+        );
     }
     s
 }
@@ -472,7 +521,7 @@ fn read_tables(dir: &Path) -> anyhow::Result<Vec<Table>> {
 }
 
 /// Writes `OUT/report.md` from the stage outputs.
-pub fn write_report(l: &Layout, cfg: &ReproduceConfig, timings: &[(String, f64)], wall_s: f64) -> anyhow::Result<PathBuf> {
+pub fn write_report(l: &Layout, cfg: &ReproduceConfig, timings: &[(String, f64)]) -> anyhow::Result<PathBuf> {
     let mut tables = Vec::new();
     for &algo in &cfg.train.algos {
         tables.extend(read_tables(&l.eval(algo.name()))?);
@@ -499,20 +548,42 @@ pub fn write_report(l: &Layout, cfg: &ReproduceConfig, timings: &[(String, f64)]
         s.push_str(&comparison_markdown(split, &tables));
         s.push('\n');
     }
-    let _ = writeln!(s, "## The expert (hybrid A* + LQR, no noise) on the same episodes\n");
-    for t in &expert {
-        s.push_str(&t.to_markdown());
+    let _ = writeln!(s, "## The expert on the same episodes\n");
+    let _ = writeln!(
+        s,
+        "The data set's expert (Hybrid A* + LQR) without its behaviour noise, on the evaluation episodes of both splits \
+         (in-process rollout, `seg-sim rollout --epsilon 0`): what the learners could reach.\n"
+    );
+    for (split, title) in [("15,16", "{S15, S16}"), ("11,12", "{S11, S12}")] {
+        let _ = writeln!(s, "Target slots {title}:\n");
+        s.push_str(&comparison_markdown(split, &expert));
         s.push('\n');
     }
     let _ = writeln!(s, "## Training curves\n");
     for &algo in &cfg.train.algos {
         let _ = writeln!(s, "### {}\n\n![{} curves](train/{}/curves.png)\n", algo.name(), algo.name(), algo.name());
     }
-    let _ = writeln!(s, "## Qualitative episodes ({} policy; trajectory coloured by speed, key frames every 5 s)\n", cfg.train.algos[0].name());
-    for (t, slot) in [("ii", 15), ("iii", 11)] {
-        let name = format!("{}_type-{t}_S{slot}.png", cfg.train.algos[0].name());
+    let first = cfg.train.algos[0].name();
+    let _ = writeln!(
+        s,
+        "## Qualitative episodes\n\nThe {} policy on episode 0 of the cell (the same episode as in its table): top view, \
+         trajectory coloured by speed, key frames every 5 s.\n",
+        method_label(first)
+    );
+    let episodes: Vec<seg_policy::EvalEpisode> = std::fs::read_to_string(l.eval(first).join("episodes.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or_default();
+    for (t, slot) in FIGURES {
+        let name = figure_name(first, t, slot);
         if l.p("figures").join(&name).is_file() {
-            let _ = writeln!(s, "Type {t} on S{slot}:\n\n![type {t} S{slot}](figures/{name})\n");
+            let outcome = episodes
+                .iter()
+                .find(|e| e.task_type == t && e.slot == slot && e.index == 0)
+                .map_or("?", |e| e.result.outcome.as_str());
+            let _ = writeln!(s, "Type {t} on S{slot} (outcome: {outcome}):\n\n![type {t} S{slot}](figures/{name})\n");
+        } else {
+            let _ = writeln!(s, "Type {t} on S{slot}: not drawn (task type {t} is not among the evaluated types).\n");
         }
     }
     let _ = writeln!(s, "## Inference and wall time\n");
@@ -524,9 +595,18 @@ pub fn write_report(l: &Layout, cfg: &ReproduceConfig, timings: &[(String, f64)]
             let _ = writeln!(s, "- {}: {t}", algo.name());
         }
     }
-    if !timings.is_empty() {
-        let _ = writeln!(s, "\nStages run this time (seconds): {}; total {wall_s:.0} s.", timings.iter().map(|(n, t)| format!("{n} {t:.0}")).collect::<Vec<_>>().join(", "));
-    }
+    let _ = writeln!(s);
+    let _ = writeln!(
+        s,
+        "Stage wall times (seconds, from the run that did each stage): {}; sum {:.0} s.",
+        timings.iter().map(|(n, t)| format!("{n} {t:.1}")).collect::<Vec<_>>().join(", "),
+        timings.iter().map(|(_, t)| t).sum::<f64>()
+    );
+    let _ = writeln!(
+        s,
+        "\nEvery method's tables (Markdown, CSV, JSON) and episodes: `eval/<method>/`; training metrics and checkpoints: \
+         `train/<method>/`; the data set: `dataset.safetensors`; the recording and the graph's logs: `collect/`."
+    );
     let path = l.report();
     std::fs::write(&path, s).with_context(|| format!("writing {}", path.display()))?;
     Ok(path)
@@ -555,14 +635,29 @@ mod tests {
         assert!(paper_row("1,2", "cql", TaskType::I).is_none());
     }
 
+    /// The rows of the Markdown table under the `## {title}` heading of `text`.
+    fn section_rows<'a>(text: &'a str, title: &str) -> Vec<&'a str> {
+        let start = text.find(&format!("## {title}\n")).unwrap_or_else(|| panic!("no section {title}:\n{text}"));
+        let body = &text[start..];
+        let body = &body[3..];
+        let end = body.find("\n## ").unwrap_or(body.len());
+        body[..end].lines().filter(|l| l.starts_with("| ") && !l.starts_with("| Method")).collect()
+    }
+
+    fn modified(p: &Path) -> std::time::SystemTime {
+        std::fs::metadata(p).unwrap().modified().unwrap()
+    }
+
     /// A tiny study on a synthetic data set (collection skipped: the data set is there):
-    /// two methods trained a few steps, the expert and both splits evaluated on one
-    /// episode per cell of type i; the report holds both tables with the paper's
-    /// numbers, the expert's table, the curves.
+    /// two methods trained a few steps with tiny networks, the expert and both methods
+    /// evaluated on one episode per (type, slot) cell; the report holds both tables in
+    /// the paper's layout with its numbers beside ours (ours as the evaluation wrote
+    /// them), the expert's table, the curves and both qualitative figures; a second run
+    /// redoes nothing; a removed stage is redone with the same result.
     #[test]
     fn tiny_study_writes_the_report_with_both_tables() {
-        let out = std::env::temp_dir().join(format!("seg-reproduce-tiny-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&out);
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path().join("study");
         std::fs::create_dir_all(&out).unwrap();
         let (meta, arrays) = crate::synthetic::generate(&crate::synthetic::SynthConfig::default());
         crate::data::write(&out.join("dataset.safetensors"), &meta, &arrays).unwrap();
@@ -573,32 +668,73 @@ mod tests {
                 epochs_bc: 1,
                 epochs_rl: 1,
                 max_steps: 4,
+                threads: 1,
                 sets: ["net.d_model=16", "net.scan_hidden=16", "net.heads=2", "net.actor_hidden=[32, 32]", "net.critic_hidden=[32, 32]", "batch_size=32"]
                     .iter()
                     .map(|s| (*s).to_owned())
                     .collect(),
             },
-            eval: EvalSettings { episodes_per_cell: 1, types: vec![TaskType::I], jobs: 2 },
+            eval: EvalSettings { episodes_per_cell: 1, types: TaskType::ALL.to_vec(), jobs: 2 },
         };
         let report = run_with(&cfg, &out).unwrap();
+        assert_eq!(report, out.join("report.md"));
         let text = std::fs::read_to_string(&report).unwrap();
-        assert!(text.contains("## In-distribution, target slots {S15, S16}"), "{text}");
-        assert!(text.contains("## Out-of-distribution, target slots {S11, S12}"), "{text}");
-        // Our CQL row with the paper's numbers beside it, in both tables.
-        assert!(text.contains("| CQL (paper: Ours) | i | 2 |") && text.contains("(97.9)") && text.contains("(91.7)"), "{text}");
-        assert!(text.contains("| BC | i | 2 |") && text.contains("(60.4)") && text.contains("(2.1)"), "{text}");
-        assert!(text.contains("| expert | i | 2 |"), "{text}");
-        assert!(text.contains("train/cql/curves.png") && out.join("train/cql/curves.png").is_file());
-        // Resumable: a second run redoes nothing and writes the same tables.
+        for (title, stem, paper) in [
+            ("In-distribution, target slots {S15, S16}", "id", &PAPER_ID),
+            ("Out-of-distribution, target slots {S11, S12}", "ood", &PAPER_OOD),
+        ] {
+            let rows = section_rows(&text, title);
+            // The paper's order (BC before ours), a row per task type, 2 slots x 1 episode.
+            let want: Vec<String> = ["BC", "Ours (CQL)"]
+                .iter()
+                .flat_map(|m| TaskType::ALL.iter().map(move |t| format!("| {m} | {t} | 2 | ")))
+                .collect();
+            assert_eq!(rows.len(), want.len(), "{title}:\n{text}");
+            for (row, w) in rows.iter().zip(&want) {
+                assert!(row.starts_with(w.as_str()), "{row} should start with {w}");
+            }
+            // Our TSR as the evaluation wrote it, the paper's beside it.
+            for (k, (method, label)) in [("bc", "BC"), ("cql", "Ours (CQL)")].iter().enumerate() {
+                let ours: Table = serde_json::from_str(
+                    &std::fs::read_to_string(out.join(format!("eval/{method}/eval-{stem}.json"))).unwrap(),
+                )
+                .unwrap();
+                let p = paper.iter().find(|(m, _)| m == method).unwrap().1;
+                for (i, r) in ours.rows.iter().enumerate() {
+                    let cell = format!("| {label} | {} | 2 | {:.2} ({:.2}) | ", r.task_type, 100.0 * r.metrics.tsr, p[i][0]);
+                    assert!(rows[3 * k + i].starts_with(&cell), "{} should start with {cell}", rows[3 * k + i]);
+                }
+            }
+        }
+        let expert = section_rows(&text, "The expert on the same episodes");
+        assert_eq!(expert.len(), 6, "{text}");
+        // No paper numbers beside the expert's (the paper has no expert row).
+        assert!(expert.iter().all(|r| r.starts_with("| Expert (no noise) |") && r.matches('(').count() == 1), "{text}");
+        for m in ["cql", "bc"] {
+            assert!(text.contains(&format!("train/{m}/curves.png")) && out.join(format!("train/{m}/curves.png")).is_file());
+        }
+        for (t, slot) in FIGURES {
+            let name = figure_name("cql", t, slot);
+            assert!(text.contains(&format!("(figures/{name})")), "{text}");
+            let png = std::fs::read(out.join("figures").join(&name)).unwrap();
+            assert!(png.starts_with(b"\x89PNG"), "{name}");
+        }
+        // Resumable: a second run redoes nothing and writes the same report.
+        let kept = [out.join("train/cql/checkpoint.safetensors"), out.join("eval/bc/episodes.json"), out.join("figures").join(figure_name("cql", TaskType::Ii, 15))];
+        let before: Vec<_> = kept.iter().map(|p| modified(p)).collect();
         let again = run_with(&cfg, &out).unwrap();
-        let text2 = std::fs::read_to_string(&again).unwrap();
-        let tables = |t: &str| t.split("## Training curves").next().unwrap().to_owned();
-        assert_eq!(tables(&text), tables(&text2));
+        assert_eq!(std::fs::read_to_string(&again).unwrap(), text);
+        assert_eq!(kept.iter().map(|p| modified(p)).collect::<Vec<_>>(), before);
+        // A removed stage is redone, with the same tables (the evaluation is deterministic).
+        std::fs::remove_dir_all(out.join("eval/bc")).unwrap();
+        let third = std::fs::read_to_string(run_with(&cfg, &out).unwrap()).unwrap();
+        let tables = |t: &str| t.split("## Inference and wall time").next().unwrap().to_owned();
+        assert_eq!(tables(&third), tables(&text));
+        assert_eq!(modified(&kept[0]), before[0]);
         // Other settings in the same folder are refused.
         let mut other = cfg.clone();
         other.eval.episodes_per_cell = 3;
         let e = run_with(&other, &out).unwrap_err().to_string();
         assert!(e.contains("other settings"), "{e}");
-        let _ = std::fs::remove_dir_all(&out);
     }
 }
