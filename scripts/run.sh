@@ -1,22 +1,32 @@
 #!/usr/bin/env bash
-# Sets up a fresh machine (scripts/setup.sh) and runs the main job, small by default:
-# pictures of the three task types, then the expert's metrics tables (noise-free on all
-# slots, and with the dataset's behaviour noise on S15/S16). Output: runs/main/ (OUT=...).
+# The main job. Sets up a fresh machine (scripts/setup.sh: the venv with libtorch, and a
+# dev-profile build of the workspace), then runs the paper's study at the small preset,
+# `seg-train reproduce --quick`: collect a data set through the node graph
+# (launch/collect.toml), build it, train CQL, SAC, SAC-N, BC and TD3-BC, evaluate each
+# in- and out-of-distribution on held-out seeds, draw the two qualitative episodes, and
+# write the report with the paper's numbers beside ours. Resumable: a second run skips
+# the finished stages (delete $OUT to start over). Ends printing the report's path and
+# its tables.
+#
+#   OUT=runs/NAME scripts/run.sh          # another output folder (default runs/main)
+#   CONFIG=FILE scripts/run.sh            # override preset keys (TOML: [collect] [train] [eval])
+#
+# The paper-size study (100 episodes per type, 20 + 80 epochs, 24 episodes per cell):
+#   "${CARGO_TARGET_DIR:-target}/debug/seg-train" reproduce --out runs/paper
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
 OUT=${OUT:-runs/main}
-EPISODES=${EPISODES:-2}
-mkdir -p "$OUT"
-cargo build --release -p seg-sim
-BIN=${CARGO_TARGET_DIR:-target}/release
-for t in i ii iii; do
-  "$BIN/seg-sim" render --type "$t" --slot 15 --seed 1 --out "$OUT/scenario-$t.png"
-done
-echo "[run] noise-free expert, all 32 slots, $EPISODES episodes per cell"
-"$BIN/seg-sim" rollout --types i,ii,iii --slots 1-32 --episodes-per-cell "$EPISODES" --epsilon 0 --seed 1 \
-  2>"$OUT/rollout-noise-free.log" | tee "$OUT/expert-noise-free.md"
-echo "[run] expert with the paper's behaviour noise (epsilon 0.2), S15/S16"
-"$BIN/seg-sim" rollout --types i,ii,iii --slots 15,16 --episodes-per-cell "$((EPISODES * 5))" --epsilon 0.2 --seed 1 \
-  --render-dir "$OUT/episodes" 2>"$OUT/rollout-noisy.log" | tee "$OUT/expert-epsilon-0.2.md"
-echo "[run] done: tables and pictures in $OUT/"
+# The dev profile that setup.sh has just built (dependencies, libtorch included, are
+# optimised; the workspace at opt-level 1): the study and every node of its graph.
+cargo build -q -p seg-train -p seg-policy -p seg-launch -p seg-sim -p seg-lidar -p seg-expert -p seg-bag
+BIN=${CARGO_TARGET_DIR:-target}/debug
+args=(reproduce --quick --out "$OUT")
+if [ -n "${CONFIG:-}" ]; then args+=(--config "$CONFIG"); fi
+start=$(date +%s)
+"$BIN/seg-train" "${args[@]}"
+echo "[run] study done in $(( $(date +%s) - start )) s"
+echo "[run] report: $OUT/report.md"
+# Both tables and the expert's (the report from its first table to the training curves).
+sed -n '/^## In-distribution/,/^## Training curves/p' "$OUT/report.md" | sed '$d'
+echo "[run] report: $OUT/report.md"

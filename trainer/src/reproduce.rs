@@ -101,13 +101,18 @@ impl ReproduceConfig {
     }
 
     /// The README's main command: small enough for minutes on two cores.
+    ///
+    /// 10 collection episodes per cell (20 per task type, a fifth of the paper's), the
+    /// paper's 20 + 80 epoch schedule capped at 2,500 gradient steps per method (500 BC +
+    /// 2,000 of the method), 6 evaluation episodes per cell (12 per task type and
+    /// split), libtorch on one thread (multi-threaded libtorch stalls when the machine
+    /// has other load).
     pub fn quick() -> Self {
         let mut c = Self::paper();
-        c.collect.episodes_per_cell = 4;
-        c.train.epochs_bc = 3;
-        c.train.epochs_rl = 4;
-        c.train.max_steps = 300;
-        c.eval.episodes_per_cell = 2;
+        c.collect.episodes_per_cell = 10;
+        c.train.max_steps = 2500;
+        c.train.threads = 1;
+        c.eval.episodes_per_cell = 6;
         c
     }
 
@@ -261,15 +266,31 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         if l.p("collect").exists() {
             std::fs::remove_dir_all(l.p("collect")).with_context(|| format!("removing {}", l.p("collect").display()))?;
         }
+        // The graph's output (every node's log lines) goes to a file; the nodes' own logs
+        // are in collect/logs.
+        let log_path = l.p("collect-launch.log");
+        let log = std::fs::File::create(&log_path).with_context(|| format!("creating {}", log_path.display()))?;
         let status = std::process::Command::new(binary("seg-launch")?)
             .arg(graph_file("collect.toml"))
             .args(["--set", &format!("sim.episodes_per_cell={}", cfg.collect.episodes_per_cell)])
             .args(["--set", &format!("sim.seed={}", cfg.collect.seed)])
             .arg("--run-dir")
             .arg(l.p("collect"))
+            .stdout(log.try_clone()?)
+            .stderr(log)
             .status()
             .context("running seg-launch")?;
-        anyhow::ensure!(status.success(), "collection failed ({status}); logs in {}", l.p("collect/logs").display());
+        let text = std::fs::read_to_string(&log_path).unwrap_or_default();
+        let tail: Vec<&str> = text.lines().rev().take(if status.success() { 7 } else { 40 }).collect();
+        for line in tail.iter().rev() {
+            eprintln!("    {line}");
+        }
+        anyhow::ensure!(
+            status.success(),
+            "collection failed ({status}); the graph's output is in {}, the nodes' logs in {}",
+            log_path.display(),
+            l.p("collect/logs").display()
+        );
         std::fs::write(l.p("collect/DONE"), "")?;
         record("collect".into(), t)?;
         done("collect", t);
@@ -330,12 +351,20 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         sets.extend(cfg.train.sets.iter().cloned());
         let tcfg = TrainConfig::resolve(None, &sets)?;
         let pretrained = (algo != first).then(|| l.train(first).join("pretrain.safetensors")).filter(|p| p.is_file());
+        // With a step cap, `fit` splits it between the stages; a method that starts from
+        // the first one's stage 1 would get the whole cap for stage 2. Give it the first
+        // method's stage 2 steps instead, so that every method trains as long.
+        let max_steps = match (cfg.train.max_steps, &pretrained) {
+            (0, _) => None,
+            (_, Some(_)) => Some(stage2_steps(&l.train(first))?),
+            (cap, None) => Some(cap),
+        };
         let opts = FitOptions {
             algo,
             data: l.dataset(),
             out: dir.clone(),
             cfg: tcfg,
-            max_steps: (cfg.train.max_steps > 0).then_some(cfg.train.max_steps),
+            max_steps,
             pretrained,
             progress: false,
         };
@@ -391,6 +420,14 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
     let report = write_report(&l, cfg, &timings)?;
     eprintln!("report: {} (this run {:.1} s)", report.display(), started.elapsed().as_secs_f64());
     Ok(report)
+}
+
+/// The stage 2 steps of a finished training run (its `summary.json`).
+fn stage2_steps(dir: &Path) -> anyhow::Result<u64> {
+    let p = dir.join("summary.json");
+    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
+    v["steps_rl"].as_u64().with_context(|| format!("{}: no steps_rl", p.display()))
 }
 
 /// The paper's two qualitative episodes: type ii on S15, type iii on S11.
@@ -710,6 +747,10 @@ mod tests {
         assert_eq!(expert.len(), 6, "{text}");
         // No paper numbers beside the expert's (the paper has no expert row).
         assert!(expert.iter().all(|r| r.starts_with("| Expert (no noise) |") && r.matches('(').count() == 1), "{text}");
+        // Every method as many stage 2 steps: the cap of 4 is split 2 + 2 for CQL (1 + 1
+        // epochs), which trains stage 1; BC starts from it and gets the same 2, not 4.
+        let steps = |m: &str| stage2_steps(&out.join("train").join(m)).unwrap();
+        assert_eq!((steps("cql"), steps("bc")), (2, 2));
         for m in ["cql", "bc"] {
             assert!(text.contains(&format!("train/{m}/curves.png")) && out.join(format!("train/{m}/curves.png")).is_file());
         }
