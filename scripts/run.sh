@@ -17,9 +17,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
 OUT=${OUT:-runs/main}
-# The dev profile that setup.sh has just built (dependencies, libtorch included, are
-# optimised; the workspace at opt-level 1): the study and every node of its graph.
-cargo build -q -p seg-train -p seg-policy -p seg-launch -p seg-sim -p seg-lidar -p seg-expert -p seg-bag
+# The dev profile that setup.sh has just built (`cargo build --workspace`: the study and
+# every node of its graph; dependencies, libtorch included, optimised, the workspace at
+# opt-level 1). No `cargo build -p ...` here: a subset of packages resolves features
+# differently and rebuilds dependencies for nothing.
 BIN=${CARGO_TARGET_DIR:-target}/debug
 args=(reproduce --quick --out "$OUT")
 if [ -n "${CONFIG:-}" ]; then args+=(--config "$CONFIG"); fi
