@@ -155,7 +155,9 @@ pub struct SceneLogger {
     /// Scans that came before their ego state.
     pending_scans: Vec<(u64, LaserScan)>,
     trail: Vec<([f64; 2], f64)>,
-    plans: [Vec<seg_msgs::PathPoint>; 2],
+    /// The last plan logged per agent (`None` after START: the first one is always logged,
+    /// even an empty path, e.g. a waiting OV's).
+    plans: [Option<Vec<seg_msgs::PathPoint>>; 2],
     episode: Option<u32>,
     ev_slot: u8,
 }
@@ -174,7 +176,7 @@ impl SceneLogger {
             ego_states: Vec::new(),
             pending_scans: Vec::new(),
             trail: Vec::new(),
-            plans: [Vec::new(), Vec::new()],
+            plans: [None, None],
             episode: None,
             ev_slot: 0,
         })
@@ -379,11 +381,11 @@ impl SceneLogger {
     }
 
     fn expert(&mut self, m: &ExpertAction, agent: usize) {
-        if self.plans[agent] == m.path {
+        if self.plans[agent].as_ref() == Some(&m.path) {
             return;
         }
         self.set_time(&m.header.stamp, m.episode);
-        self.plans[agent].clone_from(&m.path);
+        self.plans[agent] = Some(m.path.clone());
         // One strip per gear piece (forward white, reverse violet).
         let mut strips: Vec<Vec<[f32; 2]>> = Vec::new();
         let mut colors = Vec::new();
@@ -442,7 +444,7 @@ impl SceneLogger {
         self.episode = Some(m.episode);
         self.ev_slot = sc.ev_slot;
         self.trail.clear();
-        self.plans = [Vec::new(), Vec::new()];
+        self.plans = [None, None];
         self.ego_states.clear();
         self.pending_scans.clear();
         let parked: Vec<_> = env

@@ -1,8 +1,9 @@
 //! Saved `.rrd` files, read back with the rerun Python SDK (rerun-sdk==0.36.3 in the
 //! project venv): one from a live one-episode graph run watched by the `seg-viewer`
 //! process, one converted from that run's MCAP recording by `seg-bag play --rerun`, and
-//! one from `recordings/sample.mcap` when that file is there. Skipped, saying so, only
-//! when `.venv/bin/python` cannot import rerun (CI's setup installs it).
+//! one from the committed `recordings/sample.mcap`. When `.venv/bin/python` cannot
+//! import rerun the tests say so and skip, except under CI (`CI` set: scripts/setup.sh
+//! installs it), where that is a failure.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -20,17 +21,21 @@ fn workspace_root() -> PathBuf {
 /// The venv's python if it has rerun 0.36.3, else `None` (with the reason printed).
 fn rerun_python() -> Option<PathBuf> {
     let py = workspace_root().join(".venv/bin/python");
+    let skip = |why: String| {
+        assert!(std::env::var_os("CI").is_none(), "under CI the rerun SDK must be there: {why}");
+        eprintln!("SKIPPED: {why}");
+    };
     if !py.exists() {
-        eprintln!("SKIPPED: {} is missing (run scripts/setup.sh, which installs rerun-sdk==0.36.3)", py.display());
+        skip(format!("{} is missing (run scripts/setup.sh, which installs rerun-sdk==0.36.3)", py.display()));
         return None;
     }
     let out = Command::new(&py).args(["-c", "import rerun; print(rerun.__version__)"]).output().unwrap();
     if !out.status.success() {
-        eprintln!(
-            "SKIPPED: {} cannot import rerun (pip install rerun-sdk==0.36.3): {}",
+        skip(format!(
+            "{} cannot import rerun (pip install rerun-sdk==0.36.3): {}",
             py.display(),
             String::from_utf8_lossy(&out.stderr)
-        );
+        ));
         return None;
     }
     let version = String::from_utf8_lossy(&out.stdout).trim().to_owned();
@@ -160,7 +165,8 @@ fn live_graph_and_its_recording_give_the_same_rrd() {
     for path in PER_TICK {
         assert_eq!(rows(&s, path), ticks, "live: {path} rows (ticks {ticks})\n{}", live.log_text());
     }
-    assert!(rows(&s, ent::EV_TRAIL) > 10 && rows(&s, ent::EV_TRAIL) <= ticks, "live: trail rows {}", rows(&s, ent::EV_TRAIL));
+    // The trail: cleared at START, then one row per 5 cm moved (at most one per tick).
+    assert!(rows(&s, ent::EV_TRAIL) > 10 && rows(&s, ent::EV_TRAIL) <= ticks + 1, "live: trail rows {}", rows(&s, ent::EV_TRAIL));
     assert!((1..=ticks).contains(&rows(&s, ent::EV_PLAN)), "live: plan rows {}", rows(&s, ent::EV_PLAN));
 
     // The recording, converted without the stack: the same picture.
@@ -185,32 +191,62 @@ fn live_graph_and_its_recording_give_the_same_rrd() {
     }
 }
 
+/// Messages of `topic` in a `seg-bag info --json` answer.
+fn topic_count(info: &Value, topic: &str) -> u64 {
+    info["topics"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["topic"].as_str().is_some_and(|n| n.ends_with(topic)))
+        .map_or(0, |t| t["count"].as_u64().unwrap())
+}
+
 #[test]
 fn committed_sample_recording_converts() {
     let sample = workspace_root().join("recordings/sample.mcap");
-    if !sample.exists() {
-        eprintln!("SKIPPED: {} is not there (yet)", sample.display());
-        return;
-    }
+    assert!(sample.exists(), "{} is committed", sample.display());
     let Some(py) = rerun_python() else { return };
     let bins = node_binaries().unwrap();
     let dir = temp_dir("viewer-sample").unwrap();
     let rrd = dir.join("sample.rrd");
     let out = Command::new(&bins.bag)
         .args(["play", sample.to_str().unwrap(), "--rerun", "--save", rrd.to_str().unwrap()])
+        .env("NO_COLOR", "1")
         .output()
         .unwrap();
     assert!(out.status.success(), "seg-bag play --rerun failed: {}", String::from_utf8_lossy(&out.stderr));
     let info = Command::new(&bins.bag).args(["info", sample.to_str().unwrap(), "--json"]).output().unwrap();
     assert!(info.status.success());
     let info: Value = serde_json::from_slice(&info.stdout).unwrap();
+    let episodes = info["episodes"].as_array().unwrap().len() as u64;
+    let states = topic_count(&info, "ego/state");
+    let ov_states = topic_count(&info, "ov/state");
+    let scans = topic_count(&info, "ego/scan");
+    let statuses = topic_count(&info, "status");
+    let cmds = topic_count(&info, "ego/cmd");
+    // recordings/README.md: 3 episodes (types i, ii, iii), 948 ticks.
+    assert_eq!(episodes, 3, "sample episodes\n{info}");
+    assert_eq!(states, 948, "sample ego states\n{info}");
+    assert!(ov_states > 0, "the sample has episodes with an OV");
+
     let s = summary(&py, &rrd);
-    assert_eq!(s["recordings"][0]["application_id"], "seg_parking");
-    let episodes = s["entities"][ent::PARKED]["rows"].as_u64().unwrap();
-    assert!(episodes >= 1, "no episode in the sample");
-    assert_eq!(rows(&s, ent::EPISODES_LOG), 2 * episodes, "START + END per episode\n{info}");
-    for path in [ent::SLOTS, ent::WALLS, ent::EV, ent::LIDAR_HITS, ent::plots::EV_SPEED, ent::plots::REWARD_TOTAL] {
-        assert!(s["entities"].get(path).is_some(), "sample: {path} missing");
+    check_common(&s, "sample", episodes);
+    // Every message of the per-tick topics is one row.
+    for (path, n) in [
+        (ent::EV, states),
+        (ent::plots::EV_SPEED, states),
+        (ent::plots::EV_GEAR, states),
+        (ent::plots::OV_SPEED, ov_states),
+        (ent::LIDAR_HITS, scans),
+        (ent::plots::REWARD_TOTAL, statuses),
+        (ent::plots::DISTANCE, statuses),
+        (ent::plots::CMD_ACCEL, cmds),
+    ] {
+        assert_eq!(rows(&s, path), n, "sample: {path} rows");
     }
-    assert!(rows(&s, ent::plots::EV_SPEED) >= 10 * episodes, "sample: speed rows");
+    // The OV outline: one row per OV state, plus a clearing row at each START without an OV.
+    let ov = rows(&s, ent::OV);
+    assert!(ov > ov_states && ov <= ov_states + episodes, "sample: OV rows {ov}, OV states {ov_states}");
+    let trail = rows(&s, ent::EV_TRAIL);
+    assert!(trail > 10 * episodes && trail <= states + episodes, "sample: trail rows {trail}");
 }

@@ -27,7 +27,7 @@ def main() -> int:
         return 1
     entities: dict[str, dict] = {}
     for chunk in reader.stream(store=recordings[0]):
-        e = entities.setdefault(chunk.entity_path, {"rows": 0, "static_rows": 0, "timelines": set()})
+        e = entities.setdefault(chunk.entity_path.lstrip("/"), {"rows": 0, "static_rows": 0, "timelines": set()})
         if chunk.is_static:
             e["static_rows"] += chunk.num_rows
         else:
