@@ -335,7 +335,8 @@ fn parse_value(s: &str) -> toml::Value {
         .unwrap_or_else(|| toml::Value::String(s.to_owned()))
 }
 
-fn merge(dst: &mut toml::Value, src: toml::Value) {
+/// Merges the TOML tree `src` into `dst`, table by table (`src`'s values win).
+pub(crate) fn merge(dst: &mut toml::Value, src: toml::Value) {
     match (dst, src) {
         (toml::Value::Table(d), toml::Value::Table(s)) => {
             for (k, v) in s {

@@ -120,24 +120,8 @@ impl ReproduceConfig {
     pub fn with_overrides(base: &Self, name: &str, text: &str) -> anyhow::Result<Self> {
         let mut tree = toml::Value::try_from(base).context("serialising the preset")?;
         let over: toml::Value = toml::from_str(text).with_context(|| format!("{name}: not valid TOML"))?;
-        merge(&mut tree, over);
+        crate::config::merge(&mut tree, over);
         tree.try_into().with_context(|| format!("{name}: not a valid reproduce configuration"))
-    }
-}
-
-fn merge(base: &mut toml::Value, over: toml::Value) {
-    match (base, over) {
-        (toml::Value::Table(b), toml::Value::Table(o)) => {
-            for (k, v) in o {
-                match b.get_mut(&k) {
-                    Some(slot) => merge(slot, v),
-                    None => {
-                        b.insert(k, v);
-                    }
-                }
-            }
-        }
-        (slot, v) => *slot = v,
     }
 }
 
