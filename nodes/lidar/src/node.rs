@@ -102,19 +102,7 @@ fn run_inner(params: &LidarNodeParams, node: &mut Node) -> Result<LidarNodeStats
         }
         let center = params_v.center_from_rear_axle(&pose_from_msg(&state.pose));
         let scan = lidar.scan(env.world(), &center, &others);
-        let f = scan.laser_scan_fields(env.config().dt_s as f32);
-        scans.put(&LaserScan {
-            header: Header::new(state.stamp(), params.frame_id.clone()),
-            angle_min: f.angle_min,
-            angle_max: f.angle_max,
-            angle_increment: f.angle_increment,
-            time_increment: f.time_increment,
-            scan_time: f.scan_time,
-            range_min: f.range_min,
-            range_max: f.range_max,
-            ranges: f.ranges.to_vec(),
-            intensities: f.intensities.to_vec(),
-        })?;
+        scans.put(&scan.to_msg(Header::new(state.stamp(), params.frame_id.clone()), env.config().dt_s as f32))?;
         stats.scans += 1;
     }
     tracing::info!("lidar: {} scans published, {} states skipped", stats.scans, stats.skipped);

@@ -1,5 +1,6 @@
 //! One lidar sweep in the `sensor_msgs/msg/LaserScan` layout.
 
+use seg_msgs::{Header, LaserScan};
 use serde::{Deserialize, Serialize};
 
 /// One sweep of `L` beams.
@@ -73,6 +74,35 @@ impl Scan {
             intensities: &[],
         }
     }
+
+    /// The `LaserScan` message of this sweep under `header`, for a sweep every
+    /// `scan_time_s` seconds (what the lidar node publishes).
+    pub fn to_msg(&self, header: Header, scan_time_s: f32) -> LaserScan {
+        let f = self.laser_scan_fields(scan_time_s);
+        LaserScan {
+            header,
+            angle_min: f.angle_min,
+            angle_max: f.angle_max,
+            angle_increment: f.angle_increment,
+            time_increment: f.time_increment,
+            scan_time: f.scan_time,
+            range_min: f.range_min,
+            range_max: f.range_max,
+            ranges: f.ranges.to_vec(),
+            intensities: f.intensities.to_vec(),
+        }
+    }
+
+    /// The sweep a `LaserScan` message carries (the inverse of [`Scan::to_msg`]).
+    pub fn from_msg(m: &LaserScan) -> Self {
+        Self {
+            ranges_m: m.ranges.clone(),
+            angle_min_rad: m.angle_min,
+            angle_increment_rad: m.angle_increment,
+            range_min_m: m.range_min,
+            range_max_m: m.range_max,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -95,5 +125,8 @@ mod tests {
         assert_eq!((f.range_min, f.range_max, f.scan_time), (0.0, 80.0, 0.1));
         assert!(s.is_hit(0));
         assert_eq!(s.beams(), 360);
+        let m = s.to_msg(Header::new(seg_msgs::Time::default(), "ego"), 0.1);
+        assert_eq!((m.angle_max, m.scan_time, m.header.frame_id.as_str()), (f.angle_max, 0.1, "ego"));
+        assert_eq!(Scan::from_msg(&m), s, "to_msg and from_msg are inverses");
     }
 }

@@ -76,16 +76,6 @@ pub fn run(
     r
 }
 
-fn scan_from_msg(m: &LaserScan) -> Scan {
-    Scan {
-        ranges_m: m.ranges.clone(),
-        angle_min_rad: m.angle_min,
-        angle_increment_rad: m.angle_increment,
-        range_min_m: m.range_min,
-        range_max_m: m.range_max,
-    }
-}
-
 fn run_inner(
     params: &PolicyNodeParams,
     mut driver: PolicyDriver,
@@ -154,7 +144,7 @@ fn run_inner(
             stats.skipped += 1;
             continue;
         };
-        let a = match driver.act(&scan_from_msg(&scan), &vehicle_state_from_msg(&state)) {
+        let a = match driver.act(&Scan::from_msg(&scan), &vehicle_state_from_msg(&state)) {
             Ok(a) => a,
             Err(e) => {
                 tracing::error!("episode {} tick {}: {e:#}", state.episode, state.tick);

@@ -166,22 +166,6 @@ fn evaluation_is_deterministic_whatever_the_thread_count() {
     assert_eq!(t.rows[0].metrics.episodes, 1);
 }
 
-fn laser_scan(scan: &seg_lidar::Scan, stamp: seg_msgs::Time) -> LaserScan {
-    let f = scan.laser_scan_fields(0.1);
-    LaserScan {
-        header: Header::new(stamp, "ego"),
-        angle_min: f.angle_min,
-        angle_max: f.angle_max,
-        angle_increment: f.angle_increment,
-        time_increment: f.time_increment,
-        scan_time: f.scan_time,
-        range_min: f.range_min,
-        range_max: f.range_max,
-        ranges: f.ranges.to_vec(),
-        intensities: Vec::new(),
-    }
-}
-
 /// The policy node answers every tick, with the in-process driver's command for the
 /// same observations, and keeps going past garbage on its inputs.
 #[test]
@@ -268,7 +252,7 @@ fn node_answers_every_tick_like_the_in_process_driver() {
                     Gear::Forward,
                 ))
                 .unwrap();
-            scans.put(&laser_scan(&scan, stamp)).unwrap();
+            scans.put(&scan.to_msg(Header::new(stamp, "ego"), 0.1)).unwrap();
             let want = reference.act(&scan, &ev).unwrap();
             let got = cmds
                 .recv_timeout(Duration::from_secs(30))

@@ -14,7 +14,7 @@ use seg_bag::{BagWriter, WriterOptions};
 use seg_expert::{DriverStatus, ExpertOutput};
 use seg_lidar::observation::target_in_ev_frame;
 use seg_lidar::{Lidar, LidarConfig, ObservationBuilder, ObservationConfig, Scan, box_center};
-use seg_msgs::{Clock, ControlCommand, EpisodeEvent, ExpertAction, Header, LaserScan};
+use seg_msgs::{Clock, ControlCommand, EpisodeEvent, ExpertAction, Header};
 use seg_node::convert::{episode_result_to_msg, scenario_to_msg, step_status_to_msg, vehicle_state_to_msg};
 use seg_node::tick_stamp;
 use seg_sim::rollout::{EpisodeRecord, EpisodeSpec, RolloutConfig, TickRecord, run_expert_episode, scenario_seed};
@@ -213,20 +213,7 @@ fn record(path: &Path, eps: &[Ep], faults: Faults) -> Option<u64> {
                     .unwrap();
             }
             if faults.drop_scan != Some((e, k)) {
-                let s = &ep.scans[k as usize];
-                let f = s.laser_scan_fields(0.1);
-                let scan = LaserScan {
-                    header: Header::new(tick_stamp(g, DT_NS), "ego"),
-                    angle_min: f.angle_min,
-                    angle_max: f.angle_max,
-                    angle_increment: f.angle_increment,
-                    time_increment: f.time_increment,
-                    scan_time: f.scan_time,
-                    range_min: f.range_min,
-                    range_max: f.range_max,
-                    ranges: f.ranges.to_vec(),
-                    intensities: f.intensities.to_vec(),
-                };
+                let scan = ep.scans[k as usize].to_msg(Header::new(tick_stamp(g, DT_NS), "ego"), 0.1);
                 w.write_message("/ego/scan", &scan, ns(g)).unwrap();
             }
             w.write_message("/ego/expert", &expert_msg(&t.ev_out, &h, e, k, ExpertAction::AGENT_EGO), ns(g)).unwrap();
