@@ -530,6 +530,26 @@ impl Dataset {
         let still = cfg.still_speed_mps as f32;
         let mut w = still_run_weights(&v, &ep, still, cfg.still_run_cap_ticks);
         balance_setoff(&mut w, &v, &a1, still, cfg.setoff_share);
+        let (mut n_still, mut w_still, mut w_go) = (0usize, 0.0, 0.0);
+        for (i, x) in w.iter().enumerate() {
+            if v[i].abs() < still {
+                n_still += 1;
+                w_still += x;
+                if a1[i] > 0.0 {
+                    w_go += x;
+                }
+            }
+        }
+        let total: f64 = w.iter().sum();
+        tracing::info!(
+            "sampling: standstill (|v| < {} m/s) is {:.1} % of the data, {:.1} % of the draws \
+             (runs capped at {} ticks; set-off ticks {:.1} % of the standstill draws)",
+            cfg.still_speed_mps,
+            100.0 * n_still as f64 / v.len().max(1) as f64,
+            100.0 * w_still / total.max(f64::MIN_POSITIVE),
+            cfg.still_run_cap_ticks,
+            100.0 * w_go / w_still.max(f64::MIN_POSITIVE)
+        );
         Ok(Sampler::weighted(&w))
     }
 
@@ -623,18 +643,6 @@ impl Sampler {
         Self { cdf: Some(cdf) }
     }
 
-    /// The share of the draws that go to `rows` (for reports and tests).
-    pub fn share(&self, rows: impl Iterator<Item = usize>, n: usize) -> f64 {
-        match &self.cdf {
-            None => rows.count() as f64 / n.max(1) as f64,
-            Some(c) => {
-                let total = c.last().copied().unwrap_or(0.0);
-                let w = |i: usize| c[i] - if i == 0 { 0.0 } else { c[i - 1] };
-                rows.map(w).sum::<f64>() / total.max(f64::MIN_POSITIVE)
-            }
-        }
-    }
-
     /// `batch` indices in `0..n` with replacement.
     pub fn indices<R: Rng>(&self, rng: &mut R, n: usize, batch: usize) -> Vec<i64> {
         match &self.cdf {
@@ -713,10 +721,9 @@ mod sampler_tests {
         assert!((count(0) - 0.2).abs() < 0.01, "{}", count(0));
         assert!((count(2) - 0.6).abs() < 0.01, "{}", count(2));
         assert!((count(3) - 0.2).abs() < 0.01, "{}", count(3));
-        assert!((s.share([2usize].into_iter(), 4) - 0.6).abs() < 1e-12);
         let u = Sampler::uniform();
         let idx = u.indices(&mut rng, 4, 4000);
         assert!(idx.iter().all(|i| (0..4).contains(i)));
-        assert!((u.share([0usize, 1].into_iter(), 4) - 0.5).abs() < 1e-12);
+        assert!((0..4).all(|k| idx.contains(&k)), "uniform draws reach every row");
     }
 }

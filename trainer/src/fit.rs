@@ -286,18 +286,6 @@ pub fn fit(opts: &FitOptions) -> Result<FitSummary, TrainError> {
         None => Normaliser::fit(&ds.frames, &ds.diff_sample(8192), &ds.pose, &ds.motion)?,
     };
     let sampler = ds.sampler(&cfg.sampling)?;
-    if cfg.sampling.still_run_cap_ticks > 0 {
-        let still = Vec::<f32>::try_from(ds.motion.select(1, 0).to_device(tch::Device::Cpu))
-            .map_err(|e| TrainError::Other(e.to_string()))?;
-        let rows = still.iter().enumerate().filter(|(_, v)| v.abs() < cfg.sampling.still_speed_mps as f32).map(|(i, _)| i);
-        let n_still = rows.clone().count();
-        tracing::info!(
-            "sampling: standstill runs capped at {} ticks: standstill states are {:.1} % of the data, {:.1} % of the draws",
-            cfg.sampling.still_run_cap_ticks,
-            100.0 * n_still as f64 / ds.len().max(1) as f64,
-            100.0 * sampler.share(rows, ds.len())
-        );
-    }
     let mut run = Run {
         ds: &ds,
         sampler,
