@@ -70,18 +70,33 @@ fn input(tick: u32, own: VehicleState, other: Option<OtherVehicle>) -> DriverInp
     DriverInput { tick, time_s: f64::from(tick) * 0.1, own, other }
 }
 
-#[test]
-fn waits_with_zero_speed_until_the_other_has_parked() {
+/// A `WaitForOther` driver with `cfg` and a recording planner, heading for slot 3 of an
+/// empty lot; the car at rest at its start; the other car at rest 20 m east, facing west.
+struct Waiting {
+    params: VehicleParams,
+    d: ExpertDriver<Recording>,
+    calls: Rc<RefCell<Vec<Vec<Obb>>>>,
+    own: VehicleState,
+    other: VehicleState,
+}
+
+fn waiting(cfg: ExpertConfig) -> Waiting {
     let world = empty_world();
     let params = VehicleParams::default();
     let goal = slot_goal(&world, 3);
     let (planner, calls) = recording();
-    let mut d = ExpertDriver::with_planner(planner, noise_free(), &params, world.clone(), goal, Priority::WaitForOther, 1)
+    let d = ExpertDriver::with_planner(planner, cfg, &params, world.clone(), goal, Priority::WaitForOther, 1)
         .expect("driver");
-    let mut own = VehicleState::at_rest(ev_start(&world, 0.0, 0.5));
+    let own = VehicleState::at_rest(ev_start(&world, 0.0, 0.5));
+    let other = VehicleState::at_rest(Pose2::new(20.0, 0.0, std::f64::consts::PI));
+    Waiting { params, d, calls, own, other }
+}
+
+#[test]
+fn waits_with_zero_speed_until_the_other_has_parked() {
+    let Waiting { params, mut d, calls, mut own, mut other } = waiting(noise_free());
     let start = own;
     // The other car drives around (not parked) for 8 s.
-    let mut other = VehicleState::at_rest(Pose2::new(20.0, 0.0, std::f64::consts::PI));
     for tick in 0..80 {
         step(&params, &mut other, Action::new(0.3, 0.0, 1.0));
         let o = OtherVehicle { state: other, footprint: params.footprint(&other.pose), parked: false };
@@ -113,14 +128,7 @@ fn waits_with_zero_speed_until_the_other_has_parked() {
 
 #[test]
 fn waiting_driver_drives_until_the_other_moves_then_yields_and_plans_afresh() {
-    let world = empty_world();
-    let params = VehicleParams::default();
-    let goal = slot_goal(&world, 3);
-    let (planner, calls) = recording();
-    let mut d = ExpertDriver::with_planner(planner, noise_free(), &params, world.clone(), goal, Priority::WaitForOther, 1)
-        .expect("driver");
-    let mut own = VehicleState::at_rest(ev_start(&world, 0.0, 0.5));
-    let mut other = VehicleState::at_rest(Pose2::new(20.0, 0.0, std::f64::consts::PI));
+    let Waiting { params, mut d, calls, mut own, mut other } = waiting(noise_free());
     let seen = |s: &VehicleState, parked| OtherVehicle { state: *s, footprint: params.footprint(&s.pose), parked };
     // The other car stands still: the driver plans at once and sets off.
     for tick in 0..5 {
@@ -159,15 +167,7 @@ fn waiting_driver_drives_until_the_other_moves_then_yields_and_plans_afresh() {
 
 #[test]
 fn without_yield_on_motion_a_waiting_driver_holds_from_the_first_tick() {
-    let world = empty_world();
-    let params = VehicleParams::default();
-    let goal = slot_goal(&world, 3);
-    let (planner, calls) = recording();
-    let cfg = ExpertConfig { yield_on_motion_mps: None, ..noise_free() };
-    let mut d = ExpertDriver::with_planner(planner, cfg, &params, world.clone(), goal, Priority::WaitForOther, 1)
-        .expect("driver");
-    let own = VehicleState::at_rest(ev_start(&world, 0.0, 0.5));
-    let other = VehicleState::at_rest(Pose2::new(20.0, 0.0, std::f64::consts::PI));
+    let Waiting { params, mut d, calls, own, other } = waiting(ExpertConfig { yield_on_motion_mps: None, ..noise_free() });
     for tick in 0..20 {
         let o = OtherVehicle { state: other, footprint: params.footprint(&other.pose), parked: false };
         let out = d.act(&input(tick, own, Some(o)));
