@@ -5,7 +5,11 @@
 //! seg-bag info FILE|DIR [--json]
 //! seg-bag recover IN OUT [--force] [--json]
 //! seg-bag play FILE|DIR [--rate X] [--topics T...] [--loop] [node args]
+//! seg-bag play FILE|DIR --rerun (--spawn | --connect-rerun URL | --save FILE.rrd) [--rays]
 //! ```
+//!
+//! `play --rerun` runs `seg-viewer replay` (the `seg-viewer` binary beside this one, or
+//! on `PATH`, or `$SEG_VIEWER`), so that seg-bag does not link the rerun SDK.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -91,6 +95,25 @@ struct PlayArgs {
     /// Start over at the end, until Ctrl-C.
     #[arg(long = "loop")]
     repeat: bool,
+    /// Convert into rerun instead of publishing into zenoh, as fast as possible, with a
+    /// sink: --spawn, --connect-rerun URL or --save FILE.rrd. Runs `seg-viewer replay`.
+    #[arg(long, conflicts_with_all = ["rate", "topics", "repeat"])]
+    rerun: bool,
+    /// With --rerun: start a rerun viewer (`rerun` from PATH, or --rerun-exe).
+    #[arg(long, requires = "rerun", group = "sink")]
+    spawn: bool,
+    /// With --rerun: stream to a running viewer, e.g. `rerun+http://127.0.0.1:9876/proxy`.
+    #[arg(long, value_name = "URL", requires = "rerun", group = "sink")]
+    connect_rerun: Option<String>,
+    /// With --rerun: write an .rrd file (open it with `rerun FILE.rrd`).
+    #[arg(long, value_name = "FILE.rrd", requires = "rerun", group = "sink")]
+    save: Option<PathBuf>,
+    /// With --spawn: the viewer executable (default: `rerun` on PATH).
+    #[arg(long, value_name = "PATH", requires = "spawn")]
+    rerun_exe: Option<String>,
+    /// With --rerun: draw every lidar ray, not only the hits.
+    #[arg(long, requires = "rerun")]
+    rays: bool,
     #[command(flatten)]
     common: CommonArgs,
 }
@@ -274,6 +297,9 @@ fn play_cmd(a: &PlayArgs) -> Result<()> {
             a.rate
         );
     }
+    if a.rerun {
+        return play_rerun(a);
+    }
     let bag = Bag::open(&a.path)?;
     let options = PlayOptions {
         rate: a.rate,
@@ -297,4 +323,56 @@ fn play_cmd(a: &PlayArgs) -> Result<()> {
     );
     node.close();
     Ok(())
+}
+
+/// `play --rerun`: runs `seg-viewer replay` with the same file and sink flags.
+fn play_rerun(a: &PlayArgs) -> Result<()> {
+    if !(a.spawn || a.connect_rerun.is_some() || a.save.is_some()) {
+        bail!("seg-bag play --rerun needs a rerun sink: one of --spawn, --connect-rerun URL, --save FILE.rrd");
+    }
+    let viewer = viewer_exe();
+    let mut cmd = std::process::Command::new(&viewer);
+    cmd.arg("replay").arg(&a.path);
+    if a.spawn {
+        cmd.arg("--spawn");
+    }
+    if let Some(url) = &a.connect_rerun {
+        cmd.args(["--connect-rerun", url]);
+    }
+    if let Some(p) = &a.save {
+        cmd.arg("--save").arg(p);
+    }
+    if let Some(exe) = &a.rerun_exe {
+        cmd.args(["--rerun-exe", exe]);
+    }
+    if a.rays {
+        cmd.arg("--rays");
+    }
+    if let Some(level) = &a.common.log_level {
+        cmd.args(["--log-level", level]);
+    }
+    let status = cmd.status().map_err(|e| {
+        anyhow::anyhow!(
+            "seg-bag play --rerun runs `{} replay`, which could not start: {e} \
+             (build it: cargo build -p seg-viewer; or set SEG_VIEWER to its path)",
+            viewer.display()
+        )
+    })?;
+    if !status.success() {
+        bail!("`{} replay {}` failed ({status})", viewer.display(), a.path.display());
+    }
+    Ok(())
+}
+
+/// The `seg-viewer` executable: `$SEG_VIEWER`, else the one beside this executable,
+/// else `seg-viewer` from `PATH`.
+fn viewer_exe() -> PathBuf {
+    if let Some(p) = std::env::var_os("SEG_VIEWER") {
+        return PathBuf::from(p);
+    }
+    std::env::current_exe()
+        .ok()
+        .map(|exe| exe.with_file_name("seg-viewer"))
+        .filter(|p| p.exists())
+        .unwrap_or_else(|| PathBuf::from("seg-viewer"))
 }

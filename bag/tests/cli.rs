@@ -198,6 +198,43 @@ fn command_line_errors_name_the_file() {
 }
 
 #[test]
+fn play_rerun_runs_seg_viewer_replay_with_the_sink_flags() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("hand.mcap");
+    hand_made(&path);
+    let p = path.to_str().unwrap();
+    // No sink: a clear error before anything runs.
+    let out = seg_bag(&["play", p, "--rerun"]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8(out.stderr).unwrap().contains("--save FILE.rrd"));
+    // A sink flag without --rerun is a usage error.
+    let out = seg_bag(&["play", p, "--save", "x.rrd"]);
+    assert_eq!(out.status.code(), Some(2));
+    // A stand-in seg-viewer that writes its arguments: they are forwarded as given.
+    let args_file = dir.path().join("args.txt");
+    let fake = dir.path().join("fake-viewer.sh");
+    std::fs::write(&fake, format!("#!/bin/sh\nprintf '%s\\n' \"$@\" > {}\n", args_file.display())).unwrap();
+    std::fs::set_permissions(&fake, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_seg-bag"))
+        .args(["play", p, "--rerun", "--save", "out.rrd", "--rays"])
+        .env("SEG_VIEWER", &fake)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let args = std::fs::read_to_string(&args_file).unwrap();
+    assert_eq!(args.lines().collect::<Vec<_>>(), ["replay", p, "--save", "out.rrd", "--rays"]);
+    // A viewer that cannot start: the error says how to get one.
+    let out = Command::new(env!("CARGO_BIN_EXE_seg-bag"))
+        .args(["play", p, "--rerun", "--save", "out.rrd"])
+        .env("SEG_VIEWER", dir.path().join("no-such-viewer"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(err.contains("no-such-viewer") && err.contains("cargo build -p seg-viewer"), "{err}");
+}
+
+#[test]
 fn play_republishes_a_recording_that_records_again_identically() {
     with_timeout(Duration::from_secs(90), || {
         let dir = tempfile::tempdir().unwrap();

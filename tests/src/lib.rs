@@ -33,11 +33,12 @@ impl Binaries {
     }
 }
 
-/// The profile directory (`target/debug`, `target/release`) of the running executable.
+/// The profile directory (`target/debug`, `target/release`) of the running executable
+/// (a test in `deps/`, an example in `examples/`, or a binary in the profile dir itself).
 fn profile_dir() -> anyhow::Result<PathBuf> {
     let exe = std::env::current_exe().context("current_exe")?;
     let mut dir = exe.parent().context("exe has no parent")?.to_path_buf();
-    if dir.ends_with("deps") {
+    if dir.ends_with("deps") || dir.ends_with("examples") {
         dir.pop();
     }
     Ok(dir)

@@ -50,7 +50,7 @@ fn run(viewer: Option<&std::path::Path>, rays: bool, per_cell: u32, round: u32) 
     anyhow::ensure!(status.success(), "the sim failed:\n{}", graph.sim.log_text());
     let mut rrd_bytes = 0;
     if let Some(p) = viewer_proc.as_mut() {
-        let st = p.interrupt(Duration::from_secs(60))?.context("the viewer did not stop")?;
+        let st = p.interrupt(Duration::from_mins(1))?.context("the viewer did not stop")?;
         anyhow::ensure!(st.success(), "the viewer failed:\n{}", p.log_text());
         rrd_bytes = std::fs::metadata(&rrd)?.len();
     }

@@ -1,7 +1,7 @@
 //! SEG-Parking viewer: seg-msgs messages -> rerun (issue 7).
 //!
 //! [`SceneLogger`] turns the messages of one namespace (live from zenoh, or replayed from
-//! an MCAP file by `seg-bag play --rerun`) into a rerun recording: the lot, the parked
+//! an MCAP file by `seg-viewer replay`, which `seg-bag play --rerun` runs) into a rerun recording: the lot, the parked
 //! cars, the EV and OV as oriented outlines, the target slots, lidar hits (and rays), the
 //! expert's planned path, the EV trail coloured by speed, time series and episode
 //! outcomes. [`Sink`] opens the recording stream (`--spawn`, `--connect URL`,
@@ -17,6 +17,7 @@
 
 pub mod entities;
 pub mod node;
+pub mod replay;
 mod logger;
 mod sink;
 

@@ -9,6 +9,7 @@ use seg_msgs::{
 };
 use seg_world::{Env, EnvConfig, Lot, ObstacleKind, Pose2};
 use std::collections::BTreeMap;
+use std::fmt::Write as _;
 use std::time::Duration;
 
 /// Why one message could not be logged (the logger goes on with the next).
@@ -35,18 +36,12 @@ pub enum LogError {
 }
 
 /// What the logger shows besides the defaults.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct ViewerOptions {
     /// Draw every lidar ray (360 lines per tick), not only the hits.
     pub rays: bool,
     /// The world's configuration (lot geometry, vehicle size, dt).
     pub env: EnvConfig,
-}
-
-impl Default for ViewerOptions {
-    fn default() -> Self {
-        Self { rays: false, env: EnvConfig::default() }
-    }
 }
 
 /// Counters of a logging session.
@@ -71,10 +66,10 @@ impl LogStats {
         let list = |m: &BTreeMap<String, u64>| m.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", ");
         let mut s = format!("logged {} messages ({})", self.total_logged(), list(&self.logged));
         if !self.malformed.is_empty() {
-            s.push_str(&format!("; malformed dropped: {}", list(&self.malformed)));
+            let _ = write!(s, "; malformed dropped: {}", list(&self.malformed));
         }
         if !self.ignored.is_empty() {
-            s.push_str(&format!("; not shown: {}", list(&self.ignored)));
+            let _ = write!(s, "; not shown: {}", list(&self.ignored));
         }
         s
     }
@@ -110,7 +105,7 @@ fn pose2(p: &Pose2D) -> Pose2 {
     Pose2::new(p.x, p.y, p.theta)
 }
 
-fn stamp_ns(t: &Time) -> u64 {
+fn stamp_ns(t: Time) -> u64 {
     (i64::from(t.sec) * 1_000_000_000 + i64::from(t.nanosec)).max(0) as u64
 }
 
@@ -219,7 +214,7 @@ impl SceneLogger {
         Ok(())
     }
 
-    fn set_time(&self, stamp: &Time, episode: u32) {
+    fn set_time(&self, stamp: Time, episode: u32) {
         let ns = stamp_ns(stamp);
         self.rec.set_time("sim_time", Duration::from_nanos(ns));
         self.rec.set_time_sequence("tick", (ns / self.dt_ns) as i64);
@@ -233,23 +228,23 @@ impl SceneLogger {
     pub fn handle(&mut self, topic: &str, payload: &[u8]) -> Result<(), LogError> {
         let topic = topic.trim_start_matches('/');
         let r = match topic {
-            seg_msgs::topics::suffix::EGO_STATE => self.decode(topic, payload).map(|m| self.vehicle_state(&m, true)),
-            seg_msgs::topics::suffix::OV_STATE => self.decode(topic, payload).map(|m| self.vehicle_state(&m, false)),
-            seg_msgs::topics::suffix::EGO_SCAN => self.decode(topic, payload).map(|m| self.scan(m)),
-            seg_msgs::topics::suffix::EGO_EXPERT => self.decode(topic, payload).map(|m| self.expert(&m, 0)),
-            seg_msgs::topics::suffix::OV_EXPERT => self.decode(topic, payload).map(|m| self.expert(&m, 1)),
-            seg_msgs::topics::suffix::EGO_CMD => self.decode(topic, payload).map(|m| self.ego_cmd(&m)),
-            seg_msgs::topics::suffix::STATUS => self.decode(topic, payload).map(|m| self.status(&m)),
-            seg_msgs::topics::suffix::EPISODE => match self.decode::<EpisodeEvent>(topic, payload) {
+            seg_msgs::topics::suffix::EGO_STATE => decode(topic, payload).map(|m| self.vehicle_state(&m, true)),
+            seg_msgs::topics::suffix::OV_STATE => decode(topic, payload).map(|m| self.vehicle_state(&m, false)),
+            seg_msgs::topics::suffix::EGO_SCAN => decode(topic, payload).map(|m| self.scan(m)),
+            seg_msgs::topics::suffix::EGO_EXPERT => decode(topic, payload).map(|m| self.expert(&m, 0)),
+            seg_msgs::topics::suffix::OV_EXPERT => decode(topic, payload).map(|m| self.expert(&m, 1)),
+            seg_msgs::topics::suffix::EGO_CMD => decode(topic, payload).map(|m| self.ego_cmd(&m)),
+            seg_msgs::topics::suffix::STATUS => decode(topic, payload).map(|m| self.status(&m)),
+            seg_msgs::topics::suffix::EPISODE => match decode::<EpisodeEvent>(topic, payload) {
                 Ok(m) => self.episode_event(&m),
                 Err(e) => Err(e),
             },
             seg_msgs::topics::suffix::CLOCK | seg_msgs::topics::suffix::OV_CMD => {
                 // The clock carries no picture; the OV's command is its expert's action.
                 if topic == seg_msgs::topics::suffix::CLOCK {
-                    self.decode::<Clock>(topic, payload).map(|_| ())
+                    decode::<Clock>(topic, payload).map(|_| ())
                 } else {
-                    self.decode::<ControlCommand>(topic, payload).map(|_| ())
+                    decode::<ControlCommand>(topic, payload).map(|_| ())
                 }
             }
             _ => {
@@ -265,13 +260,6 @@ impl SceneLogger {
         r
     }
 
-    fn decode<T: Message>(&self, topic: &str, payload: &[u8]) -> Result<T, LogError> {
-        seg_msgs::decode::<T>(payload).map_err(|source| LogError::Malformed {
-            topic: topic.to_owned(),
-            bytes: payload.len(),
-            source,
-        })
-    }
 
     fn log<AS: ?Sized + rerun::AsComponents>(&self, path: &str, what: &AS) {
         if let Err(e) = self.rec.log(path, what) {
@@ -299,7 +287,7 @@ impl SceneLogger {
     }
 
     fn vehicle_state(&mut self, m: &VehicleState, ego: bool) {
-        self.set_time(&m.header.stamp, m.episode);
+        self.set_time(m.header.stamp, m.episode);
         let pose = pose2(&m.pose);
         if ego {
             self.outline(ent::EV, &pose, EV_COLOR, "EV");
@@ -314,7 +302,7 @@ impl SceneLogger {
                 self.trail.push((p, m.speed_mps));
                 self.log_trail();
             }
-            let stamp = stamp_ns(&m.header.stamp);
+            let stamp = stamp_ns(m.header.stamp);
             self.ego_states.push((stamp, pose));
             if self.ego_states.len() > PENDING {
                 self.ego_states.remove(0);
@@ -344,7 +332,7 @@ impl SceneLogger {
     }
 
     fn scan(&mut self, scan: LaserScan) {
-        let stamp = stamp_ns(&scan.header.stamp);
+        let stamp = stamp_ns(scan.header.stamp);
         if let Some((_, pose)) = self.ego_states.iter().rev().find(|(s, _)| *s == stamp) {
             let pose = *pose;
             self.log_scan(&scan, &pose);
@@ -357,8 +345,8 @@ impl SceneLogger {
     }
 
     fn log_scan(&self, scan: &LaserScan, rear_axle: &Pose2) {
-        self.rec.set_time("sim_time", Duration::from_nanos(stamp_ns(&scan.header.stamp)));
-        self.rec.set_time_sequence("tick", (stamp_ns(&scan.header.stamp) / self.dt_ns) as i64);
+        self.rec.set_time("sim_time", Duration::from_nanos(stamp_ns(scan.header.stamp)));
+        self.rec.set_time_sequence("tick", (stamp_ns(scan.header.stamp) / self.dt_ns) as i64);
         let o = rear_axle.advanced(self.opts.env.vehicle.center_offset_m());
         let mut hits = Vec::with_capacity(scan.ranges.len());
         let mut rays = Vec::new();
@@ -384,7 +372,7 @@ impl SceneLogger {
         if self.plans[agent].as_ref() == Some(&m.path) {
             return;
         }
-        self.set_time(&m.header.stamp, m.episode);
+        self.set_time(m.header.stamp, m.episode);
         self.plans[agent] = Some(m.path.clone());
         // One strip per gear piece (forward white, reverse violet).
         let mut strips: Vec<Vec<[f32; 2]>> = Vec::new();
@@ -410,14 +398,14 @@ impl SceneLogger {
     }
 
     fn ego_cmd(&self, m: &ControlCommand) {
-        self.set_time(&m.header.stamp, m.episode);
+        self.set_time(m.header.stamp, m.episode);
         self.scalar(plots::CMD_ACCEL, m.accel);
         self.scalar(plots::CMD_STEER, m.steer);
         self.scalar(plots::CMD_GEAR, m.gear);
     }
 
     fn status(&self, m: &StepStatus) {
-        self.set_time(&m.header.stamp, m.episode);
+        self.set_time(m.header.stamp, m.episode);
         self.scalar(plots::DISTANCE, m.distance_to_target);
         self.scalar(plots::REWARD_GOAL, m.r_goal);
         self.scalar(plots::REWARD_PROGRESS, m.r_progress);
@@ -427,7 +415,7 @@ impl SceneLogger {
     }
 
     fn episode_event(&mut self, m: &EpisodeEvent) -> Result<(), LogError> {
-        self.set_time(&m.header.stamp, m.episode);
+        self.set_time(m.header.stamp, m.episode);
         if m.kind == EpisodeEvent::KIND_START {
             self.start(m)
         } else {
@@ -445,8 +433,11 @@ impl SceneLogger {
         self.ev_slot = sc.ev_slot;
         self.trail.clear();
         self.plans = [None, None];
-        self.ego_states.clear();
-        self.pending_scans.clear();
+        // Live, a scan of this episode's first tick can come (from the lidar) before this
+        // event (from the sim): keep what is stamped at or after the start.
+        let start_ns = stamp_ns(m.header.stamp);
+        self.ego_states.retain(|(s, _)| *s >= start_ns);
+        self.pending_scans.retain(|(s, _)| *s >= start_ns);
         let parked: Vec<_> = env
             .world()
             .obstacles()
@@ -516,4 +507,13 @@ impl SceneLogger {
             );
         }
     }
+}
+
+/// Decodes one payload of `topic`, or the malformed-message error.
+fn decode<T: Message>(topic: &str, payload: &[u8]) -> Result<T, LogError> {
+    seg_msgs::decode::<T>(payload).map_err(|source| LogError::Malformed {
+        topic: topic.to_owned(),
+        bytes: payload.len(),
+        source,
+    })
 }

@@ -32,7 +32,7 @@ pub struct SinkArgs {
     /// Start a rerun viewer (`rerun` from PATH, or --rerun-exe) and stream to it.
     #[arg(long, group = "sink")]
     pub spawn: bool,
-    /// Stream to a running rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy.
+    /// Stream to a running rerun viewer, e.g. `rerun+http://127.0.0.1:9876/proxy`.
     #[arg(long, value_name = "URL", group = "sink")]
     pub connect_rerun: Option<String>,
     /// Write the recording to an .rrd file (open it with `rerun FILE.rrd`).

@@ -224,9 +224,9 @@ fn committed_sample_recording_converts() {
     let scans = topic_count(&info, "ego/scan");
     let statuses = topic_count(&info, "status");
     let cmds = topic_count(&info, "ego/cmd");
-    // recordings/README.md: 3 episodes (types i, ii, iii), 948 ticks.
-    assert_eq!(episodes, 3, "sample episodes\n{info}");
-    assert_eq!(states, 948, "sample ego states\n{info}");
+    // recordings/README.md: 6 episodes (2 of each type i, ii, iii), 1 870 ticks.
+    assert_eq!(episodes, 6, "sample episodes\n{info}");
+    assert_eq!(states, 1870, "sample ego states\n{info}");
     assert!(ov_states > 0, "the sample has episodes with an OV");
 
     let s = summary(&py, &rrd);
@@ -249,4 +249,98 @@ fn committed_sample_recording_converts() {
     assert!(ov > ov_states && ov <= ov_states + episodes, "sample: OV rows {ov}, OV states {ov_states}");
     let trail = rows(&s, ent::EV_TRAIL);
     assert!(trail > 10 * episodes && trail <= states + episodes, "sample: trail rows {trail}");
+}
+
+/// Live, the lidar's scan of an episode's first tick can reach the viewer before the
+/// sim's START event: it is drawn once its state comes, not dropped by the START.
+#[test]
+fn a_scan_that_comes_before_its_episodes_start_is_drawn() {
+    use seg_msgs::{EpisodeEvent, EpisodeMetrics, Header, LaserScan, Pose2D, Time, VehicleState};
+    use seg_world::{EnvConfig, Scenario, TaskType};
+    let Some(py) = rerun_python() else { return };
+    let dir = temp_dir("viewer-early-scan").unwrap();
+    let rrd = dir.join("early.rrd");
+    let header = |tick: u32, frame: &str| Header::new(Time::from_nanos(i64::from(tick) * 100_000_000), frame);
+    let scenario = Scenario::generate(&EnvConfig::default(), 3, TaskType::I, 15).unwrap();
+    let start = EpisodeEvent {
+        header: header(0, "map"),
+        episode: 0,
+        kind: EpisodeEvent::KIND_START,
+        scenario: seg_node::convert::scenario_to_msg(&scenario),
+        outcome: 0,
+        metrics: EpisodeMetrics::default(),
+        ticks: 0,
+    };
+    let state = |tick: u32| VehicleState {
+        header: header(tick, "map"),
+        episode: 0,
+        tick,
+        agent: VehicleState::AGENT_EGO,
+        pose: Pose2D { x: 2.0, y: 0.0, theta: 0.0 },
+        speed_mps: 0.0,
+        accel_mps2: 0.0,
+        steer_rad: 0.0,
+        gear: 1,
+    };
+    let scan = |tick: u32| LaserScan {
+        header: header(tick, "ego"),
+        angle_min: 0.0,
+        angle_max: 359.0_f32.to_radians(),
+        angle_increment: 1.0_f32.to_radians(),
+        time_increment: 0.0,
+        scan_time: 0.1,
+        range_min: 0.0,
+        range_max: 50.0,
+        ranges: vec![5.0; 360],
+        intensities: Vec::new(),
+    };
+    {
+        let rec = seg_viewer::open_stream(&seg_viewer::Sink::Save(rrd.clone()), "early scan").unwrap();
+        let mut logger = seg_viewer::SceneLogger::new(rec, seg_viewer::ViewerOptions::default()).unwrap();
+        logger.log_static().unwrap();
+        logger.handle("ego/scan", &seg_msgs::encode(&scan(0)).unwrap()).unwrap();
+        logger.handle("episode", &seg_msgs::encode(&start).unwrap()).unwrap();
+        for tick in 0..3 {
+            logger.handle("ego/state", &seg_msgs::encode(&state(tick)).unwrap()).unwrap();
+            if tick > 0 {
+                logger.handle("ego/scan", &seg_msgs::encode(&scan(tick)).unwrap()).unwrap();
+            }
+        }
+        logger.stream().flush_with_timeout(Duration::from_secs(10)).unwrap();
+    }
+    let s = summary(&py, &rrd);
+    assert_eq!(rows(&s, ent::LIDAR_HITS), 3, "lidar hit rows (3 scans, the first before the START)");
+    assert_eq!(rows(&s, ent::EV), 3, "EV rows");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The shipped demo graph (`launch/demo.toml`: real-time sim, experts, viewer) runs to its
+/// end with the viewer saving an `.rrd` instead of spawning a window, sped up 20x.
+#[test]
+fn demo_graph_runs_and_its_viewer_saves_every_tick() {
+    let Some(py) = rerun_python() else { return };
+    let bins = node_binaries().unwrap();
+    let dir = temp_dir("viewer-demo").unwrap();
+    let rrd = dir.join("demo.rrd");
+    let run_dir = dir.join("run");
+    let out = Command::new(&bins.launch)
+        .arg(workspace_root().join("launch/demo.toml"))
+        .args(["--set", &format!("viewer.sink=save:{}", rrd.display())])
+        .args(["--set", "sim.realtime_rate=20", "--set", "sim.task_types=[\"ii\"]", "--set", "sim.slots=[15]"])
+        .arg("--run-dir")
+        .arg(&run_dir)
+        .env("NO_COLOR", "1")
+        .output()
+        .unwrap();
+    let log = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "seg-launch launch/demo.toml failed:\n{log}");
+    let s = summary(&py, &rrd);
+    check_common(&s, "demo", 1);
+    let viewer_log = std::fs::read_to_string(run_dir.join("logs/viewer.log")).unwrap();
+    let states = rows(&s, ent::EV);
+    assert!(states > 10, "demo: EV rows {states}\n{viewer_log}");
+    for path in [ent::OV, ent::LIDAR_HITS, ent::plots::EV_SPEED, ent::plots::REWARD_TOTAL] {
+        assert_eq!(rows(&s, path), states, "demo: {path} rows\n{viewer_log}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
