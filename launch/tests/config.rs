@@ -98,7 +98,10 @@ fn collect_graph_is_the_papers_protocol() {
     assert!(recorder.required);
     assert_eq!(recorder.executable, "seg-bag");
     let out = format!("{}/collect.mcap", graph.graph.run_dir.display());
-    assert_eq!(recorder.args, ["record", "--out", out.as_str()]);
+    assert_eq!(
+        recorder.args,
+        ["record", "--out", out.as_str(), "--announce-after", "sim,lidar,ego_expert,ov_expert"]
+    );
     assert!(graph.node("lidar").is_some());
     assert_eq!(graph.graph.namespace, "seg/w0");
 

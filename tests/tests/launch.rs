@@ -1,7 +1,8 @@
 //! The quick check people type — `seg-launch launch/collect.toml --set
 //! sim.episodes_per_cell=1 --run-dir DIR` — exits 0, and the MCAP in DIR holds every
 //! tick of every episode on every per-tick topic (counts exact, sim-time stamps
-//! contiguous), with the same executed actions as the in-process rollout.
+//! contiguous), with the same executed actions as the in-process rollout; the recorder
+//! announced only after it saw the other nodes' tokens.
 
 // Test helpers outside #[test] fns unwrap too: a failed unwrap is a failed test.
 #![allow(clippy::unwrap_used)]
@@ -33,6 +34,12 @@ fn collect_quick_check_records_every_tick_of_every_episode() {
     let status = launch.wait_timeout(Duration::from_mins(10)).unwrap();
     let log = launch.log_text();
     assert!(status.is_some_and(|s| s.success()), "seg-launch: {status:?}\n{log}");
+    // The recorder announced (so the sim started) only after it saw every other token.
+    let rec_log = std::fs::read_to_string(run_dir.join("logs/recorder.log")).unwrap();
+    let waited = rec_log.find("waiting for these tokens before announcing").expect("the recorder did not wait");
+    let announced = rec_log.find("announced").expect("the recorder never announced");
+    assert!(waited < announced, "{rec_log}");
+    assert!(rec_log[waited..].lines().next().unwrap().contains("ov_expert"), "{rec_log}");
 
     let bag = Bag::open(run_dir.join("collect.mcap")).unwrap();
     // The recorder strips the namespace: topics are ROS-style `/clock`, `/ego/cmd`, ...

@@ -82,9 +82,33 @@ pub struct CommonArgs {
     /// `RUST_LOG`, else `info`.
     #[arg(long, value_name = "FILTER")]
     pub log_level: Option<String>,
+    /// Roles whose liveliness tokens this node must see before it announces its own
+    /// (comma separated or repeated), e.g. the recorder after the sim, lidar and drivers:
+    /// a token comes over the direct link to its node, so once it is seen this node
+    /// receives that node's messages, and whoever waits for this node's token (the sim)
+    /// starts only then.
+    #[arg(long, value_name = "ROLE", value_delimiter = ',')]
+    pub announce_after: Vec<String>,
+    /// How long `--announce-after` waits, seconds (default 60).
+    #[arg(long, value_name = "SECONDS")]
+    pub announce_timeout_s: Option<f64>,
 }
 
 impl CommonArgs {
+    /// The default of `--announce-timeout-s`.
+    pub const DEFAULT_ANNOUNCE_TIMEOUT_S: f64 = 60.0;
+
+    /// `--announce-timeout-s`, or its default; an error for a value that is not a
+    /// positive finite number.
+    pub fn announce_timeout(&self) -> Result<std::time::Duration, NodeError> {
+        let s = self.announce_timeout_s.unwrap_or(Self::DEFAULT_ANNOUNCE_TIMEOUT_S);
+        if s.is_finite() && s > 0.0 {
+            Ok(std::time::Duration::from_secs_f64(s))
+        } else {
+            Err(NodeError::Invalid(format!("--announce-timeout-s must be a positive number of seconds, got {s}")))
+        }
+    }
+
     /// Args for a node in `namespace` with the embedded default zenoh config and
     /// explicit endpoints (what tests and benchmarks use).
     pub fn with_endpoints(namespace: &str, listen: &[String], connect: &[String]) -> Self {

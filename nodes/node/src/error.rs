@@ -92,6 +92,21 @@ pub enum NodeError {
         /// How long the node waited.
         timeout: Duration,
     },
+    /// `--announce-after` roles did not come up in time: the node did not announce.
+    #[error(
+        "not announcing `{role}`: liveliness token(s) {missing:?} (--announce-after) not up under \
+         `{namespace}/alive/` within {timeout:?} (start those nodes, check --namespace and the zenoh endpoints)"
+    )]
+    NotReadyToAnnounce {
+        /// This node's role.
+        role: String,
+        /// The namespace.
+        namespace: String,
+        /// Roles whose token was not seen.
+        missing: Vec<String>,
+        /// How long the node waited.
+        timeout: Duration,
+    },
     /// The subscriber's channel closed (the session was closed under it).
     #[error("subscription to `{topic}` closed")]
     Closed {

@@ -55,15 +55,21 @@ pub struct Node {
     shutdown: Shutdown,
     stats: Mutex<Vec<Arc<TopicStats>>>,
     token: Option<zenoh::liveliness::LivelinessToken>,
+    /// Roles to see before announcing, and how long to wait for them.
+    announce_after: Vec<String>,
+    announce_timeout: Duration,
 }
 
 impl Node {
     /// Opens the session described by `args` for a node of `role`.
     pub fn open(role: &str, args: &CommonArgs, shutdown: Shutdown) -> Result<Node, NodeError> {
         let remaps = parse_remaps(&args.remap)?;
+        let announce_timeout = args.announce_timeout()?;
         let session = open_session(args)?;
         tracing::info!(role, namespace = args.namespace(), zid = %session.zid(), "zenoh session open");
-        Ok(Node::with_session(role, args.namespace(), session, remaps, shutdown))
+        let mut node = Node::with_session(role, args.namespace(), session, remaps, shutdown);
+        node.set_announce_after(&args.announce_after, announce_timeout);
+        Ok(node)
     }
 
     /// Wraps an open session (tests, several nodes in one process).
@@ -82,7 +88,16 @@ impl Node {
             shutdown,
             stats: Mutex::new(Vec::new()),
             token: None,
+            announce_after: Vec::new(),
+            announce_timeout: Duration::from_secs_f64(CommonArgs::DEFAULT_ANNOUNCE_TIMEOUT_S),
         }
+    }
+
+    /// Makes [`Node::announce`] wait (at most `timeout`) until every role in `roles` has
+    /// its token up (`--announce-after`; empty roles are ignored).
+    pub fn set_announce_after(&mut self, roles: &[String], timeout: Duration) {
+        self.announce_after = roles.iter().map(|r| r.trim().to_owned()).filter(|r| !r.is_empty()).collect();
+        self.announce_timeout = timeout;
     }
 
     /// The node's role.
@@ -157,8 +172,21 @@ impl Node {
     }
 
     /// Declares this node's liveliness token `{ns}/alive/{role}`. Call it after every
-    /// subscriber and publisher is declared.
+    /// subscriber and publisher is declared. With `--announce-after` roles
+    /// ([`Node::set_announce_after`]) it first waits until their tokens are up; roles
+    /// still missing at the timeout are [`NodeError::NotReadyToAnnounce`] and no token is
+    /// declared.
     pub fn announce(&mut self) -> Result<(), NodeError> {
+        if !self.announce_after.is_empty() {
+            tracing::info!(roles = ?self.announce_after, "waiting for these tokens before announcing");
+            match self.wait_for_roles(&self.announce_after, self.announce_timeout) {
+                Ok(()) => {}
+                Err(NodeError::NotReady { namespace, missing, timeout }) => {
+                    return Err(NodeError::NotReadyToAnnounce { role: self.role.clone(), namespace, missing, timeout });
+                }
+                Err(e) => return Err(e),
+            }
+        }
         let key = self.alive_key(&self.role);
         let token = self
             .session

@@ -158,3 +158,59 @@ fn remaps_and_keys() {
     assert!(seg_node::parse_remaps(&["nope".into()]).is_err());
     node.close();
 }
+
+#[test]
+fn announce_after_holds_the_token_until_the_named_roles_are_up() {
+    with_timeout(Duration::from_mins(1), || {
+        // The recorder listens; lidar and an observer (the sim) connect to it.
+        let ns = "test/after";
+        let ep = free_tcp_endpoint().unwrap();
+        let rec_args = CommonArgs {
+            announce_after: vec!["lidar".into(), "sim".into()],
+            ..CommonArgs::with_endpoints(ns, std::slice::from_ref(&ep), &[])
+        };
+        let mut rec = Node::open("recorder", &rec_args, Shutdown::new()).unwrap();
+        let connect = |role: &str| {
+            Node::open(role, &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], std::slice::from_ref(&ep)), Shutdown::new())
+                .unwrap()
+        };
+        let mut sim = connect("sim");
+        let mut lidar = connect("lidar");
+        let presence = sim.presence().unwrap();
+        sim.announce().unwrap();
+        let announcing = std::thread::spawn(move || {
+            let r = rec.announce();
+            (r, rec)
+        });
+        // The recorder sees `sim` but not `lidar`: its token must not be up, however long
+        // we look.
+        sim.wait_for_roles(&["sim".into()], Duration::from_secs(10)).unwrap();
+        std::thread::sleep(Duration::from_millis(500));
+        assert!(!presence.is_alive("recorder"), "the recorder announced before lidar was up");
+        assert!(!announcing.is_finished());
+        lidar.announce().unwrap();
+        let (r, rec) = announcing.join().unwrap();
+        r.unwrap();
+        sim.wait_for_roles(&["recorder".into()], Duration::from_secs(10)).unwrap();
+        rec.close();
+        lidar.close();
+        sim.close();
+    });
+}
+
+#[test]
+fn announce_after_a_role_that_never_comes_is_a_readiness_error_naming_it() {
+    with_timeout(Duration::from_secs(30), || {
+        let args = CommonArgs {
+            announce_after: vec!["nobody".into()],
+            announce_timeout_s: Some(0.3),
+            ..CommonArgs::with_endpoints("test/after-none", &["tcp/127.0.0.1:0".into()], &[])
+        };
+        let mut rec = Node::open("recorder", &args, Shutdown::new()).unwrap();
+        let err = rec.announce().unwrap_err();
+        assert!(matches!(err, NodeError::NotReadyToAnnounce { .. }), "{err:?}");
+        let text = err.to_string();
+        assert!(text.contains("nobody") && text.contains("not announcing `recorder`"), "{text}");
+        rec.close();
+    });
+}

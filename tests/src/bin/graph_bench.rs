@@ -1,28 +1,61 @@
-//! Lock-step ticks per second through the node graph (sim + lidar + ego expert + OV
-//! expert processes on loopback) against the in-process rollout loop, in the same run
-//! and the same build profile. Prints the figures.
+//! Lock-step ticks per second through the node graph against the in-process rollout
+//! loop, in the same run and the same build profile. Prints the figures.
 //!
-//!     cargo run --release -p seg-e2e-tests --bin graph_bench -- [EPISODES_PER_CELL] [EPSILON]
+//!     cargo run --release -p seg-e2e-tests --bin graph_bench -- [EPISODES_PER_CELL] [EPSILON] [--no-launch]
 //!
 //! Episodes: task types i, ii, iii x slots S15, S16 x `EPISODES_PER_CELL` (default 2),
-//! seed 1, the EV's epsilon `EPSILON` (default 0.2, the dataset's). The graph's time is
-//! the sim's own (first START to last END, readiness excluded); the in-process time is
-//! `seg_sim::rollout::run_expert_episode` on one thread over the same episodes. The
-//! graph also casts a 360-beam scan per tick, which the in-process loop does not.
+//! seed 1, the EV's epsilon `EPSILON` (default 0.2, the dataset's). Three measurements
+//! of the same episodes:
+//!
+//! 1. the harness graph: sim + lidar + ego expert + OV expert processes on loopback, the
+//!    others connected to the sim (gossip meshes them), no recorder;
+//! 2. `seg-launch launch/collect.toml --set sim.episodes_per_cell=N --set
+//!    ego_expert.epsilon=E`: the dataset graph as shipped, the same four plus the MCAP
+//!    recorder (five processes, full mesh); also the launcher's whole wall time (process
+//!    start, readiness, MCAP finalisation included) and the MCAP's size;
+//! 3. `seg_sim::rollout::run_expert_episode` on one thread.
+//!
+//! The graphs' time is the sim's own (first START to last END, readiness excluded). The
+//! graphs also cast a 360-beam scan per tick, which the in-process loop does not.
 
 use anyhow::Context;
-use seg_e2e_tests::{Graph, GraphSpec, node_binaries, temp_dir};
+use seg_e2e_tests::{Graph, GraphSpec, Proc, node_binaries, temp_dir};
 use seg_sim::rollout::{RolloutConfig, episode_specs, run_expert_episode};
 use seg_world::TaskType;
+use std::path::Path;
 use std::time::{Duration, Instant};
 
+/// `(ticks, seconds)` from the sim's closing log line
+/// `... N episodes, T ticks in S s (R ticks/s)`.
+fn sim_log_figures(log: &str) -> anyhow::Result<(u64, f64)> {
+    for line in log.lines().rev() {
+        let words: Vec<&str> = line.split_whitespace().collect();
+        if let Some(i) = words.windows(3).position(|w| w[1] == "ticks" && w[2] == "in") {
+            let ticks = words[i].parse().with_context(|| format!("ticks in {line:?}"))?;
+            let secs = words.get(i + 3).context("seconds")?.parse().with_context(|| format!("seconds in {line:?}"))?;
+            return Ok((ticks, secs));
+        }
+    }
+    anyhow::bail!("no `T ticks in S s` line in the sim's log")
+}
+
 fn main() -> anyhow::Result<()> {
-    let mut args = std::env::args().skip(1);
-    let per_cell: u32 = args.next().map(|a| a.parse()).transpose().context("EPISODES_PER_CELL")?.unwrap_or(2);
-    let epsilon: f64 = args.next().map(|a| a.parse()).transpose().context("EPSILON")?.unwrap_or(0.2);
+    let mut positional = Vec::new();
+    let mut with_launch = true;
+    for a in std::env::args().skip(1) {
+        if a == "--no-launch" {
+            with_launch = false;
+        } else {
+            positional.push(a);
+        }
+    }
+    let per_cell: u32 = positional.first().map(|a| a.parse()).transpose().context("EPISODES_PER_CELL")?.unwrap_or(2);
+    let epsilon: f64 = positional.get(1).map(|a| a.parse()).transpose().context("EPSILON")?.unwrap_or(0.2);
     let slots = [15u8, 16];
     let bins = node_binaries()?;
     let dir = temp_dir("bench")?;
+
+    // 1. The harness graph.
     let summary_path = dir.join("summary.json");
     let spec = GraphSpec {
         namespace: "bench/w0".into(),
@@ -39,10 +72,39 @@ fn main() -> anyhow::Result<()> {
     let mut graph = Graph::start(&bins, &spec, &dir)?;
     let status = graph.finish(Duration::from_mins(30))?;
     anyhow::ensure!(status.success(), "the sim failed:\n{}", graph.sim.log_text());
+    drop(graph);
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary_path)?)?;
     let graph_ticks = summary["ticks"].as_u64().context("summary ticks")?;
     let graph_s = summary["wall_s"].as_f64().context("summary wall_s")?;
 
+    // 2. The shipped dataset graph through the launcher, with the recorder.
+    let launched = if with_launch {
+        let run_dir = dir.join("collect");
+        let repo = Path::new(env!("CARGO_MANIFEST_DIR")).parent().context("repo root")?.to_path_buf();
+        let args: Vec<String> = vec![
+            repo.join("launch/collect.toml").display().to_string(),
+            "--set".into(),
+            format!("sim.episodes_per_cell={per_cell}"),
+            "--set".into(),
+            format!("ego_expert.epsilon={epsilon}"),
+            "--run-dir".into(),
+            run_dir.display().to_string(),
+        ];
+        let t0 = Instant::now();
+        let mut launch = Proc::spawn("seg-launch", &bins.launch, &args, &dir)?;
+        let status = launch.wait_timeout(Duration::from_mins(30))?;
+        let total_s = t0.elapsed().as_secs_f64();
+        anyhow::ensure!(status.is_some_and(|s| s.success()), "seg-launch: {status:?}\n{}", launch.log_text());
+        let sim_log = std::fs::read_to_string(run_dir.join("logs/sim.log")).context("the sim's log")?;
+        let (ticks, secs) = sim_log_figures(&sim_log)?;
+        anyhow::ensure!(ticks == graph_ticks, "tick counts differ: harness graph {graph_ticks}, launched graph {ticks}");
+        let mcap_bytes = std::fs::metadata(run_dir.join("collect.mcap")).map_or(0, |m| m.len());
+        Some((secs, total_s, mcap_bytes))
+    } else {
+        None
+    };
+
+    // 3. In-process.
     let mut cfg = RolloutConfig::default();
     cfg.expert.epsilon = epsilon;
     let specs = episode_specs(&TaskType::ALL, &slots, per_cell, 1);
@@ -57,9 +119,29 @@ fn main() -> anyhow::Result<()> {
 
     let profile = if cfg!(debug_assertions) { "debug" } else { "release" };
     let cpus = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
-    println!("graph_bench: {} episodes ({per_cell} per cell, types i/ii/iii x S15/S16, epsilon {epsilon}), {ticks} ticks; {profile} build, {cpus} CPUs", specs.len());
-    println!("  graph, lock-step, 4 processes on loopback : {graph_s:8.3} s  {:8.0} ticks/s", graph_ticks as f64 / graph_s);
-    println!("  in-process rollout, 1 thread             : {in_s:8.3} s  {:8.0} ticks/s", ticks as f64 / in_s);
-    println!("  graph / in-process time                  : {:8.2}x", graph_s / in_s);
+    println!(
+        "graph_bench: {} episodes ({per_cell} per cell, types i/ii/iii x S15/S16, epsilon {epsilon}), {ticks} ticks; {profile} build, {cpus} CPUs",
+        specs.len()
+    );
+    println!("  graph, lock-step, 4 processes (no recorder)        : {graph_s:8.3} s  {:8.0} ticks/s", graph_ticks as f64 / graph_s);
+    if let Some((secs, total_s, bytes)) = launched {
+        println!("  seg-launch collect.toml, 5 processes (+ recorder)  : {secs:8.3} s  {:8.0} ticks/s", ticks as f64 / secs);
+        println!("    whole launch (start, readiness, MCAP finalised)  : {total_s:8.3} s  MCAP {:.2} MB", bytes as f64 / 1e6);
+    }
+    println!("  in-process rollout, 1 thread                       : {in_s:8.3} s  {:8.0} ticks/s", ticks as f64 / in_s);
+    println!("  graph (4 processes) / in-process time              : {:8.2}x", graph_s / in_s);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::sim_log_figures;
+
+    #[test]
+    fn parses_the_sims_closing_line() {
+        let log = "2026-12-12T09:00:00Z  INFO seg_sim::node: episode 11 type iii S16 seed 5: success after 412 ticks\n\
+                   2026-12-12T09:00:00Z  INFO seg_sim::node: 12 episodes, 4683 ticks in 2.68 s (1745 ticks/s)\n";
+        assert_eq!(sim_log_figures(log).unwrap(), (4683, 2.68));
+        assert!(sim_log_figures("nothing here").is_err());
+    }
 }

@@ -158,7 +158,7 @@ fn query_map(node: &Node) -> Vec<Result<Vec<u8>, String>> {
     while let Ok(reply) = replies.recv() {
         out.push(match reply.result() {
             Ok(sample) => Ok(sample.payload().to_bytes().into_owned()),
-            Err(err) => Err(err.payload().try_to_string().map_or_else(|_| "<binary>".to_owned(), |s| s.into_owned())),
+            Err(err) => Err(err.payload().try_to_string().map_or_else(|_| "<binary>".to_owned(), std::borrow::Cow::into_owned)),
         });
     }
     out
