@@ -100,7 +100,7 @@ fn collect_graph_is_the_papers_protocol() {
     let out = format!("{}/collect.mcap", graph.graph.run_dir.display());
     assert_eq!(
         recorder.args,
-        ["record", "--out", out.as_str(), "--announce-after", "sim,lidar,ego_expert,ov_expert"]
+        ["record", "--out", out.as_str(), "--announce-after", "sim,lidar,ego_expert,ov_expert", "--nice", "10"]
     );
     assert!(graph.node("lidar").is_some());
     assert_eq!(graph.graph.namespace, "seg/w0");

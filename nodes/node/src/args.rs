@@ -92,6 +92,13 @@ pub struct CommonArgs {
     /// How long `--announce-after` waits, seconds (default 60).
     #[arg(long, value_name = "SECONDS")]
     pub announce_timeout_s: Option<f64>,
+    /// Lower this node's CPU priority (Unix nice value, 0-19), set when the node opens,
+    /// before its zenoh threads start: for observers (the recorder, the viewer), so that
+    /// on a busy machine they never take CPU from the lock-step loop. Nothing is lost:
+    /// delivery is reliable and blocking, so an observer that falls behind slows the
+    /// publishers instead.
+    #[arg(long, value_name = "N")]
+    pub nice: Option<i32>,
 }
 
 impl CommonArgs {
@@ -107,6 +114,19 @@ impl CommonArgs {
         } else {
             Err(NodeError::Invalid(format!("--announce-timeout-s must be a positive number of seconds, got {s}")))
         }
+    }
+
+    /// Applies `--nice` to the calling thread and the threads it starts from now on
+    /// (Linux keeps a nice value per thread: call it first thing). No `--nice`: nothing.
+    pub fn apply_nice(&self) -> Result<(), NodeError> {
+        let Some(n) = self.nice else { return Ok(()) };
+        if !(0..=19).contains(&n) {
+            return Err(NodeError::BadArgument { arg: format!("--nice {n}"), message: "expected 0 (normal) to 19 (lowest)".to_owned() });
+        }
+        rustix::process::setpriority_process(None, n)
+            .map_err(|e| NodeError::BadArgument { arg: format!("--nice {n}"), message: format!("setpriority: {e}") })?;
+        tracing::debug!(nice = n, "CPU priority lowered");
+        Ok(())
     }
 
     /// Args for a node in `namespace` with the embedded default zenoh config and

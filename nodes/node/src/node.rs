@@ -63,6 +63,7 @@ pub struct Node {
 impl Node {
     /// Opens the session described by `args` for a node of `role`.
     pub fn open(role: &str, args: &CommonArgs, shutdown: Shutdown) -> Result<Node, NodeError> {
+        args.apply_nice()?;
         let remaps = parse_remaps(&args.remap)?;
         let announce_timeout = args.announce_timeout()?;
         let session = open_session(args)?;

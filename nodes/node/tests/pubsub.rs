@@ -214,3 +214,25 @@ fn announce_after_a_role_that_never_comes_is_a_readiness_error_naming_it() {
         rec.close();
     });
 }
+
+#[test]
+fn nice_lowers_the_priority_of_the_node_thread_and_rejects_bad_values() {
+    // On its own thread: Linux keeps the nice value per thread, and it cannot be raised back.
+    std::thread::spawn(|| {
+        let before = rustix::process::getpriority_process(None).unwrap();
+        let bad = CommonArgs { nice: Some(25), ..CommonArgs::with_endpoints("test/nice", &[], &[]) };
+        let err = Node::open("observer", &bad, Shutdown::new()).unwrap_err();
+        assert!(err.to_string().contains("--nice 25"), "{err}");
+        assert_eq!(rustix::process::getpriority_process(None).unwrap(), before, "a rejected value changes nothing");
+        let n = (before + 7).min(19);
+        let args = CommonArgs { nice: Some(n), ..CommonArgs::with_endpoints("test/nice", &["tcp/127.0.0.1:0".into()], &[]) };
+        let node = Node::open("observer", &args, Shutdown::new()).unwrap();
+        assert_eq!(rustix::process::getpriority_process(None).unwrap(), n);
+        // A thread started afterwards inherits it.
+        let child = std::thread::spawn(|| rustix::process::getpriority_process(None).unwrap()).join().unwrap();
+        assert_eq!(child, n);
+        node.close();
+    })
+    .join()
+    .unwrap();
+}

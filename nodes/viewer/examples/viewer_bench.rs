@@ -4,12 +4,14 @@
 //! one run. Prints the figures.
 //!
 //!     cargo build --release -p seg-viewer --bins --examples -p seg-sim -p seg-lidar -p seg-expert -p seg-bag -p seg-launch
-//!     target/release/examples/viewer_bench [EPISODES_PER_CELL] [ROUNDS] [--rays]
+//!     target/release/examples/viewer_bench [EPISODES_PER_CELL] [ROUNDS] [--rays] [--nice N]
 //!
 //! Episodes: types i/ii/iii x S15/S16 x `EPISODES_PER_CELL` (default 1), seed 1,
 //! epsilon 0.2. Time: the sim's own (first START to last END, readiness excluded). With
 //! the viewer, the sim lists `viewer` among its participants (so the viewer sees every
 //! tick) and the run ends with the viewer flushing its file, outside the timed span.
+//! The viewer runs with `--nice N` (default 19, as in `launch/demo.toml`; 0: normal
+//! priority).
 
 #![allow(clippy::unwrap_used)]
 
@@ -17,7 +19,7 @@ use anyhow::Context;
 use seg_e2e_tests::{Graph, GraphSpec, Proc, node_binaries, temp_dir};
 use std::time::Duration;
 
-fn run(viewer: Option<&std::path::Path>, rays: bool, per_cell: u32, round: u32) -> anyhow::Result<(u64, f64, u64)> {
+fn run(viewer: Option<&std::path::Path>, rays: bool, nice: i32, per_cell: u32, round: u32) -> anyhow::Result<(u64, f64, u64)> {
     let bins = node_binaries()?;
     let dir = temp_dir(&format!("viewer-bench-{round}-{}", viewer.is_some()))?;
     let summary_path = dir.join("summary.json");
@@ -36,7 +38,7 @@ fn run(viewer: Option<&std::path::Path>, rays: bool, per_cell: u32, round: u32) 
     let rrd = dir.join("bench.rrd");
     let mut viewer_proc = match viewer {
         Some(exe) => {
-            let mut args: Vec<String> = vec!["node".into(), "--save".into(), rrd.display().to_string()];
+            let mut args: Vec<String> = vec!["node".into(), "--save".into(), rrd.display().to_string(), "--nice".into(), nice.to_string()];
             args.extend(["--namespace", "vbench/w0", "--listen", "tcp/127.0.0.1:0", "--connect", graph.endpoint.as_str()].map(str::to_owned));
             args.extend(["--set".to_owned(), "wait_for=[\"sim\", \"lidar\", \"ego_expert\", \"ov_expert\"]".to_owned()]);
             if rays {
@@ -64,7 +66,16 @@ fn run(viewer: Option<&std::path::Path>, rays: bool, per_cell: u32, round: u32) 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let rays = args.iter().any(|a| a == "--rays");
-    let nums: Vec<&String> = args.iter().filter(|a| !a.starts_with("--")).collect();
+    let nice: i32 = match args.iter().position(|a| a == "--nice") {
+        Some(i) => args.get(i + 1).context("--nice N")?.parse().context("--nice N")?,
+        None => 19,
+    };
+    let nums: Vec<&String> = args
+        .iter()
+        .enumerate()
+        .filter(|(i, a)| !a.starts_with("--") && (*i == 0 || args[i - 1] != "--nice"))
+        .map(|(_, a)| a)
+        .collect();
     let per_cell: u32 = nums.first().map(|a| a.parse()).transpose().context("EPISODES_PER_CELL")?.unwrap_or(1);
     let rounds: u32 = nums.get(1).map(|a| a.parse()).transpose().context("ROUNDS")?.unwrap_or(2);
     let bins = node_binaries()?;
@@ -78,10 +89,10 @@ fn main() -> anyhow::Result<()> {
     let mut ticks = 0;
     let mut rrd = 0;
     for round in 0..rounds {
-        let (t, s, _) = run(None, rays, per_cell, round)?;
+        let (t, s, _) = run(None, rays, nice, per_cell, round)?;
         println!("  round {round}: without viewer {t} ticks in {s:.3} s = {:.0} ticks/s", t as f64 / s);
         without.push(t as f64 / s);
-        let (t2, s2, bytes) = run(Some(&viewer), rays, per_cell, round)?;
+        let (t2, s2, bytes) = run(Some(&viewer), rays, nice, per_cell, round)?;
         anyhow::ensure!(t == t2, "tick counts differ: {t} vs {t2}");
         println!("  round {round}: with viewer    {t2} ticks in {s2:.3} s = {:.0} ticks/s (rrd {bytes} B)", t2 as f64 / s2);
         with.push(t2 as f64 / s2);
@@ -97,6 +108,7 @@ fn main() -> anyhow::Result<()> {
         6 * per_cell,
         if rays { ", rays on" } else { "" }
     );
+    println!("  viewer --nice {nice}");
     println!("  lock-step graph without viewer : {a:8.0} ticks/s (mean)");
     println!("  lock-step graph with viewer    : {b:8.0} ticks/s (mean), rrd {:.1} kB per tick", rrd as f64 / ticks as f64 / 1e3);
     println!("  slowdown                       : {:8.1} %", 100.0 * (1.0 - b / a));

@@ -122,6 +122,8 @@ pub fn run(params: &ViewerNodeParams, mut node: Node, logger: &mut SceneLogger) 
 /// Entry of `seg-viewer node`: tracing, params, rerun stream, session, [`run`].
 pub fn main(args: &NodeArgs) -> anyhow::Result<()> {
     seg_node::init_tracing(args.common.log_level.as_deref());
+    // Before the rerun SDK starts its threads (Node::open applies it again, harmlessly).
+    args.common.apply_nice()?;
     let params: ViewerNodeParams = seg_node::load_params(args.common.params.as_deref(), &args.common.set)?;
     let sink = match (args.sink.sink(), params.sink()?) {
         (Some(s), _) | (None, Some(s)) => s,

@@ -141,6 +141,8 @@ fn live_graph_and_its_recording_give_the_same_rrd() {
         &viewer,
         &node_args(&[
             "node",
+            "--nice",
+            "19",
             "--save",
             live_rrd.to_str().unwrap(),
             "--set",
