@@ -85,8 +85,10 @@ const HIT_COLOR: [u8; 4] = [255, 120, 0, 255];
 const RAY_COLOR: [u8; 4] = [255, 140, 0, 50];
 const PLAN_FORWARD: [u8; 4] = [240, 240, 240, 220];
 const PLAN_REVERSE: [u8; 4] = [200, 110, 255, 230];
-/// Keep at most this many recent ego states / scans waiting for their partner.
-const PENDING: usize = 16;
+/// Keep at most this many recent ego states / scans waiting for their partner. Live, the
+/// lidar's link and the sim's can be far apart when the viewer runs at a low priority
+/// (`--nice`): a few hundred ticks; a scan is ~1.5 kB.
+const PENDING: usize = 1024;
 /// A new trail point once the EV has moved this far from the last one.
 const TRAIL_STEP_M: f64 = 0.05;
 

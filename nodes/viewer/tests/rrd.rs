@@ -254,7 +254,8 @@ fn committed_sample_recording_converts() {
 }
 
 /// Live, the lidar's scan of an episode's first tick can reach the viewer before the
-/// sim's START event: it is drawn once its state comes, not dropped by the START.
+/// sim's START event: it is drawn once its state comes, not dropped by the START; and
+/// the sim's and the lidar's links can be a hundred ticks apart either way.
 #[test]
 fn a_scan_that_comes_before_its_episodes_start_is_drawn() {
     use seg_msgs::{EpisodeEvent, EpisodeMetrics, Header, LaserScan, Pose2D, Time, VehicleState};
@@ -302,17 +303,22 @@ fn a_scan_that_comes_before_its_episodes_start_is_drawn() {
         logger.log_static().unwrap();
         logger.handle("ego/scan", &seg_msgs::encode(&scan(0)).unwrap()).unwrap();
         logger.handle("episode", &seg_msgs::encode(&start).unwrap()).unwrap();
-        for tick in 0..3 {
+        // The sim's link 100 ticks ahead of the lidar's (a viewer at low priority), then
+        // the other way round.
+        for tick in 0..100 {
             logger.handle("ego/state", &seg_msgs::encode(&state(tick)).unwrap()).unwrap();
-            if tick > 0 {
-                logger.handle("ego/scan", &seg_msgs::encode(&scan(tick)).unwrap()).unwrap();
-            }
+        }
+        for tick in 1..200 {
+            logger.handle("ego/scan", &seg_msgs::encode(&scan(tick)).unwrap()).unwrap();
+        }
+        for tick in 100..200 {
+            logger.handle("ego/state", &seg_msgs::encode(&state(tick)).unwrap()).unwrap();
         }
         logger.stream().flush_with_timeout(Duration::from_secs(10)).unwrap();
     }
     let s = summary(&py, &rrd);
-    assert_eq!(rows(&s, ent::LIDAR_HITS), 3, "lidar hit rows (3 scans, the first before the START)");
-    assert_eq!(rows(&s, ent::EV), 3, "EV rows");
+    assert_eq!(rows(&s, ent::LIDAR_HITS), 200, "lidar hit rows (200 scans, the first before the START)");
+    assert_eq!(rows(&s, ent::EV), 200, "EV rows");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
