@@ -7,6 +7,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
 use seg_e2e_tests::{Graph, GraphSpec, Proc, node_binaries, temp_dir};
 use seg_viewer::entities as ent;
 use serde_json::Value;
@@ -258,61 +260,27 @@ fn committed_sample_recording_converts() {
 /// the sim's and the lidar's links can be a hundred ticks apart either way.
 #[test]
 fn a_scan_that_comes_before_its_episodes_start_is_drawn() {
-    use seg_msgs::{EpisodeEvent, EpisodeMetrics, Header, LaserScan, Pose2D, Time, VehicleState};
-    use seg_world::{EnvConfig, Scenario, TaskType};
+    use common::{enc, scan, start_event, state};
     let Some(py) = rerun_python() else { return };
     let dir = temp_dir("viewer-early-scan").unwrap();
     let rrd = dir.join("early.rrd");
-    let header = |tick: u32, frame: &str| Header::new(Time::from_nanos(i64::from(tick) * 100_000_000), frame);
-    let scenario = Scenario::generate(&EnvConfig::default(), 3, TaskType::I, 15).unwrap();
-    let start = EpisodeEvent {
-        header: header(0, "map"),
-        episode: 0,
-        kind: EpisodeEvent::KIND_START,
-        scenario: seg_node::convert::scenario_to_msg(&scenario),
-        outcome: 0,
-        metrics: EpisodeMetrics::default(),
-        ticks: 0,
-    };
-    let state = |tick: u32| VehicleState {
-        header: header(tick, "map"),
-        episode: 0,
-        tick,
-        agent: VehicleState::AGENT_EGO,
-        pose: Pose2D { x: 2.0, y: 0.0, theta: 0.0 },
-        speed_mps: 0.0,
-        accel_mps2: 0.0,
-        steer_rad: 0.0,
-        gear: 1,
-    };
-    let scan = |tick: u32| LaserScan {
-        header: header(tick, "ego"),
-        angle_min: 0.0,
-        angle_max: 359.0_f32.to_radians(),
-        angle_increment: 1.0_f32.to_radians(),
-        time_increment: 0.0,
-        scan_time: 0.1,
-        range_min: 0.0,
-        range_max: 50.0,
-        ranges: vec![5.0; 360],
-        intensities: Vec::new(),
-    };
+    let ego = |tick: u32| state(tick, 2.0, seg_msgs::VehicleState::AGENT_EGO);
     {
         let rec = seg_viewer::open_stream(&seg_viewer::Sink::Save(rrd.clone()), "early scan").unwrap();
         let mut logger = seg_viewer::SceneLogger::new(rec, seg_viewer::ViewerOptions::default()).unwrap();
         logger.log_static().unwrap();
-        logger.handle("ego/scan", &seg_msgs::encode(&scan(0)).unwrap()).unwrap();
-        logger.handle("episode", &seg_msgs::encode(&start).unwrap()).unwrap();
+        logger.handle("ego/scan", &enc(&scan(0))).unwrap();
+        logger.handle("episode", &enc(&start_event(seg_world::TaskType::I, 15))).unwrap();
         // The sim's link 100 ticks ahead of the lidar's (a viewer at low priority), then
         // the other way round.
         for tick in 0..100 {
-            logger.handle("ego/state", &seg_msgs::encode(&state(tick)).unwrap()).unwrap();
+            logger.handle("ego/state", &enc(&ego(tick))).unwrap();
         }
         for tick in 1..200 {
-            logger.handle("ego/scan", &seg_msgs::encode(&scan(tick)).unwrap()).unwrap();
+            logger.handle("ego/scan", &enc(&scan(tick))).unwrap();
         }
         for tick in 100..200 {
-            logger.handle("ego/state", &seg_msgs::encode(&state(tick)).unwrap()).unwrap();
+            logger.handle("ego/state", &enc(&ego(tick))).unwrap();
         }
         logger.stream().flush_with_timeout(Duration::from_secs(10)).unwrap();
     }
