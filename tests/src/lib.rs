@@ -33,6 +33,12 @@ impl Binaries {
     }
 }
 
+/// The sim's run summary, written where its `summary_path` param says.
+pub fn read_run_summary(path: &Path) -> anyhow::Result<seg_sim::node::RunSummary> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
+}
+
 /// The profile directory (`target/debug`, `target/release`) of the running executable
 /// (a test in `deps/`, an example in `examples/`, or a binary in the profile dir itself).
 fn profile_dir() -> anyhow::Result<PathBuf> {

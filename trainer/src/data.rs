@@ -505,9 +505,7 @@ impl Dataset {
 
     /// `batch` transitions drawn uniformly with replacement.
     pub fn sample_batch<R: Rng>(&self, rng: &mut R, batch: usize) -> Batch {
-        let n = self.len() as i64;
-        let idx: Vec<i64> = (0..batch).map(|_| rng.random_range(0..n)).collect();
-        self.batch(&Tensor::from_slice(&idx).to_device(self.frames.device()))
+        self.sample_with(&Sampler::uniform(), rng, batch)
     }
 
     /// `batch` transitions drawn with replacement by `sampler`.
@@ -530,16 +528,8 @@ impl Dataset {
         let still = cfg.still_speed_mps as f32;
         let mut w = still_run_weights(&v, &ep, still, cfg.still_run_cap_ticks);
         balance_setoff(&mut w, &v, &a1, still, cfg.setoff_share);
-        let (mut n_still, mut w_still, mut w_go) = (0usize, 0.0, 0.0);
-        for (i, x) in w.iter().enumerate() {
-            if v[i].abs() < still {
-                n_still += 1;
-                w_still += x;
-                if a1[i] > 0.0 {
-                    w_go += x;
-                }
-            }
-        }
+        let n_still = v.iter().filter(|x| x.abs() < still).count();
+        let (w_still, w_go) = standstill_weight(&w, &v, &a1, still);
         let total: f64 = w.iter().sum();
         tracing::info!(
             "sampling: standstill (|v| < {} m/s) is {:.1} % of the data, {:.1} % of the draws \
@@ -597,15 +587,7 @@ pub fn balance_setoff(w: &mut [f64], speed: &[f32], expert_a1: &[f32], still: f3
         return;
     }
     let share = share.min(0.999);
-    let (mut go, mut all) = (0.0, 0.0);
-    for i in 0..w.len() {
-        if speed[i].abs() < still {
-            all += w[i];
-            if expert_a1[i] > 0.0 {
-                go += w[i];
-            }
-        }
-    }
+    let (all, go) = standstill_weight(w, speed, expert_a1, still);
     if go <= 0.0 || go / all >= share {
         return;
     }
@@ -615,6 +597,20 @@ pub fn balance_setoff(w: &mut [f64], speed: &[f32], expert_a1: &[f32], still: f3
             w[i] *= f;
         }
     }
+}
+
+/// `(weight of the standstill states, weight of those whose expert action sets off)`.
+fn standstill_weight(w: &[f64], speed: &[f32], expert_a1: &[f32], still: f32) -> (f64, f64) {
+    let (mut all, mut go) = (0.0, 0.0);
+    for ((x, v), a1) in w.iter().zip(speed).zip(expert_a1) {
+        if v.abs() < still {
+            all += x;
+            if *a1 > 0.0 {
+                go += x;
+            }
+        }
+    }
+    (all, go)
 }
 
 /// Draws transition indices: uniformly, or in proportion to per-transition weights.

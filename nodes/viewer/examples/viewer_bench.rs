@@ -16,7 +16,7 @@
 #![allow(clippy::unwrap_used)]
 
 use anyhow::Context;
-use seg_e2e_tests::{Graph, GraphSpec, Proc, node_binaries, temp_dir};
+use seg_e2e_tests::{Graph, GraphSpec, Proc, node_binaries, read_run_summary, temp_dir};
 use std::time::Duration;
 
 fn run(viewer: Option<&std::path::Path>, rays: bool, nice: i32, per_cell: u32, round: u32) -> anyhow::Result<(u64, f64, u64)> {
@@ -56,26 +56,23 @@ fn run(viewer: Option<&std::path::Path>, rays: bool, nice: i32, per_cell: u32, r
         anyhow::ensure!(st.success(), "the viewer failed:\n{}", p.log_text());
         rrd_bytes = std::fs::metadata(&rrd)?.len();
     }
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary_path)?)?;
-    let ticks = summary["ticks"].as_u64().context("summary ticks")?;
-    let wall_s = summary["wall_s"].as_f64().context("summary wall_s")?;
+    let summary = read_run_summary(&summary_path)?;
+    let (ticks, wall_s) = (summary.ticks, summary.wall_s);
     let _ = std::fs::remove_dir_all(&dir);
     Ok((ticks, wall_s, rrd_bytes))
 }
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let rays = args.iter().any(|a| a == "--rays");
-    let nice: i32 = match args.iter().position(|a| a == "--nice") {
-        Some(i) => args.get(i + 1).context("--nice N")?.parse().context("--nice N")?,
-        None => 19,
-    };
-    let nums: Vec<&String> = args
-        .iter()
-        .enumerate()
-        .filter(|(i, a)| !a.starts_with("--") && (*i == 0 || args[i - 1] != "--nice"))
-        .map(|(_, a)| a)
-        .collect();
+    let (mut rays, mut nice, mut nums) = (false, 19, Vec::new());
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--rays" => rays = true,
+            "--nice" => nice = it.next().context("--nice N")?.parse().context("--nice N")?,
+            _ => nums.push(a),
+        }
+    }
     let per_cell: u32 = nums.first().map(|a| a.parse()).transpose().context("EPISODES_PER_CELL")?.unwrap_or(1);
     let rounds: u32 = nums.get(1).map(|a| a.parse()).transpose().context("ROUNDS")?.unwrap_or(2);
     let bins = node_binaries()?;

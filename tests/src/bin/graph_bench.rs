@@ -19,14 +19,15 @@
 //! graphs also cast a 360-beam scan per tick, which the in-process loop does not.
 
 use anyhow::Context;
-use seg_e2e_tests::{Graph, GraphSpec, Proc, node_binaries, temp_dir};
+use seg_e2e_tests::{Graph, GraphSpec, Proc, node_binaries, read_run_summary, temp_dir};
 use seg_sim::rollout::{RolloutConfig, episode_specs, run_expert_episode};
 use seg_world::TaskType;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
 /// `(ticks, seconds)` from the sim's closing log line
-/// `... N episodes, T ticks in S s (R ticks/s)`.
+/// `... N episodes, T ticks in S s (R ticks/s)` (the launcher takes `--set` only for
+/// params the graph file has, and `collect.toml` has no `summary_path`).
 fn sim_log_figures(log: &str) -> anyhow::Result<(u64, f64)> {
     for line in log.lines().rev() {
         let words: Vec<&str> = line.split_whitespace().collect();
@@ -73,9 +74,8 @@ fn main() -> anyhow::Result<()> {
     let status = graph.finish(Duration::from_mins(30))?;
     anyhow::ensure!(status.success(), "the sim failed:\n{}", graph.sim.log_text());
     drop(graph);
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary_path)?)?;
-    let graph_ticks = summary["ticks"].as_u64().context("summary ticks")?;
-    let graph_s = summary["wall_s"].as_f64().context("summary wall_s")?;
+    let summary = read_run_summary(&summary_path)?;
+    let (graph_ticks, graph_s) = (summary.ticks, summary.wall_s);
 
     // 2. The shipped dataset graph through the launcher, with the recorder.
     let launched = if with_launch {
