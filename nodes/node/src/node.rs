@@ -167,6 +167,13 @@ impl Node {
         RawSubscriber::declare(&self.session, key_expr)
     }
 
+    /// A raw subscriber on several key expressions (absolute, like
+    /// [`Node::raw_subscriber`]'s), with one queue: an observer that needs some topics
+    /// only, since every sample delivered costs its publisher, too.
+    pub fn raw_subscriber_many(&self, key_exprs: &[String]) -> Result<RawSubscriber, NodeError> {
+        RawSubscriber::declare_many(&self.session, key_exprs)
+    }
+
     /// The liveliness key of a role: `{ns}/alive/{role}`.
     pub fn alive_key(&self, role: &str) -> String {
         format!("{}/{ALIVE_SEGMENT}/{role}", self.namespace)

@@ -294,28 +294,39 @@ pub struct RawSample {
 /// A subscriber that hands over samples undecoded (e.g. to record them).
 #[derive(Debug)]
 pub struct RawSubscriber {
-    _inner: zenoh::pubsub::Subscriber<()>,
+    _inner: Vec<zenoh::pubsub::Subscriber<()>>,
     rx: Receiver<RawSample>,
     key: String,
 }
 
 impl RawSubscriber {
     pub(crate) fn declare(session: &zenoh::Session, key: &str) -> Result<Self, NodeError> {
-        let (tx, rx) = mpsc::channel::<RawSample>();
-        let inner = session
-            .declare_subscriber(key.to_owned())
-            .callback(move |sample: zenoh::sample::Sample| {
-                let _ = tx.send(RawSample {
-                    key: sample.key_expr().as_str().to_owned(),
-                    payload: sample.payload().to_bytes().into_owned(),
-                });
-            })
-            .wait()
-            .map_err(|e| NodeError::zenoh(format!("declaring subscriber on `{key}`"), e))?;
-        Ok(RawSubscriber { _inner: inner, rx, key: key.to_owned() })
+        Self::declare_many(session, &[key.to_owned()])
     }
 
-    /// The key expression subscribed to.
+    /// One zenoh subscriber per key expression, all into one queue (in arrival order).
+    pub(crate) fn declare_many(session: &zenoh::Session, keys: &[String]) -> Result<Self, NodeError> {
+        let (tx, rx) = mpsc::channel::<RawSample>();
+        let mut inner = Vec::with_capacity(keys.len());
+        for key in keys {
+            let tx = tx.clone();
+            inner.push(
+                session
+                    .declare_subscriber(key.clone())
+                    .callback(move |sample: zenoh::sample::Sample| {
+                        let _ = tx.send(RawSample {
+                            key: sample.key_expr().as_str().to_owned(),
+                            payload: sample.payload().to_bytes().into_owned(),
+                        });
+                    })
+                    .wait()
+                    .map_err(|e| NodeError::zenoh(format!("declaring subscriber on `{key}`"), e))?,
+            );
+        }
+        Ok(RawSubscriber { _inner: inner, rx, key: keys.join(", ") })
+    }
+
+    /// The key expression(s) subscribed to (comma-separated).
     pub fn key(&self) -> &str {
         &self.key
     }

@@ -236,3 +236,42 @@ fn nice_lowers_the_priority_of_the_node_thread_and_rejects_bad_values() {
     .join()
     .unwrap();
 }
+
+#[test]
+fn raw_subscriber_many_hears_its_keys_only_in_one_queue() {
+    with_timeout(Duration::from_secs(30), || {
+        let (a, mut b) = pair("test/many", "sender", "receiver");
+        let keys = ["test/many/ego/cmd".to_owned(), "test/many/ov/cmd".to_owned()];
+        let sub = b.raw_subscriber_many(&keys).unwrap();
+        assert_eq!(sub.key(), "test/many/ego/cmd, test/many/ov/cmd");
+        b.announce().unwrap();
+        a.wait_for_roles(&["receiver".into()], Duration::from_secs(10)).unwrap();
+        let ego = a.publisher::<ControlCommand>("ego/cmd").unwrap();
+        let ov = a.publisher::<ControlCommand>("ov/cmd").unwrap();
+        let other = a.publisher::<ControlCommand>("clock").unwrap();
+        for tick in 0..5 {
+            ego.put(&cmd(tick, 0.1)).unwrap();
+            other.put(&cmd(tick, 0.2)).unwrap();
+            ov.put(&cmd(tick, 0.3)).unwrap();
+        }
+        let mut got = Vec::new();
+        while got.len() < 10 {
+            let s = sub.recv_timeout(Duration::from_secs(10)).unwrap().expect("a sample of the two keys");
+            got.push(s);
+        }
+        // Nothing from the third key, even after a while.
+        assert!(sub.recv_timeout(Duration::from_millis(300)).unwrap().is_none());
+        let keys_got: Vec<&str> = got.iter().map(|s| s.key.as_str()).collect();
+        assert_eq!(keys_got.iter().filter(|k| **k == "test/many/ego/cmd").count(), 5, "{keys_got:?}");
+        assert_eq!(keys_got.iter().filter(|k| **k == "test/many/ov/cmd").count(), 5, "{keys_got:?}");
+        // Per key, in publication order.
+        let ego_ticks: Vec<u32> = got
+            .iter()
+            .filter(|s| s.key.ends_with("ego/cmd"))
+            .map(|s| seg_msgs::decode::<ControlCommand>(&s.payload).unwrap().tick)
+            .collect();
+        assert_eq!(ego_ticks, vec![0, 1, 2, 3, 4]);
+        a.close();
+        b.close();
+    });
+}

@@ -19,7 +19,11 @@ use anyhow::Context;
 use seg_e2e_tests::{Graph, GraphSpec, Proc, node_binaries, read_run_summary, temp_dir};
 use std::time::Duration;
 
-fn run(viewer: Option<&std::path::Path>, rays: bool, nice: i32, per_cell: u32, round: u32) -> anyhow::Result<(u64, f64, u64)> {
+/// One viewer thread: (name, CPU seconds, voluntary and involuntary context switches).
+type ThreadStat = (String, f64, u64, u64);
+
+/// One run: ticks, the sim's wall seconds, `.rrd` bytes, the viewer's threads.
+fn run(viewer: Option<&std::path::Path>, rays: bool, nice: i32, per_cell: u32, round: u32) -> anyhow::Result<(u64, f64, u64, Vec<ThreadStat>)> {
     let bins = node_binaries()?;
     let dir = temp_dir(&format!("viewer-bench-{round}-{}", viewer.is_some()))?;
     let summary_path = dir.join("summary.json");
@@ -51,7 +55,10 @@ fn run(viewer: Option<&std::path::Path>, rays: bool, nice: i32, per_cell: u32, r
     let status = graph.finish(Duration::from_mins(30))?;
     anyhow::ensure!(status.success(), "the sim failed:\n{}", graph.sim.log_text());
     let mut rrd_bytes = 0;
+    let mut threads_seen = Vec::new();
     if let Some(p) = viewer_proc.as_mut() {
+        // Its threads' CPU time and wake-ups, read before it stops.
+        threads_seen = threads(p.child.id()).unwrap_or_default();
         let st = p.interrupt(Duration::from_mins(1))?.context("the viewer did not stop")?;
         anyhow::ensure!(st.success(), "the viewer failed:\n{}", p.log_text());
         rrd_bytes = std::fs::metadata(&rrd)?.len();
@@ -59,7 +66,28 @@ fn run(viewer: Option<&std::path::Path>, rays: bool, nice: i32, per_cell: u32, r
     let summary = read_run_summary(&summary_path)?;
     let (ticks, wall_s) = (summary.ticks, summary.wall_s);
     let _ = std::fs::remove_dir_all(&dir);
-    Ok((ticks, wall_s, rrd_bytes))
+    Ok((ticks, wall_s, rrd_bytes, threads_seen))
+}
+
+/// The threads of `pid` (Linux `/proc`).
+fn threads(pid: u32) -> Option<Vec<ThreadStat>> {
+    let tick = 100.0; // USER_HZ
+    let mut out = Vec::new();
+    for t in std::fs::read_dir(format!("/proc/{pid}/task")).ok()?.flatten() {
+        let stat = std::fs::read_to_string(t.path().join("stat")).ok()?;
+        let status = std::fs::read_to_string(t.path().join("status")).ok()?;
+        let comm = stat[stat.find('(')? + 1..stat.rfind(')')?].to_owned();
+        let f: Vec<&str> = stat[stat.rfind(')')? + 2..].split(' ').collect();
+        let cpu = (f[11].parse::<f64>().ok()? + f[12].parse::<f64>().ok()?) / tick;
+        let field = |k: &str| status.lines().find_map(|l| l.strip_prefix(k)).and_then(|v| v.trim().parse::<u64>().ok()).unwrap_or(0);
+        out.push((comm, cpu, field("voluntary_ctxt_switches:"), field("nonvoluntary_ctxt_switches:")));
+    }
+    Some(out)
+}
+
+/// zenoh's runtime threads (receive, transmit, network, accept, application pools).
+fn is_zenoh(name: &str) -> bool {
+    ["rx-", "tx-", "net-", "acc-", "app-"].iter().any(|p| name.starts_with(p))
 }
 
 fn main() -> anyhow::Result<()> {
@@ -85,19 +113,36 @@ fn main() -> anyhow::Result<()> {
     let (mut without, mut with) = (Vec::new(), Vec::new());
     let mut ticks = 0;
     let mut rrd = 0;
+    let mut last_threads = Vec::new();
     for round in 0..rounds {
-        let (t, s, _) = run(None, rays, nice, per_cell, round)?;
+        let (t, s, _, _) = run(None, rays, nice, per_cell, round)?;
         println!("  round {round}: without viewer {t} ticks in {s:.3} s = {:.0} ticks/s", t as f64 / s);
         without.push(t as f64 / s);
-        let (t2, s2, bytes) = run(Some(&viewer), rays, nice, per_cell, round)?;
+        let (t2, s2, bytes, th) = run(Some(&viewer), rays, nice, per_cell, round)?;
         anyhow::ensure!(t == t2, "tick counts differ: {t} vs {t2}");
-        println!("  round {round}: with viewer    {t2} ticks in {s2:.3} s = {:.0} ticks/s (rrd {bytes} B)", t2 as f64 / s2);
+        let cpu = |pick: &dyn Fn(&str) -> bool| th.iter().filter(|x| pick(&x.0)).map(|x| x.1).sum::<f64>();
+        let zenoh = cpu(&is_zenoh);
+        let total = cpu(&|_| true);
+        println!(
+            "  round {round}: with viewer    {t2} ticks in {s2:.3} s = {:.0} ticks/s (rrd {bytes} B; viewer CPU {total:.2} s, zenoh's threads {zenoh:.2} s)",
+            t2 as f64 / s2
+        );
+        last_threads = th;
         with.push(t2 as f64 / s2);
         ticks = t;
         rrd = bytes;
     }
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     let (a, b) = (mean(&without), mean(&with));
+    // Each round's slowdown against the run just before it (the machine's speed drifts
+    // between rounds by more than the effect): the median and the spread.
+    let mut paired: Vec<f64> = without.iter().zip(&with).map(|(a, b)| 100.0 * (1.0 - b / a)).collect();
+    paired.sort_by(f64::total_cmp);
+    let median = if paired.len() % 2 == 1 {
+        paired[paired.len() / 2]
+    } else {
+        0.5 * (paired[paired.len() / 2 - 1] + paired[paired.len() / 2])
+    };
     let profile = if cfg!(debug_assertions) { "debug" } else { "release" };
     let cpus = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
     println!(
@@ -105,9 +150,24 @@ fn main() -> anyhow::Result<()> {
         6 * per_cell,
         if rays { ", rays on" } else { "" }
     );
-    println!("  viewer --nice {nice}");
+    println!("  viewer --nice {nice}; its threads in the last round (by name):");
+    let mut by: std::collections::BTreeMap<String, (f64, u64, u64, u32)> = std::collections::BTreeMap::new();
+    for (comm, cpu, vol, invol) in last_threads {
+        // Numbered pool threads (`rx-0`, `rx-1`) together.
+        let name = comm.trim_end_matches(|c: char| c.is_ascii_digit()).trim_end_matches('-').to_owned();
+        let e = by.entry(name).or_default();
+        *e = (e.0 + cpu, e.1 + vol, e.2 + invol, e.3 + 1);
+    }
+    for (name, (cpu, vol, invol, n)) in by.into_iter().filter(|e| e.1.0 > 0.0) {
+        println!("    {name:18} x{n}: {cpu:6.2} s CPU, {vol:6} voluntary + {invol:6} involuntary switches");
+    }
     println!("  lock-step graph without viewer : {a:8.0} ticks/s (mean)");
     println!("  lock-step graph with viewer    : {b:8.0} ticks/s (mean), rrd {:.1} kB per tick", rrd as f64 / ticks as f64 / 1e3);
-    println!("  slowdown                       : {:8.1} %", 100.0 * (1.0 - b / a));
+    println!("  slowdown (of the means)        : {:8.1} %", 100.0 * (1.0 - b / a));
+    println!(
+        "  slowdown per round            : median {median:.1} %, range {:.1} .. {:.1} %",
+        paired.first().copied().unwrap_or(f64::NAN),
+        paired.last().copied().unwrap_or(f64::NAN)
+    );
     Ok(())
 }

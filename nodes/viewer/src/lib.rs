@@ -19,9 +19,10 @@ pub mod entities;
 pub mod node;
 pub mod replay;
 mod logger;
+pub mod rows;
 mod sink;
 
 pub use logger::speed_color;
 
-pub use logger::{LogError, LogStats, SceneLogger, ViewerOptions};
+pub use logger::{LogError, LogStats, SHOWN_TOPICS, SceneLogger, ViewerOptions};
 pub use sink::{Sink, SinkArgs, blueprint, open_stream};

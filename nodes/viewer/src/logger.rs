@@ -2,7 +2,8 @@
 
 use crate::entities as ent;
 use crate::entities::plots;
-use rerun::{Color, LineStrips2D, Points2D, RecordingStream, Scalars, TextLog};
+use crate::rows::{RowBuffer, RowTime};
+use rerun::{Clear, Color, LineStrips2D, Points2D, RecordingStream, TextLog};
 use seg_msgs::{
     Clock, ControlCommand, EpisodeEvent, ExpertAction, LaserScan, Message, Pose2D, StepStatus, Time,
     VehicleState,
@@ -91,7 +92,12 @@ const PLAN_REVERSE: [u8; 4] = [200, 110, 255, 230];
 const PENDING: usize = 1024;
 /// A new trail point once the EV has moved this far from the last one.
 const TRAIL_STEP_M: f64 = 0.05;
-
+/// The trail is re-logged (on [`ent::EV_TRAIL`]) only since the last this-many points;
+/// each full piece goes once to its own child entity (`world/ev_trail/K`). So a move
+/// costs the same at the end of a long episode as at its start.
+const TRAIL_PIECE: usize = 32;
+const TRAIL_RADIUS: f32 = 0.12;
+const TRAIL_ORDER: f32 = 5.0;
 /// World point -> viewer point (north up: rerun's 2D views draw y downwards).
 fn view(p: [f64; 2]) -> [f32; 2] {
     [p[0] as f32, -p[1] as f32]
@@ -135,11 +141,28 @@ pub fn speed_color(speed_mps: f64, max_mps: f64) -> [u8; 4] {
     [out[0] as u8, out[1] as u8, out[2] as u8, 255]
 }
 
+/// The topics [`SceneLogger::handle`] draws (relative to the namespace). The clock and
+/// the OV's command (its expert's action) add nothing to the picture: the live node does
+/// not subscribe to them.
+pub const SHOWN_TOPICS: &[&str] = &[
+    seg_msgs::topics::suffix::EGO_STATE,
+    seg_msgs::topics::suffix::OV_STATE,
+    seg_msgs::topics::suffix::EGO_SCAN,
+    seg_msgs::topics::suffix::EGO_EXPERT,
+    seg_msgs::topics::suffix::OV_EXPERT,
+    seg_msgs::topics::suffix::EGO_CMD,
+    seg_msgs::topics::suffix::STATUS,
+    seg_msgs::topics::suffix::EPISODE,
+];
+
 /// Turns seg-msgs messages into rerun entities on one recording stream.
 ///
 /// Call [`SceneLogger::log_static`] once, then [`SceneLogger::handle`] for every message
-/// in arrival (or log-time) order. All logging happens on the calling thread (rerun's
-/// time cursor is per thread).
+/// in arrival (or log-time) order, then [`SceneLogger::flush`] (dropping the logger
+/// also sends what it holds). All logging happens on the calling thread (rerun's time
+/// cursor is per thread). Per-tick rows are buffered ([`crate::rows`]) until
+/// [`crate::rows::MAX_ROWS`] pile up or the oldest is [`crate::rows::MAX_DELAY`] old:
+/// call [`SceneLogger::send_buffered`] at the end of a burst of messages.
 #[derive(Debug)]
 pub struct SceneLogger {
     rec: RecordingStream,
@@ -151,7 +174,15 @@ pub struct SceneLogger {
     ego_states: Vec<(u64, Pose2)>,
     /// Scans that came before their ego state.
     pending_scans: Vec<(u64, LaserScan)>,
+    /// The trail since the last full piece: (centre, speed) points.
     trail: Vec<([f64; 2], f64)>,
+    /// Full trail pieces of this episode sent to `world/ev_trail/K`.
+    trail_pieces: usize,
+    rows: RowBuffer,
+    /// Beam directions (cos, sin) of the last scan geometry (`angle_min`, increment, beams).
+    beams: ((f32, f32, usize), Vec<[f64; 2]>),
+    /// The time of the message being logged.
+    now: RowTime,
     /// The last plan logged per agent (`None` after START: the first one is always logged,
     /// even an empty path, e.g. a waiting OV's).
     plans: [Option<Vec<seg_msgs::PathPoint>>; 2],
@@ -173,6 +204,10 @@ impl SceneLogger {
             ego_states: Vec::new(),
             pending_scans: Vec::new(),
             trail: Vec::new(),
+            trail_pieces: 0,
+            rows: RowBuffer::default(),
+            beams: ((0.0, 0.0, 0), Vec::new()),
+            now: (0, 0, 0),
             plans: [None, None],
             episode: None,
             ev_slot: 0,
@@ -187,6 +222,24 @@ impl SceneLogger {
     /// The counters so far.
     pub fn stats(&self) -> &LogStats {
         &self.stats
+    }
+
+    /// Whether the buffered rows are due ([`crate::rows::MAX_ROWS`] rows of one entity,
+    /// or the oldest [`crate::rows::MAX_DELAY`] old); [`SceneLogger::handle`] then sends
+    /// them with the next message.
+    pub fn rows_due(&self) -> bool {
+        self.rows.due()
+    }
+
+    /// Sends the buffered per-tick rows now (one chunk per entity).
+    pub fn send_buffered(&mut self) {
+        self.rows.send(&self.rec);
+    }
+
+    /// Sends every buffered row, then flushes the stream's sink.
+    pub fn flush(&mut self, timeout: Duration) -> Result<(), rerun::sink::SinkFlushError> {
+        self.rows.send(&self.rec);
+        self.rec.flush_with_timeout(timeout)
     }
 
     /// Logs the lot (slots with numbers, walls) as static data.
@@ -213,14 +266,37 @@ impl SceneLogger {
             ent::WALLS,
             &LineStrips2D::new(walls).with_colors([WALL_COLOR]).with_radii([0.08_f32]).with_draw_order(2.0_f32),
         )?;
+        // The per-tick entities' style, once (their rows carry the geometry only).
+        let vehicle = |color: [u8; 4], label: &str| {
+            LineStrips2D::update_fields()
+                .with_colors([color])
+                .with_radii([0.07_f32])
+                .with_labels([label.to_owned(), String::new()])
+                .with_draw_order(10.0_f32)
+        };
+        self.rec.log_static(ent::EV, &vehicle(EV_COLOR, "EV"))?;
+        self.rec.log_static(ent::OV, &vehicle(OV_COLOR, "OV"))?;
+        self.rec.log_static(ent::EV_TRAIL, &LineStrips2D::update_fields().with_radii([TRAIL_RADIUS]).with_draw_order(TRAIL_ORDER))?;
+        self.rec.log_static(
+            ent::LIDAR_HITS,
+            &Points2D::update_fields().with_colors([HIT_COLOR]).with_radii([0.08_f32]).with_draw_order(8.0_f32),
+        )?;
+        if self.opts.rays {
+            self.rec.log_static(
+                ent::LIDAR_RAYS,
+                &LineStrips2D::update_fields().with_colors([RAY_COLOR]).with_radii([0.02_f32]).with_draw_order(3.0_f32),
+            )?;
+        }
         Ok(())
     }
 
-    fn set_time(&self, stamp: Time, episode: u32) {
+    fn set_time(&mut self, stamp: Time, episode: u32) {
         let ns = stamp_ns(stamp);
+        let tick = (ns / self.dt_ns) as i64;
         self.rec.set_time("sim_time", Duration::from_nanos(ns));
-        self.rec.set_time_sequence("tick", (ns / self.dt_ns) as i64);
+        self.rec.set_time_sequence("tick", tick);
         self.rec.set_time_sequence("episode", i64::from(episode));
+        self.now = (ns as i64, tick, i64::from(episode));
     }
 
     /// Logs one message of `topic` (the key with the namespace removed, with or without a
@@ -238,7 +314,12 @@ impl SceneLogger {
             seg_msgs::topics::suffix::EGO_CMD => decode(topic, payload).map(|m| self.ego_cmd(&m)),
             seg_msgs::topics::suffix::STATUS => decode(topic, payload).map(|m| self.status(&m)),
             seg_msgs::topics::suffix::EPISODE => match decode::<EpisodeEvent>(topic, payload) {
-                Ok(m) => self.episode_event(&m),
+                Ok(m) => {
+                    // What came before goes out first: START and END log straight to
+                    // some of the buffered entities, at the same stamp as a tick's rows.
+                    self.rows.send(&self.rec);
+                    self.episode_event(&m)
+                }
                 Err(e) => Err(e),
             },
             seg_msgs::topics::suffix::CLOCK | seg_msgs::topics::suffix::OV_CMD => {
@@ -254,6 +335,9 @@ impl SceneLogger {
                 return Ok(());
             }
         };
+        if self.rows.due() {
+            self.rows.send(&self.rec);
+        }
         match &r {
             Ok(()) => *self.stats.logged.entry(topic.to_owned()).or_insert(0) += 1,
             Err(LogError::Malformed { .. }) => *self.stats.malformed.entry(topic.to_owned()).or_insert(0) += 1,
@@ -269,30 +353,24 @@ impl SceneLogger {
         }
     }
 
-    fn scalar(&self, path: &str, v: f64) {
-        self.log(path, &Scalars::single(v));
+    fn scalar(&mut self, path: &'static str, v: f64) {
+        self.rows.scalar(path, self.now, v);
     }
 
-    fn outline(&self, path: &str, rear_axle: &Pose2, color: [u8; 4], label: &str) {
+    /// A vehicle's outline and heading line (its style is static: [`Self::log_static`]).
+    fn outline(&mut self, path: &'static str, rear_axle: &Pose2) {
         let fp = self.opts.env.vehicle.footprint(rear_axle);
         let front = fp.center.transform_point([fp.half_length_m, 0.0]);
         let centre = [fp.center.x_m, fp.center.y_m];
         let strips = vec![closed(&fp.corners()), vec![view(centre), view(front)]];
-        self.log(
-            path,
-            &LineStrips2D::new(strips)
-                .with_colors([color])
-                .with_radii([0.07_f32])
-                .with_labels([label.to_owned(), String::new()])
-                .with_draw_order(10.0_f32),
-        );
+        self.rows.strips(path, self.now, strips, Vec::new());
     }
 
     fn vehicle_state(&mut self, m: &VehicleState, ego: bool) {
         self.set_time(m.header.stamp, m.episode);
         let pose = pose2(&m.pose);
         if ego {
-            self.outline(ent::EV, &pose, EV_COLOR, "EV");
+            self.outline(ent::EV, &pose);
             self.scalar(plots::EV_SPEED, m.speed_mps);
             self.scalar(plots::EV_STEER, m.steer_rad);
             self.scalar(plots::EV_ACCEL, m.accel_mps2);
@@ -302,7 +380,17 @@ impl SceneLogger {
             let moved = self.trail.last().is_none_or(|(q, _)| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt() >= TRAIL_STEP_M);
             if moved {
                 self.trail.push((p, m.speed_mps));
-                self.log_trail();
+                if self.trail.len() > TRAIL_PIECE {
+                    // The full piece to its own entity, once; the head goes on from its
+                    // last point.
+                    let piece = format!("{}/{}", ent::EV_TRAIL, self.trail_pieces);
+                    let (strips, colors) = self.trail_strips();
+                    self.log(&piece, &LineStrips2D::new(strips).with_colors(colors).with_radii([TRAIL_RADIUS]).with_draw_order(TRAIL_ORDER));
+                    self.trail_pieces += 1;
+                    self.trail.drain(..TRAIL_PIECE);
+                }
+                let (strips, colors) = self.trail_strips();
+                self.rows.strips(ent::EV_TRAIL, self.now, strips, colors);
             }
             let stamp = stamp_ns(m.header.stamp);
             self.ego_states.push((stamp, pose));
@@ -314,23 +402,16 @@ impl SceneLogger {
                 self.log_scan(&scan, &pose);
             }
         } else {
-            self.outline(ent::OV, &pose, OV_COLOR, "OV");
+            self.outline(ent::OV, &pose);
             self.scalar(plots::OV_SPEED, m.speed_mps);
         }
     }
 
-    fn log_trail(&self) {
-        if self.trail.len() < 2 {
-            self.log(ent::EV_TRAIL, &LineStrips2D::new(Vec::<Vec<[f32; 2]>>::new()));
-            return;
-        }
+    /// The trail (since the last piece) as one two-point strip per step, coloured by the
+    /// speed at its start.
+    fn trail_strips(&self) -> (Vec<Vec<[f32; 2]>>, Vec<Color>) {
         let vmax = self.opts.env.vehicle.max_speed_mps;
-        let (strips, colors): (Vec<_>, Vec<_>) = self
-            .trail
-            .windows(2)
-            .map(|w| (vec![view(w[0].0), view(w[1].0)], Color::from(speed_color(w[0].1, vmax))))
-            .unzip();
-        self.log(ent::EV_TRAIL, &LineStrips2D::new(strips).with_colors(colors).with_radii([0.12_f32]).with_draw_order(5.0_f32));
+        self.trail.windows(2).map(|w| (vec![view(w[0].0), view(w[1].0)], Color::from(speed_color(w[0].1, vmax)))).unzip()
     }
 
     fn scan(&mut self, scan: LaserScan) {
@@ -346,17 +427,28 @@ impl SceneLogger {
         }
     }
 
-    fn log_scan(&self, scan: &LaserScan, rear_axle: &Pose2) {
-        self.rec.set_time("sim_time", Duration::from_nanos(stamp_ns(scan.header.stamp)));
-        self.rec.set_time_sequence("tick", (stamp_ns(scan.header.stamp) / self.dt_ns) as i64);
+    fn log_scan(&mut self, scan: &LaserScan, rear_axle: &Pose2) {
+        let ns = stamp_ns(scan.header.stamp);
+        let t = (ns as i64, (ns / self.dt_ns) as i64, self.now.2);
         let o = rear_axle.advanced(self.opts.env.vehicle.center_offset_m());
+        // The beams' directions in the sensor frame, computed once per scan geometry.
+        let geometry = (scan.angle_min, scan.angle_increment, scan.ranges.len());
+        if self.beams.0 != geometry {
+            let dirs = (0..scan.ranges.len())
+                .map(|i| {
+                    let (s, c) = (f64::from(scan.angle_min) + i as f64 * f64::from(scan.angle_increment)).sin_cos();
+                    [c, s]
+                })
+                .collect();
+            self.beams = (geometry, dirs);
+        }
+        let (s, c) = o.yaw_rad.sin_cos();
         let mut hits = Vec::with_capacity(scan.ranges.len());
         let mut rays = Vec::new();
-        for (i, r) in scan.ranges.iter().enumerate() {
-            let a = f64::from(scan.angle_min) + i as f64 * f64::from(scan.angle_increment);
+        for (r, d) in scan.ranges.iter().zip(&self.beams.1) {
             let hit = r.is_finite() && *r < scan.range_max;
             let r = if r.is_finite() { f64::from(*r).min(f64::from(scan.range_max)) } else { f64::from(scan.range_max) };
-            let end = o.transform_point([r * a.cos(), r * a.sin()]);
+            let end = [o.x_m + r * (c * d[0] - s * d[1]), o.y_m + r * (s * d[0] + c * d[1])];
             if hit {
                 hits.push(view(end));
             }
@@ -364,9 +456,9 @@ impl SceneLogger {
                 rays.push(vec![view([o.x_m, o.y_m]), view(end)]);
             }
         }
-        self.log(ent::LIDAR_HITS, &Points2D::new(hits).with_colors([HIT_COLOR]).with_radii([0.08_f32]).with_draw_order(8.0_f32));
+        self.rows.points(ent::LIDAR_HITS, t, hits);
         if self.opts.rays {
-            self.log(ent::LIDAR_RAYS, &LineStrips2D::new(rays).with_colors([RAY_COLOR]).with_radii([0.02_f32]).with_draw_order(3.0_f32));
+            self.rows.strips(ent::LIDAR_RAYS, t, rays, Vec::new());
         }
     }
 
@@ -399,14 +491,14 @@ impl SceneLogger {
         self.log(path, &LineStrips2D::new(strips).with_colors(colors).with_radii([0.05_f32]).with_draw_order(4.0_f32));
     }
 
-    fn ego_cmd(&self, m: &ControlCommand) {
+    fn ego_cmd(&mut self, m: &ControlCommand) {
         self.set_time(m.header.stamp, m.episode);
         self.scalar(plots::CMD_ACCEL, m.accel);
         self.scalar(plots::CMD_STEER, m.steer);
         self.scalar(plots::CMD_GEAR, m.gear);
     }
 
-    fn status(&self, m: &StepStatus) {
+    fn status(&mut self, m: &StepStatus) {
         self.set_time(m.header.stamp, m.episode);
         self.scalar(plots::DISTANCE, m.distance_to_target);
         self.scalar(plots::REWARD_GOAL, m.r_goal);
@@ -434,6 +526,7 @@ impl SceneLogger {
         self.episode = Some(m.episode);
         self.ev_slot = sc.ev_slot;
         self.trail.clear();
+        self.trail_pieces = 0;
         self.plans = [None, None];
         // Live, a scan of this episode's first tick can come (from the lidar) before this
         // event (from the sim): keep what is stamped at or after the start.
@@ -465,7 +558,8 @@ impl SceneLogger {
             self.log(ent::OV, &empty);
             self.log(ent::OV_PLAN, &empty);
         }
-        self.log(ent::EV_TRAIL, &empty);
+        // The head and last episode's pieces (`world/ev_trail/K`) at once.
+        self.log(ent::EV_TRAIL, &Clear::recursive());
         self.log(ent::EV_PLAN, &empty);
         self.log(ent::OUTCOME, &Points2D::new(Vec::<[f32; 2]>::new()));
         let task = seg_msgs::TaskType::try_from(sc.task_type).map_or_else(|_| format!("?{}", sc.task_type), |t| format!("{} ({t:?})", t.roman()));
@@ -518,4 +612,10 @@ fn decode<T: Message>(topic: &str, payload: &[u8]) -> Result<T, LogError> {
         bytes: payload.len(),
         source,
     })
+}
+
+impl Drop for SceneLogger {
+    fn drop(&mut self) {
+        self.rows.send(&self.rec);
+    }
 }

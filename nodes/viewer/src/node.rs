@@ -1,13 +1,16 @@
-//! The viewer node (`seg-viewer node`): subscribes to `{ns}/**` and logs every message
-//! to rerun with [`SceneLogger`] (issue 7). It publishes nothing and is never a
-//! required participant of the lock-step protocol: it only listens, so it cannot hold
-//! the graph back (zenoh's callback queues the samples; logging happens on the node's
-//! own thread).
+//! The viewer node (`seg-viewer node`): subscribes to the namespace's shown topics
+//! ([`crate::SHOWN_TOPICS`]) and logs every message to rerun with [`SceneLogger`]
+//! (issue 7). It publishes nothing and is never a required participant of the lock-step
+//! protocol: it only listens, so it cannot hold the graph back (zenoh's callback queues
+//! the samples; logging happens on the node's own thread, in bursts).
 
 use crate::{SceneLogger, Sink, SinkArgs, ViewerOptions, open_stream};
 use seg_node::{Node, NodeError};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
+
+/// A burst of at most this many samples is sent to rerun at once (see [`run`]).
+const SMALL_BURST: usize = 24;
 
 /// The viewer node's params (`--params FILE`, `--set key=value`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -27,6 +30,10 @@ pub struct ViewerNodeParams {
     pub recording_name: String,
     /// Log progress every this many seconds (0 = never).
     pub progress_interval_s: f64,
+    /// After the first sample of a burst, wait this long (ms) and then log everything
+    /// queued (0: log each sample as it comes). Bounds the picture's delay; fewer wake-ups
+    /// leave the CPU to the lock-step loop.
+    pub coalesce_ms: f64,
     /// The sink when no sink flag is given (so that a graph file can `--set` it):
     /// `"spawn"`, `"save:FILE.rrd"` or `"connect:URL"`; `""`: a flag is required.
     pub sink: String,
@@ -59,6 +66,7 @@ impl Default for ViewerNodeParams {
             wait_timeout_s: 30.0,
             recording_name: "seg-parking live".to_owned(),
             progress_interval_s: 10.0,
+            coalesce_ms: 10.0,
             sink: String::new(),
         }
     }
@@ -77,41 +85,66 @@ pub struct NodeArgs {
 /// number of messages logged. Malformed payloads are counted and dropped (a warning at
 /// most once a second).
 pub fn run(params: &ViewerNodeParams, mut node: Node, logger: &mut SceneLogger) -> Result<u64, NodeError> {
-    let key = format!("{}/**", node.namespace());
-    let sub = node.raw_subscriber(&key)?;
+    // The shown topics only: every sample delivered costs its publisher (in the loop)
+    // too, and the clock and the OV's command add nothing to the picture.
+    let keys: Vec<String> = crate::SHOWN_TOPICS.iter().map(|t| format!("{}/{t}", node.namespace())).collect();
+    let sub = node.raw_subscriber_many(&keys)?;
     let prefix = format!("{}/", node.namespace());
     node.wait_for_roles(&params.wait_for, Duration::from_secs_f64(params.wait_timeout_s.max(0.0)))?;
     node.announce()?;
     let mut last_warn: Option<Instant> = None;
     let mut last_progress = Instant::now();
     let progress = Duration::from_secs_f64(params.progress_interval_s.max(0.0));
-    loop {
-        let sample = match sub.recv_timeout(Duration::from_millis(100))? {
-            Some(s) => s,
-            None if node.shutdown().is_triggered() => break,
-            None => continue,
-        };
-        let topic = sample.key.strip_prefix(&prefix).unwrap_or(&sample.key);
-        if let Err(e) = logger.handle(topic, &sample.payload)
+    let coalesce = Duration::from_secs_f64(params.coalesce_ms.max(0.0) / 1e3);
+    let mut handle = |logger: &mut SceneLogger, s: seg_node::RawSample| {
+        let topic = s.key.strip_prefix(&prefix).unwrap_or(&s.key);
+        if let Err(e) = logger.handle(topic, &s.payload)
             && last_warn.is_none_or(|t| t.elapsed() >= Duration::from_secs(1))
         {
             tracing::warn!("dropped: {e}");
             last_warn = Some(Instant::now());
         }
+    };
+    loop {
+        let sample = match sub.recv_timeout(Duration::from_millis(100))? {
+            Some(s) => s,
+            None if node.shutdown().is_triggered() => break,
+            None => {
+                logger.send_buffered();
+                continue;
+            }
+        };
+        handle(logger, sample);
+        // Woken by one sample, let the rest of the tick (or of many ticks, when the
+        // graph runs faster than real time) arrive, then log the lot: one wake-up per
+        // `coalesce_ms` instead of one per sample, which on a small machine costs the
+        // lock-step loop more than the logging itself.
+        if !coalesce.is_zero() {
+            std::thread::sleep(coalesce);
+        }
+        let mut burst = 1;
+        while let Some(s) = sub.try_recv() {
+            handle(logger, s);
+            burst += 1;
+        }
+        // About real time (a tick or two per burst): show it now. Faster: let the rows
+        // pile up for up to `rows::MAX_DELAY`, so that rerun gets fewer, bigger chunks
+        // (each chunk costs its encoder, whatever its size).
+        if burst <= SMALL_BURST || logger.rows_due() {
+            logger.send_buffered();
+        }
         if !progress.is_zero() && last_progress.elapsed() >= progress {
             tracing::info!("{}", logger.stats().summary());
             last_progress = Instant::now();
         }
-        // Drain what is queued before looking at the shutdown token again.
         if node.shutdown().is_triggered() {
             while let Some(s) = sub.try_recv() {
-                let topic = s.key.strip_prefix(&prefix).unwrap_or(&s.key);
-                let _ = logger.handle(topic, &s.payload);
+                handle(logger, s);
             }
             break;
         }
     }
-    if let Err(e) = logger.stream().flush_with_timeout(Duration::from_secs(10)) {
+    if let Err(e) = logger.flush(Duration::from_secs(10)) {
         tracing::warn!("rerun: flushing the recording: {e}");
     }
     tracing::info!("{}", logger.stats().summary());

@@ -83,7 +83,7 @@ pub fn main(a: &ReplayArgs) -> anyhow::Result<()> {
     logger.log_static()?;
     let started = Instant::now();
     let report = to_rerun(&bag, &mut logger, &Shutdown::on_signals())?;
-    logger.stream().flush_with_timeout(Duration::from_secs(30)).context("flushing the rerun recording")?;
+    logger.flush(Duration::from_secs(30)).context("flushing the rerun recording")?;
     tracing::info!(
         "logged {} of {} messages to rerun in {:.2} s ({} malformed dropped, {} not shown{}); {}",
         report.logged,

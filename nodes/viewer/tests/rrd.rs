@@ -77,10 +77,17 @@ fn check_common(s: &Value, what: &str, episodes: u64) {
     for path in [ent::SLOTS, ent::SLOT_NUMBERS, ent::WALLS] {
         assert_eq!(static_rows(s, path), 1, "{what}: {path} static rows");
     }
+    // The per-tick entities' style (colour, radius, label, draw order), logged once: their
+    // rows (sent in chunks) carry the geometry only.
+    for path in [ent::EV, ent::OV, ent::LIDAR_HITS, ent::EV_TRAIL] {
+        assert_eq!(static_rows(s, path), 1, "{what}: {path} style rows");
+    }
     // The timelines of every per-tick entity.
-    let timelines = s["entities"][ent::EV]["timelines"].as_array().unwrap();
-    for t in ["sim_time", "tick", "episode"] {
-        assert!(timelines.iter().any(|v| v == t), "{what}: {} lacks timeline {t}: {timelines:?}", ent::EV);
+    for path in [ent::EV, ent::LIDAR_HITS, ent::plots::EV_SPEED, ent::plots::REWARD_TOTAL] {
+        let timelines = s["entities"][path]["timelines"].as_array().unwrap();
+        for t in ["sim_time", "tick", "episode"] {
+            assert!(timelines.iter().any(|v| v == t), "{what}: {path} lacks timeline {t}: {timelines:?}");
+        }
     }
     // START and END of each episode as text; the outcome label cleared at START, set at END.
     assert_eq!(rows(s, ent::EPISODES_LOG), 2 * episodes, "{what}: episode log rows");
@@ -253,6 +260,11 @@ fn committed_sample_recording_converts() {
     assert!(ov > ov_states && ov <= ov_states + episodes, "sample: OV rows {ov}, OV states {ov_states}");
     let trail = rows(&s, ent::EV_TRAIL);
     assert!(trail > 10 * episodes && trail <= states + episodes, "sample: trail rows {trail}");
+    // Every episode drives more than one trail piece (32 steps of 5 cm): the first piece
+    // of each is logged once, to its own entity.
+    assert_eq!(rows(&s, &format!("{}/0", ent::EV_TRAIL)), episodes, "sample: first trail piece rows");
+    let pieces = s["entities"].as_object().unwrap().keys().filter(|k| k.starts_with(&format!("{}/", ent::EV_TRAIL))).count();
+    assert!(pieces >= 2, "sample: trail pieces {pieces}");
 }
 
 /// Live, the lidar's scan of an episode's first tick can reach the viewer before the
@@ -282,7 +294,7 @@ fn a_scan_that_comes_before_its_episodes_start_is_drawn() {
         for tick in 100..200 {
             logger.handle("ego/state", &enc(&ego(tick))).unwrap();
         }
-        logger.stream().flush_with_timeout(Duration::from_secs(10)).unwrap();
+        logger.flush(Duration::from_secs(10)).unwrap();
     }
     let s = summary(&py, &rrd);
     assert_eq!(rows(&s, ent::LIDAR_HITS), 200, "lidar hit rows (200 scans, the first before the START)");
