@@ -4,14 +4,17 @@
 //! one run. Prints the figures.
 //!
 //!     cargo build --release -p seg-viewer --bins --examples -p seg-sim -p seg-lidar -p seg-expert -p seg-bag -p seg-launch
-//!     target/release/examples/viewer_bench [EPISODES_PER_CELL] [ROUNDS] [--rays] [--nice N]
+//!     target/release/examples/viewer_bench [EPISODES_PER_CELL] [ROUNDS] [--rays] [--nice N] [--viewer EXE]
 //!
 //! Episodes: types i/ii/iii x S15/S16 x `EPISODES_PER_CELL` (default 1), seed 1,
 //! epsilon 0.2. Time: the sim's own (first START to last END, readiness excluded). With
 //! the viewer, the sim lists `viewer` among its participants (so the viewer sees every
 //! tick) and the run ends with the viewer flushing its file, outside the timed span.
 //! The viewer runs with `--nice N` (default 19, as in `launch/demo.toml`; 0: normal
-//! priority).
+//! priority). `--viewer EXE`: another `seg-viewer` build (e.g. of an older commit), to
+//! compare two on the same machine in one session. Each round also prints the viewer's
+//! CPU time (and its zenoh threads' part), read from `/proc` before it stops; the last
+//! round's threads are listed by name.
 
 #![allow(clippy::unwrap_used)]
 
@@ -93,18 +96,20 @@ fn is_zenoh(name: &str) -> bool {
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let (mut rays, mut nice, mut nums) = (false, 19, Vec::new());
+    let mut viewer_exe: Option<std::path::PathBuf> = None;
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
             "--rays" => rays = true,
             "--nice" => nice = it.next().context("--nice N")?.parse().context("--nice N")?,
+            "--viewer" => viewer_exe = Some(std::path::PathBuf::from(it.next().context("--viewer EXE")?)),
             _ => nums.push(a),
         }
     }
     let per_cell: u32 = nums.first().map(|a| a.parse()).transpose().context("EPISODES_PER_CELL")?.unwrap_or(1);
     let rounds: u32 = nums.get(1).map(|a| a.parse()).transpose().context("ROUNDS")?.unwrap_or(2);
     let bins = node_binaries()?;
-    let viewer = bins.sim.with_file_name("seg-viewer");
+    let viewer = viewer_exe.unwrap_or_else(|| bins.sim.with_file_name("seg-viewer"));
     anyhow::ensure!(
         viewer.exists(),
         "{} is missing: cargo build -p seg-viewer --bins (same profile as this benchmark)",
