@@ -18,6 +18,20 @@ use tch::{Device, Kind, nn};
 
 const RL: [Algo; 4] = [Algo::Cql, Algo::Sac, Algo::SacN, Algo::Td3Bc];
 
+/// libtorch's random generator is global to the process, and the test harness runs these
+/// tests on parallel threads: a test that seeds it and then draws (initial weights, the
+/// policy's noise) while another test reseeds gets other numbers in every run, which
+/// once left the BC test short of its bound. Each test seeds and runs under this lock,
+/// so its numbers are the same in every run.
+static TORCH_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Locks [`TORCH_RNG`] for the rest of the caller's scope and seeds the generator.
+fn seeded(seed: i64) -> std::sync::MutexGuard<'static, ()> {
+    let guard = TORCH_RNG.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    tch::manual_seed(seed);
+    guard
+}
+
 fn small_data() -> SynthConfig {
     SynthConfig { episodes: 4, steps_per_episode: 24, k: 3, l: 16, ..SynthConfig::default() }
 }
@@ -57,7 +71,7 @@ fn learner(algo: Algo, cfg: &TrainConfig, ds: &seg_train::Dataset) -> Learner {
 
 #[test]
 fn actor_loss_leaves_critic_gradients_zero_and_critic_loss_leaves_actor_gradients_zero() {
-    tch::manual_seed(10);
+    let _rng = seeded(10);
     let ds = synth(&small_data());
     let cfg = tiny_cfg(3, 16);
     let mut rng = ChaCha8Rng::seed_from_u64(0);
@@ -94,7 +108,7 @@ fn actor_loss_leaves_critic_gradients_zero_and_critic_loss_leaves_actor_gradient
 
 #[test]
 fn every_trainable_parameter_gets_a_gradient_and_targets_none() {
-    tch::manual_seed(11);
+    let _rng = seeded(11);
     let ds = synth(&small_data());
     let cfg = tiny_cfg(3, 16);
     let mut rng = ChaCha8Rng::seed_from_u64(1);
@@ -129,7 +143,7 @@ fn every_trainable_parameter_gets_a_gradient_and_targets_none() {
 
 #[test]
 fn targets_follow_by_polyak_and_td3bc_delays_the_actor() {
-    tch::manual_seed(12);
+    let _rng = seeded(12);
     let ds = synth(&small_data());
     let cfg = tiny_cfg(3, 16);
     let mut rng = ChaCha8Rng::seed_from_u64(2);
@@ -169,7 +183,7 @@ fn targets_follow_by_polyak_and_td3bc_delays_the_actor() {
 
 #[test]
 fn bc_drives_the_error_on_a_tiny_dataset_near_zero() {
-    tch::manual_seed(13);
+    let _rng = seeded(13);
     let ds = synth(&SynthConfig { episodes: 2, steps_per_episode: 16, k: 3, l: 16, ..SynthConfig::default() });
     let mut cfg = tiny_cfg(3, 16);
     cfg.bc.lr = 2e-3;
@@ -178,9 +192,8 @@ fn bc_drives_the_error_on_a_tiny_dataset_near_zero() {
     let all = tch::Tensor::arange(ds.len() as i64, (Kind::Int64, Device::Cpu));
     let b = ds.batch(&all);
     let first = l.losses(&b).stats().unwrap().get(Metric::BcErr).unwrap();
-    // Full-batch steps until the error is near zero, at most 5000. The global libtorch
-    // seed is shared with the tests running beside this one, so the initial weights (and
-    // how many steps convergence takes: ~1000 typically) vary from run to run.
+    // Full-batch steps until the error is near zero, at most 5000 (2,184 with this seed,
+    // in every run: see `TORCH_RNG`).
     let mut last = first;
     let mut steps = 0;
     while steps < 5000 && last >= 0.05 {
@@ -192,7 +205,7 @@ fn bc_drives_the_error_on_a_tiny_dataset_near_zero() {
 }
 
 fn probe_q(algo: Algo) -> (f64, f64) {
-    tch::manual_seed(14);
+    let _rng = seeded(14);
     let r = 1.0f32;
     let ds = synth(&SynthConfig {
         episodes: 4,
@@ -235,7 +248,7 @@ fn constant_reward_probe_q_approaches_r_over_one_minus_gamma() {
 
 #[test]
 fn save_then_load_gives_identical_actions() {
-    tch::manual_seed(15);
+    let _rng = seeded(15);
     let ds = synth(&small_data());
     let cfg = tiny_cfg(3, 16);
     let dir = temp_dir("learn-roundtrip");
@@ -272,7 +285,7 @@ fn save_then_load_gives_identical_actions() {
 
 #[test]
 fn sac_n_ensemble_min_is_over_all_members() {
-    tch::manual_seed(16);
+    let _rng = seeded(16);
     let ds = synth(&small_data());
     let cfg = tiny_cfg(3, 16);
     let l = learner(Algo::SacN, &cfg, &ds);
