@@ -47,7 +47,7 @@ fn run(viewer: Option<&std::path::Path>, rays: bool, nice: i32, per_cell: u32, r
         Some(exe) => {
             let mut args: Vec<String> = vec!["node".into(), "--save".into(), rrd.display().to_string(), "--nice".into(), nice.to_string()];
             args.extend(["--namespace", "vbench/w0", "--listen", "tcp/127.0.0.1:0", "--connect", graph.endpoint.as_str()].map(str::to_owned));
-            args.extend(["--set".to_owned(), "wait_for=[\"sim\", \"lidar\", \"ego_expert\", \"ov_expert\"]".to_owned()]);
+            args.extend(["--announce-after".to_owned(), "sim,lidar,ego_expert,ov_expert".to_owned()]);
             if rays {
                 args.extend(["--set".to_owned(), "rays=true".to_owned()]);
             }

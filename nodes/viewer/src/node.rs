@@ -20,12 +20,6 @@ pub struct ViewerNodeParams {
     pub role: String,
     /// Draw every lidar ray, not only the hits.
     pub rays: bool,
-    /// Roles whose liveliness tokens to wait for before announcing the viewer's own
-    /// (e.g. `["lidar", "expert-ego", "expert-ov"]`, so that a sim that lists `viewer`
-    /// among its participants starts only when the viewer hears every publisher).
-    pub wait_for: Vec<String>,
-    /// How long to wait for them.
-    pub wait_timeout_s: f64,
     /// The recording's name in the viewer.
     pub recording_name: String,
     /// Log progress every this many seconds (0 = never).
@@ -62,8 +56,6 @@ impl Default for ViewerNodeParams {
         Self {
             role: "viewer".to_owned(),
             rays: false,
-            wait_for: Vec::new(),
-            wait_timeout_s: 30.0,
             recording_name: "seg-parking live".to_owned(),
             progress_interval_s: 10.0,
             coalesce_ms: 10.0,
@@ -90,7 +82,9 @@ pub fn run(params: &ViewerNodeParams, mut node: Node, logger: &mut SceneLogger) 
     let keys: Vec<String> = crate::SHOWN_TOPICS.iter().map(|t| format!("{}/{t}", node.namespace())).collect();
     let sub = node.raw_subscriber_many(&keys)?;
     let prefix = format!("{}/", node.namespace());
-    node.wait_for_roles(&params.wait_for, Duration::from_secs_f64(params.wait_timeout_s.max(0.0)))?;
+    // With `--announce-after ROLE,...` (seg-node), this waits until the viewer hears
+    // every publisher: a sim that lists `viewer` among its participants then starts only
+    // when the picture can be complete from the first tick.
     node.announce()?;
     let mut last_warn: Option<Instant> = None;
     let mut last_progress = Instant::now();

@@ -154,8 +154,8 @@ fn live_graph_and_its_recording_give_the_same_rrd() {
             "19",
             "--save",
             live_rrd.to_str().unwrap(),
-            "--set",
-            "wait_for=[\"sim\", \"lidar\", \"ego_expert\", \"ov_expert\"]",
+            "--announce-after",
+            "sim,lidar,ego_expert,ov_expert",
         ]),
         &dir,
     )
@@ -325,6 +325,9 @@ fn demo_graph_runs_and_its_viewer_saves_every_tick() {
     let s = summary(&py, &rrd);
     check_common(&s, "demo", 1);
     let viewer_log = std::fs::read_to_string(run_dir.join("logs/viewer.log")).unwrap();
+    // The viewer announced (so the sim started) only once it heard every publisher.
+    let waited = viewer_log.find("waiting for these tokens before announcing").expect("the viewer did not wait");
+    assert!(viewer_log[waited..].lines().next().unwrap().contains("ov_expert"), "{viewer_log}");
     let states = rows(&s, ent::EV);
     assert!(states > 10, "demo: EV rows {states}\n{viewer_log}");
     for path in [ent::OV, ent::LIDAR_HITS, ent::plots::EV_SPEED, ent::plots::REWARD_TOTAL] {
