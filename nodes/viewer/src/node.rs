@@ -121,10 +121,11 @@ pub fn run(params: &ViewerNodeParams, mut node: Node, logger: &mut SceneLogger) 
             handle(logger, s);
             burst += 1;
         }
-        // About real time (a tick or two per burst): show it now. Faster: let the rows
-        // pile up for up to `rows::MAX_DELAY`, so that rerun gets fewer, bigger chunks
-        // (each chunk costs its encoder, whatever its size).
-        if burst <= SMALL_BURST || logger.rows_due() {
+        // About real time (a tick or two per burst): show it now. Faster: `handle` sends
+        // the rows once they are due (`rows::MAX_DELAY`, `rows::MAX_ROWS`), so that rerun
+        // gets fewer, bigger chunks (each chunk costs its encoder, whatever its size);
+        // the receive timeout above sends what is left when the graph stops.
+        if burst <= SMALL_BURST {
             logger.send_buffered();
         }
         if !progress.is_zero() && last_progress.elapsed() >= progress {
@@ -149,17 +150,17 @@ pub fn run(params: &ViewerNodeParams, mut node: Node, logger: &mut SceneLogger) 
 /// Entry of `seg-viewer node`: tracing, params, rerun stream, session, [`run`].
 pub fn main(args: &NodeArgs) -> anyhow::Result<()> {
     seg_node::init_tracing(args.common.log_level.as_deref());
-    // Before the rerun SDK starts its threads (Node::open applies it again, harmlessly).
-    args.common.apply_nice()?;
     let params: ViewerNodeParams = seg_node::load_params(args.common.params.as_deref(), &args.common.set)?;
     let sink = match (args.sink.sink(), params.sink()?) {
         (Some(s), _) | (None, Some(s)) => s,
         (None, None) => args.sink.require("seg-viewer node (or param `sink`)")?,
     };
+    // The session first: `Node::open` applies `--nice` before any thread starts, and the
+    // rerun SDK's threads (started by `open_stream`) inherit it.
+    let node = Node::open(&params.role, &args.common, seg_node::Shutdown::on_signals())?;
     let rec = open_stream(&sink, &params.recording_name)?;
     let mut logger = SceneLogger::new(rec, ViewerOptions { rays: params.rays, ..ViewerOptions::default() })?;
     logger.log_static()?;
-    let node = Node::open(&params.role, &args.common, seg_node::Shutdown::on_signals())?;
     run(&params, node, &mut logger)?;
     // Dropping the stream finishes the sink (the .rrd file's footer).
     drop(logger);
