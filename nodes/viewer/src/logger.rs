@@ -2,7 +2,7 @@
 
 use crate::entities as ent;
 use crate::entities::plots;
-use crate::rows::{RowBuffer, RowTime};
+use crate::rows::{Row, RowBuffer, RowTime};
 use rerun::{Clear, Color, LineStrips2D, Points2D, RecordingStream, TextLog};
 use seg_msgs::{
     Clock, ControlCommand, EpisodeEvent, ExpertAction, LaserScan, Message, Pose2D, StepStatus, Time,
@@ -224,13 +224,6 @@ impl SceneLogger {
         &self.stats
     }
 
-    /// Whether the buffered rows are due ([`crate::rows::MAX_ROWS`] rows of one entity,
-    /// or the oldest [`crate::rows::MAX_DELAY`] old); [`SceneLogger::handle`] then sends
-    /// them with the next message.
-    pub fn rows_due(&self) -> bool {
-        self.rows.due()
-    }
-
     /// Sends the buffered per-tick rows now (one chunk per entity).
     pub fn send_buffered(&mut self) {
         self.rows.send(&self.rec);
@@ -354,7 +347,7 @@ impl SceneLogger {
     }
 
     fn scalar(&mut self, path: &'static str, v: f64) {
-        self.rows.scalar(path, self.now, v);
+        self.rows.push(path, self.now, Row::Scalar(v));
     }
 
     /// A vehicle's outline and heading line (its style is static: [`Self::log_static`]).
@@ -363,7 +356,7 @@ impl SceneLogger {
         let front = fp.center.transform_point([fp.half_length_m, 0.0]);
         let centre = [fp.center.x_m, fp.center.y_m];
         let strips = vec![closed(&fp.corners()), vec![view(centre), view(front)]];
-        self.rows.strips(path, self.now, strips, Vec::new());
+        self.rows.push(path, self.now, Row::Strips(strips, Vec::new()));
     }
 
     fn vehicle_state(&mut self, m: &VehicleState, ego: bool) {
@@ -390,7 +383,7 @@ impl SceneLogger {
                     self.trail.drain(..TRAIL_PIECE);
                 }
                 let (strips, colors) = self.trail_strips();
-                self.rows.strips(ent::EV_TRAIL, self.now, strips, colors);
+                self.rows.push(ent::EV_TRAIL, self.now, Row::Strips(strips, colors));
             }
             let stamp = stamp_ns(m.header.stamp);
             self.ego_states.push((stamp, pose));
@@ -456,9 +449,9 @@ impl SceneLogger {
                 rays.push(vec![view([o.x_m, o.y_m]), view(end)]);
             }
         }
-        self.rows.points(ent::LIDAR_HITS, t, hits);
+        self.rows.push(ent::LIDAR_HITS, t, Row::Points(hits));
         if self.opts.rays {
-            self.rows.strips(ent::LIDAR_RAYS, t, rays, Vec::new());
+            self.rows.push(ent::LIDAR_RAYS, t, Row::Strips(rays, Vec::new()));
         }
     }
 

@@ -75,49 +75,64 @@ pub struct RowBuffer {
     oldest: Option<Instant>,
 }
 
+/// One row's data, of the kind its entity holds.
+#[derive(Debug)]
+pub enum Row {
+    /// One value (a time series).
+    Scalar(f64),
+    /// Strips, and one colour per strip or none (the entity's static colour). An entity's
+    /// rows either all have colours or none do.
+    Strips(Vec<Vec<[f32; 2]>>, Vec<Color>),
+    /// Points.
+    Points(Vec<[f32; 2]>),
+}
+
+impl Column {
+    /// An empty column for rows like `row`.
+    fn for_row(row: &Row) -> Self {
+        match row {
+            Row::Scalar(_) => Column::Scalars(Vec::new()),
+            Row::Strips(..) => Column::Strips { strips: Vec::new(), colors: Vec::new() },
+            Row::Points(_) => Column::Points(Vec::new()),
+        }
+    }
+
+    /// Appends `row`; its number of instances, or `None` for a row of another kind.
+    fn push(&mut self, row: Row) -> Option<usize> {
+        match (self, row) {
+            (Column::Scalars(v), Row::Scalar(x)) => {
+                v.push(x);
+                Some(1)
+            }
+            (Column::Strips { strips, colors }, Row::Strips(s, c)) => {
+                debug_assert!(c.is_empty() || c.len() == s.len());
+                let n = s.len();
+                strips.extend(s);
+                colors.extend(c);
+                Some(n)
+            }
+            (Column::Points(p), Row::Points(q)) => {
+                let n = q.len();
+                p.extend(q);
+                Some(n)
+            }
+            _ => None,
+        }
+    }
+}
+
 impl RowBuffer {
-    fn entry(&mut self, path: &'static str, column: impl FnOnce() -> Column) -> &mut Buffered {
+    /// Buffers one row of `path` at time `t`. A row of another kind than the entity's
+    /// first (a bug in the caller) is dropped with a warning.
+    pub fn push(&mut self, path: &'static str, t: RowTime, row: Row) {
         self.oldest.get_or_insert_with(Instant::now);
-        self.entities.entry(path).or_insert_with(|| Buffered::new(column()))
-    }
-
-    fn counted(&mut self, n: usize) {
-        self.rows = self.rows.max(n);
-    }
-
-    /// One scalar row.
-    pub fn scalar(&mut self, path: &'static str, t: RowTime, v: f64) {
-        let b = self.entry(path, || Column::Scalars(Vec::new()));
-        b.push_time(t, 1);
-        if let Column::Scalars(s) = &mut b.column {
-            s.push(v);
+        let b = self.entities.entry(path).or_insert_with(|| Buffered::new(Column::for_row(&row)));
+        if let Some(n) = b.column.push(row) {
+            b.push_time(t, n);
+            self.rows = self.rows.max(b.lengths.len());
+        } else {
+            tracing::warn!("rerun: {path}: a row of another kind than the entity's, dropped");
         }
-        let n = b.lengths.len();
-        self.counted(n);
-    }
-
-    /// One row of strips; `colors` empty (the entity's static colour) or one per strip.
-    pub fn strips(&mut self, path: &'static str, t: RowTime, strips: Vec<Vec<[f32; 2]>>, colors: Vec<Color>) {
-        debug_assert!(colors.is_empty() || colors.len() == strips.len());
-        let b = self.entry(path, || Column::Strips { strips: Vec::new(), colors: Vec::new() });
-        b.push_time(t, strips.len());
-        if let Column::Strips { strips: s, colors: c } = &mut b.column {
-            s.extend(strips);
-            c.extend(colors);
-        }
-        let n = b.lengths.len();
-        self.counted(n);
-    }
-
-    /// One row of points.
-    pub fn points(&mut self, path: &'static str, t: RowTime, points: Vec<[f32; 2]>) {
-        let b = self.entry(path, || Column::Points(Vec::new()));
-        b.push_time(t, points.len());
-        if let Column::Points(p) = &mut b.column {
-            p.extend(points);
-        }
-        let n = b.lengths.len();
-        self.counted(n);
     }
 
     /// Whether an entity holds [`MAX_ROWS`] rows or the oldest is [`MAX_DELAY`] old.
@@ -144,5 +159,26 @@ impl RowBuffer {
         }
         self.rows = 0;
         self.oldest = None;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{MAX_ROWS, Row, RowBuffer};
+
+    #[test]
+    fn rows_are_counted_per_entity_and_a_row_of_another_kind_is_dropped() {
+        let mut b = RowBuffer::default();
+        b.push("a", (0, 0, 0), Row::Scalar(1.0));
+        b.push("a", (1, 1, 0), Row::Points(vec![[0.0, 0.0]]));
+        b.push("p", (0, 0, 0), Row::Points(vec![[0.0, 0.0], [1.0, 1.0]]));
+        b.push("p", (1, 1, 0), Row::Points(Vec::new()));
+        assert_eq!(b.entities["a"].lengths, [1], "the points row on a scalar entity is dropped");
+        assert_eq!(b.entities["p"].lengths, [2, 0]);
+        assert_eq!(b.entities["p"].tick, [0, 1]);
+        for i in 2..MAX_ROWS as i64 {
+            b.push("p", (i, i, 0), Row::Points(Vec::new()));
+        }
+        assert!(b.due(), "{MAX_ROWS} rows of one entity are due");
     }
 }

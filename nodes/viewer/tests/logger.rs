@@ -7,7 +7,10 @@ mod common;
 use common::{enc, start_event, state, scan};
 use rerun::RecordingStreamBuilder;
 use seg_msgs::VehicleState;
+use rerun::log::{Chunk, LogMsg};
+use seg_viewer::entities as ent;
 use seg_viewer::{LogError, SceneLogger, ViewerOptions};
+use std::collections::BTreeMap;
 use seg_world::TaskType;
 
 #[test]
@@ -44,7 +47,34 @@ fn logs_known_topics_counts_malformed_and_ignores_unknown() {
     assert_eq!(stats.ignored.get("recorder/whatever"), Some(&1));
     assert_eq!(stats.total_logged(), 13);
     assert!(stats.summary().contains("malformed dropped: ego/state 1"), "{}", stats.summary());
-    assert!(storage.num_msgs() > after_static, "nothing logged for the episode");
+    // Every row reaches the sink once the logger flushes (per-tick rows are buffered).
+    logger.flush(std::time::Duration::from_secs(10)).unwrap();
+    let rows = rows_per_entity(&storage);
+    let row = |path: &str| rows.get(path).copied().unwrap_or_default();
+    assert_eq!(row(ent::EV), (6, 1), "EV outline rows (temporal, static style)");
+    assert_eq!(row(ent::LIDAR_HITS), (5, 1), "lidar hit rows, the first scan before its state");
+    assert_eq!(row(ent::LIDAR_RAYS), (5, 1), "lidar ray rows");
+    assert_eq!(row(ent::OV), (1, 1), "OV outline rows");
+    assert_eq!(row(ent::plots::EV_SPEED), (6, 0), "EV speed rows");
+    assert_eq!(row(ent::plots::OV_SPEED), (1, 0), "OV speed rows");
+    assert_eq!(row(ent::EPISODES_LOG), (1, 0), "episode log rows");
+}
+
+/// (temporal rows, static rows) per entity path of what `storage` holds.
+fn rows_per_entity(storage: &rerun::sink::MemorySinkStorage) -> BTreeMap<String, (usize, usize)> {
+    let mut out: BTreeMap<String, (usize, usize)> = BTreeMap::new();
+    for msg in storage.take() {
+        if let LogMsg::ArrowMsg(_, arrow) = msg {
+            let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
+            let e = out.entry(chunk.entity_path().to_string().trim_start_matches('/').to_owned()).or_default();
+            if chunk.is_static() {
+                e.1 += chunk.num_rows();
+            } else {
+                e.0 += chunk.num_rows();
+            }
+        }
+    }
+    out
 }
 
 #[test]

@@ -9,7 +9,7 @@
 
 mod common;
 
-use seg_e2e_tests::{Graph, GraphSpec, Proc, node_binaries, temp_dir};
+use seg_e2e_tests::{Graph, GraphSpec, Proc, node_binaries, read_run_summary, temp_dir};
 use seg_viewer::entities as ent;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -166,8 +166,7 @@ fn live_graph_and_its_recording_give_the_same_rrd() {
     assert!(st.success(), "viewer failed:\n{}", live.log_text());
     let st = recorder.interrupt(Duration::from_secs(30)).unwrap().expect("recorder did not stop");
     assert!(st.success(), "recorder failed:\n{}", recorder.log_text());
-    let run: Value = serde_json::from_str(&std::fs::read_to_string(&summary_path).unwrap()).unwrap();
-    let ticks = run["ticks"].as_u64().unwrap();
+    let ticks = read_run_summary(&summary_path).unwrap().ticks;
     assert!(ticks > 10, "a one-episode run of {ticks} ticks");
 
     // The live view: exactly one row per tick for the per-tick entities.
