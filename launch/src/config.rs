@@ -89,7 +89,8 @@ pub struct RawNode {
     /// `{node}` are substituted.
     #[serde(default)]
     pub args: Vec<Spanned<String>>,
-    /// The node's parameters, written to `{run_dir}/params/{node}.toml`.
+    /// The node's parameters, written to `{run_dir}/params/{node}.toml`; in string values
+    /// the same placeholders as in `args` are substituted.
     #[serde(default)]
     pub params: toml::Table,
     /// Namespace for this node instead of the graph's.

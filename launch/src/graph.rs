@@ -455,6 +455,12 @@ impl Ctx<'_> {
                 }
             }
         }
+        let mut params = n.params.clone();
+        let mut bad = Vec::new();
+        substitute_params(&mut params, &vars, &format!("node.{name}.params"), &mut bad);
+        for (key, m) in bad {
+            self.error(n.name.span(), key, m);
+        }
         let remaps = n
             .remaps
             .as_ref()
@@ -512,7 +518,7 @@ impl Ctx<'_> {
             },
             remaps,
             env,
-            params: n.params.clone(),
+            params,
         }
     }
 
@@ -629,6 +635,29 @@ fn find_cycle(deps: &[Vec<usize>], placed: &[bool], start: usize) -> Vec<usize> 
 
 /// Replaces `{var}` placeholders; an unknown `{word}` is an error (typo protection).
 /// Braces around anything that is not a lowercase word are left alone.
+/// [`substitute`] in every string of a node's params (nested tables and arrays too);
+/// `(key, message)` of each that fails goes to `errors`.
+fn substitute_params(table: &mut toml::Table, vars: &[(&str, &str)], key: &str, errors: &mut Vec<(String, String)>) {
+    fn value(v: &mut toml::Value, vars: &[(&str, &str)], key: &str, errors: &mut Vec<(String, String)>) {
+        match v {
+            toml::Value::String(s) => match substitute(s, vars) {
+                Ok(done) => *s = done,
+                Err(m) => errors.push((key.to_owned(), m)),
+            },
+            toml::Value::Array(items) => {
+                for (i, item) in items.iter_mut().enumerate() {
+                    value(item, vars, &format!("{key}[{i}]"), errors);
+                }
+            }
+            toml::Value::Table(t) => substitute_params(t, vars, key, errors),
+            _ => {}
+        }
+    }
+    for (k, v) in table.iter_mut() {
+        value(v, vars, &format!("{key}.{k}"), errors);
+    }
+}
+
 pub fn substitute(template: &str, vars: &[(&str, &str)]) -> Result<String, String> {
     let mut out = String::with_capacity(template.len());
     let mut rest = template;

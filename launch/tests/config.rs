@@ -285,6 +285,12 @@ fn every_kind_of_mistake_gets_its_clear_error_and_exit_code_2() {
             &["graph.toml:7:14", "`./bin/nothing` does not exist"],
         ),
         case(
+            "unknown placeholder in a param",
+            graph(&format!("{OK_NODE}[node.params]\nlog = {{ path = \"{{rundir}}/x\" }}\n")),
+            &[],
+            &["key `node.a.params.log.path`", "unknown placeholder `{rundir}`"],
+        ),
+        case(
             "unknown placeholder",
             graph(&format!("{OK_NODE}args = [\"--out\", \"{{rundir}}/x\"]\n")),
             &[],
@@ -422,7 +428,8 @@ fn set_overrides_params_graph_and_zenoh() {
     let text = graph(
         "[[node]]\nname = \"sim\"\nexecutable = \"@TN@\"\nends_graph = true\n\
          [node.params]\nepisodes_per_cell = 50\ntask_types = [\"i\", \"ii\"]\nmode = \"free\"\nrate = 1.5\n\
-         [node.params.world]\naisle_m = 7.0\n",
+         out = \"{run_dir}/{node}.json\"\nlabels = [\"{name}\", \"{namespace}\", \"{\\\"json\\\": 1}\"]\n\
+         [node.params.world]\naisle_m = 7.0\nnote = \"\"\n",
     );
     let run = launch(
         dir.path(),
@@ -442,6 +449,8 @@ fn set_overrides_params_graph_and_zenoh() {
             "graph.namespace=seg/w3",
             "--set",
             "zenoh.connect=[\"tcp/127.0.0.1:1\"]",
+            "--set",
+            "sim.world.note=\"{node} in {run_dir}\"",
         ],
     );
     assert_eq!(run.code, Some(0), "{}", run.stderr);
@@ -454,6 +463,13 @@ fn set_overrides_params_graph_and_zenoh() {
     assert_eq!(params["mode"].as_str(), Some("lockstep"));
     assert_eq!(params["rate"].as_float(), Some(2.0));
     assert_eq!(params["world"]["aisle_m"].as_float(), Some(6.5));
+    // Placeholders in string params (from the file, nested, and from --set) are
+    // substituted; other braces stay.
+    let rd = std::fs::canonicalize(run_dir(dir.path())).unwrap();
+    assert_eq!(params["out"].as_str().map(std::path::PathBuf::from), Some(rd.join("sim.json")));
+    let labels: Vec<&str> = params["labels"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+    assert_eq!(labels, ["t", "seg/w3", "{\"json\": 1}"]);
+    assert_eq!(params["world"]["note"].as_str(), Some(format!("sim in {}", rd.display()).as_str()));
     let effective = std::fs::read_to_string(run_dir(dir.path()).join("graph.toml")).unwrap();
     assert!(effective.contains("namespace = \"seg/w3\""), "{effective}");
     assert!(effective.contains("episodes_per_cell = 1"), "{effective}");
