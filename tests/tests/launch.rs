@@ -2,13 +2,13 @@
 //! sim.episodes_per_cell=1 --run-dir DIR` — exits 0, and the MCAP in DIR holds every
 //! tick of every episode on every per-tick topic (counts exact, sim-time stamps
 //! contiguous), with the same executed actions as the in-process rollout; the recorder
-//! announced only after it saw the other nodes' tokens.
+//! announced only after it saw the other nodes' tokens; the sim's summary is in DIR.
 
 // Test helpers outside #[test] fns unwrap too: a failed unwrap is a failed test.
 #![allow(clippy::unwrap_used)]
 
 use seg_bag::Bag;
-use seg_e2e_tests::{Proc, node_binaries, temp_dir};
+use seg_e2e_tests::{Proc, node_binaries, read_run_summary, temp_dir};
 use seg_msgs::{Clock, ControlCommand, EpisodeEvent, ExpertAction, LaserScan, StepStatus, VehicleState};
 use seg_node::Stamped as _;
 use seg_sim::rollout::{RolloutConfig, episode_specs, run_expert_episode};
@@ -90,4 +90,8 @@ fn collect_quick_check_records_every_tick_of_every_episode() {
         assert_eq!(end.outcome, seg_node::convert::outcome_to_msg(Some(reference.result.outcome)));
         g0 += k;
     }
+    // collect.toml's sim wrote its summary into the run directory ({run_dir} in params).
+    let summary = read_run_summary(&run_dir.join("summary.json")).unwrap();
+    assert_eq!(summary.episodes.len(), specs.len(), "summary episodes");
+    assert_eq!(i64::try_from(summary.ticks).unwrap(), g0, "summary ticks vs the END events");
 }

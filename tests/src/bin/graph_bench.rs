@@ -25,21 +25,6 @@ use seg_world::TaskType;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-/// `(ticks, seconds)` from the sim's closing log line
-/// `... N episodes, T ticks in S s (R ticks/s)` (the launcher takes `--set` only for
-/// params the graph file has, and `collect.toml` has no `summary_path`).
-fn sim_log_figures(log: &str) -> anyhow::Result<(u64, f64)> {
-    for line in log.lines().rev() {
-        let words: Vec<&str> = line.split_whitespace().collect();
-        if let Some(i) = words.windows(3).position(|w| w[1] == "ticks" && w[2] == "in") {
-            let ticks = words[i].parse().with_context(|| format!("ticks in {line:?}"))?;
-            let secs = words.get(i + 3).context("seconds")?.parse().with_context(|| format!("seconds in {line:?}"))?;
-            return Ok((ticks, secs));
-        }
-    }
-    anyhow::bail!("no `T ticks in S s` line in the sim's log")
-}
-
 fn main() -> anyhow::Result<()> {
     let mut positional = Vec::new();
     let mut with_launch = true;
@@ -95,8 +80,9 @@ fn main() -> anyhow::Result<()> {
         let status = launch.wait_timeout(Duration::from_mins(30))?;
         let total_s = t0.elapsed().as_secs_f64();
         anyhow::ensure!(status.is_some_and(|s| s.success()), "seg-launch: {status:?}\n{}", launch.log_text());
-        let sim_log = std::fs::read_to_string(run_dir.join("logs/sim.log")).context("the sim's log")?;
-        let (ticks, secs) = sim_log_figures(&sim_log)?;
+        // collect.toml's sim writes its summary into the run directory.
+        let summary = read_run_summary(&run_dir.join("summary.json"))?;
+        let (ticks, secs) = (summary.ticks, summary.wall_s);
         anyhow::ensure!(ticks == graph_ticks, "tick counts differ: harness graph {graph_ticks}, launched graph {ticks}");
         let mcap_bytes = std::fs::metadata(run_dir.join("collect.mcap")).map_or(0, |m| m.len());
         Some((secs, total_s, mcap_bytes))
@@ -133,15 +119,3 @@ fn main() -> anyhow::Result<()> {
     Ok(())
 }
 
-#[cfg(test)]
-mod tests {
-    use super::sim_log_figures;
-
-    #[test]
-    fn parses_the_sims_closing_line() {
-        let log = "2026-12-12T09:00:00Z  INFO seg_sim::node: episode 11 type iii S16 seed 5: success after 412 ticks\n\
-                   2026-12-12T09:00:00Z  INFO seg_sim::node: 12 episodes, 4683 ticks in 2.68 s (1745 ticks/s)\n";
-        assert_eq!(sim_log_figures(log).unwrap(), (4683, 2.68));
-        assert!(sim_log_figures("nothing here").is_err());
-    }
-}
