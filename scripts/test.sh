@@ -6,5 +6,5 @@ cd "$(dirname "$0")/.."
 scripts/setup.sh
 echo "[test] clippy (warnings are errors)"
 cargo clippy --workspace --all-targets -- -D warnings
-echo "[test] cargo test"
-cargo test --workspace
+echo "[test] cargo test (every suite, however many fail)"
+cargo test --workspace --no-fail-fast

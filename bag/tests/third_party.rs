@@ -12,17 +12,15 @@ use std::process::Command;
 use seg_bag::synth::{SynthSpec, synthesize, write_all};
 use seg_bag::{Bag, BagWriter, ChannelKind, WriterOptions};
 
-fn venv_python() -> Option<PathBuf> {
+/// The project venv's python (scripts/setup.sh makes it); the test fails without it.
+fn venv_python() -> PathBuf {
     let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python");
-    if python.exists() {
-        Some(python)
-    } else {
-        eprintln!(
-            "SKIPPED: {} is missing; run scripts/setup.sh to create the venv with mcap and mcap-ros2-support",
-            python.display()
-        );
-        None
-    }
+    assert!(
+        python.exists(),
+        "{} is missing: run scripts/setup.sh to create the venv with mcap and mcap-ros2-support",
+        python.display()
+    );
+    python
 }
 
 /// Runs `bag/tests/read_mcap.py` on `file`.
@@ -83,7 +81,7 @@ pub fn compare_with_python(python: &Path, file: &Path) -> serde_json::Value {
 
 #[test]
 fn python_mcap_ros2_decodes_every_message_of_a_recording() {
-    let Some(python) = venv_python() else { return };
+    let python = venv_python();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
     let msgs = synthesize(&SynthSpec::per_task_type(1, 8)).unwrap();
@@ -120,7 +118,7 @@ fn python_mcap_ros2_decodes_every_message_of_a_recording() {
 
 #[test]
 fn python_reads_a_recovered_file() {
-    let Some(python) = venv_python() else { return };
+    let python = venv_python();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.mcap");
     let msgs = synthesize(&SynthSpec::per_task_type(1, 8)).unwrap();
@@ -145,7 +143,7 @@ fn python_reads_a_recovered_file() {
 
 #[test]
 fn python_reads_a_file_without_message_indexes() {
-    let Some(python) = venv_python() else { return };
+    let python = venv_python();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("lean.mcap");
     let msgs = synthesize(&SynthSpec::per_task_type(1, 8)).unwrap();

@@ -6,11 +6,11 @@
 //!   this code produces, our `encode` of each value must equal the committed
 //!   `fixtures/<name>.hex` bytes that rosbags produced, and `decode` of those bytes
 //!   must give the value back.
-//! - `live_rosbags_matches`: when `.venv/bin/python` (or `$SEG_PYTHON`) can import
-//!   `rosbags` and `mcap_ros2`, writes the inputs to a temp dir, runs the script (which
-//!   also requires both libraries to parse every schema text) and compares the fresh
-//!   bytes with ours. Skipped with a note otherwise, unless
-//!   `SEG_MSGS_REQUIRE_PYTHON=1`.
+//! - `live_rosbags_matches`: with `.venv/bin/python` (or `$SEG_PYTHON`), which must
+//!   import `rosbags` and `mcap_ros2` (scripts/setup.sh installs them; the test fails
+//!   with that remedy otherwise), writes the inputs to a temp dir, runs the script
+//!   (which also requires both libraries to parse every schema text) and compares the
+//!   fresh bytes with ours.
 //!
 //! Regenerate the committed files after changing a schema or a fixture value:
 //! `SEG_MSGS_UPDATE_FIXTURES=1 cargo test -p seg-msgs --test fixtures`.
@@ -336,14 +336,9 @@ fn committed_fixtures_match() {
 
 #[test]
 fn live_rosbags_matches() {
-    let Some(py) = python() else {
-        assert!(
-            std::env::var_os("SEG_MSGS_REQUIRE_PYTHON").is_none(),
-            "SEG_MSGS_REQUIRE_PYTHON is set but no Python with rosbags and mcap_ros2 was found"
-        );
-        eprintln!("skipping the live rosbags check: no .venv/bin/python with rosbags (run scripts/setup.sh)");
-        return;
-    };
+    let py = python().unwrap_or_else(|| {
+        panic!("no .venv/bin/python (or $SEG_PYTHON) that imports rosbags, mcap_ros2 and numpy: run scripts/setup.sh")
+    });
     let fixtures = fixtures();
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("seg-msgs-fixtures-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

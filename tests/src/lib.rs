@@ -1,20 +1,21 @@
-//! Harness of the end-to-end tests and the graph benchmark: build and find the node
-//! binaries, start a graph of real processes on loopback, and probe it from a zenoh
-//! session of the test's own.
+//! Harness of the end-to-end tests and the graph benchmark: find the node binaries,
+//! start a graph of real processes on loopback, and probe it from a zenoh session of
+//! the test's own.
 //!
 //! Binaries: `env!("CARGO_BIN_EXE_...")` exists only inside the package that owns the
-//! binary, so [`node_binaries`] runs `cargo build -p seg-sim -p seg-lidar -p seg-expert
-//! -p seg-launch -p seg-bag`
-//! once (same profile and target directory as the running test; up to date in about a
-//! second) and takes the binaries from the target directory beside the test
-//! executable (`target/<profile>/deps/<test>` -> `target/<profile>/seg-sim`). Under CI
-//! (`CI` set) binaries already there are used as they are: `cargo test --workspace`
-//! has built them.
+//! binary, so [`node_binaries`] takes them from the profile directory beside the running
+//! executable (`target/<profile>/deps/<test>` -> `target/<profile>/seg-sim`). It never
+//! builds them: a `cargo build -p ...` of a subset of packages resolves features
+//! differently and rebuilds zenoh and most dependencies while the tests' clocks run.
+//! The workspace build makes them (`cargo build --workspace --all-targets`, which
+//! `scripts/setup.sh` runs; `cargo test --workspace` builds them too, for each package's
+//! own integration tests). A missing binary is an error naming the command that builds
+//! it. After editing a node, `cargo test -p seg-e2e-tests` alone runs the binaries of
+//! the last workspace build: run `cargo test --workspace` (or build first).
 
 use anyhow::{Context, bail};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 /// Paths of the node executables.
@@ -25,12 +26,7 @@ pub struct Binaries {
     pub expert: PathBuf,
     pub launch: PathBuf,
     pub bag: PathBuf,
-}
-
-impl Binaries {
-    fn all(&self) -> [&PathBuf; 5] {
-        [&self.sim, &self.lidar, &self.expert, &self.launch, &self.bag]
-    }
+    pub policy: PathBuf,
 }
 
 /// The sim's run summary, written where its `summary_path` param says.
@@ -50,48 +46,32 @@ fn profile_dir() -> anyhow::Result<PathBuf> {
     Ok(dir)
 }
 
-/// Builds (once per process) and returns the node binaries.
-pub fn node_binaries() -> anyhow::Result<Binaries> {
-    static BUILT: OnceLock<Result<Binaries, String>> = OnceLock::new();
-    BUILT.get_or_init(|| build_binaries().map_err(|e| format!("{e:#}"))).clone().map_err(|e| anyhow::anyhow!(e))
+/// A binary of the workspace build, beside the running executable (see the crate docs);
+/// an error naming the command that builds it when it is missing.
+pub fn workspace_binary(name: &str) -> anyhow::Result<PathBuf> {
+    let dir = profile_dir()?;
+    let path = dir.join(name);
+    if !path.is_file() {
+        let release = if dir.file_name().is_some_and(|n| n == "release") { " --release" } else { "" };
+        bail!(
+            "{} is missing; build the workspace first: `cargo build --workspace --all-targets{release}` \
+             (scripts/setup.sh runs it; `cargo test --workspace` builds it too)",
+            path.display()
+        );
+    }
+    Ok(path)
 }
 
-fn build_binaries() -> anyhow::Result<Binaries> {
-    let dir = profile_dir()?;
-    let b = Binaries {
-        sim: dir.join("seg-sim"),
-        lidar: dir.join("seg-lidar"),
-        expert: dir.join("seg-expert"),
-        launch: dir.join("seg-launch"),
-        bag: dir.join("seg-bag"),
-    };
-    // Under CI, `cargo test --workspace` has just built these binaries (cargo builds a
-    // package's binaries for its integration tests) with the workspace's feature set;
-    // a `cargo build -p ...` of three packages would resolve features differently and
-    // rebuild zenoh for nothing.
-    if std::env::var_os("CI").is_some() && b.all().iter().all(|p| p.exists()) {
-        return Ok(b);
-    }
-    let release = dir.file_name().is_some_and(|n| n == "release");
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
-    let target_dir = dir.parent().context("profile dir has no parent")?;
-    let mut cmd = Command::new(cargo);
-    cmd.args(["build", "-q", "-p", "seg-sim", "-p", "seg-lidar", "-p", "seg-expert", "-p", "seg-launch", "-p", "seg-bag"])
-        .env("CARGO_TARGET_DIR", target_dir)
-        .current_dir(env!("CARGO_MANIFEST_DIR"));
-    if release {
-        cmd.arg("--release");
-    }
-    let status = cmd.status().context("running cargo build for the node binaries")?;
-    if !status.success() {
-        bail!("cargo build of the node binaries failed ({status})");
-    }
-    for p in b.all() {
-        if !p.exists() {
-            bail!("node binary {} not found after building", p.display());
-        }
-    }
-    Ok(b)
+/// The node binaries of the workspace build ([`workspace_binary`]).
+pub fn node_binaries() -> anyhow::Result<Binaries> {
+    Ok(Binaries {
+        sim: workspace_binary("seg-sim")?,
+        lidar: workspace_binary("seg-lidar")?,
+        expert: workspace_binary("seg-expert")?,
+        launch: workspace_binary("seg-launch")?,
+        bag: workspace_binary("seg-bag")?,
+        policy: workspace_binary("seg-policy")?,
+    })
 }
 
 /// A child process that is killed (SIGKILL) when dropped, with its stderr in a file.

@@ -9,30 +9,8 @@
 #![allow(clippy::unwrap_used)]
 
 use seg_e2e_tests::{Proc, node_binaries, temp_dir};
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 use std::time::Duration;
-
-/// `seg-policy` beside the other node binaries (built here unless CI has built it).
-fn policy_binary(sim: &Path) -> PathBuf {
-    let dir = sim.parent().unwrap();
-    let bin = dir.join("seg-policy");
-    if std::env::var_os("CI").is_some() && bin.exists() {
-        return bin;
-    }
-    let release = dir.file_name().is_some_and(|n| n == "release");
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
-    let mut cmd = Command::new(cargo);
-    cmd.args(["build", "-q", "-p", "seg-policy"])
-        .env("CARGO_TARGET_DIR", dir.parent().unwrap())
-        .current_dir(env!("CARGO_MANIFEST_DIR"));
-    if release {
-        cmd.arg("--release");
-    }
-    assert!(cmd.status().unwrap().success(), "cargo build -p seg-policy failed");
-    assert!(bin.exists(), "{} not found after building", bin.display());
-    bin
-}
 
 fn run(bin: &Path, name: &str, args: &[String], dir: &Path) -> String {
     let mut p = Proc::spawn(name, bin, args, dir).unwrap();
@@ -49,7 +27,7 @@ fn json(path: &Path) -> serde_json::Value {
 #[test]
 fn graph_evaluation_equals_in_process_evaluation() {
     let bins = node_binaries().unwrap();
-    let policy = policy_binary(&bins.sim);
+    let policy = bins.policy.clone();
     let dir = temp_dir("policy-graph").unwrap();
     let ck = dir.join("random.safetensors");
     let s = |v: &str| v.to_owned();
