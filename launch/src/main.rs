@@ -1,6 +1,5 @@
 //! `seg-launch FILE.toml [--set node.key=value]... [--run-dir DIR] [--dry-run]`
 
-use std::io::IsTerminal as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -10,7 +9,6 @@ use clap::Parser;
 use seg_launch::output::Console;
 use seg_launch::{EXIT_CONFIG, LaunchPlan, LoadOptions, Supervisor, graph};
 use signal_hook::consts::{SIGINT, SIGTERM};
-use tracing_subscriber::EnvFilter;
 
 /// Launch a node graph: validate FILE, start its nodes wired together over zenoh, stream
 /// their logs, stop them together. Exit codes: 0 done, 1 a required node failed, 2 bad
@@ -34,15 +32,7 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            EnvFilter::try_from_env("SEG_LAUNCH_LOG").unwrap_or_else(|_| EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none())
-        .with_target(false)
-        .without_time()
-        .init();
+    seg_common::logging::Logging { env_var: "SEG_LAUNCH_LOG", compact: true, ..Default::default() }.init();
     let cli = Cli::parse();
     match run(&cli) {
         Ok(code) => ExitCode::from(code),

@@ -1,5 +1,5 @@
 //! Node output: every line a node writes goes to the terminal prefixed with `[name]`
-//! (a stable colour per node when the terminal is a tty) and, unprefixed, to the node's
+//! (a stable colour per node on a stream that is a tty) and, unprefixed, to the node's
 //! log file.
 
 use std::fs::File;
@@ -11,56 +11,74 @@ use std::sync::{Arc, Mutex, PoisonError};
 /// nodes keep their colours from run to run.
 const PALETTE: [&str; 6] = ["36", "33", "35", "32", "34", "31"];
 
+/// A node's `[name]` tag on the console, padded, with its colour.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Prefix {
+    tag: String,
+    pad: String,
+    colour: &'static str,
+}
+
+impl Prefix {
+    /// The prefix without colour, e.g. `"[sim]   "`.
+    pub fn plain(&self) -> String {
+        format!("{}{}", self.tag, self.pad)
+    }
+
+    /// The prefix with its ANSI colour around the tag.
+    pub fn coloured(&self) -> String {
+        format!("\x1b[{}m{}\x1b[0m{}", self.colour, self.tag, self.pad)
+    }
+}
+
 /// Where node lines go on the terminal side.
 pub struct Console {
     out: Mutex<Box<dyn Write + Send>>,
     err: Mutex<Box<dyn Write + Send>>,
-    color: bool,
+    colour_out: bool,
+    colour_err: bool,
 }
 
 impl std::fmt::Debug for Console {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Console")
-            .field("color", &self.color)
+            .field("colour_out", &self.colour_out)
+            .field("colour_err", &self.colour_err)
             .finish_non_exhaustive()
     }
 }
 
 impl Console {
-    /// Node stdout lines go to `out`, stderr lines to `err`.
-    pub fn new(out: Box<dyn Write + Send>, err: Box<dyn Write + Send>, color: bool) -> Self {
-        Self {
-            out: Mutex::new(out),
-            err: Mutex::new(err),
-            color,
-        }
+    /// Node stdout lines go to `out`, stderr lines to `err`; prefixes coloured on the
+    /// streams whose flag is set.
+    pub fn new(out: Box<dyn Write + Send>, err: Box<dyn Write + Send>, colour_out: bool, colour_err: bool) -> Self {
+        Self { out: Mutex::new(out), err: Mutex::new(err), colour_out, colour_err }
     }
 
-    /// The process's stdout and stderr; colours when stdout is a terminal and
-    /// `NO_COLOR` is unset.
+    /// The process's stdout and stderr; colours on each stream that is a terminal
+    /// (while `NO_COLOR` is unset): a log file or a pipe gets plain text.
     pub fn terminal() -> Self {
-        use std::io::IsTerminal;
-        let color = io::stdout().is_terminal() && std::env::var_os("NO_COLOR").is_none();
-        Self::new(Box::new(io::stdout()), Box::new(io::stderr()), color)
+        Self::new(
+            Box::new(io::stdout()),
+            Box::new(io::stderr()),
+            seg_common::logging::ansi_for(&io::stdout()),
+            seg_common::logging::ansi_for(&io::stderr()),
+        )
     }
 
-    /// The `[name]` prefix of a node, padded to `width` and coloured if enabled.
-    pub fn prefix(&self, name: &str, index: usize, width: usize) -> String {
+    /// The `[name]` prefix of a node, padded to `width`, with its stable colour.
+    pub fn prefix(&self, name: &str, index: usize, width: usize) -> Prefix {
         let tag = format!("[{name}]");
         let pad = " ".repeat(width.saturating_sub(tag.len()));
-        if self.color {
-            let c = PALETTE[index % PALETTE.len()];
-            format!("\x1b[{c}m{tag}\x1b[0m{pad}")
-        } else {
-            format!("{tag}{pad}")
-        }
+        Prefix { tag, pad, colour: PALETTE[index % PALETTE.len()] }
     }
 
-    fn write_line(&self, stream: Stream, prefix: &str, line: &str) {
-        let sink = match stream {
-            Stream::Stdout => &self.out,
-            Stream::Stderr => &self.err,
+    fn write_line(&self, stream: Stream, prefix: &Prefix, line: &str) {
+        let (sink, colour) = match stream {
+            Stream::Stdout => (&self.out, self.colour_out),
+            Stream::Stderr => (&self.err, self.colour_err),
         };
+        let prefix = if colour { prefix.coloured() } else { prefix.plain() };
         let mut w = sink.lock().unwrap_or_else(PoisonError::into_inner);
         // A closed terminal must not stop the node: errors here are dropped on purpose,
         // the log file still gets the line.
@@ -83,13 +101,13 @@ pub enum Stream {
 #[derive(Debug)]
 pub struct NodeLog {
     path: PathBuf,
-    prefix: String,
+    prefix: Prefix,
     file: Mutex<Option<File>>,
 }
 
 impl NodeLog {
     /// Creates (truncates) the log file at `path`.
-    pub fn create(path: &Path, prefix: String) -> io::Result<Self> {
+    pub fn create(path: &Path, prefix: Prefix) -> io::Result<Self> {
         let file = File::create(path)?;
         Ok(Self {
             path: path.to_path_buf(),
@@ -182,9 +200,9 @@ mod tests {
     fn lines_are_prefixed_and_logged() {
         let dir = tempfile::tempdir().unwrap();
         let out = SharedBuffer::default();
-        let console = Console::new(Box::new(out.clone()), Box::new(io::sink()), false);
+        let console = Console::new(Box::new(out.clone()), Box::new(io::sink()), false, false);
         let prefix = console.prefix("sim", 0, 8);
-        assert_eq!(prefix, "[sim]   ");
+        assert_eq!(prefix.plain(), "[sim]   ");
         let log = NodeLog::create(&dir.path().join("sim.log"), prefix).unwrap();
         pump(
             &b"one\r\ntwo\n\xffthree"[..],
@@ -202,8 +220,23 @@ mod tests {
 
     #[test]
     fn colours_are_stable_per_index() {
-        let console = Console::new(Box::new(io::sink()), Box::new(io::sink()), true);
+        let console = Console::new(Box::new(io::sink()), Box::new(io::sink()), true, true);
         assert_eq!(console.prefix("a", 1, 0), console.prefix("a", 1, 0));
-        assert!(console.prefix("a", 1, 0).starts_with("\x1b[33m[a]"));
+        assert!(console.prefix("a", 1, 0).coloured().starts_with("\x1b[33m[a]"));
+    }
+
+    /// A terminal on stdout and a file on stderr: the stderr lines stay plain.
+    #[test]
+    fn only_the_streams_that_are_terminals_get_colours() {
+        let dir = tempfile::tempdir().unwrap();
+        let (out, err) = (SharedBuffer::default(), SharedBuffer::default());
+        let console = Console::new(Box::new(out.clone()), Box::new(err.clone()), true, false);
+        let log = NodeLog::create(&dir.path().join("a.log"), console.prefix("a", 1, 0)).unwrap();
+        pump(&b"to stdout\n"[..], Stream::Stdout, &log, &console);
+        pump(&b"to stderr\n"[..], Stream::Stderr, &log, &console);
+        assert_eq!(out.contents(), "\x1b[33m[a]\x1b[0m to stdout\n");
+        assert_eq!(err.contents(), "[a] to stderr\n");
+        let logged = std::fs::read_to_string(dir.path().join("a.log")).unwrap();
+        assert!(!logged.contains('\x1b'), "{logged:?}");
     }
 }

@@ -397,6 +397,7 @@ fn in_process_supervisor_stops_on_its_handle() {
         Box::new(out.clone()),
         Box::new(std::io::sink()),
         false,
+        false,
     ));
     let supervisor = Supervisor::new(plan, console).unwrap();
     let stop = supervisor.stop_handle();

@@ -94,12 +94,7 @@ struct SynthArgs {
 }
 
 fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,tiny_skia=error")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    seg_common::logging::Logging { default_filter: "info,tiny_skia=error", ..Default::default() }.init();
     match Cli::parse().cmd {
         Cmd::Fit(a) => run_fit(a),
         Cmd::Eval(a) => seg_policy::cli::run_eval(&a).map(|_| ()),

@@ -102,8 +102,14 @@ struct RenderArgs {
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Render(a) => render(&a),
-        Command::Rollout(a) => rollout(&a),
+        Command::Render(a) => {
+            seg_node::init_tracing(None);
+            render(&a)
+        }
+        Command::Rollout(a) => {
+            seg_node::init_tracing(None);
+            rollout(&a)
+        }
         Command::Node(a) => seg_sim::node::main(&a),
     }
 }
