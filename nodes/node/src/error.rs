@@ -107,6 +107,22 @@ pub enum NodeError {
         /// How long the node waited.
         timeout: Duration,
     },
+    /// `--announce-after` roles are up but did not answer on `{ns}/ready/{role}`, so
+    /// they may not yet know this node's subscriptions: the node did not announce.
+    #[error(
+        "not announcing `{role}`: {missing:?} (--announce-after) have their tokens up but did not answer \
+         on `{namespace}/ready/ROLE` within {timeout:?} (nodes of an older version? a link that is not up?)"
+    )]
+    NoReadyAnswer {
+        /// This node's role.
+        role: String,
+        /// The namespace.
+        namespace: String,
+        /// Roles that did not answer.
+        missing: Vec<String>,
+        /// How long the node waited in all.
+        timeout: Duration,
+    },
     /// The subscriber's channel closed (the session was closed under it).
     #[error("subscription to `{topic}` closed")]
     Closed {

@@ -16,6 +16,13 @@ use zenoh::sample::SampleKind;
 
 /// The key-expression segment under which nodes declare liveliness: `{ns}/alive/{role}`.
 pub const ALIVE_SEGMENT: &str = "alive";
+/// The segment of every announced node's readiness queryable: `{ns}/ready/{role}`. An
+/// answer to a query on it proves that the node has processed every declaration (the
+/// subscribers) the querying session sent it before the query: zenoh delivers the
+/// messages of one link in order. `--announce-after` uses it so that an observer (the
+/// viewer, the recorder) announces only once every publisher it waits for knows its
+/// subscriptions; a liveliness token seen says only the converse.
+pub const READY_SEGMENT: &str = "ready";
 
 /// Opens a zenoh session from the common args (config file or embedded default, then
 /// `--mode`/`--listen`/`--connect`).
@@ -55,6 +62,8 @@ pub struct Node {
     shutdown: Shutdown,
     stats: Mutex<Vec<Arc<TopicStats>>>,
     token: Option<zenoh::liveliness::LivelinessToken>,
+    /// Answers `{ns}/ready/{role}` from the announcement on.
+    ready: Option<zenoh::query::Queryable<()>>,
     /// Roles to see before announcing, and how long to wait for them.
     announce_after: Vec<String>,
     announce_timeout: Duration,
@@ -89,6 +98,7 @@ impl Node {
             shutdown,
             stats: Mutex::new(Vec::new()),
             token: None,
+            ready: None,
             announce_after: Vec::new(),
             announce_timeout: Duration::from_secs_f64(CommonArgs::DEFAULT_ANNOUNCE_TIMEOUT_S),
         }
@@ -179,13 +189,21 @@ impl Node {
         format!("{}/{ALIVE_SEGMENT}/{role}", self.namespace)
     }
 
-    /// Declares this node's liveliness token `{ns}/alive/{role}`. Call it after every
-    /// subscriber and publisher is declared. With `--announce-after` roles
-    /// ([`Node::set_announce_after`]) it first waits until their tokens are up; roles
-    /// still missing at the timeout are [`NodeError::NotReadyToAnnounce`] and no token is
-    /// declared.
+    /// The readiness key of a role: `{ns}/ready/{role}` ([`READY_SEGMENT`]).
+    pub fn ready_key(&self, role: &str) -> String {
+        format!("{}/{READY_SEGMENT}/{role}", self.namespace)
+    }
+
+    /// Declares this node's readiness queryable `{ns}/ready/{role}` and its liveliness
+    /// token `{ns}/alive/{role}`. Call it after every subscriber and publisher is
+    /// declared. With `--announce-after` roles ([`Node::set_announce_after`]) it first
+    /// waits until their tokens are up ([`NodeError::NotReadyToAnnounce`] names those
+    /// still missing at the timeout) and until each has answered on its readiness key,
+    /// so that each knows this node's subscriptions ([`NodeError::NoReadyAnswer`]); no
+    /// token is declared on either error.
     pub fn announce(&mut self) -> Result<(), NodeError> {
         if !self.announce_after.is_empty() {
+            let deadline = Instant::now() + self.announce_timeout;
             tracing::info!(roles = ?self.announce_after, "waiting for these tokens before announcing");
             match self.wait_for_roles(&self.announce_after, self.announce_timeout) {
                 Ok(()) => {}
@@ -194,7 +212,20 @@ impl Node {
                 }
                 Err(e) => return Err(e),
             }
+            self.wait_for_ready_answers(&self.announce_after, deadline)?;
         }
+        let ready_key = self.ready_key(&self.role);
+        let queryable = self
+            .session
+            .declare_queryable(ready_key.clone())
+            .callback(|query: zenoh::query::Query| {
+                if let Err(e) = query.reply(query.key_expr().clone(), Vec::<u8>::new()).wait() {
+                    tracing::warn!("answering a readiness query: {e}");
+                }
+            })
+            .wait()
+            .map_err(|e| NodeError::zenoh(format!("declaring queryable `{ready_key}`"), e))?;
+        self.ready = Some(queryable);
         let key = self.alive_key(&self.role);
         let token = self
             .session
@@ -205,6 +236,49 @@ impl Node {
         tracing::info!(token = %key, "announced");
         self.token = Some(token);
         Ok(())
+    }
+
+    /// Queries `{ns}/ready/{role}` of every role until each has answered (retrying
+    /// every 0.5 s at most), or `deadline` passes, or shutdown is requested.
+    fn wait_for_ready_answers(&self, roles: &[String], deadline: Instant) -> Result<(), NodeError> {
+        let started = Instant::now();
+        let mut missing: Vec<String> = roles.to_vec();
+        loop {
+            let mut still = Vec::new();
+            for role in &missing {
+                let key = self.ready_key(role);
+                let wait = deadline.saturating_duration_since(Instant::now()).clamp(Duration::from_millis(10), Duration::from_millis(500));
+                let replies = self
+                    .session
+                    .get(key.clone())
+                    .timeout(wait)
+                    .wait()
+                    .map_err(|e| NodeError::zenoh(format!("querying `{key}`"), e))?;
+                let mut answered = false;
+                while let Ok(reply) = replies.recv() {
+                    answered |= reply.result().is_ok();
+                }
+                if !answered {
+                    still.push(role.clone());
+                }
+            }
+            if still.is_empty() {
+                return Ok(());
+            }
+            if self.shutdown.is_triggered() {
+                return Err(NodeError::Shutdown);
+            }
+            if Instant::now() >= deadline {
+                return Err(NodeError::NoReadyAnswer {
+                    role: self.role.clone(),
+                    namespace: self.namespace.clone(),
+                    missing: still,
+                    timeout: started.elapsed(),
+                });
+            }
+            missing = still;
+            std::thread::sleep(Duration::from_millis(20));
+        }
     }
 
     /// A live view of which roles have a liveliness token up in this namespace.
@@ -258,6 +332,11 @@ impl Node {
             && let Err(e) = token.undeclare().wait()
         {
             tracing::warn!("undeclaring the liveliness token: {e}");
+        }
+        if let Some(q) = self.ready.take()
+            && let Err(e) = q.undeclare().wait()
+        {
+            tracing::warn!("undeclaring the readiness queryable: {e}");
         }
         if let Err(e) = self.session.close().wait() {
             tracing::warn!("closing the zenoh session: {e}");

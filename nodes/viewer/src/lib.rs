@@ -21,6 +21,7 @@ pub mod replay;
 mod logger;
 pub mod rows;
 mod sink;
+pub mod tally;
 
 pub use logger::speed_color;
 

@@ -9,6 +9,7 @@ use seg_msgs::{
     VehicleState,
 };
 use seg_world::{Env, EnvConfig, Lot, ObstacleKind, Pose2};
+use seg_msgs::topics::suffix;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::time::Duration;
@@ -54,6 +55,9 @@ pub struct LogStats {
     pub malformed: BTreeMap<String, u64>,
     /// Messages on topics the viewer does not show (e.g. `world/map` replies), per topic.
     pub ignored: BTreeMap<String, u64>,
+    /// Messages of the per-tick topics that never came (or, scans, never found their
+    /// ego state), per topic, over the closed episodes ([`crate::tally`]).
+    pub lost: BTreeMap<String, u64>,
 }
 
 impl LogStats {
@@ -72,7 +76,17 @@ impl LogStats {
         if !self.ignored.is_empty() {
             let _ = write!(s, "; not shown: {}", list(&self.ignored));
         }
+        if self.lost.is_empty() {
+            s.push_str("; 0 lost");
+        } else {
+            let _ = write!(s, "; LOST {} ({})", self.total_lost(), list(&self.lost));
+        }
         s
+    }
+
+    /// All lost messages ([`LogStats::lost`]).
+    pub fn total_lost(&self) -> u64 {
+        self.lost.values().sum()
     }
 }
 
@@ -170,8 +184,10 @@ pub struct SceneLogger {
     lot: Lot,
     dt_ns: u64,
     stats: LogStats,
-    /// Recent ego states (stamp ns, rear-axle pose), for placing scans.
-    ego_states: Vec<(u64, Pose2)>,
+    /// Recent ego states (stamp ns, rear-axle pose, episode), for placing scans.
+    ego_states: Vec<(u64, Pose2, u32)>,
+    /// Per-episode message counts, for [`LogStats::lost`].
+    tally: crate::tally::LossTally,
     /// Scans that came before their ego state.
     pending_scans: Vec<(u64, LaserScan)>,
     /// The trail since the last full piece: (centre, speed) points.
@@ -202,6 +218,7 @@ impl SceneLogger {
             dt_ns,
             stats: LogStats::default(),
             ego_states: Vec::new(),
+            tally: crate::tally::LossTally::default(),
             pending_scans: Vec::new(),
             trail: Vec::new(),
             trail_pieces: 0,
@@ -229,8 +246,10 @@ impl SceneLogger {
         self.rows.send(&self.rec);
     }
 
-    /// Sends every buffered row, then flushes the stream's sink.
+    /// Sends every buffered row, then flushes the stream's sink; closes the loss count
+    /// of every episode ([`LogStats::lost`]).
     pub fn flush(&mut self, timeout: Duration) -> Result<(), rerun::sink::SinkFlushError> {
+        self.tally.close_all(&mut self.stats.lost);
         self.rows.send(&self.rec);
         self.rec.flush_with_timeout(timeout)
     }
@@ -360,6 +379,8 @@ impl SceneLogger {
     }
 
     fn vehicle_state(&mut self, m: &VehicleState, ego: bool) {
+        let topic = if ego { suffix::EGO_STATE } else { suffix::OV_STATE };
+        self.tally.count(m.episode, topic, &mut self.stats.lost);
         self.set_time(m.header.stamp, m.episode);
         let pose = pose2(&m.pose);
         if ego {
@@ -386,13 +407,13 @@ impl SceneLogger {
                 self.rows.push(ent::EV_TRAIL, self.now, Row::Strips(strips, colors));
             }
             let stamp = stamp_ns(m.header.stamp);
-            self.ego_states.push((stamp, pose));
+            self.ego_states.push((stamp, pose, m.episode));
             if self.ego_states.len() > PENDING {
                 self.ego_states.remove(0);
             }
             if let Some(i) = self.pending_scans.iter().position(|(s, _)| *s == stamp) {
                 let (_, scan) = self.pending_scans.remove(i);
-                self.log_scan(&scan, &pose);
+                self.log_scan(&scan, &pose, m.episode);
             }
         } else {
             self.outline(ent::OV, &pose);
@@ -409,9 +430,9 @@ impl SceneLogger {
 
     fn scan(&mut self, scan: LaserScan) {
         let stamp = stamp_ns(scan.header.stamp);
-        if let Some((_, pose)) = self.ego_states.iter().rev().find(|(s, _)| *s == stamp) {
-            let pose = *pose;
-            self.log_scan(&scan, &pose);
+        if let Some((_, pose, episode)) = self.ego_states.iter().rev().find(|(s, _, _)| *s == stamp) {
+            let (pose, episode) = (*pose, *episode);
+            self.log_scan(&scan, &pose, episode);
         } else {
             self.pending_scans.push((stamp, scan));
             if self.pending_scans.len() > PENDING {
@@ -420,7 +441,8 @@ impl SceneLogger {
         }
     }
 
-    fn log_scan(&mut self, scan: &LaserScan, rear_axle: &Pose2) {
+    fn log_scan(&mut self, scan: &LaserScan, rear_axle: &Pose2, episode: u32) {
+        self.tally.count(episode, suffix::EGO_SCAN, &mut self.stats.lost);
         let ns = stamp_ns(scan.header.stamp);
         let t = (ns as i64, (ns / self.dt_ns) as i64, self.now.2);
         let o = rear_axle.advanced(self.opts.env.vehicle.center_offset_m());
@@ -456,6 +478,8 @@ impl SceneLogger {
     }
 
     fn expert(&mut self, m: &ExpertAction, agent: usize) {
+        let topic = if agent == 0 { suffix::EGO_EXPERT } else { suffix::OV_EXPERT };
+        self.tally.count(m.episode, topic, &mut self.stats.lost);
         if self.plans[agent].as_ref() == Some(&m.path) {
             return;
         }
@@ -485,6 +509,7 @@ impl SceneLogger {
     }
 
     fn ego_cmd(&mut self, m: &ControlCommand) {
+        self.tally.count(m.episode, suffix::EGO_CMD, &mut self.stats.lost);
         self.set_time(m.header.stamp, m.episode);
         self.scalar(plots::CMD_ACCEL, m.accel);
         self.scalar(plots::CMD_STEER, m.steer);
@@ -492,6 +517,7 @@ impl SceneLogger {
     }
 
     fn status(&mut self, m: &StepStatus) {
+        self.tally.count(m.episode, suffix::STATUS, &mut self.stats.lost);
         self.set_time(m.header.stamp, m.episode);
         self.scalar(plots::DISTANCE, m.distance_to_target);
         self.scalar(plots::REWARD_GOAL, m.r_goal);
@@ -524,7 +550,8 @@ impl SceneLogger {
         // Live, a scan of this episode's first tick can come (from the lidar) before this
         // event (from the sim): keep what is stamped at or after the start.
         let start_ns = stamp_ns(m.header.stamp);
-        self.ego_states.retain(|(s, _)| *s >= start_ns);
+        self.ego_states.retain(|(s, _, _)| *s >= start_ns);
+        self.tally.start(m.episode, sc.has_ov, &mut self.stats.lost);
         self.pending_scans.retain(|(s, _)| *s >= start_ns);
         let parked: Vec<_> = env
             .world()
@@ -569,6 +596,7 @@ impl SceneLogger {
     }
 
     fn end(&mut self, m: &EpisodeEvent) {
+        self.tally.end(m.episode, m.ticks);
         let outcome = seg_msgs::Outcome::try_from(m.outcome).map_or_else(|_| "none".to_owned(), |o| format!("{o:?}"));
         let x = &m.metrics;
         let text = format!(

@@ -4,9 +4,10 @@
 //! protocol: it only listens, so it cannot hold the graph back (zenoh's callback queues
 //! the samples; logging happens on the node's own thread, in bursts).
 
-use crate::{SceneLogger, Sink, SinkArgs, ViewerOptions, open_stream};
+use crate::{LogStats, SceneLogger, Sink, SinkArgs, ViewerOptions, open_stream};
 use seg_node::{Node, NodeError};
 use serde::{Deserialize, Serialize};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 /// A burst of at most this many samples is sent to rerun at once (see [`run`]).
@@ -31,6 +32,9 @@ pub struct ViewerNodeParams {
     /// The sink when no sink flag is given (so that a graph file can `--set` it):
     /// `"spawn"`, `"save:FILE.rrd"` or `"connect:URL"`; `""`: a flag is required.
     pub sink: String,
+    /// Write the closing counters (logged, malformed, not shown and lost messages per
+    /// topic) here as JSON at shutdown; `""`: no file.
+    pub summary_path: String,
 }
 
 impl ViewerNodeParams {
@@ -60,6 +64,7 @@ impl Default for ViewerNodeParams {
             progress_interval_s: 10.0,
             coalesce_ms: 10.0,
             sink: String::new(),
+            summary_path: String::new(),
         }
     }
 }
@@ -133,18 +138,51 @@ pub fn run(params: &ViewerNodeParams, mut node: Node, logger: &mut SceneLogger) 
             last_progress = Instant::now();
         }
         if node.shutdown().is_triggered() {
-            while let Some(s) = sub.try_recv() {
-                handle(logger, s);
-            }
             break;
+        }
+    }
+    // Samples still on their way (a link behind the others, the viewer at a low
+    // priority): take them until the namespace has been quiet for a moment.
+    let quiet_until = Instant::now() + SHUTDOWN_DRAIN_MAX;
+    while Instant::now() < quiet_until {
+        match sub.recv_timeout(SHUTDOWN_QUIET)? {
+            Some(s) => handle(logger, s),
+            None => break,
         }
     }
     if let Err(e) = logger.flush(Duration::from_secs(10)) {
         tracing::warn!("rerun: flushing the recording: {e}");
     }
-    tracing::info!("{}", logger.stats().summary());
+    let stats = logger.stats();
+    if stats.total_lost() > 0 {
+        tracing::warn!("{} messages of per-tick topics never came (or never found their ego state)", stats.total_lost());
+    }
+    tracing::info!("{}", stats.summary());
+    if !params.summary_path.is_empty() {
+        write_summary(Path::new(&params.summary_path), stats)?;
+    }
     node.close();
     Ok(logger.stats().total_logged())
+}
+
+/// At shutdown, samples are still taken until none has come for this long ...
+const SHUTDOWN_QUIET: Duration = Duration::from_millis(200);
+/// ... for at most this long.
+const SHUTDOWN_DRAIN_MAX: Duration = Duration::from_secs(3);
+
+/// The closing counters as JSON (`summary_path`).
+fn write_summary(path: &Path, stats: &LogStats) -> Result<(), NodeError> {
+    let json = serde_json::json!({
+        "logged": stats.logged,
+        "malformed": stats.malformed,
+        "not_shown": stats.ignored,
+        "lost": stats.lost,
+        "total_logged": stats.total_logged(),
+        "total_lost": stats.total_lost(),
+    });
+    let text = serde_json::to_string_pretty(&json).unwrap_or_default();
+    std::fs::write(path, text + "\n")
+        .map_err(|e| NodeError::Invalid(format!("writing the viewer summary {}: {e}", path.display())))
 }
 
 /// Entry of `seg-viewer node`: tracing, params, rerun stream, session, [`run`].

@@ -1,9 +1,8 @@
 //! Saved `.rrd` files, read back with the rerun Python SDK (rerun-sdk==0.36.3 in the
 //! project venv): one from a live one-episode graph run watched by the `seg-viewer`
 //! process, one converted from that run's MCAP recording by `seg-bag play --rerun`, and
-//! one from the committed `recordings/sample.mcap`. When `.venv/bin/python` cannot
-//! import rerun the tests say so and skip, except under CI (`CI` set: scripts/setup.sh
-//! installs it), where that is a failure.
+//! one from the committed `recordings/sample.mcap`. The project venv (scripts/setup.sh)
+//! must import rerun 0.36.3: without it the tests fail, naming the remedy.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -20,29 +19,20 @@ fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
 }
 
-/// The venv's python if it has rerun 0.36.3, else `None` (with the reason printed).
-fn rerun_python() -> Option<PathBuf> {
+/// The venv's python, which must import rerun 0.36.3 (scripts/setup.sh installs it).
+fn rerun_python() -> PathBuf {
     let py = workspace_root().join(".venv/bin/python");
-    let skip = |why: String| {
-        assert!(std::env::var_os("CI").is_none(), "under CI the rerun SDK must be there: {why}");
-        eprintln!("SKIPPED: {why}");
-    };
-    if !py.exists() {
-        skip(format!("{} is missing (run scripts/setup.sh, which installs rerun-sdk==0.36.3)", py.display()));
-        return None;
-    }
+    assert!(py.exists(), "{} is missing: run scripts/setup.sh (it installs rerun-sdk==0.36.3)", py.display());
     let out = Command::new(&py).args(["-c", "import rerun; print(rerun.__version__)"]).output().unwrap();
-    if !out.status.success() {
-        skip(format!(
-            "{} cannot import rerun (pip install rerun-sdk==0.36.3): {}",
-            py.display(),
-            String::from_utf8_lossy(&out.stderr)
-        ));
-        return None;
-    }
+    assert!(
+        out.status.success(),
+        "{} cannot import rerun (run scripts/setup.sh, or pip install rerun-sdk==0.36.3): {}",
+        py.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
     let version = String::from_utf8_lossy(&out.stdout).trim().to_owned();
     assert_eq!(version, "0.36.3", "the venv's rerun-sdk must match the Rust SDK (0.36.3)");
-    Some(py)
+    py
 }
 
 /// `rrd_summary.py FILE` as JSON.
@@ -114,7 +104,7 @@ const PER_TICK: &[&str] = &[
 
 #[test]
 fn live_graph_and_its_recording_give_the_same_rrd() {
-    let Some(py) = rerun_python() else { return };
+    let py = rerun_python();
     let bins = node_binaries().unwrap();
     let viewer = PathBuf::from(env!("CARGO_BIN_EXE_seg-viewer"));
     let dir = temp_dir("viewer-rrd").unwrap();
@@ -144,7 +134,15 @@ fn live_graph_and_its_recording_give_the_same_rrd() {
     };
     let mcap = dir.join("run.mcap");
     let live_rrd = dir.join("live.rrd");
-    let mut recorder = Proc::spawn("recorder", &bins.bag, &node_args(&["record", "--out", mcap.to_str().unwrap()]), &dir).unwrap();
+    let viewer_summary = dir.join("viewer-summary.json");
+    let publishers = "sim,lidar,ego_expert,ov_expert";
+    let mut recorder = Proc::spawn(
+        "recorder",
+        &bins.bag,
+        &node_args(&["record", "--out", mcap.to_str().unwrap(), "--announce-after", publishers]),
+        &dir,
+    )
+    .unwrap();
     let mut live = Proc::spawn(
         "viewer",
         &viewer,
@@ -155,7 +153,9 @@ fn live_graph_and_its_recording_give_the_same_rrd() {
             "--save",
             live_rrd.to_str().unwrap(),
             "--announce-after",
-            "sim,lidar,ego_expert,ov_expert",
+            publishers,
+            "--set",
+            &format!("summary_path={:?}", viewer_summary.display().to_string()),
         ]),
         &dir,
     )
@@ -169,6 +169,13 @@ fn live_graph_and_its_recording_give_the_same_rrd() {
     let ticks = read_run_summary(&summary_path).unwrap().ticks;
     assert!(ticks > 10, "a one-episode run of {ticks} ticks");
 
+    // Nothing lost: the viewer announced only once every publisher had answered its
+    // readiness query, so each knew the viewer's subscriptions before the first tick.
+    let counts: Value = serde_json::from_str(&std::fs::read_to_string(&viewer_summary).unwrap()).unwrap();
+    assert_eq!(counts["total_lost"], 0, "the viewer lost messages: {counts}\n{}", live.log_text());
+    for topic in ["ego/state", "ego/scan", "ego/cmd", "ego/expert", "ov/state", "ov/expert", "status"] {
+        assert_eq!(counts["logged"][topic].as_u64(), Some(ticks), "viewer: {topic} messages: {counts}");
+    }
     // The live view: exactly one row per tick for the per-tick entities.
     let s = summary(&py, &live_rrd);
     check_common(&s, "live", 1);
@@ -190,13 +197,7 @@ fn live_graph_and_its_recording_give_the_same_rrd() {
     let r = summary(&py, &rec_rrd);
     check_common(&r, "recording", 1);
     for path in PER_TICK {
-        // The recorder announces as soon as it subscribes; a peer link made by gossip a
-        // moment later can cost it a first message or two of another node.
-        let n = rows(&r, path);
-        assert!(n <= ticks && n + 3 >= ticks, "recording: {path} rows {n}, ticks {ticks}");
-    }
-    for path in [ent::EV, ent::plots::EV_SPEED, ent::plots::REWARD_TOTAL] {
-        // The sim's own topics are always complete.
+        // The recorder, too, announced after every publisher's readiness answer.
         assert_eq!(rows(&r, path), ticks, "recording: {path} rows");
     }
 }
@@ -215,7 +216,7 @@ fn topic_count(info: &Value, topic: &str) -> u64 {
 fn committed_sample_recording_converts() {
     let sample = workspace_root().join("recordings/sample.mcap");
     assert!(sample.exists(), "{} is committed", sample.display());
-    let Some(py) = rerun_python() else { return };
+    let py = rerun_python();
     let bins = node_binaries().unwrap();
     let dir = temp_dir("viewer-sample").unwrap();
     let rrd = dir.join("sample.rrd");
@@ -272,7 +273,7 @@ fn committed_sample_recording_converts() {
 #[test]
 fn a_scan_that_comes_before_its_episodes_start_is_drawn() {
     use common::{enc, scan, start_event, state};
-    let Some(py) = rerun_python() else { return };
+    let py = rerun_python();
     let dir = temp_dir("viewer-early-scan").unwrap();
     let rrd = dir.join("early.rrd");
     let ego = |tick: u32| state(tick, 2.0, seg_msgs::VehicleState::AGENT_EGO);
@@ -305,7 +306,7 @@ fn a_scan_that_comes_before_its_episodes_start_is_drawn() {
 /// end with the viewer saving an `.rrd` instead of spawning a window, sped up 20x.
 #[test]
 fn demo_graph_runs_and_its_viewer_saves_every_tick() {
-    let Some(py) = rerun_python() else { return };
+    let py = rerun_python();
     let bins = node_binaries().unwrap();
     let dir = temp_dir("viewer-demo").unwrap();
     let rrd = dir.join("demo.rrd");
