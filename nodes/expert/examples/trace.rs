@@ -35,10 +35,11 @@ fn main() {
         let ev = pair.ev.act(&ev_in);
         let ov = pair.ov.as_mut().zip(ov_in.as_ref()).map(|(d, i)| d.act(i));
         let n = pair.ev.replans() + u32::from(pair.ev.path().is_some());
-        if n != plans {
+        if n != plans
+            && let Some(p) = pair.ev.path()
+        {
             plans = n;
             let st = pair.ev.planner().last_stats();
-            let p = pair.ev.path().expect("path");
             let segs: Vec<String> = p
                 .segments()
                 .iter()

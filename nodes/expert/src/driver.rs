@@ -14,9 +14,20 @@
 //! ```
 //!
 //! Behaviour per tick:
-//! - [`Priority::WaitForOther`]: drives like `Go` until the other car moves
-//!   ([`ExpertConfig::yield_on_motion_mps`]; at once when that is `None`), then holds
-//!   still (full brake, wheels unchanged) until the other car is `parked`, then plans
+//! - [`Priority::WaitForOther`] with a hold zone ([`ExpertDriver::set_hold_zone`]: the
+//!   region the other car sweeps on its way from its start to its slot; the type iii EV
+//!   of [`crate::ExpertPair`], [`ExpertConfig::hold_short`]): plans to its target at
+//!   once, cuts the path before the first footprint that comes within
+//!   [`HoldShortConfig::margin_m`] of the zone, and drives that part to its end, the
+//!   hold pose. There it holds (full brake, wheels unchanged) until the other car is
+//!   `parked`, then drives on along the rest of that first path (planned with a run-up
+//!   into the slot), or, if the parked car is in its way, plans afresh with the parked
+//!   car as an obstacle. A path that never
+//!   comes near the zone is driven as by `Go`. A learner sees all of it: where the car
+//!   stands (its own pose) and whether the other car is still in the aisle (its scan).
+//! - [`Priority::WaitForOther`] without a zone (the type ii OV): drives like `Go`
+//!   until the other car moves ([`ExpertConfig::yield_on_motion_mps`]; at once when
+//!   that is `None`), then holds still until the other car is `parked`, then plans
 //!   afresh with the parked car as an obstacle.
 //! - [`Priority::Go`]: plans at once, with the other (waiting) car's footprint, inflated by
 //!   `other_inflation_m`, as a static obstacle.
@@ -130,6 +141,33 @@ pub struct ClearanceSpeed {
     pub speed_mps: f64,
 }
 
+/// Where a waiting car holds ([`ExpertConfig::hold_short`]).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HoldShortConfig {
+    /// The hold zone reaches this far past the other car's target slot and start region
+    /// along the aisle, m (the other car's manoeuvre swings out of its slot's width).
+    pub clearance_m: f64,
+    /// The held car's footprint stays at least this far from the zone, m.
+    pub margin_m: f64,
+    /// The hold pose is at least this far before the turn (|curvature| above
+    /// [`Self::TURN_CURVATURE_1PM`]) at or next after the cut, m: setting off
+    /// from a standstill straight into a full-lock turn swings wide (a noise-free
+    /// collision with the neighbour's car in 1 of 500 type iii S15 episodes with 0).
+    pub run_up_m: f64,
+}
+
+impl HoldShortConfig {
+    /// The curvature above which a path point counts as turning, 1/m (a 20 m radius).
+    pub const TURN_CURVATURE_1PM: f64 = 0.05;
+}
+
+impl Default for HoldShortConfig {
+    fn default() -> Self {
+        Self { clearance_m: 3.0, margin_m: 0.5, run_up_m: 2.0 }
+    }
+}
+
 /// Settings of the expert driver.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -177,6 +215,14 @@ pub struct ExpertConfig {
     /// driver keeps `None` (it never learns, and a yielding OV that waits from tick 0 is
     /// what tells the EV "go").
     pub yield_on_motion_mps: Option<f64>,
+    /// A waiting car with a hold zone ([`crate::ExpertPair`]: the type iii EV) drives to a
+    /// hold pose short of the zone the other car sweeps and waits there (see the module
+    /// docs) instead of [`Self::yield_on_motion_mps`]'s stop where it sees the other car
+    /// move. `None`: the old way for every waiting car. Why: in the old way the type iii
+    /// EV set off at tick 0 and stopped a tick later, when the far OV moved by
+    /// centimetres: one state with the labels "go" and "hold", decided on a speed the
+    /// EV's lidar cannot see (issue 14).
+    pub hold_short: Option<HoldShortConfig>,
 }
 
 impl Default for ExpertConfig {
@@ -211,6 +257,7 @@ impl Default for ExpertConfig {
             goal_position_tolerance_m: 0.3,
             goal_yaw_tolerance_deg: 5.0,
             yield_on_motion_mps: Some(0.05),
+            hold_short: Some(HoldShortConfig::default()),
         }
     }
 }
@@ -247,6 +294,11 @@ impl ExpertConfig {
             && !(v.is_finite() && v > 0.0)
         {
             return Err(ExpertError::Config(format!("yield_on_motion_mps must be > 0, got {v}")));
+        }
+        if let Some(h) = &self.hold_short
+            && ![h.clearance_m, h.margin_m, h.run_up_m].iter().all(|v| v.is_finite() && *v >= 0.0)
+        {
+            return Err(ExpertError::Config(format!("hold_short: every distance must be >= 0, got {h:?}")));
         }
         for (name, v) in [("blocked_margin_m", self.blocked_margin_m), ("other_inflation_m", self.other_inflation_m)] {
             if !(v.is_finite() && v >= 0.0) {
@@ -292,6 +344,13 @@ pub struct ExpertDriver<P: PathPlanner = Planner> {
     released: bool,
     /// A `WaitForOther` driver has seen the other car move and yields to it.
     yielding: bool,
+    /// The region the other car sweeps (a waiting driver holds short of it), until the
+    /// wait is over or the first plan shows no conflict.
+    hold_zone: Option<Obb>,
+    /// Where the driver holds: the end of the first plan cut short of the zone.
+    hold_goal: Option<Pose2>,
+    /// The rest of that first plan, from the hold pose on, driven once the wait is over.
+    hold_rest: Option<Path>,
     pending: Option<Replan>,
     plans: u32,
     replans: u32,
@@ -345,6 +404,9 @@ impl<P: PathPlanner> ExpertDriver<P> {
             status: DriverStatus::Planning,
             released: priority == Priority::Go,
             yielding: false,
+            hold_zone: None,
+            hold_goal: None,
+            hold_rest: None,
             pending: None,
             plans: 0,
             replans: 0,
@@ -353,6 +415,34 @@ impl<P: PathPlanner> ExpertDriver<P> {
             last_error: None,
             still_ticks: 0,
         })
+    }
+
+    /// Makes a [`Priority::WaitForOther`] driver hold short of `zone` (the region the
+    /// other car sweeps) instead of yielding where it stands (module docs). Call it
+    /// before the first tick; `margin_m` of [`ExpertConfig::hold_short`] applies (its
+    /// default when that is `None`).
+    pub fn set_hold_zone(&mut self, zone: Obb) {
+        if self.priority == Priority::WaitForOther {
+            self.hold_zone = Some(zone);
+        }
+    }
+
+    /// The hold zone, while the driver still holds short of it.
+    pub fn hold_zone(&self) -> Option<&Obb> {
+        self.hold_zone.as_ref()
+    }
+
+    /// The hold pose (rear axle), once the first plan has set it and until the wait is over.
+    pub fn hold_goal(&self) -> Option<Pose2> {
+        self.hold_goal
+    }
+
+    fn hold_margin(&self) -> f64 {
+        self.cfg.hold_short.unwrap_or_default().margin_m
+    }
+
+    fn hold_run_up(&self) -> f64 {
+        self.cfg.hold_short.unwrap_or_default().run_up_m
     }
 
     /// The path being followed, if any.
@@ -413,6 +503,13 @@ impl<P: PathPlanner> ExpertDriver<P> {
         }
         if !self.released {
             match input.other {
+                Some(o) if !o.parked && self.hold_zone.is_some() => {
+                    if self.at_hold(&own) {
+                        self.status = DriverStatus::Waiting;
+                        return self.output(self.hold(&own), self.cfg.noise_while_waiting, None);
+                    }
+                    // Otherwise on to the hold pose: planned and tracked below.
+                }
                 Some(o) if !o.parked => {
                     let moves = self.cfg.yield_on_motion_mps.is_none_or(|v| o.state.speed_mps.abs() >= v);
                     if moves && !self.yielding {
@@ -427,7 +524,18 @@ impl<P: PathPlanner> ExpertDriver<P> {
                         return self.output(self.hold(&own), self.cfg.noise_while_waiting, None);
                     }
                 }
-                _ => self.released = true,
+                _ => {
+                    self.released = true;
+                    if self.hold_zone.take().is_some() && self.hold_goal.take().is_some() {
+                        // The path to the hold pose is spent: on along the rest of the
+                        // first plan if it is clear of the other car, else plan afresh.
+                        self.tracker = None;
+                        self.pending = None;
+                        if let Some(rest) = self.hold_rest.take() {
+                            self.resume(rest, input);
+                        }
+                    }
+                }
             }
         }
 
@@ -532,24 +640,106 @@ impl<P: PathPlanner> ExpertDriver<P> {
         false
     }
 
+    /// A driver holding short has reached its hold pose: the path to it is done, or the
+    /// car stands there, or (pushed by noise) it is already at the zone's margin.
+    fn at_hold(&self, own: &VehicleState) -> bool {
+        let (Some(zone), Some(goal)) = (self.hold_zone, self.hold_goal) else { return false };
+        let still = own.speed_mps.abs() < self.cfg.tracker.stop_speed_mps;
+        self.tracker.as_ref().is_some_and(Tracker::is_done)
+            || (still && own.pose.distance(&goal) < self.cfg.goal_position_tolerance_m)
+            || (still && self.params.footprint(&own.pose).inflated(self.hold_margin()).intersects(&zone))
+    }
+
+    /// Cuts the first plan of a driver holding short: the prefix of `path` before the
+    /// first footprint within the margin of the zone (and [`HoldShortConfig::run_up_m`]
+    /// before a turn that begins earlier), and the rest from its last point on (arc
+    /// length from 0 again). `None`: the path keeps clear of the zone (no hold needed).
+    /// A prefix of one point: hold where the car stands.
+    fn cut_short(&self, path: &Path, zone: &Obb) -> Option<(Path, Path)> {
+        let margin = self.hold_margin();
+        let pts = &path.points;
+        let first = pts.iter().position(|p| self.params.footprint(&p.pose).inflated(margin).intersects(zone))?;
+        let mut keep = first.saturating_sub(1);
+        // The turn at the cut (back to where it begins) or the next one after it: the car
+        // stands at least the run-up before it.
+        let turning = |p: &crate::path::PathPoint| p.curvature_1pm.abs() > HoldShortConfig::TURN_CURVATURE_1PM;
+        let turn = if turning(&pts[keep]) {
+            Some(pts[..=keep].iter().rposition(|p| !turning(p)).map_or(0, |i| i + 1))
+        } else {
+            pts[keep..].iter().position(turning).map(|i| keep + i)
+        };
+        if let Some(t) = turn
+            && pts[t].s_m - pts[keep].s_m < self.hold_run_up()
+        {
+            let limit = pts[t].s_m - self.hold_run_up();
+            keep = pts[..=keep].iter().rposition(|p| p.s_m <= limit).unwrap_or(0);
+        }
+        let s0 = path.points[keep].s_m;
+        let rest = path.points[keep..].iter().map(|p| crate::path::PathPoint { s_m: p.s_m - s0, ..*p }).collect();
+        Some((Path { points: path.points[..=keep].to_vec() }, Path { points: rest }))
+    }
+
+    /// Drives on along `rest` (the first plan after the hold pose) when the car stands
+    /// at its start and the other car's inflated box keeps clear of it; otherwise leaves
+    /// the driver without a path, so that it plans afresh.
+    fn resume(&mut self, rest: Path, input: &DriverInput) {
+        let Some(start) = rest.points.first() else { return };
+        if rest.points.len() < 2 || input.own.pose.distance(&start.pose) > self.cfg.goal_position_tolerance_m {
+            return;
+        }
+        let other = input.other.map(|o| o.footprint.inflated(self.cfg.other_inflation_m));
+        if let Some(o) = &other
+            && rest.points.iter().any(|p| self.params.footprint(&p.pose).intersects(o))
+        {
+            return;
+        }
+        let caps = self.clearance_caps(&rest, input.other.map(|o| o.footprint).as_ref());
+        if let Ok(mut tracker) = Tracker::with_speed_caps(rest, &self.cfg.tracker, &self.params, 0.0, Some(&caps)) {
+            tracker.set_still_ticks(self.still_ticks);
+            self.tracker = Some(tracker);
+            self.status = DriverStatus::Tracking;
+        }
+    }
+
     fn at_target(&self, own: &VehicleState) -> bool {
         own.pose.distance(&self.target) < self.cfg.goal_position_tolerance_m
             && own.pose.yaw_error(&self.target) < self.cfg.goal_yaw_tolerance_deg.to_radians()
     }
 
-    /// Plans from the standing car; on success installs a new tracker.
+    /// Plans from the standing car; on success installs a new tracker. A driver holding
+    /// short plans to its hold pose (its first plan: to the target, cut short).
     fn plan(&mut self, input: &DriverInput) -> Result<(), String> {
         let own = input.own;
         let other = input.other.map(|o| o.footprint);
+        let goal = self.hold_goal.unwrap_or(self.target);
         let inflated: Vec<Obb> = other.iter().map(|b| b.inflated(self.cfg.other_inflation_m)).collect();
-        let mut result = self.planner.plan(&self.world, &inflated, own.pose, self.target);
+        let mut result = self.planner.plan(&self.world, &inflated, own.pose, goal);
         if result.is_err()
             && self.cfg.other_inflation_m > 0.0
             && let Some(b) = other
         {
-            result = self.planner.plan(&self.world, &[b], own.pose, self.target);
+            result = self.planner.plan(&self.world, &[b], own.pose, goal);
         }
-        let path = result.map_err(|e| format!("planning from {:?}: {e}", own.pose))?;
+        let mut path = result.map_err(|e| format!("planning from {:?}: {e}", own.pose))?;
+        if let (Some(zone), None) = (self.hold_zone, self.hold_goal) {
+            if let Some((short, rest)) = self.cut_short(&path, &zone) {
+                let end = short.points.last().map_or(own.pose, |p| p.pose);
+                self.hold_goal = Some(end);
+                self.hold_rest = Some(rest);
+                if short.points.len() < 2 {
+                    // Already at the zone: hold where the car stands.
+                    self.tracker = None;
+                    self.pending = None;
+                    self.status = DriverStatus::Waiting;
+                    return Ok(());
+                }
+                path = short;
+            } else {
+                // The way to the target keeps clear of the other car's: go.
+                self.hold_zone = None;
+                self.released = true;
+            }
+        }
         let caps = self.clearance_caps(&path, other.as_ref());
         let mut tracker = Tracker::with_speed_caps(path, &self.cfg.tracker, &self.params, 0.0, Some(&caps))
             .map_err(|e| e.to_string())?;

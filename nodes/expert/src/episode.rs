@@ -1,6 +1,7 @@
 //! The two expert drivers of one [`Env`] episode, wired by task type (DESIGN.md §2, §4):
 //! type i: the EV alone (`Go`); type ii: EV `Go`, OV `WaitForOther`; type iii: OV `Go`,
-//! EV `WaitForOther`. The OV's driver never explores (epsilon 0).
+//! EV `WaitForOther`, holding short of the OV's [`sweep_zone`] (with
+//! [`ExpertConfig::hold_short`], the default). The OV's driver never explores (epsilon 0).
 //!
 //! ```text
 //! let mut pair = ExpertPair::new(&env, &cfg, seed)?;
@@ -11,7 +12,8 @@
 //! ```
 
 use crate::driver::{DriverInput, ExpertConfig, ExpertDriver, ExpertError, ExpertOutput, OtherVehicle, Priority};
-use seg_world::{Env, EpisodeResult, TaskType};
+use seg_world::Region;
+use seg_world::{Env, EpisodeResult, Lot, Obb, Pose2, TaskType};
 use std::sync::Arc;
 
 /// The EV's and (types ii, iii) the OV's expert drivers for one episode.
@@ -34,7 +36,12 @@ impl ExpertPair {
             TaskType::Iii => (Priority::WaitForOther, Priority::Go),
         };
         let ev_goal = params.rear_axle_from_center(&env.ev_target());
-        let ev = ExpertDriver::new(cfg.clone(), params, world.clone(), ev_goal, ev_prio, seed)?;
+        let mut ev = ExpertDriver::new(cfg.clone(), params, world.clone(), ev_goal, ev_prio, seed)?;
+        if let (Some(hold), Some(ov_slot), TaskType::Iii) = (cfg.hold_short, env.scenario().ov_slot, task) {
+            let zone = sweep_zone(env.lot(), ov_slot, &env.lot().ov_start_region(), hold.clearance_m)
+                .map_err(|e| ExpertError::Config(format!("hold zone: {e}")))?;
+            ev.set_hold_zone(zone);
+        }
         let ov = match env.ov_target() {
             Some(t) => {
                 let ov_cfg = ExpertConfig { epsilon: 0.0, yield_on_motion_mps: None, ..cfg.clone() };
@@ -81,6 +88,21 @@ impl ExpertPair {
         };
         (ev, ov)
     }
+}
+
+/// The region a car sweeps from its start `region` into `slot` (for the other car to
+/// hold short of): along the aisle from the slot's and the start region's extents,
+/// `clearance_m` further each way; across, the whole aisle and the slot's row.
+pub fn sweep_zone(lot: &Lot, slot: u8, region: &Region, clearance_m: f64) -> Result<Obb, seg_world::SimError> {
+    let s = lot.slot(slot)?;
+    let corners = s.area().corners();
+    let (sx0, sx1) = corners.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), c| (a.min(c[0]), b.max(c[0])));
+    let (sy0, sy1) = corners.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), c| (a.min(c[1]), b.max(c[1])));
+    let x0 = sx0.min(region.min[0]) - clearance_m;
+    let x1 = sx1.max(region.max[0]) + clearance_m;
+    let half_aisle = 0.5 * lot.config.aisle_width_m;
+    let (y0, y1) = if s.center.y_m < 0.0 { (sy0, half_aisle) } else { (-half_aisle, sy1) };
+    Ok(Obb::new(Pose2::new(0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.0), 0.5 * (x1 - x0), 0.5 * (y1 - y0)))
 }
 
 /// Runs the episode `env` was reset to until it ends, with expert drivers; calls

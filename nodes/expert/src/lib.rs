@@ -24,8 +24,9 @@ pub use speed_profile::{SpeedProfile, SpeedProfileConfig};
 pub use noise::{BehaviourPolicy, NoiseError, Selection};
 pub use tracker::{TrackError, TrackPhase, Tracker, TrackerConfig, TrackingErrors};
 pub use driver::{
-    ClearanceSpeed, DriverInput, DriverStatus, ExpertConfig, ExpertDriver, ExpertError, ExpertOutput, OtherVehicle, PathPlanner, Priority,
+    ClearanceSpeed, DriverInput, DriverStatus, ExpertConfig, ExpertDriver, ExpertError, ExpertOutput, HoldShortConfig, OtherVehicle,
+    PathPlanner, Priority,
 };
-pub use episode::{run_episode, ExpertPair};
+pub use episode::{run_episode, sweep_zone, ExpertPair};
 pub use hybrid_astar::{PlanError, PlanStats, Planner, PlannerConfig, SearchDirection};
 pub use reeds_shepp::{RsPath, RsSegment, SegmentKind};

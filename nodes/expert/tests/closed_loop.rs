@@ -7,9 +7,9 @@
 //! each, default 1; `SEG_SWEEP_SLOTS=15,16` and `SEG_SWEEP_EPSILON=0.2` to change the set)
 //! is `-- --ignored --nocapture full_sweep`.
 
-use seg_expert::driver::ExpertConfig;
-use seg_expert::episode::run_episode;
-use seg_world::{Env, EnvConfig, Outcome, Scenario, TaskType};
+use seg_expert::driver::{ExpertConfig, HoldShortConfig};
+use seg_expert::episode::{run_episode, sweep_zone};
+use seg_world::{Env, EnvConfig, Obb, Outcome, Scenario, TaskType};
 
 struct Episode {
     outcome: Outcome,
@@ -28,22 +28,24 @@ fn episode(seed: u64, task: TaskType, slot: u8, epsilon: f64) -> Episode {
     let expert = ExpertConfig { epsilon, ..ExpertConfig::default() };
     let mut replans = 0;
     let mut moved_while_waiting = false;
-    let mut ov_moved_at: Option<u64> = None;
+    // Type iii: the EV holds short of the zone the OV sweeps (`sweep_zone` of the OV's
+    // slot and start region) until the OV has parked: its footprint never touches the
+    // zone before, and the OV's never leaves it (the zone is what the hold assumes).
+    // Type ii: the OV stands for the whole episode (it ends when the EV has parked).
+    let zone = scenario.ov_slot.map(|slot| {
+        let clearance = HoldShortConfig::default().clearance_m;
+        sweep_zone(env.lot(), slot, &env.lot().ov_start_region(), clearance).expect("zone")
+    });
+    let inside = |zone: &Obb, b: &Obb| {
+        b.corners().iter().all(|c| (c[0] - zone.center.x_m).abs() <= zone.half_length_m && (c[1] - zone.center.y_m).abs() <= zone.half_width_m)
+    };
     let res = run_episode(&mut env, &expert, seed, |env, ev, _ov| {
         replans = ev.replans;
-        // Type iii: the EV sets off like the OV and yields once the OV moves
-        // (`yield_on_motion_mps`): from 3 ticks after that (its braking) until the OV has
-        // parked it stands (noise-free), having crept at most 0.1 m; type ii: the OV stands
-        // for the whole episode (it ends when the EV has parked).
-        if ov_moved_at.is_none() && env.ov().is_some_and(|o| o.speed_mps.abs() >= 0.05) {
-            ov_moved_at = Some(env.tick());
-        }
-        if task == TaskType::Iii && !env.ov_parked() {
-            let braked = ov_moved_at.is_some_and(|t| env.tick() > t + 3);
-            let crept = env.ev().pose.distance(&env.scenario().ev_start) > 0.1;
-            if (braked && env.ev().speed_mps != 0.0) || crept {
-                moved_while_waiting = true;
-            }
+        if let (TaskType::Iii, Some(zone), Some(ov)) = (task, &zone, env.ov_footprint())
+            && !env.ov_parked()
+            && (env.ev_footprint().intersects(zone) || !inside(zone, &ov))
+        {
+            moved_while_waiting = true;
         }
         if task == TaskType::Ii && env.ov().is_some_and(|o| o.speed_mps != 0.0) {
             moved_while_waiting = true;
@@ -90,7 +92,8 @@ fn sweep(slots: &[u8], seeds: &[u64], epsilon: f64) -> Vec<String> {
                 }
                 if epsilon == 0.0 && e.waiter_moved {
                     failures.push(format!(
-                        "type {} S{slot} seed {seed}: the waiting car moved before the other had parked",
+                        "type {} S{slot} seed {seed}: the waiting car moved before the other had parked (ii), or a car \
+                         crossed the OV's sweep zone before the OV had parked (iii)",
                         task.as_str()
                     ));
                 }
