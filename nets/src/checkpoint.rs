@@ -45,6 +45,10 @@ pub struct CheckpointMeta {
     pub git_revision: String,
     /// The full training configuration (free-form JSON).
     pub config: serde_json::Value,
+    /// How the policy's actions are executed on the grid (`seg-policy`'s default for
+    /// this checkpoint; older checkpoints: `nearest`).
+    #[serde(default)]
+    pub executor: seg_world::Executor,
 }
 
 /// The data set a checkpoint was trained on.

@@ -94,6 +94,12 @@ impl Policy {
         self.actor.net.head()
     }
 
+    /// The normalised network inputs of `obs` (what the encoder sees).
+    pub fn features(&self, obs: &Obs) -> Result<crate::Features, NetError> {
+        obs.check(self.k(), self.l())?;
+        Ok(tch::no_grad(|| self.norm.apply(obs)))
+    }
+
     /// The continuous action `pi(s)` in `[-1, 1]^3`, `[B, 3]` (the Gaussian head acts
     /// with its mean).
     pub fn act(&self, obs: &Obs) -> Result<Tensor, NetError> {

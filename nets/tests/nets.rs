@@ -179,6 +179,7 @@ fn save_policy(dir: &std::path::Path, cfg: &NetConfig, head: PolicyHead) -> (std
         dataset: None,
         git_revision: "unknown".into(),
         config: serde_json::json!({}),
+        executor: seg_world::Executor::Nearest,
     };
     let path = dir.join("ck.safetensors");
     checkpoint::save(&path, &meta, &[("encoder", &enc.vs), ("actor", &actor.vs), ("critic", &critic.vs)]).unwrap();

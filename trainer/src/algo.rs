@@ -382,10 +382,7 @@ impl Learner {
         let s = Tensor::cat(&[&z, &f.motion], 1);
         let mut scalars = Vec::new();
         if self.stage == Stage::Pretrain || self.algo == Algo::Bc {
-            let target = match self.cfg.bc.target {
-                BcTarget::Executed => &b.action,
-                BcTarget::Expert => &b.expert_action,
-            };
+            let target = self.bc_target(b);
             let a = self.actor.net.act(&s);
             // eq. 4: the L2 norm, not its square (eps keeps the gradient finite at 0).
             let err = ((a - target).square().sum_dim_intlist(-1, false, Kind::Float) + 1e-8).sqrt();
@@ -406,10 +403,19 @@ impl Learner {
         Losses { critic: critic_loss, actor, alpha, scalars }
     }
 
+    /// The labels of the BC loss (stage 1, BC, and TD3-BC's BC term): `bc.target`.
+    fn bc_target<'a>(&self, b: &'a Batch) -> &'a Tensor {
+        match self.cfg.bc.target {
+            BcTarget::Executed => &b.action,
+            BcTarget::Expert => &b.expert_action,
+            BcTarget::Proposal => &b.expert_proposal,
+        }
+    }
+
     fn diagnostics(&self, b: &Batch, s_d: &Tensor, scalars: &mut Vec<(Metric, Tensor)>) {
         tch::no_grad(|| {
             let a = self.actor.net.act(s_d);
-            let err = (&a - &b.action).square().sum_dim_intlist(-1, false, Kind::Float).sqrt();
+            let err = (&a - self.bc_target(b)).square().sum_dim_intlist(-1, false, Kind::Float).sqrt();
             scalars.push((Metric::BcErr, err.mean(Kind::Float)));
             if let Some(c) = &self.critic
                 && self.algo != Algo::Cql
@@ -511,7 +517,7 @@ impl Learner {
                 let a = self.actor.net.act(s_d);
                 let q1 = critic.net.forward_frozen(s_d, &a.unsqueeze(1)).get(0).squeeze_dim(-1);
                 let lambda = self.cfg.td3bc.alpha / (q1.abs().mean(Kind::Float).detach() + 1e-6);
-                let loss = -q1.mean(Kind::Float) * lambda + (&a - &b.action).square().mean(Kind::Float);
+                let loss = -q1.mean(Kind::Float) * lambda + (&a - self.bc_target(b)).square().mean(Kind::Float);
                 out.push((Metric::ActorLoss, loss.detach()));
                 (Some(loss), None)
             }
@@ -611,6 +617,7 @@ impl Learner {
             dataset,
             git_revision: crate::git_revision(),
             config: serde_json::to_value(&self.cfg).map_err(|e| TrainError::Other(format!("config to JSON: {e}")))?,
+            executor: self.cfg.executor,
         };
         checkpoint::save(path, &meta, &parts)?;
         Ok(())

@@ -48,6 +48,9 @@ pub enum BcTarget {
     Executed,
     /// The expert's action `a*_t` (noise-free labels).
     Expert,
+    /// The expert's continuous proposal `a~_t` before the grid projection (noise-free
+    /// and sub-atom: the expert steers finely by alternating atoms, whose mean is this).
+    Proposal,
 }
 
 /// Stage 1: BC pretraining of the encoder and the action head `f` (paper §IV-C, §V-A).
@@ -235,6 +238,10 @@ pub struct TrainConfig {
     pub td3bc: Td3BcConfig,
     /// SAC and SAC-N.
     pub sac: SacConfig,
+    /// How the policy's continuous actions become grid actions when it drives (stored
+    /// in the checkpoint for `seg-policy`; training itself projects with `Pi` as the
+    /// paper does): `nearest` (the paper's) or `error-diffusion`.
+    pub executor: seg_world::Executor,
 }
 
 impl Default for TrainConfig {
@@ -254,6 +261,7 @@ impl Default for TrainConfig {
             cql: CqlConfig::default(),
             td3bc: Td3BcConfig::default(),
             sac: SacConfig::default(),
+            executor: seg_world::Executor::Nearest,
         }
     }
 }

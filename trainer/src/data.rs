@@ -13,6 +13,7 @@
 //! | `action` | f32 | `[N, 3]` | the executed grid action `a_t` |
 //! | `action_index` | i64 | `[N]` | its grid index (`seg_world::ActionGrid` layout) |
 //! | `expert_action` | f32 | `[N, 3]` | the expert's grid action `a*_t` |
+//! | `expert_proposal` | f32 | `[N, 3]` | the expert's continuous proposal `a~_t` (LQR), in `[-1, 1]` |
 //! | `reward` | f32 | `[N]` | `r_t` (DESIGN.md §7) |
 //! | `done` | f32 | `[N]` | 1 when `s_t+1` is terminal by parking or collision; 0 on timeout or otherwise |
 //! | `episode` | i64 | `[N]` | episode number |
@@ -33,7 +34,7 @@ use std::path::{Path, PathBuf};
 use tch::{Device, Kind, Tensor};
 
 /// Format tag of [`DatasetMeta::format`].
-pub const DATASET_FORMAT: &str = "seg-dataset/2";
+pub const DATASET_FORMAT: &str = "seg-dataset/3";
 /// Key of the metadata JSON in the safetensors header.
 pub const META_KEY: &str = "seg_dataset";
 
@@ -156,6 +157,8 @@ pub struct DatasetArrays {
     pub action_index: Vec<i64>,
     /// `[N, 3]`.
     pub expert_action: Vec<f32>,
+    /// `[N, 3]`.
+    pub expert_proposal: Vec<f32>,
     /// `[N]`.
     pub reward: Vec<f32>,
     /// `[N]`.
@@ -173,7 +176,7 @@ fn fmt_err(path: &Path, reason: impl Into<String>) -> DataError {
 /// Writes a data set file (atomically). Checks every length against `meta` first.
 pub fn write(path: &Path, meta: &DatasetMeta, a: &DatasetArrays) -> Result<(), DataError> {
     let (n, f, k, l) = (meta.transitions, meta.frames, meta.k, meta.l);
-    let f32s: [(&str, &Vec<f32>, Vec<usize>); 9] = [
+    let f32s: [(&str, &Vec<f32>, Vec<usize>); 10] = [
         ("frames", &a.frames, vec![f, l]),
         ("pose", &a.pose, vec![n, 3]),
         ("next_pose", &a.next_pose, vec![n, 3]),
@@ -181,6 +184,7 @@ pub fn write(path: &Path, meta: &DatasetMeta, a: &DatasetArrays) -> Result<(), D
         ("next_motion", &a.next_motion, vec![n, MOTION_DIM]),
         ("action", &a.action, vec![n, 3]),
         ("expert_action", &a.expert_action, vec![n, 3]),
+        ("expert_proposal", &a.expert_proposal, vec![n, 3]),
         ("reward", &a.reward, vec![n]),
         ("done", &a.done, vec![n]),
     ];
@@ -232,6 +236,8 @@ pub struct Batch {
     pub action_index: Tensor,
     /// Expert grid action `a*`, `[B, 3]`.
     pub expert_action: Tensor,
+    /// Expert continuous proposal `a~`, `[B, 3]`.
+    pub expert_proposal: Tensor,
     /// `[B]`.
     pub reward: Tensor,
     /// `[B]`, 1 on terminal transitions.
@@ -267,6 +273,8 @@ pub struct Dataset {
     pub action_index: Tensor,
     /// `[N, 3]`.
     pub expert_action: Tensor,
+    /// `[N, 3]`.
+    pub expert_proposal: Tensor,
     /// `[N]`.
     pub reward: Tensor,
     /// `[N]`.
@@ -352,6 +360,7 @@ impl Dataset {
             action: float("action", &[n, 3])?,
             action_index: long("action_index", &[n])?,
             expert_action: float("expert_action", &[n, 3])?,
+            expert_proposal: float("expert_proposal", &[n, 3])?,
             reward: float("reward", &[n])?,
             done: float("done", &[n])?,
             episode: long("episode", &[n])?,
@@ -396,6 +405,7 @@ impl Dataset {
             action: ft("action", &a.action, &[n, 3])?,
             action_index: it("action_index", &a.action_index, &[n])?,
             expert_action: ft("expert_action", &a.expert_action, &[n, 3])?,
+            expert_proposal: ft("expert_proposal", &a.expert_proposal, &[n, 3])?,
             reward: ft("reward", &a.reward, &[n])?,
             done: ft("done", &a.done, &[n])?,
             episode: it("episode", &a.episode, &[n])?,
@@ -437,6 +447,7 @@ impl Dataset {
             ("next_motion", &self.next_motion),
             ("action", &self.action),
             ("expert_action", &self.expert_action),
+            ("expert_proposal", &self.expert_proposal),
             ("reward", &self.reward),
         ] {
             let bad = i64::try_from(x.isfinite().logical_not().sum(Kind::Int64))?;
@@ -471,6 +482,7 @@ impl Dataset {
             action: d(self.action),
             action_index: d(self.action_index),
             expert_action: d(self.expert_action),
+            expert_proposal: d(self.expert_proposal),
             reward: d(self.reward),
             done: d(self.done),
             episode: d(self.episode),
@@ -498,6 +510,7 @@ impl Dataset {
             action: sel(&self.action),
             action_index: sel(&self.action_index),
             expert_action: sel(&self.expert_action),
+            expert_proposal: sel(&self.expert_proposal),
             reward: sel(&self.reward),
             done: sel(&self.done),
         }

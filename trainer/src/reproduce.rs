@@ -300,6 +300,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         jobs: if cfg.eval.jobs == 0 { std::thread::available_parallelism().map_or(1, std::num::NonZero::get) } else { cfg.eval.jobs },
         record,
         method,
+        executor: None,
     };
     // The evaluation episodes never use a data set seed (the data set lists its episodes).
     let ds_seeds: Vec<u64> = dataset_seeds(&l.dataset())?;

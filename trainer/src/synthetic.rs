@@ -88,7 +88,8 @@ pub fn generate(cfg: &SynthConfig) -> (DatasetMeta, DatasetArrays) {
                 motions.push([v, 0.0, 0.0]);
                 break;
             }
-            let star = grid.project(expert(pose)).1;
+            let proposal = expert(pose).clamped();
+            let star = grid.project(proposal).1;
             let exec = if rng.random_bool(cfg.epsilon) {
                 grid.action(rng.random_range(0..grid.len() as u16)).unwrap_or_default()
             } else {
@@ -97,7 +98,7 @@ pub fn generate(cfg: &SynthConfig) -> (DatasetMeta, DatasetArrays) {
             let e = exec.to_array();
             let v_new = (v + 0.5 * e[0]).clamp(-1.5, 2.5) * e[2].signum();
             motions.push([v, (v_new - v) / 0.1, 0.0]);
-            acts.push((exec, star));
+            acts.push((exec, star, proposal));
             pose[0] -= 0.1 * v_new.abs() + 0.05 * e[0];
             pose[1] -= 0.05 * e[1];
             pose[2] *= 0.95;
@@ -105,7 +106,7 @@ pub fn generate(cfg: &SynthConfig) -> (DatasetMeta, DatasetArrays) {
             pos[1] = (pos[1] + 0.05 * e[1]).clamp(-8.0, 8.0);
             v = v_new;
         }
-        for (t, (exec, star)) in acts.iter().enumerate() {
+        for (t, (exec, star, proposal)) in acts.iter().enumerate() {
             let stack = |end: usize| (0..k).map(move |j| first_frame + (end + j + 1).saturating_sub(k) as i64);
             let last = t + 1 == acts.len();
             // The value probe loops the last state onto itself, so that every s' is also
@@ -119,6 +120,7 @@ pub fn generate(cfg: &SynthConfig) -> (DatasetMeta, DatasetArrays) {
             a.next_motion.extend(motions[next].map(|x| x as f32));
             a.action.extend(exec.to_array().map(|x| x as f32));
             a.expert_action.extend(star.to_array().map(|x| x as f32));
+            a.expert_proposal.extend(proposal.to_array().map(|x| x as f32));
             a.action_index.push(i64::from(grid.project(*exec).0));
             let (r, done) = if let Some(r) = cfg.constant_reward {
                 (r, 0.0)

@@ -86,10 +86,99 @@ impl ActionGrid {
     }
 }
 
+/// How a continuous action becomes the executed grid action (every executed action is
+/// a grid action either way).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Executor {
+    /// The nearest grid action, tick by tick (the paper's `Pi`, eq. 3).
+    #[default]
+    Nearest,
+    /// Error diffusion (first-order sigma-delta) on acceleration and steering: each tick
+    /// adds the previous tick's rounding error (at most half an atom) before rounding,
+    /// so that the executed atoms average to the continuous actions; the gear is the
+    /// nearest. A continuous steering of 0.05 (a quarter of an atom) is executed as one
+    /// tick of 0.2 in four, not as 0 every tick.
+    ErrorDiffusion,
+}
+
+/// An [`Executor`] with its state (the carried rounding error): one per car and episode.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Quantizer {
+    executor: Executor,
+    carry: [f64; 2],
+}
+
+impl Quantizer {
+    /// A quantizer with nothing carried.
+    pub fn new(executor: Executor) -> Self {
+        Self { executor, carry: [0.0; 2] }
+    }
+
+    /// Its executor.
+    pub fn executor(&self) -> Executor {
+        self.executor
+    }
+
+    /// Forgets the carried error (at an episode's start).
+    pub fn reset(&mut self) {
+        self.carry = [0.0; 2];
+    }
+
+    /// The executed grid action of the continuous action `a` (clamped to `[-1, 1]`):
+    /// `(index, grid action)`.
+    pub fn project(&mut self, grid: &ActionGrid, a: Action) -> (u16, Action) {
+        let a = a.clamped();
+        match self.executor {
+            Executor::Nearest => grid.project(a),
+            Executor::ErrorDiffusion => {
+                let arr = a.to_array();
+                let mut atoms = [0u16; 3];
+                for d in 0..2 {
+                    let half = 1.0 / f64::from(grid.n[d] - 1);
+                    let u = arr[d] + self.carry[d];
+                    atoms[d] = grid.nearest_atom(d, u);
+                    self.carry[d] = (u - grid.atom(d, atoms[d])).clamp(-half, half);
+                }
+                atoms[2] = grid.nearest_atom(2, arr[2]);
+                let idx = grid.index_of(atoms);
+                (idx, grid.action(idx).unwrap_or_default())
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn error_diffusion_averages_to_the_continuous_action_on_the_grid() {
+        let g = ActionGrid::default();
+        let mut q = Quantizer::new(Executor::ErrorDiffusion);
+        let mut nearest = Quantizer::new(Executor::Nearest);
+        let a = Action::new(0.05, -0.33, 0.7);
+        let (mut sum_a, mut sum_s) = (0.0, 0.0);
+        for _ in 0..400 {
+            let (i, x) = q.project(&g, a);
+            assert_eq!(g.action(i), Some(x), "on the grid");
+            assert_eq!(x.gear, 1.0);
+            sum_a += x.accel;
+            sum_s += x.steer;
+            assert_eq!(nearest.project(&g, a).1, Action::new(0.0, -0.4, 1.0));
+        }
+        assert!((sum_a / 400.0 - 0.05).abs() < 1e-3, "accel mean {}", sum_a / 400.0);
+        assert!((sum_s / 400.0 + 0.33).abs() < 1e-3, "steer mean {}", sum_s / 400.0);
+        // At the grid's ends the carry stays bounded: back inside at once.
+        let mut q = Quantizer::new(Executor::ErrorDiffusion);
+        for _ in 0..50 {
+            q.project(&g, Action::new(1.0, -1.0, -1.0));
+        }
+        assert_eq!(q.project(&g, Action::new(0.0, 0.0, 1.0)).1, Action::new(0.0, 0.0, 1.0));
+        q.reset();
+        assert_eq!(q, Quantizer::new(Executor::ErrorDiffusion));
+    }
 
     #[test]
     fn default_grid_has_242_actions_with_exact_ends() {

@@ -20,9 +20,9 @@ pub mod vehicle;
 
 pub use env::{Collision, Env, EnvConfig, StepStatus, TerminationConfig};
 pub use geometry::{wrap_angle, Obb, Pose2};
-pub use grid::ActionGrid;
+pub use grid::{ActionGrid, Executor, Quantizer};
 pub use lot::{Lot, LotConfig, Region, Row, Slot, SLOT_COUNT};
-pub use metrics::{EpisodeResult, Metrics, MetricsRow, Outcome};
+pub use metrics::{wilson95, EpisodeResult, Metrics, MetricsRow, Outcome};
 pub use obstacles::{Agent, ObstacleKind, StaticObstacle, World};
 pub use reward::{RewardConfig, RewardTerms};
 pub use scenario::{Scenario, ScenarioConfig, TaskType};

@@ -102,6 +102,33 @@ pub struct MetricsRow {
     pub apt_s: Option<f64>,
     /// Strict target success rate, 0..1.
     pub strict_tsr: f64,
+    /// 95 % Wilson score interval of `tsr`, `[low, high]` ([`wilson95`]).
+    #[serde(default)]
+    pub tsr_ci95: [f64; 2],
+    /// ... of `tfr`.
+    #[serde(default)]
+    pub tfr_ci95: [f64; 2],
+    /// ... of `cr`.
+    #[serde(default)]
+    pub cr_ci95: [f64; 2],
+    /// ... of `tr`.
+    #[serde(default)]
+    pub tr_ci95: [f64; 2],
+}
+
+/// The 95 % Wilson score interval `[low, high]` of a rate of `k` in `n` (z = 1.96);
+/// `[0, 1]` when `n` is 0. Unlike `p +- z sqrt(p (1 - p) / n)` it is never empty at
+/// 0 or `n` successes: 240 of 240 gives `[0.984, 1]`, so "99 %" needs more than 240.
+pub fn wilson95(k: usize, n: usize) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    let z = 1.959_963_984_540_054_f64;
+    let (nf, p) = (n as f64, k as f64 / n as f64);
+    let z2n = z * z / nf;
+    let centre = (p + z2n / 2.0) / (1.0 + z2n);
+    let half = z * (p * (1.0 - p) / nf + z2n / (4.0 * nf)).sqrt() / (1.0 + z2n);
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
 }
 
 /// The metrics' entry point: `Metrics::from_episodes(&results)`.
@@ -132,6 +159,10 @@ impl MetricsRow {
             aoe_deg: mean(|e| e.yaw_error_deg),
             apt_s: mean(|e| e.duration_s),
             strict_tsr: rate(strict),
+            tsr_ci95: wilson95(count(Outcome::Success), n),
+            tfr_ci95: wilson95(count(Outcome::TargetFailure), n),
+            cr_ci95: wilson95(count(Outcome::Collision), n),
+            tr_ci95: wilson95(count(Outcome::Timeout), n),
         }
     }
 }
@@ -139,6 +170,20 @@ impl MetricsRow {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn wilson_intervals_match_published_values() {
+        // Newcombe (1998), table I: 81/263 -> [0.2553, 0.3662]; 15/148 -> [0.0624, 0.1605].
+        let [lo, hi] = wilson95(81, 263);
+        assert!((lo - 0.2553).abs() < 5e-4 && (hi - 0.3662).abs() < 5e-4, "{lo} {hi}");
+        let [lo, hi] = wilson95(15, 148);
+        assert!((lo - 0.0624).abs() < 5e-4 && (hi - 0.1605).abs() < 5e-4, "{lo} {hi}");
+        let [lo, hi] = wilson95(240, 240);
+        assert!((lo - 0.9843).abs() < 5e-4 && hi == 1.0, "{lo} {hi}");
+        assert_eq!(wilson95(0, 0), [0.0, 1.0]);
+        let [lo, hi] = wilson95(0, 120);
+        assert!(lo == 0.0 && (hi - 0.0310).abs() < 5e-4, "{hi}");
+    }
 
     fn ep(outcome: Outcome, pos: f64, yaw: f64, t: f64, strict: bool) -> EpisodeResult {
         EpisodeResult {

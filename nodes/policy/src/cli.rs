@@ -20,9 +20,15 @@ pub struct EvalArgs {
     /// Target slots: id = {15, 16}, ood = {11, 12}, all = both (one table each).
     #[arg(long, value_enum, default_value = "all")]
     pub split: Split,
-    /// Episodes per (task type, slot) cell.
+    /// Episodes per (task type, slot) cell: 120 (240 per task type and split, enough for
+    /// a 99 % claim); the paper's count is 24.
     #[arg(long, default_value_t = DEFAULT_EPISODES_PER_CELL)]
     pub episodes_per_cell: u32,
+    /// How the policy's continuous actions become grid actions: `nearest` (the paper's
+    /// `Pi`) or `error-diffusion`; default: the checkpoint's (`executor` of its training
+    /// config).
+    #[arg(long, value_parser = parse_executor)]
+    pub executor: Option<seg_world::Executor>,
     /// Task types, comma separated.
     #[arg(long, value_delimiter = ',', default_value = "i,ii,iii")]
     pub types: Vec<TaskType>,
@@ -70,7 +76,17 @@ impl EvalArgs {
             jobs: self.jobs,
             record: self.render_dir.is_some(),
             method: self.method.clone(),
+            executor: self.executor,
         }
+    }
+}
+
+/// `nearest` or `error-diffusion`.
+fn parse_executor(s: &str) -> Result<seg_world::Executor, String> {
+    match s {
+        "nearest" => Ok(seg_world::Executor::Nearest),
+        "error-diffusion" => Ok(seg_world::Executor::ErrorDiffusion),
+        other => Err(format!("unknown executor {other:?}: nearest or error-diffusion")),
     }
 }
 
@@ -168,6 +184,10 @@ pub fn write_outputs(dir: &Path, run: &EvalRun, tables: &[Table]) -> anyhow::Res
     write(
         "episodes.json".to_owned(),
         serde_json::to_string(&run.episodes)? + "\n",
+    )?;
+    write(
+        "breakdown.md".to_owned(),
+        format!("# Where the episodes of {} end\n\n{}", run.method, crate::eval::breakdown(&run.episodes)),
     )?;
     write(
         "inference.json".to_owned(),

@@ -11,14 +11,18 @@
 //!   episode's target (slot centre, nose-in heading, `Env::ev_target`);
 //! - `m_t`: `(v, dv/dt, steering angle)` of the EV state.
 //!
-//! The executed action is `Pi(pi(s))`, the grid projection of the policy's action
-//! ([`seg_nets::Policy::act_grid`]).
+//! The executed action is a grid action made from the policy's continuous action
+//! `pi(s)` by the checkpoint's [`Executor`] ([`seg_nets::CheckpointMeta::executor`],
+//! overridable with [`PolicyDriver::set_executor`]): `nearest` is the paper's `Pi(pi(s))`
+//! tick by tick; `error-diffusion` carries each tick's rounding error into the next, so
+//! that the executed atoms average to `pi(s)` (a steering of a quarter of an atom is
+//! not rounded away).
 
 use crate::timing::InferenceTimes;
 use anyhow::Context;
 use seg_lidar::{LidarConfig, Observation, ObservationBuilder, ObservationConfig, Scan};
 use seg_nets::{Obs, Policy};
-use seg_world::{Action, Pose2, VehicleParams, VehicleState};
+use seg_world::{Action, Executor, Pose2, Quantizer, VehicleParams, VehicleState};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use tch::{Device, Tensor};
@@ -60,6 +64,8 @@ pub struct PolicyAction {
     pub index: u16,
     /// The grid action (executed).
     pub action: Action,
+    /// The policy's continuous action `pi(s)` it was made from.
+    pub continuous: Action,
 }
 
 /// The policy of a checkpoint with the observation state of the current episode.
@@ -72,6 +78,7 @@ pub struct PolicyDriver {
     target: Option<Pose2>,
     obs: Observation,
     times: InferenceTimes,
+    quantizer: Quantizer,
 }
 
 impl PolicyDriver {
@@ -97,7 +104,9 @@ impl PolicyDriver {
         let policy = Policy::load_expecting(&file, Device::Cpu, obs.k, lidar.beams)
             .with_context(|| format!("loading the policy checkpoint {}", file.display()))?;
         let builder = ObservationBuilder::new(obs, lidar).context("observation settings")?;
+        let quantizer = Quantizer::new(policy.meta.executor);
         Ok(Self {
+            quantizer,
             policy,
             path: file,
             builder,
@@ -125,10 +134,22 @@ impl PolicyDriver {
     }
 
     /// Starts an episode with this target (car-centre pose in the slot): the next tick
-    /// pads the scan stack.
+    /// pads the scan stack, and nothing is carried over by the executor.
     pub fn start_episode(&mut self, target: Pose2) {
         self.builder.reset();
+        self.quantizer.reset();
         self.target = Some(target);
+    }
+
+    /// How the continuous actions become grid actions (default: the checkpoint's).
+    pub fn executor(&self) -> Executor {
+        self.quantizer.executor()
+    }
+
+    /// Executes with `executor` from the next episode on (e.g. `seg-policy eval
+    /// --executor`).
+    pub fn set_executor(&mut self, executor: Executor) {
+        self.quantizer = Quantizer::new(executor);
     }
 
     /// The observation of the last tick.
@@ -141,6 +162,21 @@ impl PolicyDriver {
         &self.times
     }
 
+    /// Starts the episode of a START event's scenario, as the node does: its target is
+    /// `Env::ev_target` of that scenario in the default world.
+    pub fn start_episode_msg(&mut self, scenario: &seg_msgs::Scenario) -> anyhow::Result<()> {
+        let sc = seg_node::convert::scenario_from_msg(scenario).context("the START event's scenario")?;
+        let env = seg_world::Env::with_scenario(seg_world::EnvConfig::default(), &sc).context("the START event's scenario")?;
+        self.start_episode(env.ev_target());
+        Ok(())
+    }
+
+    /// One tick from the messages the node receives (`ego/scan`, `ego/state`), converted
+    /// as the node converts them; then [`Self::act`].
+    pub fn act_msg(&mut self, scan: &seg_msgs::LaserScan, state: &seg_msgs::VehicleState) -> anyhow::Result<PolicyAction> {
+        self.act(&Scan::from_msg(scan), &seg_node::convert::vehicle_state_from_msg(state))
+    }
+
     /// One tick: the EV's scan and state (before the step) -> the grid action.
     pub fn act(&mut self, scan: &Scan, ego: &VehicleState) -> anyhow::Result<PolicyAction> {
         let started = Instant::now();
@@ -150,28 +186,30 @@ impl PolicyDriver {
         self.builder
             .push_into(scan, ego, &self.vehicle, &target, &mut self.obs)
             .context("building the observation")?;
-        let a = act_on(&self.policy, &self.obs)?;
+        let continuous = continuous_action(&self.policy, &self.obs)?;
+        // The grid's own atoms (f64), as the expert's grid actions are: exactly the values
+        // the data set's actions take.
+        let (index, action) = self.quantizer.project(&self.policy.meta.net.grid, continuous);
         self.times.record(started.elapsed());
-        Ok(a)
+        Ok(PolicyAction { index, action, continuous })
     }
 }
 
-/// `Pi(pi(s))` of one observation.
-pub fn act_on(policy: &Policy, o: &Observation) -> anyhow::Result<PolicyAction> {
+/// The observation as the network's batch of one (the tensors the trainer builds from
+/// the data set's rows for the same tick).
+pub fn obs_tensors(o: &Observation) -> Obs {
     let (k, l) = (o.k as i64, o.beams as i64);
-    let obs = Obs {
+    Obs {
         scans_m: Tensor::from_slice(&o.scans).reshape([1, k, l]),
         pose: Tensor::from_slice(&o.target_pose).reshape([1, 3]),
         motion: Tensor::from_slice(&o.ego_motion).reshape([1, o.ego_motion.len() as i64]),
-    };
-    let (index, _) = policy.act_grid(&obs)?;
-    let index = index.int64_value(&[0]);
-    let index = u16::try_from(index).context("grid index out of range")?;
-    // The grid's own atoms (f64), as the expert's grid actions are: exactly the values
-    // the data set's actions take.
-    let action =
-        policy.meta.net.grid.action(index).with_context(|| {
-            format!("grid index {index} is outside the checkpoint's action grid")
-        })?;
-    Ok(PolicyAction { index, action })
+    }
+}
+
+/// `pi(s)` of one observation, in `[-1, 1]^3`.
+pub fn continuous_action(policy: &Policy, o: &Observation) -> anyhow::Result<Action> {
+    let a = policy.act(&obs_tensors(o))?;
+    let v = Vec::<f32>::try_from(a.reshape([-1])).context("reading the policy's action")?;
+    anyhow::ensure!(v.len() == 3, "the policy gave {} action values, expected 3", v.len());
+    Ok(Action::new(f64::from(v[0]), f64::from(v[1]), f64::from(v[2])))
 }

@@ -35,8 +35,11 @@ pub const OOD_SLOTS: [u8; 2] = [11, 12];
 /// Base seed of the evaluation episodes ("EVAL" in ASCII, above every collection base
 /// seed: collection base seeds are below 2^32).
 pub const EVAL_SEED: u64 = 0x4556_414C_0000_0001;
-/// Episodes per (task type, slot) cell, as the paper.
-pub const DEFAULT_EPISODES_PER_CELL: u32 = 24;
+/// Episodes per (task type, slot) cell by default: 120, i.e. 240 per task type and split,
+/// enough to tell 99 % from 97 % (a 95 % Wilson interval of 240/240 is [98.4, 100]).
+pub const DEFAULT_EPISODES_PER_CELL: u32 = 120;
+/// The paper's episodes per cell (§V: 24 per task type and slot).
+pub const PAPER_EPISODES_PER_CELL: u32 = 24;
 
 /// Which target slots to evaluate.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -83,6 +86,8 @@ pub struct EvalOptions {
     pub record: bool,
     /// Name of the method in the tables (default: the checkpoint's algorithm).
     pub method: Option<String>,
+    /// How the policy's actions become grid actions (default: the checkpoint's).
+    pub executor: Option<seg_world::Executor>,
 }
 
 impl Default for EvalOptions {
@@ -95,6 +100,7 @@ impl Default for EvalOptions {
             jobs: 1,
             record: false,
             method: None,
+            executor: None,
         }
     }
 }
@@ -217,7 +223,7 @@ pub fn run_policy_episode(
         actions.push(a.action.to_array());
         if record {
             let ev_out = ExpertOutput {
-                proposal: a.action,
+                proposal: a.continuous,
                 expert_index: a.index,
                 expert_action: a.action,
                 executed_index: a.index,
@@ -281,7 +287,14 @@ pub fn evaluate(
         "nothing to evaluate (no task types or episodes)"
     );
     // Load once up front so that a bad checkpoint fails before any thread starts.
-    let first = PolicyDriver::load(ckpt)?;
+    let load = || -> anyhow::Result<PolicyDriver> {
+        let mut d = PolicyDriver::load(ckpt)?;
+        if let Some(e) = opts.executor {
+            d.set_executor(e);
+        }
+        Ok(d)
+    };
+    let first = load()?;
     let method = opts
         .method
         .clone()
@@ -301,7 +314,7 @@ pub fn evaluate(
                 let taken = first.lock().ok().and_then(|mut f| f.take());
                 let mut driver = match taken {
                     Some(d) => d,
-                    None => PolicyDriver::load(ckpt)?,
+                    None => load()?,
                 };
                 let lidar = Lidar::new(LidarConfig::default())?;
                 loop {
@@ -348,6 +361,72 @@ pub fn evaluate(
         records,
         times,
     })
+}
+
+/// Where the episodes fail, per (task type, slot) cell, as Markdown: outcomes; the
+/// collisions by what the EV touched (a wall, the car in slot N, the OV) with the median
+/// distance from the target then; the timeouts with the median distance at the end
+/// (far: the car never set off or stalled early; near: it stopped short in the slot).
+pub fn breakdown(episodes: &[EvalEpisode]) -> String {
+    use std::collections::BTreeMap;
+    use std::fmt::Write as _;
+    let median = |v: &mut Vec<f64>| -> String {
+        if v.is_empty() {
+            return "-".to_owned();
+        }
+        v.sort_by(f64::total_cmp);
+        format!("{:.1}", v[v.len() / 2])
+    };
+    let mut cells: BTreeMap<(TaskType, u8), Vec<&EvalEpisode>> = BTreeMap::new();
+    for e in episodes {
+        cells.entry((e.task_type, e.slot)).or_default().push(e);
+    }
+    let mut s = String::from(
+        "| type | slot | episodes | success | target failure | collision | collided with (count) | collision distance m (median) | timeout | timeout distance m (median) |\n\
+         |---|---|---:|---:|---:|---:|---|---:|---:|---:|\n",
+    );
+    for ((t, slot), eps) in &cells {
+        let n = eps.len();
+        let count = |o: seg_world::Outcome| eps.iter().filter(|e| e.result.outcome == o).count();
+        let mut with: BTreeMap<String, usize> = BTreeMap::new();
+        let (mut d_coll, mut d_to) = (Vec::new(), Vec::new());
+        for e in eps {
+            match e.result.outcome {
+                seg_world::Outcome::Collision => {
+                    let what = e.result.collision.as_ref().map_or_else(
+                        || "?".to_owned(),
+                        |c| match c.with {
+                            seg_world::ObstacleKind::Wall => "wall".to_owned(),
+                            seg_world::ObstacleKind::ParkedCar { slot } => format!("car in S{slot}"),
+                            seg_world::ObstacleKind::Vehicle(_) => "the OV".to_owned(),
+                        },
+                    );
+                    *with.entry(what).or_insert(0) += 1;
+                    d_coll.push(e.result.position_error_m);
+                }
+                seg_world::Outcome::Timeout => d_to.push(e.result.position_error_m),
+                _ => {}
+            }
+        }
+        let with = if with.is_empty() {
+            "-".to_owned()
+        } else {
+            let mut v: Vec<(String, usize)> = with.into_iter().collect();
+            v.sort_by(|a, b| b.1.cmp(&a.1).then_with(|| a.0.cmp(&b.0)));
+            v.iter().map(|(k, c)| format!("{k} ({c})")).collect::<Vec<_>>().join(", ")
+        };
+        let _ = writeln!(
+            s,
+            "| {t} | S{slot} | {n} | {} | {} | {} | {with} | {} | {} | {} |",
+            count(seg_world::Outcome::Success),
+            count(seg_world::Outcome::TargetFailure),
+            count(seg_world::Outcome::Collision),
+            median(&mut d_coll),
+            count(seg_world::Outcome::Timeout),
+            median(&mut d_to),
+        );
+    }
+    s
 }
 
 /// Fails if any evaluation episode's scenario seed is one of `dataset_seeds`.
@@ -462,6 +541,11 @@ pub fn evaluate_graph(
         format!("sim.seed={}", opts.seed),
         format!("sim.summary_path={:?}", summary_path.display().to_string()),
     ];
+    let mut sets = sets.to_vec();
+    if let Some(e) = opts.executor {
+        let name = serde_json::to_value(e)?.as_str().unwrap_or("nearest").to_owned();
+        sets.push(format!("policy.executor={name:?}"));
+    }
     let mut cmd = std::process::Command::new(&graph.launcher);
     cmd.arg(&graph.graph_file).arg("--run-dir").arg(&run_dir);
     for s in &sets {

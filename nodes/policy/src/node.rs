@@ -12,12 +12,9 @@
 
 use crate::driver::{PolicyDriver, single_threaded_torch};
 use crate::timing::TimeSummary;
-use seg_lidar::Scan;
 use seg_msgs::topics::suffix;
 use seg_msgs::{ControlCommand, EpisodeEvent, Header, LaserScan, VehicleState};
-use seg_node::convert::{scenario_from_msg, vehicle_state_from_msg};
 use seg_node::{Node, NodeError, Stamped};
-use seg_world::{Env, EnvConfig};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -32,6 +29,9 @@ pub struct PolicyNodeParams {
     pub role: String,
     /// How long to wait for the scan of a state.
     pub input_timeout_s: f64,
+    /// How the policy's actions become grid actions (`nearest`, `error-diffusion`);
+    /// unset: the checkpoint's.
+    pub executor: Option<seg_world::Executor>,
 }
 
 impl Default for PolicyNodeParams {
@@ -40,6 +40,7 @@ impl Default for PolicyNodeParams {
             ckpt: PathBuf::new(),
             role: "policy".to_owned(),
             input_timeout_s: 10.0,
+            executor: None,
         }
     }
 }
@@ -62,7 +63,11 @@ pub fn load_driver(params: &PolicyNodeParams) -> Result<PolicyDriver, NodeError>
             "policy params: ckpt (the checkpoint file or run folder) is not set".to_owned(),
         ));
     }
-    PolicyDriver::load(&params.ckpt).map_err(|e| NodeError::Invalid(format!("{e:#}")))
+    let mut d = PolicyDriver::load(&params.ckpt).map_err(|e| NodeError::Invalid(format!("{e:#}")))?;
+    if let Some(e) = params.executor {
+        d.set_executor(e);
+    }
+    Ok(d)
 }
 
 /// Runs the node until shutdown with `driver`; closes `node` at the end.
@@ -92,7 +97,6 @@ fn run_inner(
         driver.path().display(),
         driver.algorithm()
     );
-    let cfg = EnvConfig::default();
     let timeout = Duration::from_secs_f64(params.input_timeout_s.max(0.0));
     let mut current: Option<u32> = None;
     let mut stats = PolicyNodeStats::default();
@@ -108,19 +112,10 @@ fn run_inner(
             if ev.kind != EpisodeEvent::KIND_START {
                 continue;
             }
-            let target = scenario_from_msg(&ev.scenario)
-                .and_then(|sc| {
-                    Env::with_scenario(cfg.clone(), &sc)
-                        .map_err(|e| NodeError::Invalid(format!("scenario: {e}")))
-                })
-                .map(|env| env.ev_target());
-            match target {
-                Ok(t) => {
-                    driver.start_episode(t);
-                    current = Some(ev.episode);
-                }
+            match driver.start_episode_msg(&ev.scenario) {
+                Ok(()) => current = Some(ev.episode),
                 Err(e) => {
-                    tracing::error!("episode {}: {e}", ev.episode);
+                    tracing::error!("episode {}: {e:#}", ev.episode);
                     current = None;
                 }
             }
@@ -144,7 +139,7 @@ fn run_inner(
             stats.skipped += 1;
             continue;
         };
-        let a = match driver.act(&Scan::from_msg(&scan), &vehicle_state_from_msg(&state)) {
+        let a = match driver.act_msg(&scan, &state) {
             Ok(a) => a,
             Err(e) => {
                 tracing::error!("episode {} tick {}: {e:#}", state.episode, state.tick);

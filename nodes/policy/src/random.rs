@@ -31,6 +31,7 @@ pub fn write_random_checkpoint(
         dataset: None,
         git_revision: "unknown".to_owned(),
         config: serde_json::json!({ "random_init_seed": seed }),
+        executor: seg_world::Executor::Nearest,
     };
     checkpoint::save(path, &meta, &[("encoder", &enc.vs), ("actor", &actor.vs)])?;
     Ok(())

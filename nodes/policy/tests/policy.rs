@@ -84,6 +84,7 @@ fn checkpoint_errors_name_the_path_and_what_is_wrong() {
         dataset: None,
         git_revision: "unknown".into(),
         config: serde_json::json!({}),
+        executor: seg_world::Executor::Nearest,
     };
     let arch = dir.join("arch.safetensors");
     checkpoint::save(&arch, &meta, &[("encoder", &enc.vs), ("actor", &actor.vs)]).unwrap();

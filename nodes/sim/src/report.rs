@@ -2,7 +2,9 @@
 //! shape every evaluation command prints:
 //! `{"split": "15,16", "rows": [{"method": "expert", "task_type": "i", "episodes": N,
 //! "tsr": .., "tfr": .., "cr": .., "tr": .., "ape_m": .., "aoe_deg": .., "apt_s": ..,
-//! "strict_tsr": ..}, ..]}` (rates as fractions 0..1, `null` means "no parked episode").
+//! "strict_tsr": .., "tsr_ci95": [lo, hi], "tfr_ci95": .., "cr_ci95": .., "tr_ci95": ..},
+//! ..]}` (rates as fractions 0..1, `null` means "no parked episode"; `*_ci95` the 95 %
+//! Wilson interval of each rate).
 
 use seg_world::{MetricsRow, TaskType};
 use serde::{Deserialize, Serialize};
@@ -37,21 +39,21 @@ impl Table {
         let _ = writeln!(s, "Target slots {{{}}}\n", self.split.replace(',', ", "));
         let _ = writeln!(
             s,
-            "| Method | Task type | Episodes | TSR (%) | TFR (%) | CR (%) | TR (%) | APE (m) | AOE (deg) | APT (s) | strict TSR (%) |"
+            "| Method | Task type | Episodes | TSR (%) [95 % CI] | TFR (%) | CR (%) [95 % CI] | TR (%) | APE (m) | AOE (deg) | APT (s) | strict TSR (%) |"
         );
         let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
         for r in &self.rows {
             let m = &r.metrics;
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {:.2} |",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.2} |",
                 r.method,
                 r.task_type,
                 m.episodes,
-                100.0 * m.tsr,
-                100.0 * m.tfr,
-                100.0 * m.cr,
-                100.0 * m.tr,
+                rate_ci(m.tsr, m.tsr_ci95),
+                rate_ci(m.tfr, m.tfr_ci95),
+                rate_ci(m.cr, m.cr_ci95),
+                rate_ci(m.tr, m.tr_ci95),
                 opt(m.ape_m, 3),
                 opt(m.aoe_deg, 3),
                 opt(m.apt_s, 3),
@@ -63,13 +65,17 @@ impl Table {
 
     /// CSV with a header line (rates as fractions, empty for "no parked episode").
     pub fn to_csv(&self) -> String {
-        let mut s = String::from("split,method,task_type,episodes,tsr,tfr,cr,tr,ape_m,aoe_deg,apt_s,strict_tsr\n");
+        let mut s = String::from(
+            "split,method,task_type,episodes,tsr,tfr,cr,tr,ape_m,aoe_deg,apt_s,strict_tsr,\
+             tsr_lo,tsr_hi,tfr_lo,tfr_hi,cr_lo,cr_hi,tr_lo,tr_hi\n",
+        );
         for r in &self.rows {
             let m = &r.metrics;
             let o = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:.6}"));
+            let ci = [m.tsr_ci95, m.tfr_ci95, m.cr_ci95, m.tr_ci95].iter().map(|[a, b]| format!("{a:.6},{b:.6}")).collect::<Vec<_>>().join(",");
             let _ = writeln!(
                 s,
-                "\"{}\",{},{},{},{:.6},{:.6},{:.6},{:.6},{},{},{},{:.6}",
+                "\"{}\",{},{},{},{:.6},{:.6},{:.6},{:.6},{},{},{},{:.6},{}",
                 self.split,
                 r.method,
                 r.task_type,
@@ -81,11 +87,17 @@ impl Table {
                 o(m.ape_m),
                 o(m.aoe_deg),
                 o(m.apt_s),
-                m.strict_tsr
+                m.strict_tsr,
+                ci
             );
         }
         s
     }
+}
+
+/// A rate in percent with its 95 % interval: `97.92 [95.1, 99.1]`.
+pub fn rate_ci(rate: f64, ci: [f64; 2]) -> String {
+    format!("{:.2} [{:.1}, {:.1}]", 100.0 * rate, 100.0 * ci[0], 100.0 * ci[1])
 }
 
 fn opt(v: Option<f64>, digits: usize) -> String {
@@ -110,6 +122,10 @@ mod tests {
                 aoe_deg: Some(3.25),
                 apt_s: Some(30.0),
                 strict_tsr: 0.5,
+                tsr_ci95: seg_world::wilson95(3, 4),
+                tfr_ci95: seg_world::wilson95(1, 4),
+                cr_ci95: seg_world::wilson95(0, 4),
+                tr_ci95: seg_world::wilson95(0, 4),
             },
         }
     }
@@ -120,7 +136,10 @@ mod tests {
         let v: serde_json::Value = serde_json::to_value(&t).unwrap();
         assert_eq!(v["split"], "15,16");
         let r = &v["rows"][0];
-        for key in ["method", "task_type", "episodes", "tsr", "tfr", "cr", "tr", "ape_m", "aoe_deg", "apt_s", "strict_tsr"] {
+        for key in [
+            "method", "task_type", "episodes", "tsr", "tfr", "cr", "tr", "ape_m", "aoe_deg", "apt_s", "strict_tsr", "tsr_ci95", "tfr_ci95",
+            "cr_ci95", "tr_ci95",
+        ] {
             assert!(r.get(key).is_some(), "missing {key} in {r}");
         }
         assert_eq!(r["task_type"], "ii");
@@ -133,7 +152,10 @@ mod tests {
     fn markdown_and_csv_show_percent_and_fractions() {
         let t = Table { split: "15,16".into(), rows: vec![row()] };
         let md = t.to_markdown();
-        assert!(md.contains("| expert | ii | 4 | 75.00 | 25.00 | 0.00 | 0.00 | 0.500 | 3.250 | 30.000 | 50.00 |"), "{md}");
+        assert!(
+            md.contains("| expert | ii | 4 | 75.00 [30.1, 95.4] | 25.00 [4.6, 69.9] | 0.00 [0.0, 49.0] | 0.00 [0.0, 49.0] | 0.500 | 3.250 | 30.000 | 50.00 |"),
+            "{md}"
+        );
         let csv = t.to_csv();
         assert!(csv.lines().nth(1).unwrap().starts_with("\"15,16\",expert,ii,4,0.750000,0.250000"), "{csv}");
     }

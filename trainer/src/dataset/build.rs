@@ -166,6 +166,7 @@ fn append(
         a.action.extend(exec.map(|x| x as f32));
         a.action_index.push(i64::from(index));
         a.expert_action.extend(ep.expert[t].map(|x| x as f32));
+        a.expert_proposal.extend(ep.proposal[t].map(|x| x as f32));
         let terms = reward_terms(ep, t, &cfg.reward, vehicle);
         a.reward.push(terms.sum() as f32);
         for (name, v) in [

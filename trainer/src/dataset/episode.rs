@@ -74,6 +74,8 @@ pub struct Assembled {
     pub executed: Vec<[f64; 3]>,
     /// `K` expert grid actions `a*` (`/ego/expert`).
     pub expert: Vec<[f64; 3]>,
+    /// `K` continuous expert proposals `a~` (`/ego/expert`), clamped to `[-1, 1]`.
+    pub proposal: Vec<[f64; 3]>,
     /// `K` noise flags (the executed action was a random one).
     pub noise: Vec<bool>,
     /// `K` steps' facts.
@@ -269,6 +271,7 @@ pub fn assemble<S: BuildHasher>(
     check_states(&env, 0)?;
     let mut executed = Vec::with_capacity(ticks.len());
     let mut expert = Vec::with_capacity(ticks.len());
+    let mut proposal = Vec::with_capacity(ticks.len());
     let mut noise = Vec::with_capacity(ticks.len());
     for (k, t) in (0..k_ticks).zip(&ticks) {
         let (Some(cmd), Some(x), Some(status)) = (&t.cmd, &t.expert, &t.status) else {
@@ -304,6 +307,7 @@ pub fn assemble<S: BuildHasher>(
         }
         executed.push(ev_action.to_array());
         expert.push(x.expert_action);
+        proposal.push(x.proposal.map(|v| v.clamp(-1.0, 1.0)));
         noise.push(x.noise);
     }
     let ev_final = *env.ev();
@@ -346,6 +350,7 @@ pub fn assemble<S: BuildHasher>(
         ego,
         executed,
         expert,
+        proposal,
         noise,
         steps,
         target: env.ev_target(),
