@@ -1,17 +1,18 @@
 #!/usr/bin/env bash
 # The main job. Sets up a fresh machine (scripts/setup.sh: the venv with libtorch, and a
-# dev-profile build of the workspace), then runs the paper's study at the small preset,
+# dev-profile build of the workspace), then runs the study at the small preset,
 # `seg-train reproduce --quick`: collect a data set through the node graph
-# (launch/collect.toml), build it, train CQL, SAC, SAC-N, BC and TD3-BC, evaluate each
-# in- and out-of-distribution on held-out seeds, draw the two qualitative episodes, and
-# write the report with the paper's numbers beside ours. Resumable: a second run skips
-# the finished stages (delete $OUT to start over). Ends printing the report's path and
-# its tables.
+# (launch/collect.toml, the noisy expert on every slot but the held-out S11/S12), build
+# it, train CQL (BC-pretrained encoder, then CQL), SAC, SAC-N, BC and TD3-BC (the
+# baselines with fewer steps), evaluate each in- and out-of-distribution on held-out
+# seeds with 95 % intervals, draw the two qualitative episodes, and write the report
+# with the paper's numbers beside ours. Resumable: a second run skips the finished
+# stages (delete $OUT to start over). Ends printing the report's path and its tables.
 #
 #   OUT=runs/NAME scripts/run.sh          # another output folder (default runs/main)
-#   CONFIG=FILE scripts/run.sh            # override preset keys (TOML: [collect] [train] [eval])
+#   CONFIG=FILE scripts/run.sh            # override preset keys (TOML: [collect] [dataset] [train] [eval])
 #
-# The paper-size study (100 episodes per type, 20 + 80 epochs, 24 episodes per cell):
+# The paper-protocol study (300 episodes on S15/S16, 20 + 80 epochs, 120 episodes per cell):
 #   "${CARGO_TARGET_DIR:-target}/debug/seg-train" reproduce --out runs/paper
 set -euo pipefail
 cd "$(dirname "$0")/.."

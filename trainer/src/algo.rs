@@ -370,9 +370,13 @@ impl Learner {
 
     /// Whether step `steps` updates the actor (TD3-BC delays it).
     fn actor_step(&self) -> bool {
-        self.stage == Stage::Pretrain
-            || self.algo != Algo::Td3Bc
-            || self.steps.is_multiple_of(self.cfg.td3bc.policy_delay as u64)
+        if self.stage == Stage::Pretrain {
+            return true;
+        }
+        if self.algo != Algo::Bc && self.steps < self.cfg.rl.actor_warmup_steps {
+            return false;
+        }
+        self.algo != Algo::Td3Bc || self.steps.is_multiple_of(self.cfg.td3bc.policy_delay as u64)
     }
 
     /// The losses of `b` for the next update (no backward pass, nothing changes).
@@ -384,11 +388,15 @@ impl Learner {
         if self.stage == Stage::Pretrain || self.algo == Algo::Bc {
             let target = self.bc_target(b);
             let a = self.actor.net.act(&s);
+            let sq = (a - target).square().sum_dim_intlist(-1, false, Kind::Float);
             // eq. 4: the L2 norm, not its square (eps keeps the gradient finite at 0).
-            let err = ((a - target).square().sum_dim_intlist(-1, false, Kind::Float) + 1e-8).sqrt();
-            let loss = err.mean(Kind::Float);
+            let err = (&sq + 1e-8).sqrt().mean(Kind::Float);
+            let loss = match self.cfg.bc.loss {
+                crate::config::BcLoss::L2Norm => err.shallow_clone(),
+                crate::config::BcLoss::SquaredError => sq.mean(Kind::Float),
+            };
             scalars.push((Metric::BcLoss, loss.detach()));
-            scalars.push((Metric::BcErr, loss.detach()));
+            scalars.push((Metric::BcErr, err.detach()));
             return Losses { critic: None, actor: Some(loss), alpha: None, scalars };
         }
         let s_d = s.detach();
@@ -537,7 +545,15 @@ impl Learner {
             Algo::Cql | Algo::Bc => {
                 let a = self.actor.net.act(s_d);
                 let q = CriticEnsemble::min_over_members(&critic.net.forward_frozen(s_d, &a.unsqueeze(1))).squeeze_dim(-1);
-                let loss = -q.mean(Kind::Float);
+                let bc_alpha = self.cfg.cql.bc_alpha;
+                let loss = if bc_alpha > 0.0 {
+                    // TD3-BC's actor on CQL's critics (`cql.bc_alpha`).
+                    let lambda = bc_alpha / (q.abs().mean(Kind::Float).detach() + 1e-6);
+                    let bc = (&a - self.bc_target(b)).square().mean(Kind::Float);
+                    -(q.mean(Kind::Float) * lambda) + bc
+                } else {
+                    -q.mean(Kind::Float)
+                };
                 out.push((Metric::ActorLoss, loss.detach()));
                 (Some(loss), None)
             }

@@ -63,11 +63,25 @@ pub struct BcConfig {
     pub weight_decay: f64,
     /// Labels of the BC loss.
     pub target: BcTarget,
+    /// The form of the BC loss per transition.
+    pub loss: BcLoss,
+}
+
+/// The BC loss of one transition.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BcLoss {
+    /// `||f(phi(s)) - a||_2`, the paper's eq. 4: every transition pulls with the same
+    /// force, however far off.
+    L2Norm,
+    /// `||f(phi(s)) - a||_2^2`: a transition pulls in proportion to its error, so the
+    /// rare large ones (a stop at a cusp, a gear change) weigh more.
+    SquaredError,
 }
 
 impl Default for BcConfig {
     fn default() -> Self {
-        Self { lr: 1e-4, weight_decay: 1e-5, target: BcTarget::Executed }
+        Self { lr: 1e-4, weight_decay: 1e-5, target: BcTarget::Executed, loss: BcLoss::L2Norm }
     }
 }
 
@@ -100,6 +114,10 @@ pub struct RlConfig {
     pub polyak: f64,
     /// Policy head initialisation of the RL methods (BC always continues the head).
     pub actor_init: ActorInit,
+    /// Stage 2 steps during which only the critics learn (the actor, and for SAC its
+    /// temperature, wait): an actor started from the stage 1 head is not pushed around
+    /// by the gradients of untrained critics. `0`: off (the paper).
+    pub actor_warmup_steps: u64,
 }
 
 impl Default for RlConfig {
@@ -112,6 +130,7 @@ impl Default for RlConfig {
             gamma: 0.95,
             polyak: 0.005,
             actor_init: ActorInit::Fresh,
+            actor_warmup_steps: 0,
         }
     }
 }
@@ -131,11 +150,15 @@ pub struct CqlConfig {
     pub n_policy: usize,
     /// Spread of the perturbed policy candidates (one grid step is 0.2).
     pub policy_noise: f64,
+    /// A BC term in the actor's loss, as TD3-BC's: `-lambda min_j Q_j(s, pi(s)) +
+    /// mean (pi(s) - a)^2` with `lambda = bc_alpha / mean|Q|` and `a` the labels of
+    /// `bc.target`. `0`: off, the actor maximises Q alone (the paper).
+    pub bc_alpha: f64,
 }
 
 impl Default for CqlConfig {
     fn default() -> Self {
-        Self { alpha: 1.0, tau: 1.0, n_uniform: 8, n_policy: 2, policy_noise: 0.2 }
+        Self { alpha: 1.0, tau: 1.0, n_uniform: 8, n_policy: 2, policy_noise: 0.2, bc_alpha: 0.0 }
     }
 }
 
@@ -198,11 +221,18 @@ pub struct SamplingConfig {
     /// to at least this share of the standstill draws (class balancing of the one
     /// decision a standing car makes). `0`: off.
     pub setoff_share: f64,
+    /// Transitions whose target slot is nearer than this (the EV's `p_t`, metres) weigh
+    /// [`Self::near_target_weight`] times as much: the manoeuvre into the slot is a
+    /// small share of the ticks (the drive along the aisle dominates) and the one that
+    /// needs precision. `0`: off.
+    pub near_target_m: f64,
+    /// The weight of those transitions (1: off).
+    pub near_target_weight: f64,
 }
 
 impl Default for SamplingConfig {
     fn default() -> Self {
-        Self { still_run_cap_ticks: 3, still_speed_mps: 0.25, setoff_share: 0.0 }
+        Self { still_run_cap_ticks: 3, still_speed_mps: 0.25, setoff_share: 0.0, near_target_m: 0.0, near_target_weight: 1.0 }
     }
 }
 

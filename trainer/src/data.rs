@@ -529,7 +529,8 @@ impl Dataset {
 
     /// The sampler of `cfg` for this data set.
     pub fn sampler(&self, cfg: &SamplingConfig) -> Result<Sampler, DataError> {
-        if cfg.still_run_cap_ticks == 0 && cfg.setoff_share <= 0.0 {
+        let near = cfg.near_target_m > 0.0 && cfg.near_target_weight != 1.0;
+        if cfg.still_run_cap_ticks == 0 && cfg.setoff_share <= 0.0 && !near {
             return Ok(Sampler::uniform());
         }
         let v = Vec::<f32>::try_from(self.motion.select(1, 0).to_device(Device::Cpu))
@@ -541,6 +542,17 @@ impl Dataset {
         let still = cfg.still_speed_mps as f32;
         let mut w = still_run_weights(&v, &ep, still, cfg.still_run_cap_ticks);
         balance_setoff(&mut w, &v, &a1, still, cfg.setoff_share);
+        if near {
+            let pose = Vec::<f32>::try_from(self.pose.reshape([-1]).to_device(Device::Cpu))
+                .map_err(|e| fmt_err(&self.path, format!("reading poses: {e}")))?;
+            let n_near = weight_near_target(&mut w, &pose, cfg.near_target_m, cfg.near_target_weight);
+            tracing::info!(
+                "sampling: {:.1} % of the transitions are within {} m of the target, weighted x{}",
+                100.0 * n_near as f64 / w.len().max(1) as f64,
+                cfg.near_target_m,
+                cfg.near_target_weight
+            );
+        }
         let n_still = v.iter().filter(|x| x.abs() < still).count();
         let (w_still, w_go) = standstill_weight(&w, &v, &a1, still);
         let total: f64 = w.iter().sum();
@@ -624,6 +636,21 @@ fn standstill_weight(w: &[f64], speed: &[f32], expert_a1: &[f32], still: f32) ->
         }
     }
     (all, go)
+}
+
+/// Multiplies by `weight` the weights of the transitions whose target lies within
+/// `radius_m` (`pose` rows `(dx, dy, dyaw)`, the target in the EV frame); returns how
+/// many (see [`SamplingConfig::near_target_m`]).
+pub fn weight_near_target(w: &mut [f64], pose: &[f32], radius_m: f64, weight: f64) -> usize {
+    let r2 = radius_m * radius_m;
+    let mut n = 0;
+    for (wi, p) in w.iter_mut().zip(pose.chunks_exact(3)) {
+        if f64::from(p[0]).powi(2) + f64::from(p[1]).powi(2) < r2 {
+            *wi *= weight;
+            n += 1;
+        }
+    }
+    n
 }
 
 /// Draws transition indices: uniformly, or in proportion to per-transition weights.
@@ -718,6 +745,15 @@ mod sampler_tests {
         assert!(w2.iter().all(|x| *x == 1.0));
         balance_setoff(&mut w2, &v, &a1, 0.25, 0.0);
         assert!(w2.iter().all(|x| *x == 1.0));
+    }
+
+    #[test]
+    fn transitions_near_the_target_weigh_more() {
+        // Targets 10 m ahead, 3 m ahead and 1 m to the side, 8 m away diagonally (> 5).
+        let pose = [10.0, 0.0, 0.0, 3.0, 0.0, 0.1, 0.0, 1.0, 0.0, 6.0, 6.0, 0.0];
+        let mut w = vec![1.0, 0.5, 1.0, 1.0];
+        assert_eq!(weight_near_target(&mut w, &pose, 5.0, 4.0), 2);
+        assert_eq!(w, vec![1.0, 2.0, 4.0, 1.0]);
     }
 
     #[test]

@@ -34,10 +34,83 @@ use std::time::Instant;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CollectSettings {
-    /// Episodes per (task type, slot) cell; 2 slots, so 2x per task type (paper: 50).
+    /// Episodes per (task type, slot) cell (paper: 50 on 2 slots, 100 per task type).
     pub episodes_per_cell: u32,
     /// Base seed of the collection episodes.
     pub seed: u64,
+    /// Target slots of the collection (paper: S15, S16). Never S11 or S12, the
+    /// out-of-distribution split.
+    #[serde(default = "paper_slots")]
+    pub slots: Vec<u8>,
+}
+
+/// The paper's collection slots.
+fn paper_slots() -> Vec<u8> {
+    vec![15, 16]
+}
+
+/// The training settings every preset changes from the paper's text, each with why
+/// (docs/findings/2026-12-22-learning-gap.md has the measurements).
+pub const ADAPTATIONS: &[(&str, &str)] = &[
+    (
+        "bc.target=proposal",
+        "stage 1 imitates the expert's continuous proposal, not its grid action: a regression of grid atoms learns their \
+         mean and rounds the expert's fine steering away",
+    ),
+    ("bc.lr=1e-3", "stage 1 learning rate (the paper gives none for BC)"),
+    (
+        "executor=error-diffusion",
+        "the continuous action is projected onto the paper's grid with error diffusion (every executed action a grid \
+         action; the rounding error carried to the next tick) instead of nearest-atom rounding",
+    ),
+    ("rl.actor_init=bc-head", "the RL actor starts from the stage 1 head instead of fresh weights"),
+    (
+        "rl.actor_warmup_steps=1000",
+        "for the first 1,000 stage 2 steps only the critics learn: untrained critics would push the actor off the \
+         stage 1 head",
+    ),
+    (
+        "cql.bc_alpha=2.5",
+        "CQL's actor keeps a BC term (TD3-BC's form, lambda = 2.5 / mean|Q|): without it the actor drifts from the \
+         expert's actions where the critics are unsure",
+    ),
+    (
+        "sampling.near_target_m=8",
+        "transitions within 8 m of the target are drawn more often (with the next key): the manoeuvre into the slot is a \
+         small share of the ticks and the one that needs precision",
+    ),
+    ("sampling.near_target_weight=4", "the weight of those transitions"),
+];
+
+/// The reward constants the presets choose (the paper leaves them open).
+pub const DATASET_ADAPTATIONS: &[(&str, &str)] = &[
+    ("reward.eps_action=0.15", "the unsafe-action penalty applies from 0.15 away from a* (a deviation of one atom)"),
+    ("reward.c_unsafe=5", "the unsafe-action penalty's weight"),
+];
+
+fn strings(sets: &[(&str, &str)]) -> Vec<String> {
+    sets.iter().map(|(s, _)| (*s).to_owned()).collect()
+}
+
+/// Why a `--set` of a preset is there, if it is one of [`ADAPTATIONS`] or
+/// [`DATASET_ADAPTATIONS`].
+fn why(set: &str) -> Option<&'static str> {
+    ADAPTATIONS.iter().chain(DATASET_ADAPTATIONS).find(|(s, _)| *s == set).map(|(_, w)| *w)
+}
+
+/// Every slot of the lot but the out-of-distribution pair S11/S12: the wide collection
+/// of the main job and of the beyond-the-paper preset.
+pub fn wide_slots() -> Vec<u8> {
+    (1..=32).filter(|s| *s != 11 && *s != 12).collect()
+}
+
+/// Data set settings.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetSettings {
+    /// `seg-train dataset --set` overrides (the reward's constants).
+    #[serde(default)]
+    pub sets: Vec<String>,
 }
 
 /// Training settings.
@@ -52,6 +125,10 @@ pub struct TrainSettings {
     pub epochs_rl: usize,
     /// Cap on the gradient steps per method (0: none).
     pub max_steps: u64,
+    /// Cap on the stage 2 gradient steps of the methods after the first (0: as many as
+    /// the first method's stage 2). The main job's way to give the baselines less time.
+    #[serde(default)]
+    pub baseline_steps: u64,
     /// libtorch intra-op threads of training (0: one per core).
     pub threads: usize,
     /// Further `seg-train fit --set` overrides.
@@ -76,6 +153,9 @@ pub struct EvalSettings {
 pub struct ReproduceConfig {
     /// Data collection.
     pub collect: CollectSettings,
+    /// Building the data set from the recording.
+    #[serde(default)]
+    pub dataset: DatasetSettings,
     /// Training.
     pub train: TrainSettings,
     /// Evaluation.
@@ -83,36 +163,44 @@ pub struct ReproduceConfig {
 }
 
 impl ReproduceConfig {
-    /// The paper's settings: 100 episodes per task type, 20 + 80 epochs, 24 episodes per
-    /// cell, five methods.
+    /// The paper's protocol: 100 episodes per task type on S15/S16 (epsilon 0.2), 20 + 80
+    /// epochs, five methods, with the adaptations of [`ADAPTATIONS`] (each named in the
+    /// report), evaluated on 120 episodes per (type, slot) cell.
     pub fn paper() -> Self {
         Self {
-            collect: CollectSettings { episodes_per_cell: 50, seed: 1 },
+            collect: CollectSettings { episodes_per_cell: 50, seed: 1, slots: paper_slots() },
+            dataset: DatasetSettings { sets: strings(DATASET_ADAPTATIONS) },
             train: TrainSettings {
                 algos: vec![Algo::Cql, Algo::Sac, Algo::SacN, Algo::Bc, Algo::Td3Bc],
                 epochs_bc: 20,
                 epochs_rl: 80,
                 max_steps: 0,
+                baseline_steps: 0,
                 threads: 0,
-                sets: Vec::new(),
+                sets: strings(ADAPTATIONS),
             },
-            eval: EvalSettings { episodes_per_cell: 24, types: TaskType::ALL.to_vec(), jobs: 0 },
+            eval: EvalSettings {
+                episodes_per_cell: seg_policy::eval::DEFAULT_EPISODES_PER_CELL,
+                types: TaskType::ALL.to_vec(),
+                jobs: 0,
+            },
         }
     }
 
-    /// The README's main command: small enough for minutes on two cores.
+    /// The README's main command: minutes on two cores.
     ///
-    /// 10 collection episodes per cell (20 per task type, a fifth of the paper's), the
-    /// paper's 20 + 80 epoch schedule capped at 2,500 gradient steps per method (500 BC +
-    /// 2,000 of the method), 6 evaluation episodes per cell (12 per task type and
-    /// split), libtorch on one thread (multi-threaded libtorch stalls when the machine
-    /// has other load).
+    /// The collection covers every slot but S11/S12 ([`wide_slots`]: beyond the
+    /// paper's S15/S16, still offline, still the noisy expert), 10 episodes per (type,
+    /// slot) cell (900 episodes); CQL trains 20 + 10 epochs, the other methods at most
+    /// 2,000 stage 2 gradient steps from CQL's stage 1; 40 evaluation episodes per cell
+    /// (80 per task type and split); libtorch on both cores.
     pub fn quick() -> Self {
         let mut c = Self::paper();
-        c.collect.episodes_per_cell = 10;
-        c.train.max_steps = 2500;
-        c.train.threads = 1;
-        c.eval.episodes_per_cell = 6;
+        c.collect = CollectSettings { episodes_per_cell: 10, seed: 1, slots: wide_slots() };
+        c.train.epochs_rl = 10;
+        c.train.baseline_steps = 2000;
+        c.train.threads = 2;
+        c.eval.episodes_per_cell = 40;
         c
     }
 
@@ -212,6 +300,12 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<PathBuf> {
 pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
     anyhow::ensure!(!cfg.train.algos.is_empty(), "train.algos is empty");
     anyhow::ensure!(!cfg.eval.types.is_empty(), "eval.types is empty");
+    anyhow::ensure!(!cfg.collect.slots.is_empty(), "collect.slots is empty");
+    anyhow::ensure!(
+        cfg.collect.slots.iter().all(|s| (1..=32).contains(s) && *s != 11 && *s != 12),
+        "collect.slots {:?}: slots are 1..=32 and never 11 or 12 (the out-of-distribution split)",
+        cfg.collect.slots
+    );
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let l = Layout { out: out.to_path_buf() };
     let settings = toml::to_string(cfg).context("serialising the settings")?;
@@ -258,6 +352,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
             .arg(graph_file("collect.toml"))
             .args(["--set", &format!("sim.episodes_per_cell={}", cfg.collect.episodes_per_cell)])
             .args(["--set", &format!("sim.seed={}", cfg.collect.seed)])
+            .args(["--set", &format!("sim.slots={:?}", cfg.collect.slots)])
             .arg("--run-dir")
             .arg(l.p("collect"))
             .stdout(log.try_clone()?)
@@ -285,7 +380,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         eprintln!("==> dataset: done before");
     } else {
         let t = stage("dataset");
-        let dcfg = crate::dataset::DatasetConfig::load(None, &[])?;
+        let dcfg = crate::dataset::DatasetConfig::load(None, &cfg.dataset.sets)?;
         let built = crate::dataset::build(&[l.mcap()], &dcfg, &crate::dataset::BuildOptions::default())?;
         // (written to a temporary file and renamed: an interrupted write leaves no data set)
         crate::dataset::write(&l.dataset(), &built)?;
@@ -301,6 +396,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         record,
         method,
         executor: None,
+        shadow: false,
     };
     // The evaluation episodes never use a data set seed (the data set lists its episodes).
     let ds_seeds: Vec<u64> = dataset_seeds(&l.dataset())?;
@@ -340,8 +436,12 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         // the first one's stage 1 would get the whole cap for stage 2. Give it the first
         // method's stage 2 steps instead, so that every method trains as long.
         let max_steps = match (cfg.train.max_steps, &pretrained) {
-            (0, _) => None,
-            (_, Some(_)) => Some(stage2_steps(&l.train(first))?),
+            (0, None) => None,
+            (0, Some(_)) if cfg.train.baseline_steps == 0 => None,
+            (_, Some(_)) => {
+                let first_steps = stage2_steps(&l.train(first))?;
+                Some(if cfg.train.baseline_steps == 0 { first_steps } else { first_steps.min(cfg.train.baseline_steps) })
+            }
             (cap, None) => Some(cap),
         };
         let opts = FitOptions {
@@ -407,6 +507,28 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
     Ok(report)
 }
 
+/// `S15, S16`, or `S1..S10, S13..S32`: runs of consecutive slots shortened.
+fn slot_list(slots: &[u8]) -> String {
+    let mut sorted = slots.to_vec();
+    sorted.sort_unstable();
+    sorted.dedup();
+    let mut runs: Vec<(u8, u8)> = Vec::new();
+    for s in sorted {
+        match runs.last_mut() {
+            Some((_, hi)) if *hi + 1 == s => *hi = s,
+            _ => runs.push((s, s)),
+        }
+    }
+    runs.iter()
+        .map(|&(a, b)| match b - a {
+            0 => format!("S{a}"),
+            1 => format!("S{a}, S{b}"),
+            _ => format!("S{a}..S{b}"),
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// The stage 2 steps of a finished training run (its `summary.json`).
 fn stage2_steps(dir: &Path) -> anyhow::Result<u64> {
     let p = dir.join("summary.json");
@@ -446,6 +568,7 @@ pub fn expert_run(opts: &EvalOptions) -> anyhow::Result<EvalRun> {
             ticks: u32::try_from(r.ticks.len()).unwrap_or(u32::MAX),
             result: r.result.clone(),
             ev_actions: r.ticks.iter().map(|t| t.ev_out.executed.to_array()).collect(),
+            shadow: Vec::new(),
         })
         .collect();
     Ok(EvalRun { method: "expert".into(), episodes, records: Vec::new(), times: seg_policy::InferenceTimes::default() })
@@ -553,22 +676,48 @@ pub fn write_report(l: &Layout, cfg: &ReproduceConfig, timings: &[(String, f64)]
     let _ = writeln!(s, "# SEG-Parking reproduction: {}\n", l.out.display());
     let _ = writeln!(
         s,
-        "Settings (`reproduce.toml`): {} collection episodes per (type, slot) cell on S15/S16 (seed {}), \
+        "Settings (`reproduce.toml`): {} collection episodes per (type, slot) cell on {} (seed {}), \
          {} + {} epochs{}, methods {}, {} evaluation episodes per (type, slot) cell from the held-out base seed \
          {EVAL_SEED:#x} (checked disjoint from the data set's seeds).\n",
         cfg.collect.episodes_per_cell,
+        slot_list(&cfg.collect.slots),
         cfg.collect.seed,
         cfg.train.epochs_bc,
         cfg.train.epochs_rl,
-        if cfg.train.max_steps > 0 { format!(" (capped at {} gradient steps per method)", cfg.train.max_steps) } else { String::new() },
+        match (cfg.train.max_steps, cfg.train.baseline_steps) {
+            (0, 0) => String::new(),
+            (m, 0) => format!(" (capped at {m} gradient steps per method)"),
+            (0, b) => format!(" (the methods after {} capped at {b} stage 2 gradient steps, to save time)", cfg.train.algos[0].name()),
+            (m, b) => format!(" (capped at {m} gradient steps per method, the methods after the first at {b} in stage 2)"),
+        },
         cfg.train.algos.iter().map(|a| a.name()).collect::<Vec<_>>().join(", "),
         cfg.eval.episodes_per_cell
     );
-    let _ = writeln!(s, "Cells read `ours (paper)`; the paper's numbers are its Tables I and II (CARLA). Rates in %.\n");
+    let sets: Vec<&String> = cfg.dataset.sets.iter().chain(&cfg.train.sets).collect();
+    if !sets.is_empty() {
+        let _ = writeln!(s, "Adaptations (`dataset.sets`, `train.sets`: where we differ from, or choose what is open in, the paper's text):\n");
+        for set in sets {
+            let _ = writeln!(s, "- `{set}`{}", why(set).map(|w| format!(": {w}")).unwrap_or_default());
+        }
+        let _ = writeln!(s);
+    }
+    let _ = writeln!(
+        s,
+        "Cells read `ours (paper)`; the paper's numbers are its Tables I and II (CARLA). Rates in %, each of ours with \
+         its 95 % Wilson interval.\n"
+    );
     for (split, title) in [("15,16", "In-distribution, target slots {S15, S16}"), ("11,12", "Out-of-distribution, target slots {S11, S12}")] {
         let _ = writeln!(s, "## {title}\n");
         s.push_str(&comparison_markdown(split, &tables));
         s.push('\n');
+    }
+    let first = cfg.train.algos[0].name();
+    if let Ok(b) = std::fs::read_to_string(l.eval(first).join("breakdown.md")) {
+        let _ = writeln!(s, "## Where {} parks and fails\n", method_label(first));
+        // The breakdown's own title gives way to this section's.
+        let body: Vec<&str> = b.lines().skip_while(|l| l.starts_with("# ") || l.is_empty()).collect();
+        s.push_str(&body.join("\n"));
+        s.push_str("\n\n");
     }
     let _ = writeln!(s, "## The expert on the same episodes\n");
     let _ = writeln!(
@@ -585,7 +734,6 @@ pub fn write_report(l: &Layout, cfg: &ReproduceConfig, timings: &[(String, f64)]
     for &algo in &cfg.train.algos {
         let _ = writeln!(s, "### {}\n\n![{} curves](train/{}/curves.png)\n", algo.name(), algo.name(), algo.name());
     }
-    let first = cfg.train.algos[0].name();
     let _ = writeln!(
         s,
         "## Qualitative episodes\n\nThe {} policy on episode 0 of the cell (the same episode as in its table): top view, \
@@ -646,7 +794,33 @@ mod tests {
         let e = ReproduceConfig::with_overrides(&ReproduceConfig::quick(), "x.toml", "[eval]\nepisodes = 7\n").unwrap_err();
         assert!(format!("{e:#}").contains("x.toml"), "{e:#}");
         assert_eq!(ReproduceConfig::paper().collect.episodes_per_cell, 50);
-        assert_eq!(ReproduceConfig::paper().eval.episodes_per_cell, 24);
+        assert_eq!(ReproduceConfig::paper().eval.episodes_per_cell, 120);
+        assert_eq!(ReproduceConfig::paper().collect.slots, vec![15, 16]);
+        // A configuration of before the slots and the data set settings still reads.
+        let old = "[collect]\nepisodes_per_cell = 3\nseed = 2\n";
+        let c = ReproduceConfig::with_overrides(&ReproduceConfig::quick(), "old.toml", old).unwrap();
+        assert_eq!((c.collect.episodes_per_cell, c.collect.slots.len()), (3, 30));
+        // Every preset's adaptation is explained in the report.
+        for p in [ReproduceConfig::paper(), ReproduceConfig::quick()] {
+            assert!(p.dataset.sets.iter().chain(&p.train.sets).all(|s| why(s).is_some()));
+            assert!(!p.collect.slots.contains(&11) && !p.collect.slots.contains(&12));
+        }
+    }
+
+    #[test]
+    fn slot_lists_shorten_runs() {
+        assert_eq!(slot_list(&[16, 15]), "S15, S16");
+        assert_eq!(slot_list(&wide_slots()), "S1..S10, S13..S32");
+        assert_eq!(slot_list(&[3, 7, 8, 9]), "S3, S7..S9");
+    }
+
+    #[test]
+    fn collecting_on_the_held_out_slots_is_refused() {
+        let tmp = tempfile::tempdir().unwrap();
+        let mut cfg = ReproduceConfig::quick();
+        cfg.collect.slots = vec![10, 11];
+        let e = run_with(&cfg, &tmp.path().join("s")).unwrap_err();
+        assert!(format!("{e:#}").contains("never 11 or 12"), "{e:#}");
     }
 
     #[test]
@@ -684,12 +858,14 @@ mod tests {
         let (meta, arrays) = crate::synthetic::generate(&crate::synthetic::SynthConfig::default());
         crate::data::write(&out.join("dataset.safetensors"), &meta, &arrays).unwrap();
         let cfg = ReproduceConfig {
-            collect: CollectSettings { episodes_per_cell: 1, seed: 1 },
+            collect: CollectSettings { episodes_per_cell: 1, seed: 1, slots: paper_slots() },
+            dataset: DatasetSettings::default(),
             train: TrainSettings {
                 algos: vec![Algo::Cql, Algo::Bc],
                 epochs_bc: 1,
                 epochs_rl: 1,
                 max_steps: 4,
+                baseline_steps: 0,
                 threads: 1,
                 sets: ["net.d_model=16", "net.scan_hidden=16", "net.heads=2", "net.actor_hidden=[32, 32]", "net.critic_hidden=[32, 32]", "batch_size=32"]
                     .iter()

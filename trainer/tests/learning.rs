@@ -182,6 +182,64 @@ fn targets_follow_by_polyak_and_td3bc_delays_the_actor() {
 }
 
 #[test]
+fn actor_warmup_holds_the_actor_while_the_critics_learn() {
+    let _rng = seeded(14);
+    let ds = synth(&small_data());
+    let mut cfg = tiny_cfg(3, 16);
+    cfg.rl.actor_warmup_steps = 2;
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    for algo in [Algo::Cql, Algo::Sac] {
+        let mut l = learner(algo, &cfg, &ds);
+        let actor = |l: &Learner| l.actor.vs.variables().into_iter().map(|(n, t)| (n, t.detach().copy())).collect::<Vec<_>>();
+        let same = |a: &[(String, tch::Tensor)], b: &[(String, tch::Tensor)]| {
+            a.iter().all(|(n, t)| b.iter().any(|(m, u)| m == n && t.equal(u)))
+        };
+        let a0 = actor(&l);
+        let c0: Vec<_> = cvs(&l).variables().into_iter().map(|(n, t)| (n, t.detach().copy())).collect();
+        for step in 0..2 {
+            let s = l.update(&ds.sample_batch(&mut rng, 16)).unwrap();
+            assert!(s.get(Metric::ActorLoss).is_none(), "{algo:?}: an actor loss in warm-up step {step}");
+        }
+        assert!(same(&a0, &actor(&l)), "{algo:?}: the actor moved during the warm-up");
+        let c1: Vec<_> = cvs(&l).variables().into_iter().map(|(n, t)| (n, t.detach().copy())).collect();
+        assert!(!same(&c0, &c1), "{algo:?}: the critics did not learn during the warm-up");
+        let s = l.update(&ds.sample_batch(&mut rng, 16)).unwrap();
+        assert!(s.get(Metric::ActorLoss).is_some(), "{algo:?}: no actor loss after the warm-up");
+        assert!(!same(&a0, &actor(&l)), "{algo:?}: the actor did not move after the warm-up");
+    }
+}
+
+/// The BC error of CQL's actor after `steps` full-batch steps with `cql.bc_alpha`.
+fn cql_bc_err(bc_alpha: f64, steps: usize) -> (f64, f64) {
+    let _rng = seeded(15);
+    let ds = synth(&SynthConfig { episodes: 2, steps_per_episode: 16, k: 3, l: 16, ..SynthConfig::default() });
+    let mut cfg = tiny_cfg(3, 16);
+    cfg.cql.bc_alpha = bc_alpha;
+    cfg.rl.actor_lr = 2e-3;
+    let mut l = learner(Algo::Cql, &cfg, &ds);
+    let all = tch::Tensor::arange(ds.len() as i64, (Kind::Int64, Device::Cpu));
+    let b = ds.batch(&all);
+    let mut first = None;
+    let mut last = f64::NAN;
+    for _ in 0..steps {
+        if let Some(e) = l.update(&b).unwrap().get(Metric::BcErr) {
+            first.get_or_insert(e);
+            last = e;
+        }
+    }
+    (first.unwrap(), last)
+}
+
+#[test]
+fn cql_bc_term_keeps_the_actor_on_the_labels() {
+    // A small bc_alpha: the BC term dominates the actor's loss.
+    let (first, with_bc) = cql_bc_err(0.01, 400);
+    let (_, without) = cql_bc_err(0.0, 400);
+    assert!(with_bc < 0.5 * first, "the BC term did not pull the actor: {first} -> {with_bc}");
+    assert!(with_bc < 0.5 * without, "with the BC term {with_bc}, without {without}");
+}
+
+#[test]
 fn bc_drives_the_error_on_a_tiny_dataset_near_zero() {
     let _rng = seeded(13);
     let ds = synth(&SynthConfig { episodes: 2, steps_per_episode: 16, k: 3, l: 16, ..SynthConfig::default() });

@@ -29,6 +29,11 @@ pub struct EvalArgs {
     /// config).
     #[arg(long, value_parser = parse_executor)]
     pub executor: Option<seg_world::Executor>,
+    /// Run a shadow expert beside the policy (fed the policy's states, never driving) and
+    /// keep both actions per tick in `episodes.json` (`shadow`), a diagnostic of where
+    /// the policy's error grows; `--out` then also writes `shadow.md`.
+    #[arg(long)]
+    pub shadow: bool,
     /// Task types, comma separated.
     #[arg(long, value_delimiter = ',', default_value = "i,ii,iii")]
     pub types: Vec<TaskType>,
@@ -77,6 +82,7 @@ impl EvalArgs {
             record: self.render_dir.is_some(),
             method: self.method.clone(),
             executor: self.executor,
+            shadow: self.shadow,
         }
     }
 }
@@ -185,6 +191,17 @@ pub fn write_outputs(dir: &Path, run: &EvalRun, tables: &[Table]) -> anyhow::Res
         "episodes.json".to_owned(),
         serde_json::to_string(&run.episodes)? + "\n",
     )?;
+    if let Some(md) = crate::eval::shadow_summary(&run.episodes) {
+        write(
+            "shadow.md".to_owned(),
+            format!(
+                "# {} against a shadow expert on its own states\n\nThe policy's continuous action against the noise-free \
+                 expert's proposal for the same state (the expert tracks its own plan from the episode's start, never \
+                 drives). Actions normalised to [-1, 1].\n\n{md}",
+                run.method
+            ),
+        )?;
+    }
     write(
         "breakdown.md".to_owned(),
         format!("# Where the episodes of {} end\n\n{}", run.method, crate::eval::breakdown(&run.episodes)),

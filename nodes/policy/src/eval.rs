@@ -88,6 +88,10 @@ pub struct EvalOptions {
     pub method: Option<String>,
     /// How the policy's actions become grid actions (default: the checkpoint's).
     pub executor: Option<seg_world::Executor>,
+    /// Also run a shadow expert (noise-free, fed the policy's own states; it never
+    /// drives) and keep its proposal beside the policy's action at every tick
+    /// ([`EvalEpisode::shadow`]): where the policy's error grows before a failure.
+    pub shadow: bool,
 }
 
 impl Default for EvalOptions {
@@ -101,6 +105,7 @@ impl Default for EvalOptions {
             record: false,
             method: None,
             executor: None,
+            shadow: false,
         }
     }
 }
@@ -134,6 +139,11 @@ pub struct EvalEpisode {
     pub result: EpisodeResult,
     /// The EV's executed actions.
     pub ev_actions: Vec<[f64; 3]>,
+    /// With [`EvalOptions::shadow`]: per tick, the policy's continuous action and the
+    /// shadow expert's proposal for the same state (`[policy a1, a2, a3, expert a1, a2,
+    /// a3]`, f32).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub shadow: Vec<[f32; 6]>,
 }
 
 /// An evaluation's outcome.
@@ -192,6 +202,18 @@ pub fn run_policy_episode(
     spec: EpisodeSpec,
     record: bool,
 ) -> anyhow::Result<(EvalEpisode, EpisodeRecord)> {
+    run_policy_episode_with(env_cfg, lidar, driver, spec, record, false)
+}
+
+/// [`run_policy_episode`], with a shadow expert when `shadow` ([`EvalOptions::shadow`]).
+pub fn run_policy_episode_with(
+    env_cfg: &EnvConfig,
+    lidar: &Lidar,
+    driver: &mut PolicyDriver,
+    spec: EpisodeSpec,
+    record: bool,
+    shadow: bool,
+) -> anyhow::Result<(EvalEpisode, EpisodeRecord)> {
     let scenario =
         Scenario::generate(env_cfg, spec.seed, spec.task_type, spec.slot).with_context(|| {
             format!(
@@ -203,6 +225,12 @@ pub fn run_policy_episode(
     let mut ov =
         seg_expert::node::driver_for(Agent::Ov, &env, 0.0).context("building the OV's expert")?;
     driver.start_episode(env.ev_target());
+    let mut shadow_expert = if shadow {
+        seg_expert::node::driver_for(Agent::Ego, &env, 0.0).context("building the shadow expert")?
+    } else {
+        None
+    };
+    let mut shadow_rows = Vec::new();
     let mut ticks = Vec::new();
     let mut actions = Vec::new();
     while !env.done() {
@@ -218,6 +246,11 @@ pub fn run_policy_episode(
             )
         })?;
         let (ev_in, ov_in) = ExpertPair::inputs(&env);
+        if let Some(x) = shadow_expert.as_mut() {
+            let p = x.act(&ev_in).proposal.clamped().to_array();
+            let c = a.continuous.to_array();
+            shadow_rows.push([c[0], c[1], c[2], p[0], p[1], p[2]].map(|v| v as f32));
+        }
         let ov_out = ov.as_mut().zip(ov_in.as_ref()).map(|(d, i)| d.act(i));
         let status = env.step(a.action, ov_out.as_ref().map(|o| o.executed));
         actions.push(a.action.to_array());
@@ -256,6 +289,7 @@ pub fn run_policy_episode(
         ticks: u32::try_from(env.tick()).unwrap_or(u32::MAX),
         result: result.clone(),
         ev_actions: actions,
+        shadow: shadow_rows,
     };
     let rec = EpisodeRecord {
         spec,
@@ -322,8 +356,14 @@ pub fn evaluate(
                     if i >= specs.len() {
                         break;
                     }
-                    let r =
-                        run_policy_episode(&env_cfg, &lidar, &mut driver, specs[i], opts.record);
+                    let r = run_policy_episode_with(
+                        &env_cfg,
+                        &lidar,
+                        &mut driver,
+                        specs[i],
+                        opts.record,
+                        opts.shadow,
+                    );
                     if let Ok((ep, _)) = &r {
                         progress(done.fetch_add(1, Ordering::Relaxed) + 1, ep);
                     }
@@ -427,6 +467,70 @@ pub fn breakdown(episodes: &[EvalEpisode]) -> String {
         );
     }
     s
+}
+
+/// The shadow expert's view ([`EvalOptions::shadow`]) as Markdown: per (task type, slot)
+/// and outcome, the mean absolute difference between the policy's action and the
+/// shadow expert's proposal in acceleration and steering, and the share of ticks with
+/// the other gear, over whole episodes and over their last 3 s (30 ticks). `None` when
+/// no episode has shadow rows.
+pub fn shadow_summary(episodes: &[EvalEpisode]) -> Option<String> {
+    use std::collections::BTreeMap;
+    use std::fmt::Write as _;
+    #[derive(Default)]
+    struct Acc {
+        episodes: usize,
+        n: usize,
+        accel: f64,
+        steer: f64,
+        gear: usize,
+        last_n: usize,
+        last_accel: f64,
+        last_steer: f64,
+        last_gear: usize,
+    }
+    if episodes.iter().all(|e| e.shadow.is_empty()) {
+        return None;
+    }
+    let mut cells: BTreeMap<(TaskType, u8, &'static str), Acc> = BTreeMap::new();
+    for e in episodes.iter().filter(|e| !e.shadow.is_empty()) {
+        let acc = cells.entry((e.task_type, e.slot, e.result.outcome.as_str())).or_default();
+        acc.episodes += 1;
+        let last_from = e.shadow.len().saturating_sub(30);
+        for (i, r) in e.shadow.iter().enumerate() {
+            let (da, ds) = (f64::from((r[0] - r[3]).abs()), f64::from((r[1] - r[4]).abs()));
+            let gear = usize::from((r[2] >= 0.0) != (r[5] >= 0.0));
+            acc.n += 1;
+            acc.accel += da;
+            acc.steer += ds;
+            acc.gear += gear;
+            if i >= last_from {
+                acc.last_n += 1;
+                acc.last_accel += da;
+                acc.last_steer += ds;
+                acc.last_gear += gear;
+            }
+        }
+    }
+    let mut s = String::from(
+        "| type | slot | outcome | episodes | mean abs accel diff | mean abs steer diff | other gear (%) | last 3 s: accel | steer | other gear (%) |\n\
+         |---|---|---|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    for ((t, slot, outcome), a) in &cells {
+        let (n, l) = (a.n.max(1) as f64, a.last_n.max(1) as f64);
+        let _ = writeln!(
+            s,
+            "| {t} | S{slot} | {outcome} | {} | {:.3} | {:.3} | {:.1} | {:.3} | {:.3} | {:.1} |",
+            a.episodes,
+            a.accel / n,
+            a.steer / n,
+            100.0 * a.gear as f64 / n,
+            a.last_accel / l,
+            a.last_steer / l,
+            100.0 * a.last_gear as f64 / l
+        );
+    }
+    Some(s)
 }
 
 /// Fails if any evaluation episode's scenario seed is one of `dataset_seeds`.
@@ -634,6 +738,7 @@ pub fn read_graph_results(summary_path: &Path, mcap: &Path) -> anyhow::Result<Ve
             ticks: s.ticks,
             result,
             ev_actions: s.ev_actions.clone(),
+            shadow: Vec::new(),
         });
     }
     Ok(out)
