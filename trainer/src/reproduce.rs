@@ -191,12 +191,14 @@ impl ReproduceConfig {
     ///
     /// The collection covers every slot but S11/S12 ([`wide_slots`]: beyond the
     /// paper's S15/S16, still offline, still the noisy expert), 10 episodes per (type,
-    /// slot) cell (900 episodes); CQL trains 20 + 10 epochs, the other methods at most
-    /// 2,000 stage 2 gradient steps from CQL's stage 1; 40 evaluation episodes per cell
-    /// (80 per task type and split); libtorch on both cores.
+    /// slot) cell (900 episodes, seed 7: `models/best`'s data); CQL trains 40 + 10 epochs
+    /// (`models/best`'s recipe), the other methods at most 2,000 stage 2 gradient steps
+    /// from CQL's stage 1; 40 evaluation episodes per cell (80 per task type and split);
+    /// libtorch on both cores.
     pub fn quick() -> Self {
         let mut c = Self::paper();
-        c.collect = CollectSettings { episodes_per_cell: 10, seed: 1, slots: wide_slots() };
+        c.collect = CollectSettings { episodes_per_cell: 10, seed: 7, slots: wide_slots() };
+        c.train.epochs_bc = 40;
         c.train.epochs_rl = 10;
         c.train.baseline_steps = 2000;
         c.train.threads = 2;
@@ -619,7 +621,10 @@ fn method_label(method: &str) -> String {
 /// paper's: the number of episodes, and the strict TSR.
 pub fn comparison_markdown(split: &str, tables: &[Table]) -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "| Method | Task type | Episodes | TSR (%) | TFR (%) | CR (%) | TR (%) | APE (m) | AOE (deg) | APT (s) | strict TSR (%) |");
+    let _ = writeln!(
+        s,
+        "| Method | Task type | Episodes | TSR (%) [95 % CI] | TFR (%) [95 % CI] | CR (%) [95 % CI] | TR (%) [95 % CI] | APE (m) | AOE (deg) | APT (s) | strict TSR (%) |"
+    );
     let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     let mut rows: Vec<&seg_sim::report::TableRow> = tables.iter().filter(|t| t.split == split).flat_map(|t| &t.rows).collect();
     let rank = |m: &str| PAPER_ORDER.iter().position(|x| *x == m).unwrap_or(PAPER_ORDER.len());
@@ -628,24 +633,25 @@ pub fn comparison_markdown(split: &str, tables: &[Table]) -> String {
     for r in rows {
         let m = &r.metrics;
         let p = paper_row(split, &r.method, r.task_type);
-        let cell = |ours: Option<f64>, i: usize, digits: usize| {
-            let o = ours.map_or_else(|| "-".to_owned(), |v| format!("{v:.digits$}"));
-            match p {
-                Some(p) => format!("{o} ({:.digits$})", p[i]),
-                None => o,
-            }
+        let with_paper = |o: String, i: usize, digits: usize| match p {
+            Some(p) => format!("{o} ({:.digits$})", p[i]),
+            None => o,
         };
-        let pct = |v: f64| Some(100.0 * v);
+        let cell = |ours: Option<f64>, i: usize, digits: usize| {
+            with_paper(ours.map_or_else(|| "-".to_owned(), |v| format!("{v:.digits$}")), i, digits)
+        };
+        // A rate with its 95 % Wilson interval, the paper's value after it.
+        let rate = |v: f64, ci: [f64; 2], i: usize| with_paper(seg_sim::report::rate_ci(v, ci), i, 2);
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.2} |",
             method_label(&r.method),
             r.task_type,
             m.episodes,
-            cell(pct(m.tsr), 0, 2),
-            cell(pct(m.tfr), 1, 2),
-            cell(pct(m.cr), 2, 2),
-            cell(pct(m.tr), 3, 2),
+            rate(m.tsr, m.tsr_ci95, 0),
+            rate(m.tfr, m.tfr_ci95, 1),
+            rate(m.cr, m.cr_ci95, 2),
+            rate(m.tr, m.tr_ci95, 3),
             cell(m.ape_m, 4, 3),
             cell(m.aoe_deg, 5, 3),
             cell(m.apt_s, 6, 3),
@@ -899,7 +905,15 @@ mod tests {
                 .unwrap();
                 let p = paper.iter().find(|(m, _)| m == method).unwrap().1;
                 for (i, r) in ours.rows.iter().enumerate() {
-                    let cell = format!("| {label} | {} | 2 | {:.2} ({:.2}) | ", r.task_type, 100.0 * r.metrics.tsr, p[i][0]);
+                    let ci = r.metrics.tsr_ci95;
+                    let cell = format!(
+                        "| {label} | {} | 2 | {:.2} [{:.1}, {:.1}] ({:.2}) | ",
+                        r.task_type,
+                        100.0 * r.metrics.tsr,
+                        100.0 * ci[0],
+                        100.0 * ci[1],
+                        p[i][0]
+                    );
                     assert!(rows[3 * k + i].starts_with(&cell), "{} should start with {cell}", rows[3 * k + i]);
                 }
             }
