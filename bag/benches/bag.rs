@@ -61,46 +61,28 @@ fn record_through_zenoh(dir: &Path, msgs: &[SynthMessage], last_episode: u32) ->
     let out = dir.join("zenoh.mcap");
     let ep = free_tcp_endpoint().unwrap();
     let shutdown = Shutdown::new();
-    let rec_node = Node::open(
-        "recorder",
-        &CommonArgs::with_endpoints(ns, std::slice::from_ref(&ep), &[]),
-        shutdown.clone(),
-    )
-    .unwrap();
+    let rec_node =
+        Node::open("recorder", &CommonArgs::with_endpoints(ns, std::slice::from_ref(&ep), &[]), shutdown.clone())
+            .unwrap();
     let config = RecordConfig {
         out,
-        params: RecorderParams {
-            progress_interval_s: 0.0,
-            ..RecorderParams::default()
-        },
+        params: RecorderParams { progress_interval_s: 0.0, ..RecorderParams::default() },
         metadata: vec![],
     };
     let recorder = std::thread::spawn(move || run(&config, rec_node).unwrap());
-    let sim = Node::open(
-        "sim",
-        &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], &[ep]),
-        Shutdown::new(),
-    )
-    .unwrap();
-    sim.wait_for_roles(&["recorder".into()], Duration::from_secs(20))
+    let sim = Node::open("sim", &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], &[ep]), Shutdown::new())
         .unwrap();
+    sim.wait_for_roles(&["recorder".into()], Duration::from_secs(20)).unwrap();
     let mut pubs = BTreeMap::new();
     for m in msgs {
         let key = format!("{ns}/{}", m.suffix);
         pubs.entry(key.clone()).or_insert_with(|| {
-            sim.session()
-                .declare_publisher(key)
-                .congestion_control(CongestionControl::Block)
-                .wait()
-                .unwrap()
+            sim.session().declare_publisher(key).congestion_control(CongestionControl::Block).wait().unwrap()
         });
     }
     let t = Instant::now();
     for m in msgs {
-        pubs[&format!("{ns}/{}", m.suffix)]
-            .put(m.payload.clone())
-            .wait()
-            .unwrap();
+        pubs[&format!("{ns}/{}", m.suffix)].put(m.payload.clone()).wait().unwrap();
     }
     wait_for_ack(&sim, last_episode, Duration::from_mins(2)).unwrap();
     let elapsed = t.elapsed().as_secs_f64();
@@ -112,10 +94,7 @@ fn record_through_zenoh(dir: &Path, msgs: &[SynthMessage], last_episode: u32) ->
 }
 
 fn main() {
-    let filter: Vec<String> = std::env::args()
-        .skip(1)
-        .filter(|a| !a.starts_with("--"))
-        .collect();
+    let filter: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
     let wanted = |name: &str| filter.is_empty() || filter.iter().any(|f| name.contains(f.as_str()));
     let spec = SynthSpec::per_task_type(4, 300);
     let episodes = spec.episodes.len();
@@ -147,11 +126,7 @@ fn main() {
     if wanted("record") {
         let last = u32::try_from(episodes - 1).unwrap();
         // The publishing phase alone (sessions and recorder set up before the clock starts).
-        let t_inner = median(
-            (0..RUNS)
-                .map(|_| record_through_zenoh(dir.path(), &msgs, last))
-                .collect(),
-        );
+        let t_inner = median((0..RUNS).map(|_| record_through_zenoh(dir.path(), &msgs, last)).collect());
         println!(
             "record   {:>10.0} msgs/s  {:>7.0} ticks/s through zenoh (first put -> last episode written and acknowledged)",
             n / t_inner,
@@ -159,30 +134,12 @@ fn main() {
         );
     }
     if wanted("read") {
-        let (t, count) = time(|| {
-            Bag::open(&path)
-                .unwrap()
-                .messages()
-                .map(Result::unwrap)
-                .count()
-        });
+        let (t, count) = time(|| Bag::open(&path).unwrap().messages().map(Result::unwrap).count());
         assert_eq!(count, msgs.len());
-        println!(
-            "read     {:>10.0} msgs/s  (all topics, log-time order)",
-            n / t
-        );
-        let (t, scans) = time(|| {
-            Bag::open(&path)
-                .unwrap()
-                .read::<LaserScan>("/ego/scan")
-                .unwrap()
-                .map(Result::unwrap)
-                .count()
-        });
-        println!(
-            "read     {:>10.0} scans/s (/ego/scan decoded as LaserScan)",
-            scans as f64 / t
-        );
+        println!("read     {:>10.0} msgs/s  (all topics, log-time order)", n / t);
+        let (t, scans) =
+            time(|| Bag::open(&path).unwrap().read::<LaserScan>("/ego/scan").unwrap().map(Result::unwrap).count());
+        println!("read     {:>10.0} scans/s (/ego/scan decoded as LaserScan)", scans as f64 / t);
     }
     if wanted("recover") {
         let bytes = std::fs::read(&path).unwrap();

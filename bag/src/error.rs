@@ -118,16 +118,10 @@ impl From<seg_node::NodeError> for BagError {
 
 impl BagError {
     pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        BagError::Io {
-            path: path.into(),
-            source,
-        }
+        BagError::Io { path: path.into(), source }
     }
 
     pub(crate) fn mcap(path: impl Into<PathBuf>, source: mcap::McapError) -> Self {
-        BagError::Mcap {
-            path: path.into(),
-            source,
-        }
+        BagError::Mcap { path: path.into(), source }
     }
 }

@@ -114,9 +114,7 @@ impl EpisodeRow {
     fn started(e: &EpisodeEvent, start_s: f64) -> Self {
         Self {
             episode: e.episode,
-            task_type: TaskType::try_from(e.scenario.task_type)
-                .map_or("?", TaskType::roman)
-                .to_owned(),
+            task_type: TaskType::try_from(e.scenario.task_type).map_or("?", TaskType::roman).to_owned(),
             ev_slot: e.scenario.ev_slot,
             seed: e.scenario.seed,
             outcome: None,
@@ -142,9 +140,7 @@ impl BagInfo {
         for f in bag.files() {
             let (lost_bytes, note) = match f.state() {
                 FileState::Finalised => (0, None),
-                FileState::Unfinalised { lost_bytes, reason } => {
-                    (*lost_bytes, Some(reason.clone()))
-                }
+                FileState::Unfinalised { lost_bytes, reason } => (*lost_bytes, Some(reason.clone())),
             };
             if let Some((a, b)) = f.time_range() {
                 start = Some(start.map_or(a, |s| s.min(a)));
@@ -173,19 +169,12 @@ impl BagInfo {
                 count: t.count,
             })
             .collect();
-        let malformed = topics
-            .iter()
-            .filter(|t| t.topic.starts_with(MALFORMED_PREFIX))
-            .map(|t| t.count)
-            .sum();
+        let malformed = topics.iter().filter(|t| t.topic.starts_with(MALFORMED_PREFIX)).map(|t| t.count).sum();
 
         let mut episodes: Vec<EpisodeRow> = Vec::new();
         let mut bad_episode_events = 0;
         let episode_topic = format!("/{}", suffix::EPISODE);
-        if topics
-            .iter()
-            .any(|t| t.topic == episode_topic && t.type_name == EpisodeEvent::TYPE_NAME)
-        {
+        if topics.iter().any(|t| t.topic == episode_topic && t.type_name == EpisodeEvent::TYPE_NAME) {
             for event in bag.read::<EpisodeEvent>(&episode_topic)? {
                 let Ok(event) = event else {
                     bad_episode_events += 1;
@@ -197,17 +186,10 @@ impl BagInfo {
                     episodes.push(EpisodeRow::started(e, t));
                 } else if e.kind == EpisodeEvent::KIND_END {
                     // An end without its start (recording began mid-episode) still counts.
-                    if !episodes
-                        .iter()
-                        .any(|r| r.episode == e.episode && r.end_s.is_none())
-                    {
+                    if !episodes.iter().any(|r| r.episode == e.episode && r.end_s.is_none()) {
                         episodes.push(EpisodeRow::started(e, t));
                     }
-                    if let Some(row) = episodes
-                        .iter_mut()
-                        .rev()
-                        .find(|r| r.episode == e.episode && r.end_s.is_none())
-                    {
+                    if let Some(row) = episodes.iter_mut().rev().find(|r| r.episode == e.episode && r.end_s.is_none()) {
                         row.outcome = Some(match e.outcome() {
                             Ok(Some(o)) => outcome_name(o).to_owned(),
                             Ok(None) => "none".to_owned(),
@@ -224,9 +206,7 @@ impl BagInfo {
         }
         let mut outcomes = BTreeMap::new();
         for e in &episodes {
-            *outcomes
-                .entry(e.outcome.clone().unwrap_or_else(|| "running".to_owned()))
-                .or_insert(0) += 1;
+            *outcomes.entry(e.outcome.clone().unwrap_or_else(|| "running".to_owned())).or_insert(0) += 1;
         }
         Ok(Self {
             path: bag.path().display().to_string(),
@@ -251,11 +231,7 @@ impl BagInfo {
             let state = if f.finalised {
                 "finalised".to_owned()
             } else {
-                format!(
-                    "UNFINALISED, {} bytes lost at the end: {}",
-                    f.lost_bytes,
-                    f.note.as_deref().unwrap_or("")
-                )
+                format!("UNFINALISED, {} bytes lost at the end: {}", f.lost_bytes, f.note.as_deref().unwrap_or(""))
             };
             let _ = writeln!(
                 s,
@@ -272,38 +248,14 @@ impl BagInfo {
             }
             _ => "empty".to_owned(),
         };
-        let _ = writeln!(
-            s,
-            "messages:  {} ({} malformed)",
-            self.messages, self.malformed
-        );
+        let _ = writeln!(s, "messages:  {} ({} malformed)", self.messages, self.malformed);
         let _ = writeln!(s, "time:      {span}");
         let _ = writeln!(s);
-        let w_topic = self
-            .topics
-            .iter()
-            .map(|t| t.topic.len())
-            .max()
-            .unwrap_or(5)
-            .max(5);
-        let w_type = self
-            .topics
-            .iter()
-            .map(|t| t.type_name.len())
-            .max()
-            .unwrap_or(4)
-            .max(4);
-        let _ = writeln!(
-            s,
-            "{:<w_topic$}  {:<w_type$}  {:>9}",
-            "topic", "type", "messages"
-        );
+        let w_topic = self.topics.iter().map(|t| t.topic.len()).max().unwrap_or(5).max(5);
+        let w_type = self.topics.iter().map(|t| t.type_name.len()).max().unwrap_or(4).max(4);
+        let _ = writeln!(s, "{:<w_topic$}  {:<w_type$}  {:>9}", "topic", "type", "messages");
         for t in &self.topics {
-            let ty = if t.has_schema {
-                t.type_name.clone()
-            } else {
-                format!("{} (no schema)", t.type_name)
-            };
+            let ty = if t.has_schema { t.type_name.clone() } else { format!("{} (no schema)", t.type_name) };
             let _ = writeln!(s, "{:<w_topic$}  {:<w_type$}  {:>9}", t.topic, ty, t.count);
         }
         if !self.episodes.is_empty() {
@@ -321,30 +273,16 @@ impl BagInfo {
                     e.task_type,
                     format!("S{}", e.ev_slot),
                     e.outcome.as_deref().unwrap_or("(running)"),
-                    e.duration_s
-                        .map_or_else(|| "-".to_owned(), |d| format!("{d:.1} s")),
+                    e.duration_s.map_or_else(|| "-".to_owned(), |d| format!("{d:.1} s")),
                     e.ticks.map_or_else(|| "-".to_owned(), |t| t.to_string()),
                     format!("{:.1} s", e.start_s),
                 );
             }
-            let summary: Vec<String> = self
-                .outcomes
-                .iter()
-                .map(|(k, v)| format!("{k} {v}"))
-                .collect();
-            let _ = writeln!(
-                s,
-                "episodes:  {} ({})",
-                self.episodes.len(),
-                summary.join(", ")
-            );
+            let summary: Vec<String> = self.outcomes.iter().map(|(k, v)| format!("{k} {v}")).collect();
+            let _ = writeln!(s, "episodes:  {} ({})", self.episodes.len(), summary.join(", "));
         }
         if self.bad_episode_events > 0 {
-            let _ = writeln!(
-                s,
-                "warning:   {} /episode payloads did not decode",
-                self.bad_episode_events
-            );
+            let _ = writeln!(s, "warning:   {} /episode payloads did not decode", self.bad_episode_events);
         }
         s
     }

@@ -30,8 +30,6 @@ pub mod writer;
 
 pub use error::BagError;
 pub use info::BagInfo;
-pub use reader::{
-    Bag, BagFile, BagMessage, ChannelInfo, FileState, Messages, Stamped, TopicSummary, Typed,
-};
+pub use reader::{Bag, BagFile, BagMessage, ChannelInfo, FileState, Messages, Stamped, TopicSummary, Typed};
 pub use recover::{RecoverReport, recover};
 pub use writer::{BagWriter, ChannelId, ChannelKind, WriteSummary, WriterOptions};

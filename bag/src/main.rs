@@ -23,11 +23,7 @@ use seg_bag::{Bag, BagInfo, recover};
 use seg_node::{CommonArgs, Node, Shutdown, init_tracing, load_params};
 
 #[derive(Parser, Debug)]
-#[command(
-    name = "seg-bag",
-    version,
-    about = "Record, inspect, recover and replay SEG-Parking MCAP recordings"
-)]
+#[command(name = "seg-bag", version, about = "Record, inspect, recover and replay SEG-Parking MCAP recordings")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -139,12 +135,8 @@ fn main() {
 }
 
 fn text_record(path: &Path) -> Result<BTreeMap<String, String>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    Ok(BTreeMap::from([
-        ("path".to_owned(), path.display().to_string()),
-        ("toml".to_owned(), text),
-    ]))
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(BTreeMap::from([("path".to_owned(), path.display().to_string()), ("toml".to_owned(), text)]))
 }
 
 fn record(a: &RecordArgs) -> Result<()> {
@@ -152,15 +144,10 @@ fn record(a: &RecordArgs) -> Result<()> {
     if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let started_ms = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis());
+    let started_ms = SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_millis());
     let args: Vec<String> = std::env::args().collect();
     let mut recorder_meta = BTreeMap::from([
-        (
-            "tool".to_owned(),
-            format!("seg-bag {}", env!("CARGO_PKG_VERSION")),
-        ),
+        ("tool".to_owned(), format!("seg-bag {}", env!("CARGO_PKG_VERSION"))),
         ("namespace".to_owned(), a.common.namespace().to_owned()),
         ("out".to_owned(), a.out.display().to_string()),
         ("args".to_owned(), serde_json::to_string(&args)?),
@@ -168,10 +155,7 @@ fn record(a: &RecordArgs) -> Result<()> {
         ("params".to_owned(), serde_json::to_string(&params)?),
         (
             "zenoh_config".to_owned(),
-            a.common.zenoh_config.as_ref().map_or_else(
-                || "embedded default".to_owned(),
-                |p| p.display().to_string(),
-            ),
+            a.common.zenoh_config.as_ref().map_or_else(|| "embedded default".to_owned(), |p| p.display().to_string()),
         ),
     ]);
     if let Some(p) = &a.common.params {
@@ -179,11 +163,7 @@ fn record(a: &RecordArgs) -> Result<()> {
     }
     let mut metadata = vec![("seg.recorder".to_owned(), recorder_meta)];
     let graph = a.graph.clone().or_else(|| {
-        let beside = a
-            .out
-            .parent()
-            .unwrap_or_else(|| Path::new("."))
-            .join("graph.toml");
+        let beside = a.out.parent().unwrap_or_else(|| Path::new(".")).join("graph.toml");
         beside.is_file().then_some(beside)
     });
     if let Some(graph) = &graph {
@@ -196,18 +176,11 @@ fn record(a: &RecordArgs) -> Result<()> {
         }
         metadata.push(("seg.zenoh".to_owned(), m));
     }
-    let config = RecordConfig {
-        out: a.out.clone(),
-        params,
-        metadata,
-    };
+    let config = RecordConfig { out: a.out.clone(), params, metadata };
     let node = Node::open(ROLE, &a.common, Shutdown::on_signals())?;
     let report = run(&config, node)?;
     if report.malformed() > 0 {
-        tracing::warn!(
-            "{} payloads did not decode as their topic's type",
-            report.malformed()
-        );
+        tracing::warn!("{} payloads did not decode as their topic's type", report.malformed());
     }
     Ok(())
 }
@@ -227,16 +200,10 @@ fn recover_cmd(a: &RecoverArgs) -> Result<()> {
     if a.output.exists() {
         let same = std::fs::canonicalize(&a.input).ok() == std::fs::canonicalize(&a.output).ok();
         if same {
-            bail!(
-                "OUT {} is the input file; write the recovered file elsewhere",
-                a.output.display()
-            );
+            bail!("OUT {} is the input file; write the recovered file elsewhere", a.output.display());
         }
         if !a.force {
-            bail!(
-                "{} exists (use --force to overwrite it)",
-                a.output.display()
-            );
+            bail!("{} exists (use --force to overwrite it)", a.output.display());
         }
     }
     let report = recover(&a.input, &a.output)?;
@@ -244,11 +211,7 @@ fn recover_cmd(a: &RecoverArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
     }
-    println!(
-        "recovered {} -> {}",
-        report.input.display(),
-        report.output.display()
-    );
+    println!("recovered {} -> {}", report.input.display(), report.output.display());
     println!(
         "  kept:  {} messages in {} complete chunks, {} metadata records, {} attachments",
         report.messages,
@@ -260,21 +223,11 @@ fn recover_cmd(a: &RecoverArgs) -> Result<()> {
         println!("         {topic:<28} {n:>9}");
     }
     if let Some((a, b)) = report.log_time_range {
-        println!(
-            "  time:  {:.3} s .. {:.3} s (log time)",
-            a as f64 * 1e-9,
-            b as f64 * 1e-9
-        );
+        println!("  time:  {:.3} s .. {:.3} s (log time)", a as f64 * 1e-9, b as f64 * 1e-9);
     }
-    println!(
-        "  read:  {} of {} bytes; {}",
-        report.valid_len, report.input_len, report.end
-    );
+    println!("  read:  {} of {} bytes; {}", report.valid_len, report.input_len, report.end);
     if report.lost_bytes() > 0 {
-        println!(
-            "  lost:  the last {} bytes (the incomplete record above: at most one chunk)",
-            report.lost_bytes()
-        );
+        println!("  lost:  the last {} bytes (the incomplete record above: at most one chunk)", report.lost_bytes());
     } else {
         println!("  lost:  nothing");
     }
@@ -282,20 +235,14 @@ fn recover_cmd(a: &RecoverArgs) -> Result<()> {
         println!("  lost:  the damaged chunk at byte {offset}: {why}");
     }
     if report.orphan_messages > 0 {
-        println!(
-            "  lost:  {} messages of undefined channels",
-            report.orphan_messages
-        );
+        println!("  lost:  {} messages of undefined channels", report.orphan_messages);
     }
     Ok(())
 }
 
 fn play_cmd(a: &PlayArgs) -> Result<()> {
     if !(a.rate >= 0.0 && a.rate.is_finite()) {
-        bail!(
-            "--rate must be a finite number >= 0 (0 = as fast as possible), got {}",
-            a.rate
-        );
+        bail!("--rate must be a finite number >= 0 (0 = as fast as possible), got {}", a.rate);
     }
     if a.rerun {
         return play_rerun(a);
@@ -315,11 +262,7 @@ fn play_cmd(a: &PlayArgs) -> Result<()> {
         report.per_key.len(),
         report.wall_s,
         report.passes,
-        if report.interrupted {
-            ", interrupted"
-        } else {
-            ""
-        }
+        if report.interrupted { ", interrupted" } else { "" }
     );
     node.close();
     Ok(())

@@ -29,12 +29,7 @@ pub struct PlayOptions {
 
 impl Default for PlayOptions {
     fn default() -> Self {
-        Self {
-            rate: 1.0,
-            topics: Vec::new(),
-            namespace: seg_msgs::topics::DEFAULT_NAMESPACE.to_owned(),
-            repeat: false,
-        }
+        Self { rate: 1.0, topics: Vec::new(), namespace: seg_msgs::topics::DEFAULT_NAMESPACE.to_owned(), repeat: false }
     }
 }
 
@@ -55,11 +50,7 @@ pub struct PlayReport {
 
 /// The key expression a recorded topic is published on.
 pub fn key_for(namespace: &str, topic: &str) -> String {
-    format!(
-        "{}/{}",
-        namespace.trim_end_matches('/'),
-        topic.trim_start_matches('/')
-    )
+    format!("{}/{}", namespace.trim_end_matches('/'), topic.trim_start_matches('/'))
 }
 
 /// Publishes the messages of `bag` on `session` (reliable, blocking congestion
@@ -79,11 +70,7 @@ pub fn play(
     let mut origin: Option<(Instant, u64)> = None;
     loop {
         report.passes += 1;
-        let messages = if topics.is_empty() {
-            bag.messages()
-        } else {
-            bag.messages_on(&topics)?
-        };
+        let messages = if topics.is_empty() { bag.messages() } else { bag.messages_on(&topics)? };
         let mut last_log: Option<u64> = None;
         for m in messages {
             let m = m?;
@@ -115,9 +102,7 @@ pub fn play(
                     .declare_publisher(key.clone())
                     .congestion_control(CongestionControl::Block)
                     .wait()
-                    .map_err(|e| {
-                        seg_node::NodeError::zenoh(format!("declaring publisher on `{key}`"), e)
-                    })?;
+                    .map_err(|e| seg_node::NodeError::zenoh(format!("declaring publisher on `{key}`"), e))?;
                 publishers.insert(key.clone(), publisher);
             }
             if let Some(publisher) = publishers.get(&key) {

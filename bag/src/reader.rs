@@ -10,9 +10,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use mcap::records::{MessageHeader, Record};
-use mcap::sans_io::indexed_reader::{
-    IndexedReadEvent, IndexedReader, IndexedReaderOptions, ReadOrder,
-};
+use mcap::sans_io::indexed_reader::{IndexedReadEvent, IndexedReader, IndexedReaderOptions, ReadOrder};
 use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader, SummaryReaderOptions};
 use seg_msgs::Message;
 
@@ -41,9 +39,7 @@ impl ChannelInfo {
     /// The type its payloads have or should have had: the schema name, else the
     /// declared type of the channel metadata.
     pub fn declared_type(&self) -> Option<&str> {
-        self.type_name
-            .as_deref()
-            .or_else(|| self.metadata.get(META_DECLARED_TYPE).map(String::as_str))
+        self.type_name.as_deref().or_else(|| self.metadata.get(META_DECLARED_TYPE).map(String::as_str))
     }
 }
 
@@ -82,29 +78,19 @@ impl BagFile {
     /// records (warning that it is unfinalised and how much is lost).
     pub fn open(path: impl AsRef<Path>) -> Result<Self, BagError> {
         let path = path.as_ref();
-        let mut file = File::open(path).map_err(|source| BagError::Open {
-            path: path.to_owned(),
-            source,
-        })?;
+        let mut file = File::open(path).map_err(|source| BagError::Open { path: path.to_owned(), source })?;
         let len = file.metadata().map_err(|e| BagError::io(path, e))?.len();
         let mut magic = [0u8; 8];
         let head = read_up_to(&mut file, &mut magic).map_err(|e| BagError::io(path, e))?;
         if magic[..head] != mcap::MAGIC[..head] {
-            return Err(BagError::NotMcap {
-                path: path.to_owned(),
-            });
+            return Err(BagError::NotMcap { path: path.to_owned() });
         }
         match read_summary(&mut file, len) {
             Ok(Some(summary)) if usable(&summary) => Ok(Self::from_summary(path, file, summary)),
             Ok(_) => Self::from_walk(path, "it has no summary (an unfinalised recording?)"),
-            Err(
-                mcap::McapError::BadMagic
-                | mcap::McapError::BadFooter
-                | mcap::McapError::UnexpectedEof,
-            ) => Self::from_walk(
-                path,
-                "it has no footer (an unfinalised or truncated recording?)",
-            ),
+            Err(mcap::McapError::BadMagic | mcap::McapError::BadFooter | mcap::McapError::UnexpectedEof) => {
+                Self::from_walk(path, "it has no footer (an unfinalised or truncated recording?)")
+            }
             Err(e) => Self::from_walk(path, &format!("its summary cannot be read ({e})")),
         }
     }
@@ -115,33 +101,16 @@ impl BagFile {
         for index in &summary.metadata_indexes {
             match read_record(&mut file, index.offset, index.length) {
                 Ok(Some(m)) => metadata.push((m.name, m.metadata)),
-                Ok(None) => tracing::warn!(
-                    "{}: metadata index at {} is not a metadata record",
-                    path.display(),
-                    index.offset
-                ),
-                Err(e) => tracing::warn!(
-                    "{}: cannot read metadata {:?}: {e}",
-                    path.display(),
-                    index.name
-                ),
+                Ok(None) => {
+                    tracing::warn!("{}: metadata index at {} is not a metadata record", path.display(), index.offset);
+                }
+                Err(e) => tracing::warn!("{}: cannot read metadata {:?}: {e}", path.display(), index.name),
             }
         }
-        let counts = summary
-            .stats
-            .as_ref()
-            .map(|s| s.channel_message_counts.clone())
-            .unwrap_or_default();
-        let time_range = summary
-            .stats
-            .as_ref()
-            .filter(|s| s.message_count > 0)
-            .map(|s| (s.message_start_time, s.message_end_time));
-        let channels = summary
-            .channels
-            .values()
-            .map(|c| (c.id, Arc::new(channel_info(c))))
-            .collect();
+        let counts = summary.stats.as_ref().map(|s| s.channel_message_counts.clone()).unwrap_or_default();
+        let time_range =
+            summary.stats.as_ref().filter(|s| s.message_count > 0).map(|s| (s.message_start_time, s.message_end_time));
+        let channels = summary.channels.values().map(|c| (c.id, Arc::new(channel_info(c)))).collect();
         Self {
             path: Arc::from(path),
             profile,
@@ -171,12 +140,7 @@ impl BagFile {
                 Item::Channel(c) => {
                     summary.channels.insert(c.id, Arc::clone(c));
                 }
-                Item::Message {
-                    channel,
-                    header,
-                    data,
-                    in_chunk,
-                } => {
+                Item::Message { channel, header, data, in_chunk } => {
                     *counts.entry(channel.id).or_insert(0) += 1;
                     range = Some(match range {
                         None => (header.log_time, header.log_time),
@@ -195,19 +159,14 @@ impl BagFile {
         loose.sort_by_key(|(h, _)| h.log_time);
         let lost_bytes = report.file_len - report.valid_len;
         let reason = match &report.end {
-            WalkEnd::Complete => {
-                "the data section is complete, only the summary is missing".to_owned()
-            }
+            WalkEnd::Complete => "the data section is complete, only the summary is missing".to_owned(),
             WalkEnd::Unfinished => "the file ends between records".to_owned(),
             WalkEnd::Truncated { opcode, missing } => format!(
                 "the file ends inside a {} record ({missing} bytes missing)",
                 opcode.map_or_else(|| "magic".to_owned(), crate::recover::opcode_name)
             ),
             WalkEnd::BadRecord { opcode, error } => {
-                format!(
-                    "a {} record cannot be parsed ({error})",
-                    crate::recover::opcode_name(*opcode)
-                )
+                format!("a {} record cannot be parsed ({error})", crate::recover::opcode_name(*opcode))
             }
         };
         tracing::warn!(
@@ -217,11 +176,7 @@ impl BagFile {
             report.messages,
             report.chunks,
         );
-        let channels = summary
-            .channels
-            .values()
-            .map(|c| (c.id, Arc::new(channel_info(c))))
-            .collect();
+        let channels = summary.channels.values().map(|c| (c.id, Arc::new(channel_info(c)))).collect();
         Ok(Self {
             path: Arc::from(path),
             profile,
@@ -284,8 +239,7 @@ impl BagFile {
 /// Whether a summary can drive an indexed read: it has chunk indexes, or nothing to
 /// index.
 fn usable(summary: &mcap::Summary) -> bool {
-    !summary.chunk_indexes.is_empty()
-        || summary.stats.as_ref().is_some_and(|s| s.message_count == 0)
+    !summary.chunk_indexes.is_empty() || summary.stats.as_ref().is_some_and(|s| s.message_count == 0)
 }
 
 fn channel_info(c: &mcap::Channel<'_>) -> ChannelInfo {
@@ -293,11 +247,7 @@ fn channel_info(c: &mcap::Channel<'_>) -> ChannelInfo {
         id: c.id,
         topic: c.topic.clone(),
         type_name: c.schema.as_ref().map(|s| s.name.clone()),
-        schema_encoding: c
-            .schema
-            .as_ref()
-            .map(|s| s.encoding.clone())
-            .unwrap_or_default(),
+        schema_encoding: c.schema.as_ref().map(|s| s.encoding.clone()).unwrap_or_default(),
         message_encoding: c.message_encoding.clone(),
         metadata: c.metadata.clone(),
     }
@@ -317,8 +267,7 @@ fn read_up_to(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
 }
 
 fn read_summary(file: &mut File, len: u64) -> Result<Option<mcap::Summary>, mcap::McapError> {
-    let mut reader =
-        SummaryReader::new_with_options(SummaryReaderOptions::default().with_file_size(len));
+    let mut reader = SummaryReader::new_with_options(SummaryReaderOptions::default().with_file_size(len));
     while let Some(event) = reader.next_event() {
         match event? {
             SummaryReadEvent::ReadRequest(n) => {
@@ -352,11 +301,7 @@ fn read_profile(file: &mut File) -> Option<String> {
 }
 
 /// The metadata record at `offset` (`length` bytes, opcode and length included).
-fn read_record(
-    file: &mut File,
-    offset: u64,
-    length: u64,
-) -> Result<Option<mcap::records::Metadata>, mcap::McapError> {
+fn read_record(file: &mut File, offset: u64, length: u64) -> Result<Option<mcap::records::Metadata>, mcap::McapError> {
     file.seek(SeekFrom::Start(offset))?;
     let mut buf = vec![0u8; usize::try_from(length).unwrap_or(usize::MAX).min(64 << 20)];
     file.read_exact(&mut buf)?;
@@ -450,37 +395,23 @@ impl Bag {
     /// to its last complete chunk, with a warning.
     pub fn open(path: impl AsRef<Path>) -> Result<Self, BagError> {
         let path = path.as_ref();
-        let meta = std::fs::metadata(path).map_err(|source| BagError::Open {
-            path: path.to_owned(),
-            source,
-        })?;
+        let meta = std::fs::metadata(path).map_err(|source| BagError::Open { path: path.to_owned(), source })?;
         let files = if meta.is_dir() {
             let mut names: Vec<PathBuf> = std::fs::read_dir(path)
-                .map_err(|source| BagError::Open {
-                    path: path.to_owned(),
-                    source,
-                })?
+                .map_err(|source| BagError::Open { path: path.to_owned(), source })?
                 .filter_map(Result::ok)
                 .map(|e| e.path())
                 .filter(|p| p.is_file() && p.extension().is_some_and(|e| e == "mcap"))
                 .collect();
             names.sort();
             if names.is_empty() {
-                return Err(BagError::NoFiles {
-                    path: path.to_owned(),
-                });
+                return Err(BagError::NoFiles { path: path.to_owned() });
             }
-            names
-                .iter()
-                .map(BagFile::open)
-                .collect::<Result<Vec<_>, _>>()?
+            names.iter().map(BagFile::open).collect::<Result<Vec<_>, _>>()?
         } else {
             vec![BagFile::open(path)?]
         };
-        Ok(Self {
-            path: path.to_owned(),
-            files,
-        })
+        Ok(Self { path: path.to_owned(), files })
     }
 
     /// The path opened.
@@ -542,10 +473,7 @@ impl Bag {
         for topic in topics {
             self.check_topic(topic)?;
         }
-        Ok(Messages::new(
-            self,
-            Some(topics.iter().map(|t| (*t).to_owned()).collect()),
-        ))
+        Ok(Messages::new(self, Some(topics.iter().map(|t| (*t).to_owned()).collect())))
     }
 
     /// The messages of `topic` decoded as `T`, in log-time order. The topic must exist
@@ -565,10 +493,7 @@ impl Bag {
                 }
             }
         }
-        Ok(Typed {
-            inner: Messages::new(self, Some([topic.to_owned()].into())),
-            _type: PhantomData,
-        })
+        Ok(Typed { inner: Messages::new(self, Some([topic.to_owned()].into())), _type: PhantomData })
     }
 
     /// Like [`Self::read`], collected, stopping at the first error.
@@ -577,11 +502,7 @@ impl Bag {
     }
 
     fn check_topic(&self, topic: &str) -> Result<(), BagError> {
-        if self
-            .files
-            .iter()
-            .any(|f| f.channels().any(|c| c.topic == topic))
-        {
+        if self.files.iter().any(|f| f.channels().any(|c| c.topic == topic)) {
             return Ok(());
         }
         Err(BagError::UnknownTopic {
@@ -602,10 +523,7 @@ pub struct Messages<'a> {
 
 impl std::fmt::Debug for Messages<'_> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Messages")
-            .field("topics", &self.topics)
-            .field("next_file", &self.next_file)
-            .finish()
+        f.debug_struct("Messages").field("topics", &self.topics).field("next_file", &self.next_file).finish()
     }
 }
 
@@ -624,32 +542,21 @@ struct Cursor<'a> {
 
 impl<'a> Messages<'a> {
     fn new(bag: &'a Bag, topics: Option<BTreeSet<String>>) -> Self {
-        Self {
-            bag,
-            topics,
-            next_file: 0,
-            cursor: None,
-        }
+        Self { bag, topics, next_file: 0, cursor: None }
     }
 
     fn open_cursor(&self, file: &'a BagFile) -> Result<Cursor<'a>, BagError> {
-        let handle = File::open(&*file.path).map_err(|source| BagError::Open {
-            path: file.path.to_path_buf(),
-            source,
-        })?;
+        let handle =
+            File::open(&*file.path).map_err(|source| BagError::Open { path: file.path.to_path_buf(), source })?;
         let mut options = IndexedReaderOptions::new().with_order(ReadOrder::LogTime);
         let channel_ids = self.topics.as_ref().map(|topics| {
-            file.channels
-                .values()
-                .filter(|c| topics.contains(&c.topic))
-                .map(|c| c.id)
-                .collect::<BTreeSet<u16>>()
+            file.channels.values().filter(|c| topics.contains(&c.topic)).map(|c| c.id).collect::<BTreeSet<u16>>()
         });
         if let Some(topics) = &self.topics {
             options = options.include_topics(topics.iter().cloned());
         }
-        let reader = IndexedReader::new_with_options(&file.summary, options)
-            .map_err(|e| BagError::mcap(&*file.path, e))?;
+        let reader =
+            IndexedReader::new_with_options(&file.summary, options).map_err(|e| BagError::mcap(&*file.path, e))?;
         Ok(Cursor {
             file,
             handle,
@@ -665,9 +572,7 @@ impl<'a> Messages<'a> {
 
 impl Cursor<'_> {
     fn wanted(&self, channel_id: u16) -> bool {
-        self.channel_ids
-            .as_ref()
-            .is_none_or(|ids| ids.contains(&channel_id))
+        self.channel_ids.as_ref().is_none_or(|ids| ids.contains(&channel_id))
     }
 
     fn message(&self, header: &MessageHeader, data: &[u8]) -> Option<BagMessage> {
@@ -689,24 +594,14 @@ impl Cursor<'_> {
             match event.map_err(|e| BagError::mcap(&**path, e))? {
                 IndexedReadEvent::ReadChunkRequest { offset, length } => {
                     self.buf.resize(length, 0);
-                    self.handle
-                        .seek(SeekFrom::Start(offset))
-                        .map_err(|e| BagError::io(&**path, e))?;
-                    self.handle
-                        .read_exact(&mut self.buf)
-                        .map_err(|e| BagError::io(&**path, e))?;
-                    self.reader
-                        .insert_chunk_record_data(offset, &self.buf)
-                        .map_err(|e| BagError::mcap(&**path, e))?;
+                    self.handle.seek(SeekFrom::Start(offset)).map_err(|e| BagError::io(&**path, e))?;
+                    self.handle.read_exact(&mut self.buf).map_err(|e| BagError::io(&**path, e))?;
+                    self.reader.insert_chunk_record_data(offset, &self.buf).map_err(|e| BagError::mcap(&**path, e))?;
                 }
                 IndexedReadEvent::Message { header, data } => {
                     // The indexed reader filters by topic, except when a file has none
                     // of the topics asked for: then it yields everything.
-                    if self
-                        .channel_ids
-                        .as_ref()
-                        .is_some_and(|ids| !ids.contains(&header.channel_id))
-                    {
+                    if self.channel_ids.as_ref().is_some_and(|ids| !ids.contains(&header.channel_id)) {
                         continue;
                     }
                     let channel = self.file.channels.get(&header.channel_id);
@@ -720,11 +615,7 @@ impl Cursor<'_> {
                             data: data.to_vec(),
                         }));
                     }
-                    tracing::warn!(
-                        "{}: message on unknown channel {} skipped",
-                        path.display(),
-                        header.channel_id
-                    );
+                    tracing::warn!("{}: message on unknown channel {} skipped", path.display(), header.channel_id);
                 }
             }
         }
@@ -807,11 +698,7 @@ impl<T: Message> Iterator for Typed<'_, T> {
             Ok(m) => m,
             Err(e) => return Some(Err(e)),
         };
-        Some(m.decode::<T>().map(|msg| Stamped {
-            log_time_ns: m.log_time_ns,
-            publish_time_ns: m.publish_time_ns,
-            msg,
-        }))
+        Some(m.decode::<T>().map(|msg| Stamped { log_time_ns: m.log_time_ns, publish_time_ns: m.publish_time_ns, msg }))
     }
 }
 

@@ -115,11 +115,7 @@ impl RecordReport {
 
     /// The one-line summary logged at shutdown.
     pub fn summary(&self) -> String {
-        let rate = if self.active_s > 0.0 {
-            self.messages as f64 / self.active_s
-        } else {
-            0.0
-        };
+        let rate = if self.active_s > 0.0 { self.messages as f64 / self.active_s } else { 0.0 };
         let mut line = format!(
             "recorded {} messages in {} chunks to {} ({} bytes, {rate:.0} msgs/s while active)",
             self.messages,
@@ -131,23 +127,14 @@ impl RecordReport {
             .topics
             .iter()
             .filter(|(_, c)| c.malformed > 0)
-            .map(|(t, c)| {
-                format!(
-                    "{t} {} (+{} malformed, kept under /_malformed)",
-                    c.ok, c.malformed
-                )
-            })
+            .map(|(t, c)| format!("{t} {} (+{} malformed, kept under /_malformed)", c.ok, c.malformed))
             .collect();
         if !bad.is_empty() {
             line.push_str("; ");
             line.push_str(&bad.join(", "));
         }
-        let unknown: Vec<String> = self
-            .topics
-            .iter()
-            .filter(|(_, c)| c.unknown > 0)
-            .map(|(t, c)| format!("{t} {}", c.unknown))
-            .collect();
+        let unknown: Vec<String> =
+            self.topics.iter().filter(|(_, c)| c.unknown > 0).map(|(t, c)| format!("{t} {}", c.unknown)).collect();
         if !unknown.is_empty() {
             line.push_str("; unknown topics (no schema): ");
             line.push_str(&unknown.join(", "));
@@ -201,10 +188,7 @@ pub struct Recorder<W: Write + Seek> {
 
 impl<W: Write + Seek> std::fmt::Debug for Recorder<W> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Recorder")
-            .field("out", &self.out)
-            .field("acked", &self.acked)
-            .finish_non_exhaustive()
+        f.debug_struct("Recorder").field("out", &self.out).field("acked", &self.acked).finish_non_exhaustive()
     }
 }
 
@@ -229,24 +213,16 @@ impl<W: Write + Seek> Recorder<W> {
     }
 
     /// Writes a metadata record.
-    pub fn write_metadata(
-        &mut self,
-        name: &str,
-        metadata: BTreeMap<String, String>,
-    ) -> Result<(), BagError> {
+    pub fn write_metadata(&mut self, name: &str, metadata: BTreeMap<String, String>) -> Result<(), BagError> {
         self.writer.write_metadata(name, metadata)
     }
 
     fn route(&mut self, topic: &str, sfx: &str) -> Result<&mut Route, BagError> {
         if !self.routes.contains_key(topic) {
             let spec = spec_for_suffix(sfx).filter(|s| s.kind == TopicKind::Publication);
-            let route = if let Some((spec, info)) =
-                spec.and_then(|s| type_info(s.type_name).map(|i| (s, i)))
-            {
+            let route = if let Some((spec, info)) = spec.and_then(|s| type_info(s.type_name).map(|i| (s, i))) {
                 Route {
-                    channel: self
-                        .writer
-                        .channel(topic, ChannelKind::Typed(info.type_name))?,
+                    channel: self.writer.channel(topic, ChannelKind::Typed(info.type_name))?,
                     info: Some(info),
                     malformed: None,
                     per_tick: spec.suffix != suffix::EPISODE,
@@ -264,12 +240,7 @@ impl<W: Write + Seek> Recorder<W> {
             };
             self.routes.insert(topic.to_owned(), route);
         }
-        self.routes
-            .get_mut(topic)
-            .ok_or_else(|| BagError::UnknownChannel {
-                path: self.out.clone(),
-                id: 0,
-            })
+        self.routes.get_mut(topic).ok_or_else(|| BagError::UnknownChannel { path: self.out.clone(), id: 0 })
     }
 
     /// Records one payload received on the topic suffix `sfx` (the key after
@@ -284,11 +255,7 @@ impl<W: Write + Seek> Recorder<W> {
             Some(info) => match info.inspect(payload) {
                 Ok(stamp) => (route.channel, stamp.map(time_to_ns), None),
                 Err(e) => {
-                    tracing::warn!(
-                        "{topic}: payload of {} bytes is not a {}: {e}",
-                        payload.len(),
-                        info.type_name
-                    );
+                    tracing::warn!("{topic}: payload of {} bytes is not a {}: {e}", payload.len(), info.type_name);
                     (route.channel, None, Some(info.type_name))
                 }
             },
@@ -325,12 +292,7 @@ impl<W: Write + Seek> Recorder<W> {
             && per_tick
             && let Some(stamp) = stamp
         {
-            *self
-                .stamps
-                .entry(topic)
-                .or_default()
-                .entry(stamp)
-                .or_insert(0) += 1;
+            *self.stamps.entry(topic).or_default().entry(stamp).or_insert(0) += 1;
         }
         if malformed_type.is_none() && sfx == suffix::EPISODE {
             self.episode_event(payload, now);
@@ -347,10 +309,7 @@ impl<W: Write + Seek> Recorder<W> {
             self.starts.insert(event.episode, stamp);
         } else if event.kind == EpisodeEvent::KIND_END {
             let start_ns = self.starts.get(&event.episode).copied().unwrap_or_else(|| {
-                tracing::warn!(
-                    "END of episode {} without its START; counting from the previous end",
-                    event.episode
-                );
+                tracing::warn!("END of episode {} without its START; counting from the previous end", event.episode);
                 0
             });
             self.pending.push_back(PendingEnd {
@@ -390,10 +349,7 @@ impl<W: Write + Seek> Recorder<W> {
                 if now < p.deadline {
                     break;
                 }
-                let list: Vec<String> = missing
-                    .iter()
-                    .map(|(t, n)| format!("{t} {n}/{}", p.ticks))
-                    .collect();
+                let list: Vec<String> = missing.iter().map(|(t, n)| format!("{t} {n}/{}", p.ticks)).collect();
                 tracing::warn!(
                     "episode {}: acknowledging after the grace period although some per-tick topics are short: {}",
                     p.episode,
@@ -427,30 +383,17 @@ impl<W: Write + Seek> Recorder<W> {
     pub fn finish(mut self) -> Result<(RecordReport, W), BagError> {
         // Whatever is still pending is in the file anyway; say so.
         for p in &self.pending {
-            tracing::info!(
-                "episode {}: END recorded, shutting down before its acknowledgement",
-                p.episode
-            );
+            tracing::info!("episode {}: END recorded, shutting down before its acknowledgement", p.episode);
         }
         let active_s = match (self.first_at, self.last_at) {
             (Some(a), Some(b)) => (b - a).as_secs_f64(),
             _ => 0.0,
         };
         let mut stats = BTreeMap::new();
-        stats.insert(
-            "messages".to_owned(),
-            self.writer.message_count().to_string(),
-        );
+        stats.insert("messages".to_owned(), self.writer.message_count().to_string());
         stats.insert("active_s".to_owned(), format!("{active_s:.3}"));
-        stats.insert(
-            "topics".to_owned(),
-            serde_json::to_string(&self.counts).unwrap_or_default(),
-        );
-        stats.insert(
-            "last_acked_episode".to_owned(),
-            self.acked
-                .map_or_else(|| "none".to_owned(), |e| e.to_string()),
-        );
+        stats.insert("topics".to_owned(), serde_json::to_string(&self.counts).unwrap_or_default());
+        stats.insert("last_acked_episode".to_owned(), self.acked.map_or_else(|| "none".to_owned(), |e| e.to_string()));
         self.writer.write_metadata("seg.recorder.stats", stats)?;
         let (summary, w) = self.writer.finish_into_inner()?;
         let report = RecordReport {
@@ -544,10 +487,7 @@ pub fn run(config: &RecordConfig, mut node: Node) -> Result<RecordReport, BagErr
     if let Some(e) = recorder.poll(Instant::now())? {
         ack.set_written(e);
     }
-    tracing::info!(
-        "shutdown: drained {drained} more messages; finalising {}",
-        config.out.display()
-    );
+    tracing::info!("shutdown: drained {drained} more messages; finalising {}", config.out.display());
     drop(sub);
     let (report, _) = recorder.finish()?;
     tracing::info!("{}", report.summary());
@@ -562,12 +502,8 @@ mod tests {
     use std::io::Cursor;
 
     fn recorder() -> Recorder<Cursor<Vec<u8>>> {
-        let params = RecorderParams {
-            ack_grace_s: 0.5,
-            ..RecorderParams::default()
-        };
-        let writer =
-            BagWriter::new(Cursor::new(Vec::new()), "mem.mcap", params.writer_options()).unwrap();
+        let params = RecorderParams { ack_grace_s: 0.5, ..RecorderParams::default() };
+        let writer = BagWriter::new(Cursor::new(Vec::new()), "mem.mcap", params.writer_options()).unwrap();
         Recorder::new(writer, "mem.mcap", &params)
     }
 
@@ -585,26 +521,15 @@ mod tests {
         let mut r = recorder();
         let now = Instant::now();
         // Hold back the last ego/cmd of episode 0: the END arrives before it.
-        let end0 = msgs
-            .iter()
-            .position(|m| m.suffix == "episode" && m.stamp_ns > 0)
-            .unwrap();
-        let late = msgs[..end0]
-            .iter()
-            .rposition(|m| m.suffix == "ego/cmd")
-            .unwrap();
+        let end0 = msgs.iter().position(|m| m.suffix == "episode" && m.stamp_ns > 0).unwrap();
+        let late = msgs[..end0].iter().rposition(|m| m.suffix == "ego/cmd").unwrap();
         for (i, m) in msgs[..=end0].iter().enumerate() {
             if i != late {
                 r.record(m.suffix, &m.payload, now).unwrap();
             }
         }
-        assert_eq!(
-            r.poll(now).unwrap(),
-            None,
-            "ego/cmd of the last tick is missing"
-        );
-        r.record(msgs[late].suffix, &msgs[late].payload, now)
-            .unwrap();
+        assert_eq!(r.poll(now).unwrap(), None, "ego/cmd of the last tick is missing");
+        r.record(msgs[late].suffix, &msgs[late].payload, now).unwrap();
         assert_eq!(r.poll(now).unwrap(), Some(0));
         for m in &msgs[end0 + 1..] {
             r.record(m.suffix, &m.payload, now).unwrap();
@@ -622,14 +547,8 @@ mod tests {
     #[test]
     fn a_missing_message_delays_the_ack_by_the_grace_period_only() {
         let msgs = synthesize(&SynthSpec::per_task_type(1, 3)).unwrap();
-        let end0 = msgs
-            .iter()
-            .position(|m| m.suffix == "episode" && m.stamp_ns > 0)
-            .unwrap();
-        let late = msgs[..end0]
-            .iter()
-            .rposition(|m| m.suffix == "ego/scan")
-            .unwrap();
+        let end0 = msgs.iter().position(|m| m.suffix == "episode" && m.stamp_ns > 0).unwrap();
+        let late = msgs[..end0].iter().rposition(|m| m.suffix == "ego/scan").unwrap();
         let mut r = recorder();
         let t0 = Instant::now();
         for (i, m) in msgs[..=end0].iter().enumerate() {
@@ -652,18 +571,13 @@ mod tests {
         r.record("ego/state", b"garbage", now).unwrap();
         r.record("ego/cmd", &[0, 1, 0, 0, 1, 2], now).unwrap();
         r.record("ego/state", &[], now).unwrap();
-        r.record("debug/thing", b"\x00\x01\x00\x00xyz", now)
-            .unwrap();
+        r.record("debug/thing", b"\x00\x01\x00\x00xyz", now).unwrap();
         let (report, w) = r.finish().unwrap();
         assert_eq!(report.malformed(), 3);
         assert_eq!(report.topics["/ego/state"].malformed, 2);
         assert_eq!(report.topics["/debug/thing"].unknown, 1);
         let (_dir, bag) = read(w.into_inner());
-        let counts: BTreeMap<String, u64> = bag
-            .topics()
-            .into_iter()
-            .map(|t| (t.topic, t.count))
-            .collect();
+        let counts: BTreeMap<String, u64> = bag.topics().into_iter().map(|t| (t.topic, t.count)).collect();
         assert_eq!(counts["/_malformed/ego/state"], 2);
         assert_eq!(counts["/_malformed/ego/cmd"], 1);
         assert_eq!(counts["/debug/thing"], 1);
@@ -674,11 +588,7 @@ mod tests {
         let times: Vec<u64> = bag.messages().map(|m| m.unwrap().log_time_ns).collect();
         assert!(times.windows(2).all(|w| w[0] <= w[1]));
         assert_eq!(*times.last().unwrap(), last);
-        assert!(
-            report.summary().contains("/ego/state"),
-            "{}",
-            report.summary()
-        );
+        assert!(report.summary().contains("/ego/state"), "{}", report.summary());
     }
 
     #[test]

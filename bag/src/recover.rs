@@ -62,10 +62,7 @@ impl RecoverReport {
 /// Never panics on any input; a file that is not MCAP at all is an error.
 pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, BagError> {
     let options = WriterOptions::default();
-    let file = File::create(output).map_err(|source| BagError::Create {
-        path: output.to_owned(),
-        source,
-    })?;
+    let file = File::create(output).map_err(|source| BagError::Create { path: output.to_owned(), source })?;
     let mut writer: Option<mcap::Writer<BufWriter<File>>> = None;
     let mut pending = Some(BufWriter::with_capacity(1 << 20, file));
     let mut per_topic = BTreeMap::new();
@@ -86,11 +83,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, BagError> {
     let walked = walk(input, |item| {
         if writer.is_none() {
             // The header (first record) gives the profile; a file cut before it gets ours.
-            let profile = if let Item::Header(h) = &item {
-                h.profile.clone()
-            } else {
-                PROFILE.to_owned()
-            };
+            let profile = if let Item::Header(h) = &item { h.profile.clone() } else { PROFILE.to_owned() };
             if let Some(w) = pending.take() {
                 writer = Some(open(&profile, w)?);
             }
@@ -99,12 +92,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, BagError> {
             return Ok(());
         };
         match item {
-            Item::Message {
-                channel,
-                header,
-                data,
-                ..
-            } => {
+            Item::Message { channel, header, data, .. } => {
                 w.write(&Message {
                     channel: Arc::clone(channel),
                     sequence: header.sequence,
@@ -152,23 +140,13 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, BagError> {
     let end = match &walked.end {
         WalkEnd::Complete => "the data section was complete".to_owned(),
         WalkEnd::Unfinished => "the file ends between records (unfinalised)".to_owned(),
-        WalkEnd::Truncated {
-            opcode: Some(op),
-            missing,
-        } => {
-            format!(
-                "the file ends inside a {} record ({missing} bytes missing)",
-                opcode_name(*op)
-            )
+        WalkEnd::Truncated { opcode: Some(op), missing } => {
+            format!("the file ends inside a {} record ({missing} bytes missing)", opcode_name(*op))
         }
-        WalkEnd::Truncated {
-            opcode: None,
-            missing,
-        } => format!("the file ends inside the magic bytes ({missing} missing)"),
-        WalkEnd::BadRecord { opcode, error } => format!(
-            "a {} record cannot be parsed: {error}",
-            opcode_name(*opcode)
-        ),
+        WalkEnd::Truncated { opcode: None, missing } => {
+            format!("the file ends inside the magic bytes ({missing} missing)")
+        }
+        WalkEnd::BadRecord { opcode, error } => format!("a {} record cannot be parsed: {error}", opcode_name(*opcode)),
     };
     Ok(RecoverReport {
         input: input.to_owned(),

@@ -98,20 +98,10 @@ pub struct WalkReport {
 ///
 /// A file cut anywhere (even inside the magic bytes) walks without error up to the
 /// cut; only I/O errors, a file that is not MCAP, and errors of `visit` are errors.
-pub fn walk(
-    path: &Path,
-    mut visit: impl FnMut(Item<'_>) -> Result<(), BagError>,
-) -> Result<WalkReport, BagError> {
-    let file = File::open(path).map_err(|source| BagError::Open {
-        path: path.to_owned(),
-        source,
-    })?;
+pub fn walk(path: &Path, mut visit: impl FnMut(Item<'_>) -> Result<(), BagError>) -> Result<WalkReport, BagError> {
+    let file = File::open(path).map_err(|source| BagError::Open { path: path.to_owned(), source })?;
     let file_len = file.metadata().map_err(|e| BagError::io(path, e))?.len();
-    let mut r = Reader {
-        inner: BufReader::with_capacity(1 << 20, file),
-        path: path.to_owned(),
-        pos: 0,
-    };
+    let mut r = Reader { inner: BufReader::with_capacity(1 << 20, file), path: path.to_owned(), pos: 0 };
     let mut report = WalkReport {
         file_len,
         valid_len: 0,
@@ -125,15 +115,10 @@ pub fn walk(
     let mut magic = [0u8; 8];
     let got = r.read_up_to(&mut magic)?;
     if magic[..got] != mcap::MAGIC[..got] {
-        return Err(BagError::NotMcap {
-            path: path.to_owned(),
-        });
+        return Err(BagError::NotMcap { path: path.to_owned() });
     }
     if got < magic.len() {
-        report.end = WalkEnd::Truncated {
-            opcode: None,
-            missing: (magic.len() - got) as u64,
-        };
+        report.end = WalkEnd::Truncated { opcode: None, missing: (magic.len() - got) as u64 };
         return Ok(report);
     }
     report.valid_len = r.pos;
@@ -149,22 +134,14 @@ pub fn walk(
             break;
         }
         if got < head.len() {
-            report.end = WalkEnd::Truncated {
-                opcode: Some(head[0]),
-                missing: (head.len() - got) as u64,
-            };
+            report.end = WalkEnd::Truncated { opcode: Some(head[0]), missing: (head.len() - got) as u64 };
             break;
         }
         let opcode = head[0];
-        let len = u64::from_le_bytes([
-            head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8],
-        ]);
+        let len = u64::from_le_bytes([head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8]]);
         let remaining = file_len.saturating_sub(r.pos);
         if len > remaining {
-            report.end = WalkEnd::Truncated {
-                opcode: Some(opcode),
-                missing: len - remaining,
-            };
+            report.end = WalkEnd::Truncated { opcode: Some(opcode), missing: len - remaining };
             break;
         }
         body.clear();
@@ -172,10 +149,7 @@ pub fn walk(
         let got = r.read_up_to(&mut body)?;
         if got < body.len() {
             // The file shrank under us, or lied about its length.
-            report.end = WalkEnd::Truncated {
-                opcode: Some(opcode),
-                missing: (body.len() - got) as u64,
-            };
+            report.end = WalkEnd::Truncated { opcode: Some(opcode), missing: (body.len() - got) as u64 };
             break;
         }
         if opcode == op::FOOTER || opcode == op::DATA_END {
@@ -186,10 +160,7 @@ pub fn walk(
         let record = match mcap::parse_record(opcode, &body) {
             Ok(record) => record,
             Err(e) => {
-                report.end = WalkEnd::BadRecord {
-                    opcode,
-                    error: e.to_string(),
-                };
+                report.end = WalkEnd::BadRecord { opcode, error: e.to_string() };
                 break;
             }
         };
@@ -215,10 +186,7 @@ pub fn walk(
                         visit(Item::ChunkEnd(&index))?;
                     }
                     Err(e) => {
-                        tracing::warn!(
-                            "{}: dropping the chunk at byte {offset}: {e}",
-                            path.display()
-                        );
+                        tracing::warn!("{}: dropping the chunk at byte {offset}: {e}", path.display());
                         report.bad_chunks.push((offset, e.to_string()));
                     }
                 }
@@ -231,10 +199,7 @@ pub fn walk(
 }
 
 /// Decompresses a chunk and parses all its records, checking its CRC; all or nothing.
-fn chunk_records(
-    header: records::ChunkHeader,
-    data: &[u8],
-) -> Result<Vec<Record<'static>>, mcap::McapError> {
+fn chunk_records(header: records::ChunkHeader, data: &[u8]) -> Result<Vec<Record<'static>>, mcap::McapError> {
     let mut out = Vec::new();
     for record in mcap::read::ChunkReader::new(header, data)? {
         out.push(record?.into_owned());
@@ -277,18 +242,9 @@ impl Links {
                 if self.channels.contains_key(&c.id) {
                     return Ok(());
                 }
-                let schema = if c.schema_id == 0 {
-                    None
-                } else {
-                    self.schemas.get(&c.schema_id).cloned()
-                };
+                let schema = if c.schema_id == 0 { None } else { self.schemas.get(&c.schema_id).cloned() };
                 if c.schema_id != 0 && schema.is_none() {
-                    tracing::warn!(
-                        "channel {} ({}) refers to unknown schema {}",
-                        c.id,
-                        c.topic,
-                        c.schema_id
-                    );
+                    tracing::warn!("channel {} ({}) refers to unknown schema {}", c.id, c.topic, c.schema_id);
                 }
                 let channel = Arc::new(Channel {
                     id: c.id,
@@ -304,22 +260,14 @@ impl Links {
             Record::Message { header, data } => {
                 if let Some(channel) = self.channels.get(&header.channel_id) {
                     report.messages += 1;
-                    visit(Item::Message {
-                        channel,
-                        header: &header,
-                        data: &data,
-                        in_chunk,
-                    })
+                    visit(Item::Message { channel, header: &header, data: &data, in_chunk })
                 } else {
                     report.orphan_messages += 1;
                     Ok(())
                 }
             }
             Record::Metadata(m) => visit(Item::Metadata(&m)),
-            Record::Attachment { header, data, .. } => visit(Item::Attachment {
-                header: &header,
-                data: &data,
-            }),
+            Record::Attachment { header, data, .. } => visit(Item::Attachment { header: &header, data: &data }),
             // Indexes, statistics, summary offsets, nested chunks and private records
             // carry nothing a reader or a rewrite needs.
             _ => Ok(()),

@@ -4,9 +4,8 @@
 
 use seg_msgs::topics::suffix;
 use seg_msgs::{
-    Clock, ControlCommand, EncodeError, EpisodeEvent, EpisodeMetrics, ExpertAction, Header,
-    LaserScan, Message, Outcome, PathPoint, Pose2D, Scenario, StepStatus, TaskType, Time,
-    VehicleState,
+    Clock, ControlCommand, EncodeError, EpisodeEvent, EpisodeMetrics, ExpertAction, Header, LaserScan, Message,
+    Outcome, PathPoint, Pose2D, Scenario, StepStatus, TaskType, Time, VehicleState,
 };
 
 /// One synthetic episode.
@@ -38,12 +37,7 @@ pub struct SynthSpec {
 
 impl Default for SynthSpec {
     fn default() -> Self {
-        Self {
-            episodes: Vec::new(),
-            dt_ns: 100_000_000,
-            beams: 360,
-            path_points: 40,
-        }
+        Self { episodes: Vec::new(), dt_ns: 100_000_000, beams: 360, path_points: 40 }
     }
 }
 
@@ -51,12 +45,7 @@ impl SynthSpec {
     /// `per_type` episodes of each task type, alternating slots S15/S16 and outcomes,
     /// each `ticks` steps long.
     pub fn per_task_type(per_type: usize, ticks: u32) -> Self {
-        let outcomes = [
-            Outcome::Success,
-            Outcome::Collision,
-            Outcome::TargetFailure,
-            Outcome::Timeout,
-        ];
+        let outcomes = [Outcome::Success, Outcome::Collision, Outcome::TargetFailure, Outcome::Timeout];
         let mut episodes = Vec::new();
         for task_type in TaskType::ALL {
             for i in 0..per_type {
@@ -68,10 +57,7 @@ impl SynthSpec {
                 });
             }
         }
-        Self {
-            episodes,
-            ..Self::default()
-        }
+        Self { episodes, ..Self::default() }
     }
 }
 
@@ -98,12 +84,7 @@ impl SynthMessage {
 struct Out(Vec<SynthMessage>);
 
 impl Out {
-    fn push<T: Message>(
-        &mut self,
-        suffix: &'static str,
-        stamp: Time,
-        msg: &T,
-    ) -> Result<(), EncodeError> {
+    fn push<T: Message>(&mut self, suffix: &'static str, stamp: Time, msg: &T) -> Result<(), EncodeError> {
         self.0.push(SynthMessage {
             suffix,
             type_name: T::TYPE_NAME,
@@ -128,24 +109,12 @@ pub fn synthesize(spec: &SynthSpec) -> Result<Vec<SynthMessage>, EncodeError> {
             task_type: ep.task_type.to_wire(),
             ev_slot: ep.ev_slot,
             ov_slot: if has_ov { 17 } else { Scenario::SLOT_NONE },
-            ev_start: Pose2D {
-                x: -20.0,
-                y: 0.5,
-                theta: 0.0,
-            },
-            ov_start: Pose2D {
-                x: 20.0,
-                y: -0.5,
-                theta: std::f64::consts::PI,
-            },
+            ev_start: Pose2D { x: -20.0, y: 0.5, theta: 0.0 },
+            ov_start: Pose2D { x: 20.0, y: -0.5, theta: std::f64::consts::PI },
             has_ov,
             parked_slots: (1..=32).filter(|s| *s != ep.ev_slot && *s != 17).collect(),
             parked_poses: vec![Pose2D::default(); 30],
-            time_limit_s: if ep.task_type == TaskType::EvYields {
-                60.0
-            } else {
-                45.0
-            },
+            time_limit_s: if ep.task_type == TaskType::EvYields { 60.0 } else { 45.0 },
         };
         let start_stamp = Time::of_tick(global_tick, spec.dt_ns);
         out.push(
@@ -166,26 +135,11 @@ pub fn synthesize(spec: &SynthSpec) -> Result<Vec<SynthMessage>, EncodeError> {
             out.push(suffix::CLOCK, stamp, &Clock { clock: stamp })?;
             let agents: &[(u8, &'static str, &'static str, &'static str)] = if has_ov {
                 &[
-                    (
-                        VehicleState::AGENT_EGO,
-                        suffix::EGO_STATE,
-                        suffix::EGO_EXPERT,
-                        suffix::EGO_CMD,
-                    ),
-                    (
-                        VehicleState::AGENT_OV,
-                        suffix::OV_STATE,
-                        suffix::OV_EXPERT,
-                        suffix::OV_CMD,
-                    ),
+                    (VehicleState::AGENT_EGO, suffix::EGO_STATE, suffix::EGO_EXPERT, suffix::EGO_CMD),
+                    (VehicleState::AGENT_OV, suffix::OV_STATE, suffix::OV_EXPERT, suffix::OV_CMD),
                 ]
             } else {
-                &[(
-                    VehicleState::AGENT_EGO,
-                    suffix::EGO_STATE,
-                    suffix::EGO_EXPERT,
-                    suffix::EGO_CMD,
-                )]
+                &[(VehicleState::AGENT_EGO, suffix::EGO_STATE, suffix::EGO_EXPERT, suffix::EGO_CMD)]
             };
             for &(agent, state_topic, _, _) in agents {
                 let state = VehicleState {
@@ -193,11 +147,7 @@ pub fn synthesize(spec: &SynthSpec) -> Result<Vec<SynthMessage>, EncodeError> {
                     episode,
                     tick,
                     agent,
-                    pose: Pose2D {
-                        x: -20.0 + t,
-                        y: 0.5,
-                        theta: 0.01 * t,
-                    },
+                    pose: Pose2D { x: -20.0 + t, y: 0.5, theta: 0.01 * t },
                     speed_mps: 1.0,
                     ..VehicleState::default()
                 };
@@ -211,9 +161,7 @@ pub fn synthesize(spec: &SynthSpec) -> Result<Vec<SynthMessage>, EncodeError> {
                 scan_time: 0.1,
                 range_min: 0.1,
                 range_max: 50.0,
-                ranges: (0..spec.beams)
-                    .map(|i| 5.0 + (i as f32 * 0.1 + t as f32).sin())
-                    .collect(),
+                ranges: (0..spec.beams).map(|i| 5.0 + (i as f32 * 0.1 + t as f32).sin()).collect(),
                 ..LaserScan::default()
             };
             out.push(suffix::EGO_SCAN, stamp, &scan)?;
@@ -231,14 +179,7 @@ pub fn synthesize(spec: &SynthSpec) -> Result<Vec<SynthMessage>, EncodeError> {
                     noise: tick % 5 == 0,
                     status: ExpertAction::STATUS_TRACKING,
                     path: (0..spec.path_points)
-                        .map(|i| PathPoint {
-                            pose: Pose2D {
-                                x: i as f64,
-                                y: 0.0,
-                                theta: 0.0,
-                            },
-                            ..PathPoint::default()
-                        })
+                        .map(|i| PathPoint { pose: Pose2D { x: i as f64, y: 0.0, theta: 0.0 }, ..PathPoint::default() })
                         .collect(),
                     replans: 0,
                 };
@@ -262,11 +203,7 @@ pub fn synthesize(spec: &SynthSpec) -> Result<Vec<SynthMessage>, EncodeError> {
                 episode,
                 tick,
                 done,
-                outcome: if done {
-                    ep.outcome.to_wire()
-                } else {
-                    StepStatus::OUTCOME_NONE
-                },
+                outcome: if done { ep.outcome.to_wire() } else { StepStatus::OUTCOME_NONE },
                 distance_to_target: 10.0 - t,
                 r_progress: 0.1,
                 reward: 0.1,
@@ -276,11 +213,7 @@ pub fn synthesize(spec: &SynthSpec) -> Result<Vec<SynthMessage>, EncodeError> {
             global_tick += 1;
         }
         // END carries the last tick's stamp (the terminal state is not a tick).
-        let end_stamp = if ep.ticks == 0 {
-            start_stamp
-        } else {
-            Time::of_tick(global_tick - 1, spec.dt_ns)
-        };
+        let end_stamp = if ep.ticks == 0 { start_stamp } else { Time::of_tick(global_tick - 1, spec.dt_ns) };
         out.push(
             suffix::EPISODE,
             end_stamp,

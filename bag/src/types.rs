@@ -2,9 +2,8 @@
 //! payload decodes as it, and where its sim-time stamp sits in the CDR bytes.
 
 use seg_msgs::{
-    Clock, ControlCommand, DecodeError, EpisodeEvent, EpisodeMetrics, ExpertAction, Header,
-    LaserScan, Message, MsgDef, PathPoint, Point, Pose, Pose2D, Quaternion, Scenario, StepStatus,
-    Time, VehicleState,
+    Clock, ControlCommand, DecodeError, EpisodeEvent, EpisodeMetrics, ExpertAction, Header, LaserScan, Message, MsgDef,
+    PathPoint, Point, Pose, Pose2D, Quaternion, Scenario, StepStatus, Time, VehicleState,
 };
 
 /// Where a type keeps its stamp.
@@ -88,11 +87,8 @@ fn stamp_field(def: &MsgDef) -> StampField {
     if def.name == Time::TYPE_NAME {
         return StampField::Leading;
     }
-    let first = def
-        .text
-        .lines()
-        .map(|l| l.split('#').next().unwrap_or("").trim())
-        .find(|l| !l.is_empty() && !l.contains('='));
+    let first =
+        def.text.lines().map(|l| l.split('#').next().unwrap_or("").trim()).find(|l| !l.is_empty() && !l.contains('='));
     match first.and_then(|l| l.split_whitespace().next()) {
         Some("std_msgs/Header" | "builtin_interfaces/Time") => StampField::Leading,
         _ => StampField::None,
@@ -135,38 +131,19 @@ mod tests {
     #[test]
     fn stamps_are_found_where_the_types_keep_them() {
         let stamp = Time::new(12, 300_000_000);
-        let state = VehicleState {
-            header: Header::new(stamp, "map"),
-            ..VehicleState::default()
-        };
+        let state = VehicleState { header: Header::new(stamp, "map"), ..VehicleState::default() };
         let clock = Clock { clock: stamp };
         let info = type_info(VehicleState::TYPE_NAME).unwrap();
-        assert_eq!(
-            info.inspect(&seg_msgs::encode(&state).unwrap()).unwrap(),
-            Some(stamp)
-        );
+        assert_eq!(info.inspect(&seg_msgs::encode(&state).unwrap()).unwrap(), Some(stamp));
         let info = type_info(Clock::TYPE_NAME).unwrap();
-        assert_eq!(
-            info.inspect(&seg_msgs::encode(&clock).unwrap()).unwrap(),
-            Some(stamp)
-        );
+        assert_eq!(info.inspect(&seg_msgs::encode(&clock).unwrap()).unwrap(), Some(stamp));
         let info = type_info(Time::TYPE_NAME).unwrap();
-        assert_eq!(
-            info.inspect(&seg_msgs::encode(&stamp).unwrap()).unwrap(),
-            Some(stamp)
-        );
+        assert_eq!(info.inspect(&seg_msgs::encode(&stamp).unwrap()).unwrap(), Some(stamp));
         let info = type_info(Pose2D::TYPE_NAME).unwrap();
         assert_eq!(info.stamp, StampField::None);
-        assert_eq!(
-            info.inspect(&seg_msgs::encode(&Pose2D::default()).unwrap())
-                .unwrap(),
-            None
-        );
-        let leading: Vec<&str> = all_types()
-            .iter()
-            .filter(|t| t.stamp == StampField::Leading)
-            .map(|t| t.type_name)
-            .collect();
+        assert_eq!(info.inspect(&seg_msgs::encode(&Pose2D::default()).unwrap()).unwrap(), None);
+        let leading: Vec<&str> =
+            all_types().iter().filter(|t| t.stamp == StampField::Leading).map(|t| t.type_name).collect();
         assert_eq!(
             leading,
             [
@@ -186,18 +163,10 @@ mod tests {
     #[test]
     fn garbage_is_rejected_not_panicked_on() {
         for t in all_types() {
-            for bytes in [
-                &b""[..],
-                &[0, 1, 0, 0][..],
-                &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13][..],
-            ] {
+            for bytes in [&b""[..], &[0, 1, 0, 0][..], &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13][..]] {
                 let _ = t.inspect(bytes);
             }
-            assert!(
-                t.inspect(&[0xde, 0xad, 0xbe, 0xef, 0, 0, 0, 0]).is_err(),
-                "{}",
-                t.type_name
-            );
+            assert!(t.inspect(&[0xde, 0xad, 0xbe, 0xef, 0, 0, 0, 0]).is_err(), "{}", t.type_name);
         }
     }
 

@@ -56,11 +56,7 @@ impl Default for WriterOptions {
             compress: true,
             compression_level: 0,
             message_indexes: true,
-            library: format!(
-                "seg-bag/{} ({})",
-                env!("CARGO_PKG_VERSION"),
-                mcap::LIBRARY_IDENTIFIER
-            ),
+            library: format!("seg-bag/{} ({})", env!("CARGO_PKG_VERSION"), mcap::LIBRARY_IDENTIFIER),
         }
     }
 }
@@ -134,10 +130,7 @@ impl BagWriter<BufWriter<File>> {
     /// Creates (or truncates) `path`.
     pub fn create(path: impl AsRef<Path>, options: WriterOptions) -> Result<Self, BagError> {
         let path = path.as_ref();
-        let file = File::create(path).map_err(|source| BagError::Create {
-            path: path.to_owned(),
-            source,
-        })?;
+        let file = File::create(path).map_err(|source| BagError::Create { path: path.to_owned(), source })?;
         Self::new(BufWriter::with_capacity(1 << 20, file), path, options)
     }
 }
@@ -159,9 +152,7 @@ impl<W: Write + Seek> BagWriter<W> {
             // Buffer each chunk in memory and write it whole: the file on disk then always
             // ends with complete records, except while a chunk is being written out.
             .disable_seeking(true);
-        let inner = mcap_options
-            .create(w)
-            .map_err(|e| BagError::mcap(&path, e))?;
+        let inner = mcap_options.create(w).map_err(|e| BagError::mcap(&path, e))?;
         Ok(Self {
             inner,
             path,
@@ -181,11 +172,7 @@ impl<W: Write + Seek> BagWriter<W> {
     /// schema, but its channel metadata still names the type.
     pub fn channel(&mut self, topic: &str, kind: ChannelKind<'_>) -> Result<ChannelId, BagError> {
         let malformed = matches!(kind, ChannelKind::Malformed(_));
-        let topic = if malformed {
-            format!("{MALFORMED_PREFIX}{topic}")
-        } else {
-            topic.to_owned()
-        };
+        let topic = if malformed { format!("{MALFORMED_PREFIX}{topic}") } else { topic.to_owned() };
         if let Some(&id) = self.topics.get(&(topic.clone(), malformed)) {
             return Ok(id);
         }
@@ -211,14 +198,7 @@ impl<W: Write + Seek> BagWriter<W> {
             .inner
             .add_channel(schema_id, &topic, MESSAGE_ENCODING, &metadata)
             .map_err(|e| BagError::mcap(&self.path, e))?;
-        self.channels.insert(
-            id,
-            ChannelState {
-                topic: topic.clone(),
-                sequence: 0,
-                count: 0,
-            },
-        );
+        self.channels.insert(id, ChannelState { topic: topic.clone(), sequence: 0, count: 0 });
         let id = ChannelId(id);
         self.topics.insert((topic, malformed), id);
         Ok(id)
@@ -226,42 +206,21 @@ impl<W: Write + Seek> BagWriter<W> {
 
     /// Writes one payload. Times are MCAP nanoseconds (sim time, by this project's
     /// convention).
-    pub fn write(
-        &mut self,
-        channel: ChannelId,
-        log_time: u64,
-        publish_time: u64,
-        data: &[u8],
-    ) -> Result<(), BagError> {
+    pub fn write(&mut self, channel: ChannelId, log_time: u64, publish_time: u64, data: &[u8]) -> Result<(), BagError> {
         let state = self
             .channels
             .get_mut(&channel.0)
-            .ok_or_else(|| BagError::UnknownChannel {
-                path: self.path.clone(),
-                id: channel.0,
-            })?;
+            .ok_or_else(|| BagError::UnknownChannel { path: self.path.clone(), id: channel.0 })?;
         state.sequence = state.sequence.wrapping_add(1);
         state.count += 1;
-        let header = MessageHeader {
-            channel_id: channel.0,
-            sequence: state.sequence,
-            log_time,
-            publish_time,
-        };
-        self.inner
-            .write_to_known_channel(&header, data)
-            .map_err(|e| BagError::mcap(&self.path, e))?;
+        let header = MessageHeader { channel_id: channel.0, sequence: state.sequence, log_time, publish_time };
+        self.inner.write_to_known_channel(&header, data).map_err(|e| BagError::mcap(&self.path, e))?;
         self.messages += 1;
         self.note_written(data.len() as u64 + MESSAGE_OVERHEAD)
     }
 
     /// Encodes `msg` and writes it on `topic` (channel of its type) at `time_ns`.
-    pub fn write_message<T: Message>(
-        &mut self,
-        topic: &str,
-        msg: &T,
-        time_ns: u64,
-    ) -> Result<(), BagError> {
+    pub fn write_message<T: Message>(&mut self, topic: &str, msg: &T, time_ns: u64) -> Result<(), BagError> {
         let data = seg_msgs::encode(msg).map_err(|source| BagError::Encode {
             topic: topic.to_owned(),
             type_name: T::TYPE_NAME,
@@ -272,33 +231,22 @@ impl<W: Write + Seek> BagWriter<W> {
     }
 
     /// Writes a metadata record (closes the open chunk first).
-    pub fn write_metadata(
-        &mut self,
-        name: &str,
-        metadata: BTreeMap<String, String>,
-    ) -> Result<(), BagError> {
+    pub fn write_metadata(&mut self, name: &str, metadata: BTreeMap<String, String>) -> Result<(), BagError> {
         let open = self.chunk_opened.is_some();
         self.inner
-            .write_metadata(&Metadata {
-                name: name.to_owned(),
-                metadata,
-            })
+            .write_metadata(&Metadata { name: name.to_owned(), metadata })
             .map_err(|e| BagError::mcap(&self.path, e))?;
         if open {
             self.chunks += 1;
             self.chunk_bytes = 0;
             self.chunk_opened = None;
         }
-        self.inner
-            .flush()
-            .map_err(|e| BagError::mcap(&self.path, e))
+        self.inner.flush().map_err(|e| BagError::mcap(&self.path, e))
     }
 
     /// Closes the open chunk, if any, and flushes everything to the file.
     pub fn flush(&mut self) -> Result<(), BagError> {
-        self.inner
-            .flush()
-            .map_err(|e| BagError::mcap(&self.path, e))?;
+        self.inner.flush().map_err(|e| BagError::mcap(&self.path, e))?;
         if self.chunk_opened.take().is_some() {
             self.chunks += 1;
         }
@@ -319,9 +267,7 @@ impl<W: Write + Seek> BagWriter<W> {
         let now = Instant::now();
         let opened = *self.chunk_opened.get_or_insert(now);
         self.chunk_bytes += bytes;
-        if self.chunk_bytes >= self.options.chunk_size
-            || now.duration_since(opened) >= self.options.max_chunk_age
-        {
+        if self.chunk_bytes >= self.options.chunk_size || now.duration_since(opened) >= self.options.max_chunk_age {
             self.flush()?;
         }
         Ok(())
@@ -345,19 +291,9 @@ impl<W: Write + Seek> BagWriter<W> {
     /// Like [`Self::finish`], and hands back the underlying writer.
     pub fn finish_into_inner(mut self) -> Result<(WriteSummary, W), BagError> {
         self.flush()?;
-        self.inner
-            .finish()
-            .map_err(|e| BagError::mcap(&self.path, e))?;
-        let per_topic = self
-            .channels
-            .values()
-            .map(|c| (c.topic.clone(), c.count))
-            .collect();
-        let summary = WriteSummary {
-            messages: self.messages,
-            chunks: self.chunks,
-            per_topic,
-        };
+        self.inner.finish().map_err(|e| BagError::mcap(&self.path, e))?;
+        let per_topic = self.channels.values().map(|c| (c.topic.clone(), c.count)).collect();
+        let summary = WriteSummary { messages: self.messages, chunks: self.chunks, per_topic };
         let mut w = self.inner.into_inner();
         w.flush().map_err(|e| BagError::io(&self.path, e))?;
         Ok((summary, w))

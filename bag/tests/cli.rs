@@ -11,23 +11,18 @@ use std::process::Command;
 use std::time::Duration;
 
 use seg_bag::play::{PlayOptions, play};
-use seg_node::testing::with_timeout;
 use seg_bag::record::{RecordConfig, RecorderParams, run};
 use seg_bag::synth::{SynthEpisode, SynthSpec, synthesize, write_all};
 use seg_bag::{Bag, BagInfo, BagWriter, WriterOptions};
 use seg_msgs::{Outcome, TaskType};
+use seg_node::testing::with_timeout;
 use seg_node::{CommonArgs, Node, Shutdown, free_tcp_endpoint, wait_for_ack};
 
 /// An episode row as the tests compare it.
 type Row<'a> = (u32, &'a str, u8, Option<&'a str>, Option<u32>);
 
 fn hand_made(path: &Path) -> usize {
-    let ep = |task_type, ev_slot, outcome, ticks| SynthEpisode {
-        task_type,
-        ev_slot,
-        outcome,
-        ticks,
-    };
+    let ep = |task_type, ev_slot, outcome, ticks| SynthEpisode { task_type, ev_slot, outcome, ticks };
     let spec = SynthSpec {
         episodes: vec![
             ep(TaskType::Solo, 15, Outcome::Success, 30),
@@ -38,21 +33,14 @@ fn hand_made(path: &Path) -> usize {
     };
     let msgs = synthesize(&spec).unwrap();
     let mut w = BagWriter::create(path, WriterOptions::default()).unwrap();
-    w.write_metadata(
-        "seg.recorder",
-        BTreeMap::from([("namespace".to_owned(), "seg/w0".to_owned())]),
-    )
-    .unwrap();
+    w.write_metadata("seg.recorder", BTreeMap::from([("namespace".to_owned(), "seg/w0".to_owned())])).unwrap();
     write_all(&mut w, &msgs).unwrap();
     w.finish().unwrap();
     msgs.len()
 }
 
 fn seg_bag(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_seg-bag"))
-        .args(args)
-        .output()
-        .unwrap()
+    Command::new(env!("CARGO_BIN_EXE_seg-bag")).args(args).output().unwrap()
 }
 
 #[test]
@@ -67,11 +55,8 @@ fn info_shows_topics_counts_span_and_episodes() {
     assert_eq!(info.start_s, Some(0.0));
     assert!((info.end_s.unwrap() - 6.6).abs() < 1e-9, "{:?}", info.end_s);
     assert!((info.duration_s - 6.6).abs() < 1e-9);
-    let by_topic: BTreeMap<&str, (&str, u64)> = info
-        .topics
-        .iter()
-        .map(|t| (t.topic.as_str(), (t.type_name.as_str(), t.count)))
-        .collect();
+    let by_topic: BTreeMap<&str, (&str, u64)> =
+        info.topics.iter().map(|t| (t.topic.as_str(), (t.type_name.as_str(), t.count))).collect();
     assert_eq!(by_topic["/ego/state"], ("seg_msgs/msg/VehicleState", 67));
     assert_eq!(by_topic["/ov/state"], ("seg_msgs/msg/VehicleState", 37));
     assert_eq!(by_topic["/ego/scan"], ("sensor_msgs/msg/LaserScan", 67));
@@ -81,15 +66,7 @@ fn info_shows_topics_counts_span_and_episodes() {
     let episodes: Vec<Row<'_>> = info
         .episodes
         .iter()
-        .map(|e| {
-            (
-                e.episode,
-                e.task_type.as_str(),
-                e.ev_slot,
-                e.outcome.as_deref(),
-                e.ticks,
-            )
-        })
+        .map(|e| (e.episode, e.task_type.as_str(), e.ev_slot, e.outcome.as_deref(), e.ticks))
         .collect();
     assert_eq!(
         episodes,
@@ -101,14 +78,7 @@ fn info_shows_topics_counts_span_and_episodes() {
     );
     assert!((info.episodes[1].duration_s.unwrap() - 1.2).abs() < 1e-9);
     assert!((info.episodes[1].start_s - 3.0).abs() < 1e-9);
-    assert_eq!(
-        info.outcomes,
-        BTreeMap::from([
-            ("collision".into(), 1),
-            ("success".into(), 1),
-            ("timeout".into(), 1)
-        ])
-    );
+    assert_eq!(info.outcomes, BTreeMap::from([("collision".into(), 1), ("success".into(), 1), ("timeout".into(), 1)]));
 
     // The command line prints the same, as tables and as JSON.
     let out = seg_bag(&["info", path.to_str().unwrap()]);
@@ -126,14 +96,8 @@ fn info_shows_topics_counts_span_and_episodes() {
     ] {
         assert!(text.contains(needle), "{needle:?} not in\n{text}");
     }
-    let row = text
-        .lines()
-        .find(|l| l.contains("collision") && l.contains("S16"))
-        .unwrap();
-    assert!(
-        row.contains("ii") && row.contains("1.2 s") && row.contains("12"),
-        "{row}"
-    );
+    let row = text.lines().find(|l| l.contains("collision") && l.contains("S16")).unwrap();
+    assert!(row.contains("ii") && row.contains("1.2 s") && row.contains("12"), "{row}");
     let out = seg_bag(&["info", "--json", path.to_str().unwrap()]);
     assert!(out.status.success());
     let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -154,10 +118,7 @@ fn info_on_an_unfinalised_file_says_what_is_lost() {
     let out = seg_bag(&["info", cut.to_str().unwrap()]);
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
-    assert!(
-        text.contains("UNFINALISED") && text.contains("bytes lost"),
-        "{text}"
-    );
+    assert!(text.contains("UNFINALISED") && text.contains("bytes lost"), "{text}");
     let log = String::from_utf8(out.stderr).unwrap();
     assert!(log.contains("seg-bag recover"), "{log}");
 }
@@ -176,11 +137,7 @@ fn command_line_errors_name_the_file() {
     let p = path.to_str().unwrap();
     let out = seg_bag(&["recover", p, p]);
     assert_eq!(out.status.code(), Some(1));
-    assert!(
-        String::from_utf8(out.stderr)
-            .unwrap()
-            .contains("is the input file")
-    );
+    assert!(String::from_utf8(out.stderr).unwrap().contains("is the input file"));
     let other = dir.path().join("other.mcap");
     std::fs::write(&other, "x").unwrap();
     let out = seg_bag(&["recover", p, other.to_str().unwrap()]);
@@ -243,34 +200,18 @@ fn play_republishes_a_recording_that_records_again_identically() {
         let ns = "test/play";
         let ep = free_tcp_endpoint().unwrap();
         let shutdown = Shutdown::new();
-        let rec_node = Node::open(
-            "recorder",
-            &CommonArgs::with_endpoints(ns, std::slice::from_ref(&ep), &[]),
-            shutdown.clone(),
-        )
-        .unwrap();
+        let rec_node =
+            Node::open("recorder", &CommonArgs::with_endpoints(ns, std::slice::from_ref(&ep), &[]), shutdown.clone())
+                .unwrap();
         let copy = dir.path().join("copy.mcap");
-        let config = RecordConfig {
-            out: copy.clone(),
-            params: RecorderParams::default(),
-            metadata: vec![],
-        };
+        let config = RecordConfig { out: copy.clone(), params: RecorderParams::default(), metadata: vec![] };
         let recorder = std::thread::spawn(move || run(&config, rec_node).unwrap());
-        let player = Node::open(
-            "player",
-            &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], &[ep]),
-            Shutdown::new(),
-        )
-        .unwrap();
-        player
-            .wait_for_roles(&["recorder".into()], Duration::from_secs(20))
-            .unwrap();
+        let player =
+            Node::open("player", &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], &[ep]), Shutdown::new())
+                .unwrap();
+        player.wait_for_roles(&["recorder".into()], Duration::from_secs(20)).unwrap();
         let bag = Bag::open(&original).unwrap();
-        let options = PlayOptions {
-            rate: 0.0,
-            namespace: ns.to_owned(),
-            ..PlayOptions::default()
-        };
+        let options = PlayOptions { rate: 0.0, namespace: ns.to_owned(), ..PlayOptions::default() };
         let report = play(&bag, player.session(), &options, player.shutdown()).unwrap();
         assert_eq!(report.messages, bag.message_count());
         assert_eq!(report.per_key[&format!("{ns}/ego/scan")], 67);
@@ -279,17 +220,11 @@ fn play_republishes_a_recording_that_records_again_identically() {
         recorder.join().unwrap();
         player.close();
 
-        let a: Vec<(String, u64, Vec<u8>)> = bag
-            .messages()
-            .map(|m| m.unwrap())
-            .map(|m| (m.topic().to_owned(), m.log_time_ns, m.data))
-            .collect();
+        let a: Vec<(String, u64, Vec<u8>)> =
+            bag.messages().map(|m| m.unwrap()).map(|m| (m.topic().to_owned(), m.log_time_ns, m.data)).collect();
         let again = Bag::open(&copy).unwrap();
-        let b: Vec<(String, u64, Vec<u8>)> = again
-            .messages()
-            .map(|m| m.unwrap())
-            .map(|m| (m.topic().to_owned(), m.log_time_ns, m.data))
-            .collect();
+        let b: Vec<(String, u64, Vec<u8>)> =
+            again.messages().map(|m| m.unwrap()).map(|m| (m.topic().to_owned(), m.log_time_ns, m.data)).collect();
         assert_eq!(a.len(), b.len());
         // Same messages and stamps; within one stamp the order across topics may differ.
         let sort = |mut v: Vec<(String, u64, Vec<u8>)>| {
@@ -299,23 +234,13 @@ fn play_republishes_a_recording_that_records_again_identically() {
         assert_eq!(sort(a), sort(b));
 
         // Only some topics, paced (6.6 s of sim time at 50x): every one of them.
-        let player = Node::open(
-            "player",
-            &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], &[]),
-            Shutdown::new(),
-        )
-        .unwrap();
-        let options = PlayOptions {
-            rate: 50.0,
-            topics: vec!["/clock".into()],
-            namespace: ns.to_owned(),
-            repeat: false,
-        };
+        let player =
+            Node::open("player", &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], &[]), Shutdown::new())
+                .unwrap();
+        let options =
+            PlayOptions { rate: 50.0, topics: vec!["/clock".into()], namespace: ns.to_owned(), repeat: false };
         let report = play(&bag, player.session(), &options, player.shutdown()).unwrap();
-        assert_eq!(
-            report.per_key,
-            BTreeMap::from([(format!("{ns}/clock"), 67)])
-        );
+        assert_eq!(report.per_key, BTreeMap::from([(format!("{ns}/clock"), 67)]));
         assert!(report.wall_s >= 6.6 / 50.0 * 0.9, "{}", report.wall_s);
         player.close();
     });

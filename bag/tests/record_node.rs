@@ -11,10 +11,10 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use seg_bag::record::{RecordConfig, RecorderParams, run};
-use seg_node::testing::with_timeout;
 use seg_bag::scan::{Item, walk};
 use seg_bag::synth::{SynthMessage, SynthSpec, synthesize};
 use seg_bag::{Bag, BagInfo, FileState, recover};
+use seg_node::testing::with_timeout;
 use seg_node::{CommonArgs, Node, Shutdown, free_tcp_endpoint, wait_for_ack};
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
@@ -26,11 +26,7 @@ fn publish(node: &Node, ns: &str, msgs: &[SynthMessage]) {
     for m in msgs {
         let key = format!("{ns}/{}", m.suffix);
         let p = pubs.entry(key.clone()).or_insert_with(|| {
-            node.session()
-                .declare_publisher(key)
-                .congestion_control(CongestionControl::Block)
-                .wait()
-                .unwrap()
+            node.session().declare_publisher(key).congestion_control(CongestionControl::Block).wait().unwrap()
         });
         p.put(m.payload.clone()).wait().unwrap();
     }
@@ -45,10 +41,7 @@ fn expected_counts(msgs: &[SynthMessage]) -> BTreeMap<String, u64> {
 }
 
 fn counts(bag: &Bag) -> BTreeMap<String, u64> {
-    bag.topics()
-        .into_iter()
-        .map(|t| (t.topic, t.count))
-        .collect()
+    bag.topics().into_iter().map(|t| (t.topic, t.count)).collect()
 }
 
 #[test]
@@ -59,46 +52,27 @@ fn the_recorder_node_records_every_message_of_several_types_and_acknowledges_epi
         let out = dir.path().join("run.mcap");
         let ep = free_tcp_endpoint().unwrap();
         let shutdown = Shutdown::new();
-        let rec_node = Node::open(
-            "recorder",
-            &CommonArgs::with_endpoints(ns, std::slice::from_ref(&ep), &[]),
-            shutdown.clone(),
-        )
-        .unwrap();
+        let rec_node =
+            Node::open("recorder", &CommonArgs::with_endpoints(ns, std::slice::from_ref(&ep), &[]), shutdown.clone())
+                .unwrap();
         let config = RecordConfig {
             out: out.clone(),
-            params: RecorderParams {
-                chunk_size_kib: 64,
-                ..RecorderParams::default()
-            },
-            metadata: vec![(
-                "seg.test".to_owned(),
-                BTreeMap::from([("k".to_owned(), "v".to_owned())]),
-            )],
+            params: RecorderParams { chunk_size_kib: 64, ..RecorderParams::default() },
+            metadata: vec![("seg.test".to_owned(), BTreeMap::from([("k".to_owned(), "v".to_owned())]))],
         };
         let recorder = std::thread::spawn(move || run(&config, rec_node).unwrap());
 
-        let sim = Node::open(
-            "sim",
-            &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], &[ep]),
-            Shutdown::new(),
-        )
-        .unwrap();
-        sim.wait_for_roles(&["recorder".into()], Duration::from_secs(20))
-            .unwrap();
+        let sim =
+            Node::open("sim", &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], &[ep]), Shutdown::new())
+                .unwrap();
+        sim.wait_for_roles(&["recorder".into()], Duration::from_secs(20)).unwrap();
         let msgs = synthesize(&SynthSpec::per_task_type(2, 20)).unwrap();
         let started = Instant::now();
         publish(&sim, ns, &msgs);
         // Garbage on a typed topic and a topic outside the table: kept apart, counted.
-        let garbage = sim
-            .publisher::<seg_msgs::VehicleState>("ego/state")
-            .unwrap();
+        let garbage = sim.publisher::<seg_msgs::VehicleState>("ego/state").unwrap();
         garbage.put_bytes(b"\xde\xad\xbe\xef".to_vec()).unwrap();
-        let odd = sim
-            .session()
-            .declare_publisher(format!("{ns}/debug/blob"))
-            .wait()
-            .unwrap();
+        let odd = sim.session().declare_publisher(format!("{ns}/debug/blob")).wait().unwrap();
         odd.put(vec![0u8, 1, 0, 0, 7]).wait().unwrap();
         // The sim's end of run: wait for the recorder to acknowledge the last episode.
         wait_for_ack(&sim, 5, Duration::from_secs(20)).unwrap();
@@ -123,16 +97,8 @@ fn the_recorder_node_records_every_message_of_several_types_and_acknowledges_epi
         assert_eq!(report.malformed(), 1);
         assert_eq!(report.last_acked_episode, Some(5));
         // Payloads intact and in publication order per topic.
-        let sent: Vec<&[u8]> = msgs
-            .iter()
-            .filter(|m| m.suffix == "ego/scan")
-            .map(|m| m.payload.as_slice())
-            .collect();
-        let got: Vec<Vec<u8>> = bag
-            .messages_on(&["/ego/scan"])
-            .unwrap()
-            .map(|m| m.unwrap().data)
-            .collect();
+        let sent: Vec<&[u8]> = msgs.iter().filter(|m| m.suffix == "ego/scan").map(|m| m.payload.as_slice()).collect();
+        let got: Vec<Vec<u8>> = bag.messages_on(&["/ego/scan"]).unwrap().map(|m| m.unwrap().data).collect();
         assert_eq!(got.len(), sent.len());
         assert!(got.iter().zip(&sent).all(|(a, b)| a.as_slice() == *b));
         // Metadata: ours first, the stats at the end.
@@ -173,21 +139,14 @@ fn sigint_finalises_the_file_with_everything_received() {
         let dir = tempfile::tempdir().unwrap();
         let ep = free_tcp_endpoint().unwrap();
         let child = spawn_recorder(dir.path(), ns, &ep);
-        let sim = Node::open(
-            "sim",
-            &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], &[ep]),
-            Shutdown::new(),
-        )
-        .unwrap();
-        sim.wait_for_roles(&["recorder".into()], Duration::from_secs(30))
-            .unwrap();
+        let sim =
+            Node::open("sim", &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], &[ep]), Shutdown::new())
+                .unwrap();
+        sim.wait_for_roles(&["recorder".into()], Duration::from_secs(30)).unwrap();
         let msgs = synthesize(&SynthSpec::per_task_type(1, 15)).unwrap();
         publish(&sim, ns, &msgs);
         wait_for_ack(&sim, 2, Duration::from_secs(20)).unwrap();
-        let status = Command::new("kill")
-            .args(["-INT", &child.id().to_string()])
-            .status()
-            .unwrap();
+        let status = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
         assert!(status.success());
         let log = stderr_of(child);
         sim.close();
@@ -229,14 +188,10 @@ fn sigkill_mid_run_leaves_a_file_that_recover_turns_into_a_valid_mcap() {
         let dir = tempfile::tempdir().unwrap();
         let ep = free_tcp_endpoint().unwrap();
         let mut child = spawn_recorder(dir.path(), ns, &ep);
-        let sim = Node::open(
-            "sim",
-            &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], &[ep]),
-            Shutdown::new(),
-        )
-        .unwrap();
-        sim.wait_for_roles(&["recorder".into()], Duration::from_secs(30))
-            .unwrap();
+        let sim =
+            Node::open("sim", &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], &[ep]), Shutdown::new())
+                .unwrap();
+        sim.wait_for_roles(&["recorder".into()], Duration::from_secs(30)).unwrap();
         let msgs = synthesize(&SynthSpec::per_task_type(2, 20)).unwrap();
         let (first, second) = msgs.split_at(msgs.len() / 2);
         publish(&sim, ns, first);
@@ -245,10 +200,7 @@ fn sigkill_mid_run_leaves_a_file_that_recover_turns_into_a_valid_mcap() {
         let killed = dir.path().join("run.mcap");
         let deadline = Instant::now() + Duration::from_secs(30);
         while complete_messages(&killed) < first.len() as u64 {
-            assert!(
-                Instant::now() < deadline,
-                "the first half never reached the disk"
-            );
+            assert!(Instant::now() < deadline, "the first half never reached the disk");
             std::thread::sleep(Duration::from_millis(50));
         }
         publish(&sim, ns, &second[..second.len() / 2]);
@@ -258,11 +210,7 @@ fn sigkill_mid_run_leaves_a_file_that_recover_turns_into_a_valid_mcap() {
 
         // What the file holds: every complete chunk.
         let complete = complete_messages(&killed);
-        assert!(
-            complete >= first.len() as u64,
-            "only {complete} of the {} flushed messages",
-            first.len()
-        );
+        assert!(complete >= first.len() as u64, "only {complete} of the {} flushed messages", first.len());
 
         let out = dir.path().join("recovered.mcap");
         let status = Command::new(env!("CARGO_BIN_EXE_seg-bag"))
@@ -274,10 +222,7 @@ fn sigkill_mid_run_leaves_a_file_that_recover_turns_into_a_valid_mcap() {
             .unwrap();
         let text = String::from_utf8_lossy(&status.stdout).into_owned();
         assert!(status.status.success(), "{text}");
-        assert!(
-            text.contains("recovered") && text.contains("lost"),
-            "{text}"
-        );
+        assert!(text.contains("recovered") && text.contains("lost"), "{text}");
         let report = recover(&killed, &dir.path().join("again.mcap")).unwrap();
         assert_eq!(report.messages, complete);
 
@@ -286,28 +231,14 @@ fn sigkill_mid_run_leaves_a_file_that_recover_turns_into_a_valid_mcap() {
         assert_eq!(bag.message_count(), complete);
         // Per topic, what was recovered is a prefix of what was sent.
         for (topic, n) in counts(&bag) {
-            let sent: Vec<&[u8]> = msgs
-                .iter()
-                .filter(|m| m.topic() == topic)
-                .map(|m| m.payload.as_slice())
-                .collect();
-            let got: Vec<Vec<u8>> = bag
-                .messages_on(&[topic.as_str()])
-                .unwrap()
-                .map(|m| m.unwrap().data)
-                .collect();
+            let sent: Vec<&[u8]> = msgs.iter().filter(|m| m.topic() == topic).map(|m| m.payload.as_slice()).collect();
+            let got: Vec<Vec<u8>> = bag.messages_on(&[topic.as_str()]).unwrap().map(|m| m.unwrap().data).collect();
             assert_eq!(got.len() as u64, n);
-            assert!(
-                got.iter().zip(&sent).all(|(a, b)| a.as_slice() == *b),
-                "{topic}"
-            );
+            assert!(got.iter().zip(&sent).all(|(a, b)| a.as_slice() == *b), "{topic}");
         }
         // The file as killed also opens directly, up to its last complete chunk.
         let raw = Bag::open(&killed).unwrap();
-        assert!(matches!(
-            raw.files()[0].state(),
-            FileState::Unfinalised { .. }
-        ));
+        assert!(matches!(raw.files()[0].state(), FileState::Unfinalised { .. }));
         assert_eq!(raw.message_count(), complete);
     });
 }

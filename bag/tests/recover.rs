@@ -14,19 +14,8 @@ use seg_bag::{Bag, BagWriter, FileState, WriterOptions, recover};
 /// A recording with metadata first (as the recorder writes it) and many small chunks.
 fn recording(path: &Path) -> u64 {
     let msgs = synthesize(&SynthSpec::per_task_type(1, 6)).unwrap();
-    let mut w = BagWriter::create(
-        path,
-        WriterOptions {
-            chunk_size: 8 * 1024,
-            ..WriterOptions::default()
-        },
-    )
-    .unwrap();
-    w.write_metadata(
-        "seg.recorder",
-        BTreeMap::from([("namespace".to_owned(), "seg/w0".to_owned())]),
-    )
-    .unwrap();
+    let mut w = BagWriter::create(path, WriterOptions { chunk_size: 8 * 1024, ..WriterOptions::default() }).unwrap();
+    w.write_metadata("seg.recorder", BTreeMap::from([("namespace".to_owned(), "seg/w0".to_owned())])).unwrap();
     write_all(&mut w, &msgs).unwrap();
     w.finish().unwrap();
     msgs.len() as u64
@@ -53,10 +42,7 @@ fn chunk_ends(path: &Path) -> Vec<(u64, u64)> {
 fn independent_count(path: &Path) -> u64 {
     let bytes = std::fs::read(path).unwrap();
     let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
-    let streamed = mcap::MessageStream::new(&bytes)
-        .unwrap()
-        .map(Result::unwrap)
-        .count() as u64;
+    let streamed = mcap::MessageStream::new(&bytes).unwrap().map(Result::unwrap).count() as u64;
     assert_eq!(summary.stats.unwrap().message_count, streamed);
     streamed
 }
@@ -83,11 +69,7 @@ fn recover_salvages_every_complete_chunk_at_every_cut() {
     let out_path = dir.path().join("recovered.mcap");
     for &cut in &cuts {
         std::fs::write(&cut_path, &bytes[..cut as usize]).unwrap();
-        let expected = ends
-            .iter()
-            .take_while(|(end, _)| *end <= cut)
-            .last()
-            .map_or(0, |(_, n)| *n);
+        let expected = ends.iter().take_while(|(end, _)| *end <= cut).last().map_or(0, |(_, n)| *n);
         let report = recover(&cut_path, &out_path).unwrap_or_else(|e| panic!("cut at {cut}: {e}"));
         assert_eq!(report.messages, expected, "cut at {cut}: {report:?}");
         assert_eq!(independent_count(&out_path), expected, "cut at {cut}");
@@ -125,18 +107,9 @@ fn recovering_a_good_file_keeps_everything_and_is_idempotent() {
     let r2 = recover(&once, &twice).unwrap();
     assert_eq!(r2.messages, total);
     assert_eq!(r1.per_topic, r2.per_topic);
-    let a: Vec<_> = Bag::open(&full)
-        .unwrap()
-        .messages()
-        .map(Result::unwrap)
-        .map(|m| (m.log_time_ns, m.data))
-        .collect();
-    let b: Vec<_> = Bag::open(&twice)
-        .unwrap()
-        .messages()
-        .map(Result::unwrap)
-        .map(|m| (m.log_time_ns, m.data))
-        .collect();
+    let a: Vec<_> = Bag::open(&full).unwrap().messages().map(Result::unwrap).map(|m| (m.log_time_ns, m.data)).collect();
+    let b: Vec<_> =
+        Bag::open(&twice).unwrap().messages().map(Result::unwrap).map(|m| (m.log_time_ns, m.data)).collect();
     assert_eq!(a, b);
     let bag = Bag::open(&twice).unwrap();
     assert_eq!(bag.files()[0].profile(), "ros2");
@@ -185,17 +158,8 @@ fn walk_reports_why_it_stopped() {
     let cut = dir.path().join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
     let report = walk(&cut, |_| Ok(())).unwrap();
-    assert!(
-        matches!(report.end, WalkEnd::Truncated { opcode: Some(_), missing } if missing > 0),
-        "{report:?}"
-    );
+    assert!(matches!(report.end, WalkEnd::Truncated { opcode: Some(_), missing } if missing > 0), "{report:?}");
     std::fs::write(&cut, &bytes[..4]).unwrap();
     let report = walk(&cut, |_| Ok(())).unwrap();
-    assert_eq!(
-        report.end,
-        WalkEnd::Truncated {
-            opcode: None,
-            missing: 4
-        }
-    );
+    assert_eq!(report.end, WalkEnd::Truncated { opcode: None, missing: 4 });
 }

@@ -54,7 +54,10 @@ impl Logging<'_> {
         let spec = self.spec(env.as_deref());
         let (filter, bad) = match EnvFilter::try_new(&spec) {
             Ok(f) => (f, None),
-            Err(e) => (EnvFilter::new(self.spec(None)), Some(format!("bad log filter {spec:?} ({e}); using {:?}", self.spec(None)))),
+            Err(e) => (
+                EnvFilter::new(self.spec(None)),
+                Some(format!("bad log filter {spec:?} ({e}); using {:?}", self.spec(None))),
+            ),
         };
         let ansi = ansi_for(&std::io::stderr());
         let builder = tracing_subscriber::fmt().with_env_filter(filter).with_ansi(ansi).with_writer(std::io::stderr);

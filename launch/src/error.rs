@@ -39,18 +39,9 @@ pub struct Diagnostic {
 
 impl fmt::Display for Diagnostic {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let key = self
-            .key
-            .as_ref()
-            .map(|k| format!("key `{k}`: "))
-            .unwrap_or_default();
+        let key = self.key.as_ref().map(|k| format!("key `{k}`: ")).unwrap_or_default();
         match &self.origin {
-            Origin::File {
-                path,
-                line,
-                column,
-                snippet,
-            } => {
+            Origin::File { path, line, column, snippet } => {
                 write!(f, "{}", path.display())?;
                 if let (Some(line), Some(column)) = (line, column) {
                     write!(f, ":{line}:{column}")?;
@@ -77,9 +68,7 @@ pub struct ConfigError {
 impl ConfigError {
     /// An error with a single diagnostic.
     pub fn single(diagnostic: Diagnostic) -> Self {
-        Self {
-            diagnostics: vec![diagnostic],
-        }
+        Self { diagnostics: vec![diagnostic] }
     }
 }
 
@@ -106,10 +95,7 @@ pub struct SourceFile {
 impl SourceFile {
     /// Wraps a file's path (as the user named it) and its text.
     pub fn new(path: impl Into<PathBuf>, text: impl Into<String>) -> Self {
-        Self {
-            path: path.into(),
-            text: text.into(),
-        }
+        Self { path: path.into(), text: text.into() }
     }
 
     /// The path as given.
@@ -138,12 +124,7 @@ impl SourceFile {
             None => (None, None, None),
         };
         Diagnostic {
-            origin: Origin::File {
-                path: self.path.clone(),
-                line,
-                column,
-                snippet,
-            },
+            origin: Origin::File { path: self.path.clone(), line, column, snippet },
             key,
             message: message.into(),
         }
@@ -166,18 +147,10 @@ impl SourceFile {
         let content = content.trim_end_matches('\r');
         let start = floor_char_boundary(&self.text, span.start.min(self.text.len()));
         let end = floor_char_boundary(&self.text, span.end.min(self.text.len())).max(start);
-        let width = self.text[start..end]
-            .split('\n')
-            .next()
-            .map_or(0, |s| s.chars().count())
-            .max(1);
+        let width = self.text[start..end].split('\n').next().map_or(0, |s| s.chars().count()).max(1);
         let gutter = line.to_string().len();
         let pad = " ".repeat(gutter);
-        format!(
-            "{pad} |\n{line} | {content}\n{pad} | {}{}",
-            " ".repeat(column - 1),
-            "^".repeat(width)
-        )
+        format!("{pad} |\n{line} | {content}\n{pad} | {}{}", " ".repeat(column - 1), "^".repeat(width))
     }
 
     /// The dotted key path of the innermost key or value at byte `offset`, e.g.
@@ -188,11 +161,7 @@ impl SourceFile {
         let root = toml::de::DeTable::parse(&self.text).ok()?;
         let mut path = Vec::new();
         walk_table(root.get_ref(), offset, &mut path);
-        if path.is_empty() {
-            None
-        } else {
-            Some(path.join("."))
-        }
+        if path.is_empty() { None } else { Some(path.join(".")) }
     }
 }
 
@@ -203,10 +172,7 @@ fn floor_char_boundary(s: &str, mut i: usize) -> usize {
     i
 }
 
-type DeItem<'a> = (
-    &'a toml::Spanned<std::borrow::Cow<'a, str>>,
-    &'a toml::Spanned<toml::de::DeValue<'a>>,
-);
+type DeItem<'a> = (&'a toml::Spanned<std::borrow::Cow<'a, str>>, &'a toml::Spanned<toml::de::DeValue<'a>>);
 
 /// Descends into the entry of `table` that holds `offset`.
 fn walk_table(table: &toml::de::DeTable<'_>, offset: usize, path: &mut Vec<String>) {
@@ -214,9 +180,7 @@ fn walk_table(table: &toml::de::DeTable<'_>, offset: usize, path: &mut Vec<Strin
     // An entry whose key or value span holds the offset wins; otherwise the table-like
     // entry (a `[header]` or `[[header]]`) that starts last before the offset, since
     // its body follows its header in the text.
-    let direct = table
-        .iter()
-        .find(|(k, v)| contains(&k.span()) || contains(&v.span()));
+    let direct = table.iter().find(|(k, v)| contains(&k.span()) || contains(&v.span()));
     let chosen: Option<DeItem<'_>> = direct.or_else(|| {
         table
             .iter()
@@ -237,10 +201,7 @@ fn walk_value(value: &toml::Spanned<toml::de::DeValue<'_>>, offset: usize, path:
         toml::de::DeValue::Array(items) => {
             // Inline arrays: the element whose span holds the offset. Arrays of tables:
             // the element whose header starts last before the offset.
-            let holding = items
-                .iter()
-                .enumerate()
-                .find(|(_, e)| e.span().start <= offset && offset < e.span().end);
+            let holding = items.iter().enumerate().find(|(_, e)| e.span().start <= offset && offset < e.span().end);
             let chosen = holding.or_else(|| {
                 items
                     .iter()
@@ -296,10 +257,7 @@ mod tests {
         let src = SourceFile::new("g.toml", text);
         let at = |needle: &str| src.key_path_at(text.find(needle).unwrap());
         assert_eq!(at("name = \"g\"").as_deref(), Some("graph.name"));
-        assert_eq!(
-            at("max_retries").as_deref(),
-            Some("node.a.respawn.max_retries")
-        );
+        assert_eq!(at("max_retries").as_deref(), Some("node.a.respawn.max_retries"));
         assert_eq!(at("executable").as_deref(), Some("node[1].executable"));
         assert_eq!(at("\"b\"").as_deref(), Some("node[1].args[1]"));
     }

@@ -11,8 +11,8 @@ use serde::Serialize;
 use toml::Spanned;
 
 use crate::config::{
-    self, DEFAULT_GRACE_PERIOD_S, DEFAULT_NAMESPACE, DEFAULT_RESPAWN_DELAY_S, DEFAULT_RUN_DIR,
-    RawGraphFile, RawNode, ZenohMode,
+    self, DEFAULT_GRACE_PERIOD_S, DEFAULT_NAMESPACE, DEFAULT_RESPAWN_DELAY_S, DEFAULT_RUN_DIR, RawGraphFile, RawNode,
+    ZenohMode,
 };
 use crate::error::{ConfigError, Diagnostic, Origin, SourceFile};
 use crate::overrides::{self, SET_SPAN_BASE, SetOverride};
@@ -120,10 +120,7 @@ impl ExecutableLookup {
     /// parent when that is cargo's `deps/`, so tests find workspace binaries), then `PATH`.
     pub fn beside_current_exe() -> Self {
         let mut dirs = Vec::new();
-        if let Some(dir) = std::env::current_exe()
-            .ok()
-            .and_then(|p| p.parent().map(Path::to_path_buf))
-        {
+        if let Some(dir) = std::env::current_exe().ok().and_then(|p| p.parent().map(Path::to_path_buf)) {
             if dir.file_name().is_some_and(|n| n == "deps") {
                 if let Some(parent) = dir.parent() {
                     dirs.push(dir.clone());
@@ -133,10 +130,7 @@ impl ExecutableLookup {
                 dirs.push(dir);
             }
         }
-        Self::Resolve {
-            dirs,
-            search_path: true,
-        }
+        Self::Resolve { dirs, search_path: true }
     }
 }
 
@@ -153,11 +147,7 @@ pub struct LoadOptions {
 
 impl Default for LoadOptions {
     fn default() -> Self {
-        Self {
-            run_dir: None,
-            executables: ExecutableLookup::beside_current_exe(),
-            now: SystemTime::now(),
-        }
+        Self { run_dir: None, executables: ExecutableLookup::beside_current_exe(), now: SystemTime::now() }
     }
 }
 
@@ -167,12 +157,7 @@ impl Default for LoadOptions {
 pub fn load(path: &Path, sets: &[String], options: &LoadOptions) -> Result<Graph, ConfigError> {
     let text = std::fs::read_to_string(path).map_err(|e| {
         ConfigError::single(Diagnostic {
-            origin: Origin::File {
-                path: path.to_path_buf(),
-                line: None,
-                column: None,
-                snippet: None,
-            },
+            origin: Origin::File { path: path.to_path_buf(), line: None, column: None, snippet: None },
             key: None,
             message: format!("cannot read the graph file: {e}"),
         })
@@ -181,11 +166,7 @@ pub fn load(path: &Path, sets: &[String], options: &LoadOptions) -> Result<Graph
 }
 
 /// [`load`] on text already in memory.
-pub fn load_str(
-    source: &SourceFile,
-    sets: &[String],
-    options: &LoadOptions,
-) -> Result<Graph, ConfigError> {
+pub fn load_str(source: &SourceFile, sets: &[String], options: &LoadOptions) -> Result<Graph, ConfigError> {
     let mut raw = config::parse(source)?;
     let mut parsed = Vec::new();
     let mut errors = Vec::new();
@@ -199,15 +180,9 @@ pub fn load_str(
         errors.append(&mut e);
     }
     if !errors.is_empty() {
-        return Err(ConfigError {
-            diagnostics: errors,
-        });
+        return Err(ConfigError { diagnostics: errors });
     }
-    let ctx = Ctx {
-        source,
-        sets: &parsed,
-        errors: Vec::new(),
-    };
+    let ctx = Ctx { source, sets: &parsed, errors: Vec::new() };
     ctx.resolve(&raw, options)
 }
 
@@ -221,16 +196,8 @@ impl Ctx<'_> {
     fn error(&mut self, span: Range<usize>, key: impl Into<String>, message: impl Into<String>) {
         let key = key.into();
         let d = if span.start >= SET_SPAN_BASE {
-            let arg = self
-                .sets
-                .get(span.start - SET_SPAN_BASE)
-                .map(|s| s.arg.clone())
-                .unwrap_or_default();
-            Diagnostic {
-                origin: Origin::CommandLine { arg },
-                key: Some(key),
-                message: message.into(),
-            }
+            let arg = self.sets.get(span.start - SET_SPAN_BASE).map(|s| s.arg.clone()).unwrap_or_default();
+            Diagnostic { origin: Origin::CommandLine { arg }, key: Some(key), message: message.into() }
         } else {
             self.source.diagnostic(Some(span), Some(key), message)
         };
@@ -268,11 +235,7 @@ impl Ctx<'_> {
 
         // [[node]]
         if raw.node.is_empty() {
-            self.errors.push(self.source.diagnostic(
-                None,
-                Some("node".into()),
-                "the graph has no [[node]] entries",
-            ));
+            self.errors.push(self.source.diagnostic(None, Some("node".into()), "the graph has no [[node]] entries"));
         }
         let mut first_seen: HashMap<String, Range<usize>> = HashMap::new();
         for node in &raw.node {
@@ -289,11 +252,8 @@ impl Ctx<'_> {
                 first_seen.insert(name.clone(), n.name.span());
             }
         }
-        let nodes: Vec<Node> = raw
-            .node
-            .iter()
-            .map(|n| self.node(n, &run_dir, &name, &namespace, &options.executables))
-            .collect();
+        let nodes: Vec<Node> =
+            raw.node.iter().map(|n| self.node(n, &run_dir, &name, &namespace, &options.executables)).collect();
         if !raw.node.is_empty() && !nodes.iter().any(|n| n.ends_graph || n.required) {
             self.errors.push(self.source.diagnostic(
                 None,
@@ -308,25 +268,11 @@ impl Ctx<'_> {
             // `--set` problems first, then the file's in text order.
             self.errors.sort_by_key(|d| match &d.origin {
                 Origin::CommandLine { .. } => (0, 0, 0),
-                Origin::File { line, column, .. } => {
-                    (1, line.unwrap_or(usize::MAX), column.unwrap_or(0))
-                }
+                Origin::File { line, column, .. } => (1, line.unwrap_or(usize::MAX), column.unwrap_or(0)),
             });
-            return Err(ConfigError {
-                diagnostics: self.errors,
-            });
+            return Err(ConfigError { diagnostics: self.errors });
         }
-        Ok(Graph {
-            graph: GraphSettings {
-                name,
-                run_dir,
-                namespace,
-                grace_period_s,
-            },
-            zenoh,
-            nodes,
-            start_order,
-        })
+        Ok(Graph { graph: GraphSettings { name, run_dir, namespace, grace_period_s }, zenoh, nodes, start_order })
     }
 
     fn run_dir(&mut self, raw: &RawGraphFile, name: &str, options: &LoadOptions) -> PathBuf {
@@ -374,19 +320,10 @@ impl Ctx<'_> {
                 ));
             }
             if let Some(first) = z.listen.first() {
-                self.error(
-                    first.span(),
-                    "zenoh.listen",
-                    "clients do not listen: `listen` is for mode = \"peer\"",
-                );
+                self.error(first.span(), "zenoh.listen", "clients do not listen: `listen` is for mode = \"peer\"");
             }
         }
-        ZenohSettings {
-            mode: z.mode,
-            connect,
-            listen,
-            multicast_scouting: z.multicast_scouting,
-        }
+        ZenohSettings { mode: z.mode, connect, listen, multicast_scouting: z.multicast_scouting }
     }
 
     fn node(
@@ -461,11 +398,7 @@ impl Ctx<'_> {
         for (key, m) in bad {
             self.error(n.name.span(), key, m);
         }
-        let remaps = n
-            .remaps
-            .as_ref()
-            .map(|r| r.get_ref().clone())
-            .unwrap_or_default();
+        let remaps = n.remaps.as_ref().map(|r| r.get_ref().clone()).unwrap_or_default();
         if let Some(r) = &n.remaps {
             for (from, to) in r.get_ref() {
                 if from.is_empty() || from.contains('=') || to.is_empty() {
@@ -512,10 +445,7 @@ impl Ctx<'_> {
             pass_common_args: n.pass_common_args,
             args,
             start_after: n.start_after.iter().map(|s| s.get_ref().clone()).collect(),
-            respawn: Respawn {
-                max_retries: n.respawn.max_retries,
-                delay_s,
-            },
+            respawn: Respawn { max_retries: n.respawn.max_retries, delay_s },
             remaps,
             env,
             params,
@@ -543,12 +473,8 @@ impl Ctx<'_> {
 
     /// File order, refined so that every node comes after its `start_after` nodes.
     fn start_order(&mut self, raw: &RawGraphFile) -> Vec<usize> {
-        let index: HashMap<&str, usize> = raw
-            .node
-            .iter()
-            .enumerate()
-            .map(|(i, n)| (n.get_ref().name.get_ref().as_str(), i))
-            .collect();
+        let index: HashMap<&str, usize> =
+            raw.node.iter().enumerate().map(|(i, n)| (n.get_ref().name.get_ref().as_str(), i)).collect();
         let mut deps: Vec<Vec<usize>> = vec![Vec::new(); raw.node.len()];
         let mut ok = true;
         for (i, node) in raw.node.iter().enumerate() {
@@ -569,11 +495,7 @@ impl Ctx<'_> {
                     let names: Vec<&str> = index.keys().copied().collect();
                     let mut names = names;
                     names.sort_unstable();
-                    self.error(
-                        after.span(),
-                        key,
-                        format!("no node named `{target}` (nodes: {})", names.join(", ")),
-                    );
+                    self.error(after.span(), key, format!("no node named `{target}` (nodes: {})", names.join(", ")));
                     ok = false;
                 }
             }
@@ -584,8 +506,7 @@ impl Ctx<'_> {
         let mut placed = vec![false; raw.node.len()];
         let mut order = Vec::with_capacity(raw.node.len());
         while order.len() < raw.node.len() {
-            let next =
-                (0..raw.node.len()).find(|&i| !placed[i] && deps[i].iter().all(|&d| placed[d]));
+            let next = (0..raw.node.len()).find(|&i| !placed[i] && deps[i].iter().all(|&d| placed[d]));
             if let Some(i) = next {
                 placed[i] = true;
                 order.push(i);
@@ -594,15 +515,9 @@ impl Ctx<'_> {
             // No node can go next: the unplaced ones hold a cycle. Name it.
             let start = (0..raw.node.len()).find(|&i| !placed[i]).unwrap_or(0);
             let cycle = find_cycle(&deps, &placed, start);
-            let names: Vec<&str> = cycle
-                .iter()
-                .map(|&i| raw.node[i].get_ref().name.get_ref().as_str())
-                .collect();
+            let names: Vec<&str> = cycle.iter().map(|&i| raw.node[i].get_ref().name.get_ref().as_str()).collect();
             let first = &raw.node[cycle[0]].get_ref();
-            let span = first
-                .start_after
-                .first()
-                .map_or_else(|| first.name.span(), Spanned::span);
+            let span = first.start_after.first().map_or_else(|| first.name.span(), Spanned::span);
             self.error(
                 span,
                 format!("node.{}.start_after", names[0]),
@@ -664,17 +579,12 @@ pub fn substitute(template: &str, vars: &[(&str, &str)]) -> Result<String, Strin
     while let Some(open) = rest.find('{') {
         out.push_str(&rest[..open]);
         let after = &rest[open + 1..];
-        let word_len = after
-            .find(|c: char| !(c.is_ascii_lowercase() || c == '_'))
-            .unwrap_or(after.len());
+        let word_len = after.find(|c: char| !(c.is_ascii_lowercase() || c == '_')).unwrap_or(after.len());
         if word_len > 0 && after[word_len..].starts_with('}') {
             let word = &after[..word_len];
             let Some((_, v)) = vars.iter().find(|(k, _)| *k == word) else {
                 let known: Vec<String> = vars.iter().map(|(k, _)| format!("{{{k}}}")).collect();
-                return Err(format!(
-                    "unknown placeholder `{{{word}}}` (known here: {})",
-                    known.join(", ")
-                ));
+                return Err(format!("unknown placeholder `{{{word}}}` (known here: {})", known.join(", ")));
             };
             out.push_str(v);
             rest = &after[word_len + 1..];
@@ -691,10 +601,7 @@ fn check_name(name: &str, what: &str) -> Result<(), String> {
     if name.is_empty() {
         return Err(format!("the {what} is empty"));
     }
-    if let Some(c) = name
-        .chars()
-        .find(|c| !(c.is_ascii_alphanumeric() || *c == '_' || *c == '-'))
-    {
+    if let Some(c) = name.chars().find(|c| !(c.is_ascii_alphanumeric() || *c == '_' || *c == '-')) {
         return Err(format!(
             "the {what} `{name}` has `{c}`: use letters, digits, `_` and `-` (it names files and --set targets)"
         ));
@@ -711,23 +618,14 @@ fn check_namespace(ns: &str) -> Result<(), String> {
             "the namespace `{ns}` must be `/`-separated non-empty chunks, without a leading or trailing `/`"
         ));
     }
-    if let Some(c) = ns
-        .chars()
-        .find(|c| c.is_whitespace() || matches!(c, '*' | '$' | '?' | '#'))
-    {
-        return Err(format!(
-            "the namespace `{ns}` has `{c}`, which zenoh key expressions reserve"
-        ));
+    if let Some(c) = ns.chars().find(|c| c.is_whitespace() || matches!(c, '*' | '$' | '?' | '#')) {
+        return Err(format!("the namespace `{ns}` has `{c}`, which zenoh key expressions reserve"));
     }
     Ok(())
 }
 
 fn check_seconds(s: f64) -> Result<(), String> {
-    if (0.0..=86_400.0).contains(&s) {
-        Ok(())
-    } else {
-        Err(format!("expected seconds in 0..=86400, got {s}"))
-    }
+    if (0.0..=86_400.0).contains(&s) { Ok(()) } else { Err(format!("expected seconds in 0..=86400, got {s}")) }
 }
 
 fn check_endpoint(e: &str) -> Result<(), String> {
@@ -740,9 +638,7 @@ fn check_endpoint(e: &str) -> Result<(), String> {
     if ok {
         Ok(())
     } else {
-        Err(format!(
-            "`{e}` is not a zenoh endpoint: expected PROTOCOL/ADDRESS, e.g. \"tcp/10.0.0.2:7447\""
-        ))
+        Err(format!("`{e}` is not a zenoh endpoint: expected PROTOCOL/ADDRESS, e.g. \"tcp/10.0.0.2:7447\""))
     }
 }
 
@@ -772,11 +668,7 @@ pub fn find_executable(exe: &str, dirs: &[PathBuf], search_path: bool) -> Result
     let beside: Vec<String> = dirs.iter().map(|d| d.display().to_string()).collect();
     Err(format!(
         "executable `{exe}` not found next to seg-launch ({}){}; is it built? (`cargo build --workspace` puts every workspace binary next to seg-launch)",
-        if beside.is_empty() {
-            "unknown directory".to_owned()
-        } else {
-            beside.join(", ")
-        },
+        if beside.is_empty() { "unknown directory".to_owned() } else { beside.join(", ") },
         if search_path { " nor on PATH" } else { "" }
     ))
 }
@@ -788,18 +680,11 @@ fn is_executable(p: &Path) -> bool {
 
 /// `YYYYMMDDTHHMMSSZ` in UTC (no time-zone database needed).
 pub fn utc_timestamp(t: SystemTime) -> String {
-    let secs = t
-        .duration_since(SystemTime::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs());
+    let secs = t.duration_since(SystemTime::UNIX_EPOCH).map_or(0, |d| d.as_secs());
     let days = (secs / 86_400) as i64;
     let rem = secs % 86_400;
     let (y, m, d) = civil_from_days(days);
-    format!(
-        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
-        rem / 3600,
-        (rem / 60) % 60,
-        rem % 60
-    )
+    format!("{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z", rem / 3600, (rem / 60) % 60, rem % 60)
 }
 
 /// Proleptic Gregorian date from days since 1970-01-01 (H. Hinnant's algorithm).
@@ -843,19 +728,9 @@ mod tests {
     #[test]
     fn substitution() {
         let vars = [("run_dir", "/r"), ("node", "sim")];
-        assert_eq!(
-            substitute("{run_dir}/{node}.mcap", &vars).unwrap(),
-            "/r/sim.mcap"
-        );
-        assert_eq!(
-            substitute("{\"a\": 1} {} {X}", &vars).unwrap(),
-            "{\"a\": 1} {} {X}"
-        );
-        assert!(
-            substitute("{rundir}", &vars)
-                .unwrap_err()
-                .contains("{rundir}")
-        );
+        assert_eq!(substitute("{run_dir}/{node}.mcap", &vars).unwrap(), "/r/sim.mcap");
+        assert_eq!(substitute("{\"a\": 1} {} {X}", &vars).unwrap(), "{\"a\": 1} {} {X}");
+        assert!(substitute("{rundir}", &vars).unwrap_err().contains("{rundir}"));
     }
 
     #[test]

@@ -21,9 +21,7 @@ pub mod zenoh;
 
 pub use error::{ConfigError, Diagnostic, Origin};
 pub use graph::{ExecutableLookup, Graph, LoadOptions, Node};
-pub use supervisor::{
-    ExitKind, LaunchPlan, NodeReport, Outcome, RunReport, SetupError, StopHandle, Supervisor,
-};
+pub use supervisor::{ExitKind, LaunchPlan, NodeReport, Outcome, RunReport, SetupError, StopHandle, Supervisor};
 
 /// Exit code: the graph is done.
 pub const EXIT_OK: i32 = 0;

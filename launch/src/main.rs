@@ -46,24 +46,17 @@ fn main() -> ExitCode {
 /// Everything that fails before a node starts is an `Err` (exit 2); a run returns its
 /// own exit code.
 fn run(cli: &Cli) -> anyhow::Result<u8> {
-    let options = LoadOptions {
-        run_dir: cli.run_dir.clone(),
-        ..LoadOptions::default()
-    };
-    let graph = graph::load(&cli.file, &cli.sets, &options).map_err(|e| {
-        anyhow::anyhow!(
-            "{e}\nseg-launch: {} not started (bad config)",
-            cli.file.display()
-        )
-    })?;
+    let options = LoadOptions { run_dir: cli.run_dir.clone(), ..LoadOptions::default() };
+    let graph = graph::load(&cli.file, &cli.sets, &options)
+        .map_err(|e| anyhow::anyhow!("{e}\nseg-launch: {} not started (bad config)", cli.file.display()))?;
     let plan = LaunchPlan::new(graph)?;
     if cli.dry_run {
         print!("{}", plan.describe());
         return Ok(0);
     }
     // Signals first, so a Ctrl-C during start-up is not lost.
-    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM])
-        .context("cannot install the SIGINT/SIGTERM handlers")?;
+    let mut signals =
+        signal_hook::iterator::Signals::new([SIGINT, SIGTERM]).context("cannot install the SIGINT/SIGTERM handlers")?;
     plan.write_files()?;
     let run_dir = plan.graph.graph.run_dir.clone();
     let supervisor = Supervisor::new(plan, Arc::new(Console::terminal()))?;

@@ -109,11 +109,7 @@ impl NodeLog {
     /// Creates (truncates) the log file at `path`.
     pub fn create(path: &Path, prefix: Prefix) -> io::Result<Self> {
         let file = File::create(path)?;
-        Ok(Self {
-            path: path.to_path_buf(),
-            prefix,
-            file: Mutex::new(Some(file)),
-        })
+        Ok(Self { path: path.to_path_buf(), prefix, file: Mutex::new(Some(file)) })
     }
 
     /// The log file's path.
@@ -126,10 +122,7 @@ impl NodeLog {
     pub fn write(&self, line: &str) {
         let mut guard = self.file.lock().unwrap_or_else(PoisonError::into_inner);
         if let Some(Err(e)) = guard.as_mut().map(|f| writeln!(f, "{line}")) {
-            tracing::error!(
-                "cannot write {}: {e}; its lines go to the terminal only",
-                self.path.display()
-            );
+            tracing::error!("cannot write {}: {e}; its lines go to the terminal only", self.path.display());
             *guard = None;
         }
     }
@@ -180,10 +173,7 @@ impl SharedBuffer {
 
 impl Write for SharedBuffer {
     fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
-        self.0
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .extend_from_slice(buf);
+        self.0.lock().unwrap_or_else(PoisonError::into_inner).extend_from_slice(buf);
         Ok(buf.len())
     }
 
@@ -204,16 +194,8 @@ mod tests {
         let prefix = console.prefix("sim", 0, 8);
         assert_eq!(prefix.plain(), "[sim]   ");
         let log = NodeLog::create(&dir.path().join("sim.log"), prefix).unwrap();
-        pump(
-            &b"one\r\ntwo\n\xffthree"[..],
-            Stream::Stdout,
-            &log,
-            &console,
-        );
-        assert_eq!(
-            out.contents(),
-            "[sim]    one\n[sim]    two\n[sim]    \u{fffd}three\n"
-        );
+        pump(&b"one\r\ntwo\n\xffthree"[..], Stream::Stdout, &log, &console);
+        assert_eq!(out.contents(), "[sim]    one\n[sim]    two\n[sim]    \u{fffd}three\n");
         let logged = std::fs::read_to_string(dir.path().join("sim.log")).unwrap();
         assert_eq!(logged, "one\ntwo\n\u{fffd}three\n");
     }

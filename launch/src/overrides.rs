@@ -41,17 +41,10 @@ pub struct SetOverride {
 impl SetOverride {
     /// Parses `TARGET.key[.key...]=value`.
     pub fn parse(arg: &str) -> Result<Self, Diagnostic> {
-        let err = |message: String| Diagnostic {
-            origin: Origin::CommandLine {
-                arg: arg.to_owned(),
-            },
-            key: None,
-            message,
-        };
+        let err =
+            |message: String| Diagnostic { origin: Origin::CommandLine { arg: arg.to_owned() }, key: None, message };
         let Some((lhs, raw_value)) = arg.split_once('=') else {
-            return Err(err(
-                "expected TARGET.key=value (e.g. sim.episodes_per_cell=1)".into(),
-            ));
+            return Err(err("expected TARGET.key=value (e.g. sim.episodes_per_cell=1)".into()));
         };
         let mut parts = lhs.trim().split('.').map(str::trim);
         let target = parts.next().unwrap_or_default().to_owned();
@@ -62,19 +55,12 @@ impl SetOverride {
             )));
         }
         let value = parse_value(raw_value.trim()).map_err(err)?;
-        Ok(Self {
-            arg: arg.to_owned(),
-            target,
-            key,
-            value,
-        })
+        Ok(Self { arg: arg.to_owned(), target, key, value })
     }
 
     fn diagnostic(&self, message: String) -> Diagnostic {
         Diagnostic {
-            origin: Origin::CommandLine {
-                arg: self.arg.clone(),
-            },
+            origin: Origin::CommandLine { arg: self.arg.clone() },
             key: Some(format!("{}.{}", self.target, self.key.join("."))),
             message,
         }
@@ -86,21 +72,14 @@ fn parse_value(raw: &str) -> Result<Value, String> {
     match raw.parse::<Value>() {
         Ok(v) => Ok(v),
         Err(e) => {
-            let bare = raw
-                .chars()
-                .next()
-                .is_some_and(|c| c.is_alphabetic() || matches!(c, '/' | '.' | '_' | '~'))
-                && !raw.chars().any(|c| {
-                    c.is_whitespace()
-                        || matches!(c, '"' | '\'' | '[' | ']' | '{' | '}' | ',' | '=' | '#')
-                });
+            let bare = raw.chars().next().is_some_and(|c| c.is_alphabetic() || matches!(c, '/' | '.' | '_' | '~'))
+                && !raw
+                    .chars()
+                    .any(|c| c.is_whitespace() || matches!(c, '"' | '\'' | '[' | ']' | '{' | '}' | ',' | '=' | '#'));
             if bare {
                 Ok(Value::String(raw.to_owned()))
             } else {
-                Err(format!(
-                    "the value `{raw}` is not a TOML value ({}); quote strings, e.g. '\"text\"'",
-                    e.message()
-                ))
+                Err(format!("the value `{raw}` is not a TOML value ({}); quote strings, e.g. '\"text\"'", e.message()))
             }
         }
     }
@@ -121,11 +100,7 @@ pub fn apply(raw: &mut RawGraphFile, sets: &[SetOverride]) -> Result<(), Vec<Dia
             errors.push(d);
         }
     }
-    if errors.is_empty() {
-        Ok(())
-    } else {
-        Err(errors)
-    }
+    if errors.is_empty() { Ok(()) } else { Err(errors) }
 }
 
 fn single_key<'a>(set: &'a SetOverride, known: &[&str]) -> Result<&'a str, Diagnostic> {
@@ -147,37 +122,24 @@ fn want_string(set: &SetOverride, span: Range<usize>) -> Result<Spanned<String>,
     }
 }
 
-fn want_strings(
-    set: &SetOverride,
-    span: &Range<usize>,
-) -> Result<Vec<Spanned<String>>, Diagnostic> {
+fn want_strings(set: &SetOverride, span: &Range<usize>) -> Result<Vec<Spanned<String>>, Diagnostic> {
     let items = match &set.value {
         Value::String(s) => return Ok(vec![Spanned::new(span.clone(), s.clone())]),
         Value::Array(items) => items,
         other => {
-            return Err(set.diagnostic(format!(
-                "expected an array of strings, got {}",
-                other.type_str()
-            )));
+            return Err(set.diagnostic(format!("expected an array of strings, got {}", other.type_str())));
         }
     };
     items
         .iter()
         .map(|v| match v {
             Value::String(s) => Ok(Spanned::new(span.clone(), s.clone())),
-            other => Err(set.diagnostic(format!(
-                "expected an array of strings, found {} in it",
-                other.type_str()
-            ))),
+            other => Err(set.diagnostic(format!("expected an array of strings, found {} in it", other.type_str()))),
         })
         .collect()
 }
 
-fn apply_graph(
-    raw: &mut RawGraphFile,
-    set: &SetOverride,
-    span: Range<usize>,
-) -> Result<(), Diagnostic> {
+fn apply_graph(raw: &mut RawGraphFile, set: &SetOverride, span: Range<usize>) -> Result<(), Diagnostic> {
     let key = single_key(set, &["name", "run_dir", "namespace", "grace_period_s"])?;
     let g = &mut raw.graph;
     match key {
@@ -189,9 +151,7 @@ fn apply_graph(
                 Value::Float(f) => *f,
                 Value::Integer(i) => *i as f64,
                 other => {
-                    return Err(
-                        set.diagnostic(format!("expected a number, got {}", other.type_str()))
-                    );
+                    return Err(set.diagnostic(format!("expected a number, got {}", other.type_str())));
                 }
             };
             g.grace_period_s = Some(Spanned::new(span, secs));
@@ -200,11 +160,7 @@ fn apply_graph(
     Ok(())
 }
 
-fn apply_zenoh(
-    raw: &mut RawGraphFile,
-    set: &SetOverride,
-    span: Range<usize>,
-) -> Result<(), Diagnostic> {
+fn apply_zenoh(raw: &mut RawGraphFile, set: &SetOverride, span: Range<usize>) -> Result<(), Diagnostic> {
     let key = single_key(set, &["mode", "connect", "listen", "multicast_scouting"])?;
     let z = &mut raw.zenoh;
     match key {
@@ -221,9 +177,7 @@ fn apply_zenoh(
             z.multicast_scouting = match &set.value {
                 Value::Boolean(b) => *b,
                 other => {
-                    return Err(
-                        set.diagnostic(format!("expected true or false, got {}", other.type_str()))
-                    );
+                    return Err(set.diagnostic(format!("expected true or false, got {}", other.type_str())));
                 }
             }
         }
@@ -232,16 +186,8 @@ fn apply_zenoh(
 }
 
 fn apply_params(raw: &mut RawGraphFile, set: &SetOverride) -> Result<(), Diagnostic> {
-    let names: Vec<String> = raw
-        .node
-        .iter()
-        .map(|n| n.get_ref().name.get_ref().clone())
-        .collect();
-    let Some(node) = raw
-        .node
-        .iter_mut()
-        .find(|n| n.get_ref().name.get_ref() == &set.target)
-    else {
+    let names: Vec<String> = raw.node.iter().map(|n| n.get_ref().name.get_ref().clone()).collect();
+    let Some(node) = raw.node.iter_mut().find(|n| n.get_ref().name.get_ref() == &set.target) else {
         return Err(Diagnostic {
             key: None,
             ..set.diagnostic(format!(
@@ -253,10 +199,7 @@ fn apply_params(raw: &mut RawGraphFile, set: &SetOverride) -> Result<(), Diagnos
     };
     let node = node.get_mut();
     let mut table = &mut node.params;
-    let (last, parents) = set
-        .key
-        .split_last()
-        .ok_or_else(|| set.diagnostic("missing key".into()))?;
+    let (last, parents) = set.key.split_last().ok_or_else(|| set.diagnostic("missing key".into()))?;
     for (depth, part) in parents.iter().enumerate() {
         let here = set.key[..=depth].join(".");
         match table.get(part) {
@@ -301,11 +244,7 @@ fn unknown_param(node: &str, key: &str, table: &toml::Table) -> String {
     let known: Vec<&str> = table.keys().map(String::as_str).collect();
     format!(
         "node `{node}` has no param `{key}` in the graph file (its params here: {}); add it to the file to set it",
-        if known.is_empty() {
-            "none".to_owned()
-        } else {
-            known.join(", ")
-        }
+        if known.is_empty() { "none".to_owned() } else { known.join(", ") }
     )
 }
 

@@ -121,10 +121,8 @@ impl LaunchPlan {
                     args.extend(["--remap".to_owned(), format!("{from}={to}")]);
                 }
             }
-            let params_text = toml::to_string(&node.params).map_err(|source| SetupError::Toml {
-                what: format!("the params of node `{}`", node.name),
-                source,
-            })?;
+            let params_text = toml::to_string(&node.params)
+                .map_err(|source| SetupError::Toml { what: format!("the params of node `{}`", node.name), source })?;
             nodes.push(NodePlan {
                 name: node.name.clone(),
                 program: PathBuf::from(&node.executable),
@@ -133,11 +131,7 @@ impl LaunchPlan {
                 log_path: run_dir.join("logs").join(format!("{}.log", node.name)),
                 params_path,
                 zenoh_path,
-                listen: ports
-                    .get(i)
-                    .copied()
-                    .flatten()
-                    .map(zenoh::loopback_endpoint),
+                listen: ports.get(i).copied().flatten().map(zenoh::loopback_endpoint),
                 params_text,
                 zenoh_text: zenoh::node_config_text(&graph, i, &ports),
             });
@@ -157,22 +151,13 @@ impl LaunchPlan {
         }
         for sub in ["logs", "params", "zenoh"] {
             let dir = run_dir.join(sub);
-            std::fs::create_dir_all(&dir).map_err(|source| SetupError::Io {
-                what: "create",
-                path: dir,
-                source,
-            })?;
+            std::fs::create_dir_all(&dir).map_err(|source| SetupError::Io { what: "create", path: dir, source })?;
         }
-        let graph_toml = self.graph.to_toml().map_err(|source| SetupError::Toml {
-            what: "graph.toml".into(),
-            source,
-        })?;
+        let graph_toml =
+            self.graph.to_toml().map_err(|source| SetupError::Toml { what: "graph.toml".into(), source })?;
         let header = "# The effective graph of this run (after --set and defaults), written by seg-launch.\n\
                       # It is itself a graph file: `seg-launch graph.toml` runs it again.\n\n";
-        write(
-            &run_dir.join("graph.toml"),
-            &format!("{header}{graph_toml}"),
-        )?;
+        write(&run_dir.join("graph.toml"), &format!("{header}{graph_toml}"))?;
         for n in &self.nodes {
             write(&n.params_path, &n.params_text)?;
             write(&n.zenoh_path, &n.zenoh_text)?;
@@ -185,11 +170,7 @@ impl LaunchPlan {
         let Some(n) = self.nodes.get(index) else {
             return String::new();
         };
-        let mut parts: Vec<String> = n
-            .env
-            .iter()
-            .map(|(k, v)| format!("{k}={}", shell_quote(v)))
-            .collect();
+        let mut parts: Vec<String> = n.env.iter().map(|(k, v)| format!("{k}={}", shell_quote(v))).collect();
         parts.push(shell_quote(&n.program.display().to_string()));
         parts.extend(n.args.iter().map(|a| shell_quote(a)));
         parts.join(" ")
@@ -197,11 +178,7 @@ impl LaunchPlan {
 
     /// What `--dry-run` prints: the run directory and every command in start order.
     pub fn describe(&self) -> String {
-        let mut s = format!(
-            "graph `{}`: run dir {}\n",
-            self.graph.graph.name,
-            self.graph.graph.run_dir.display()
-        );
+        let mut s = format!("graph `{}`: run dir {}\n", self.graph.graph.name, self.graph.graph.run_dir.display());
         for &i in &self.graph.start_order {
             let n = &self.nodes[i];
             let node = &self.graph.nodes[i];
@@ -213,39 +190,23 @@ impl LaunchPlan {
                 flags.push("ends_graph".to_owned());
             }
             if node.respawn.max_retries > 0 {
-                flags.push(format!(
-                    "respawn {}x after {} s",
-                    node.respawn.max_retries, node.respawn.delay_s
-                ));
+                flags.push(format!("respawn {}x after {} s", node.respawn.max_retries, node.respawn.delay_s));
             }
             if let Some(l) = &n.listen {
                 flags.push(format!("zenoh listen {l}"));
             }
-            let _ = writeln!(
-                s,
-                "[{}] ({})\n  {}",
-                n.name,
-                flags.join(", "),
-                self.command_line(i)
-            );
+            let _ = writeln!(s, "[{}] ({})\n  {}", n.name, flags.join(", "), self.command_line(i));
         }
         s
     }
 }
 
 fn write(path: &Path, text: &str) -> Result<(), SetupError> {
-    std::fs::write(path, text).map_err(|source| SetupError::Io {
-        what: "write",
-        path: path.to_path_buf(),
-        source,
-    })
+    std::fs::write(path, text).map_err(|source| SetupError::Io { what: "write", path: path.to_path_buf(), source })
 }
 
 fn shell_quote(s: &str) -> String {
-    if !s.is_empty()
-        && s.chars()
-            .all(|c| c.is_ascii_alphanumeric() || "-_./=:,+@%".contains(c))
-    {
+    if !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || "-_./=:,+@%".contains(c)) {
         s.to_owned()
     } else {
         format!("'{}'", s.replace('\'', "'\\''"))
@@ -349,17 +310,9 @@ impl fmt::Display for Outcome {
         match self {
             Self::Completed { ended_by: Some(n) } => write!(f, "done: `{n}` ended the graph"),
             Self::Completed { ended_by: None } => write!(f, "done: every node exited"),
-            Self::Failed {
-                node,
-                status,
-                restarts,
-                during_shutdown,
-            } => {
+            Self::Failed { node, status, restarts, during_shutdown } => {
                 if *during_shutdown {
-                    write!(
-                        f,
-                        "failed: required node `{node}` did not shut down cleanly: {status}"
-                    )
+                    write!(f, "failed: required node `{node}` did not shut down cleanly: {status}")
                 } else {
                     write!(f, "failed: required node `{node}` failed: {status}")?;
                     if *restarts > 0 {
@@ -415,21 +368,12 @@ impl RunReport {
 impl fmt::Display for RunReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(f, "graph `{}` {}", self.graph, self.outcome)?;
-        let width = self
-            .nodes
-            .iter()
-            .map(|n| n.name.len())
-            .max()
-            .unwrap_or(4)
-            .max(4);
+        let width = self.nodes.iter().map(|n| n.name.len()).max().unwrap_or(4).max(4);
         let rows: Vec<(String, String)> = self
             .nodes
             .iter()
             .map(|n| {
-                let mut status = n
-                    .status
-                    .as_ref()
-                    .map_or_else(|| "not started".to_owned(), ToString::to_string);
+                let mut status = n.status.as_ref().map_or_else(|| "not started".to_owned(), ToString::to_string);
                 if n.killed {
                     status.push_str(" (SIGKILL after the grace period)");
                 } else if n.stopped {
@@ -442,29 +386,16 @@ impl fmt::Display for RunReport {
             })
             .collect();
         let swidth = rows.iter().map(|r| r.1.len()).max().unwrap_or(6).max(6);
-        writeln!(
-            f,
-            "  {:width$}  {:swidth$}  restarts  log",
-            "node", "status"
-        )?;
+        writeln!(f, "  {:width$}  {:swidth$}  restarts  log", "node", "status")?;
         for (n, (name, status)) in self.nodes.iter().zip(&rows) {
-            writeln!(
-                f,
-                "  {name:width$}  {status:swidth$}  {:<8}  {}",
-                n.restarts,
-                n.log.display()
-            )?;
+            writeln!(f, "  {name:width$}  {status:swidth$}  {:<8}  {}", n.restarts, n.log.display())?;
         }
         Ok(())
     }
 }
 
 enum Event {
-    Exited {
-        index: usize,
-        generation: u64,
-        status: ExitKind,
-    },
+    Exited { index: usize, generation: u64, status: ExitKind },
     Interrupt(i32),
 }
 
@@ -549,50 +480,32 @@ impl Supervisor {
     /// [`LaunchPlan::write_files`]).
     pub fn new(plan: LaunchPlan, console: Arc<Console>) -> Result<Self, SetupError> {
         let (tx, rx) = mpsc::channel();
-        let width = plan
+        let width = plan.nodes.iter().map(|n| n.name.len() + 2).max().unwrap_or(0);
+        let slots = plan
             .nodes
             .iter()
-            .map(|n| n.name.len() + 2)
-            .max()
-            .unwrap_or(0);
-        let slots =
-            plan.nodes
-                .iter()
-                .enumerate()
-                .map(|(i, n)| {
-                    let log = NodeLog::create(&n.log_path, console.prefix(&n.name, i, width))
-                        .map_err(|source| SetupError::Io {
-                            what: "create",
-                            path: n.log_path.clone(),
-                            source,
-                        })?;
-                    Ok(Slot {
-                        generation: 0,
-                        pid: None,
-                        pids: Vec::new(),
-                        restarts: 0,
-                        last: None,
-                        respawn_at: None,
-                        stopped: false,
-                        kill_at: None,
-                        killed: false,
-                        give_up_at: None,
-                        lost: false,
-                        log: Arc::new(log),
-                        readers: Vec::new(),
-                    })
+            .enumerate()
+            .map(|(i, n)| {
+                let log = NodeLog::create(&n.log_path, console.prefix(&n.name, i, width))
+                    .map_err(|source| SetupError::Io { what: "create", path: n.log_path.clone(), source })?;
+                Ok(Slot {
+                    generation: 0,
+                    pid: None,
+                    pids: Vec::new(),
+                    restarts: 0,
+                    last: None,
+                    respawn_at: None,
+                    stopped: false,
+                    kill_at: None,
+                    killed: false,
+                    give_up_at: None,
+                    lost: false,
+                    log: Arc::new(log),
+                    readers: Vec::new(),
                 })
-                .collect::<Result<Vec<_>, SetupError>>()?;
-        Ok(Self {
-            plan,
-            console,
-            tx,
-            rx,
-            slots,
-            outcome: None,
-            mode: None,
-            stop_queue: VecDeque::new(),
-        })
+            })
+            .collect::<Result<Vec<_>, SetupError>>()?;
+        Ok(Self { plan, console, tx, rx, slots, outcome: None, mode: None, stop_queue: VecDeque::new() })
     }
 
     /// A handle to interrupt the run from another thread or a signal handler.
@@ -616,9 +529,7 @@ impl Supervisor {
         }
         while !self.finished() {
             let now = Instant::now();
-            let timeout = self.next_deadline().map_or(Duration::from_hours(1), |d| {
-                d.saturating_duration_since(now)
-            });
+            let timeout = self.next_deadline().map_or(Duration::from_hours(1), |d| d.saturating_duration_since(now));
             match self.rx.recv_timeout(timeout) {
                 Ok(event) => self.handle(event),
                 Err(RecvTimeoutError::Timeout) => {}
@@ -656,19 +567,14 @@ impl Supervisor {
             if !slot.killed && slot.kill_at.is_some_and(|t| t <= now) {
                 kill(slot, &node.name, "the grace period is over", now);
             } else if slot.give_up_at.is_some_and(|t| t <= now) {
-                tracing::error!(
-                    "`{}` was not reaped after SIGKILL; giving up on it",
-                    node.name
-                );
-                slot.log
-                    .note("not reaped after SIGKILL; seg-launch gives up on it");
+                tracing::error!("`{}` was not reaped after SIGKILL; giving up on it", node.name);
+                slot.log.note("not reaped after SIGKILL; seg-launch gives up on it");
                 slot.lost = true;
             }
         }
         if self.outcome.is_none() {
-            let due: Vec<usize> = (0..self.slots.len())
-                .filter(|&i| self.slots[i].respawn_at.is_some_and(|t| t <= now))
-                .collect();
+            let due: Vec<usize> =
+                (0..self.slots.len()).filter(|&i| self.slots[i].respawn_at.is_some_and(|t| t <= now)).collect();
             for i in due {
                 self.slots[i].respawn_at = None;
                 self.spawn(i);
@@ -679,11 +585,7 @@ impl Supervisor {
 
     fn handle(&mut self, event: Event) {
         match event {
-            Event::Exited {
-                index,
-                generation,
-                status,
-            } => {
+            Event::Exited { index, generation, status } => {
                 if self.slots[index].generation == generation {
                     self.on_exit(index, status);
                 }
@@ -720,10 +622,8 @@ impl Supervisor {
         slot.generation += 1;
         let generation = slot.generation;
         if slot.restarts > 0 {
-            slot.log.note(&format!(
-                "restart {} of {}",
-                slot.restarts, self.plan.graph.nodes[index].respawn.max_retries
-            ));
+            slot.log
+                .note(&format!("restart {} of {}", slot.restarts, self.plan.graph.nodes[index].respawn.max_retries));
         }
         let mut cmd = Command::new(&node.program);
         cmd.args(&node.args)
@@ -736,21 +636,14 @@ impl Supervisor {
         let mut child = match cmd.spawn() {
             Ok(child) => child,
             Err(e) => {
-                tracing::error!(
-                    "cannot start `{}` ({}): {e}",
-                    node.name,
-                    node.program.display()
-                );
+                tracing::error!("cannot start `{}` ({}): {e}", node.name, node.program.display());
                 self.on_exit(index, ExitKind::SpawnFailed(e.to_string()));
                 return;
             }
         };
         let pid = child.id();
         tracing::info!("started `{}` (pid {pid})", node.name);
-        slot.log.note(&format!(
-            "started pid {pid}: {}",
-            self.plan.command_line(index)
-        ));
+        slot.log.note(&format!("started pid {pid}: {}", self.plan.command_line(index)));
         slot.pid = Some(Pid::from_raw(pid as i32));
         slot.pids.push(pid);
         slot.stopped = false;
@@ -777,11 +670,7 @@ impl Supervisor {
                 Err(e) => ExitKind::WaitFailed(e.to_string()),
             };
             // The supervisor may have given up on this node already.
-            let _ = tx.send(Event::Exited {
-                index,
-                generation,
-                status,
-            });
+            let _ = tx.send(Event::Exited { index, generation, status });
         });
     }
 
@@ -798,10 +687,7 @@ impl Supervisor {
         if let Some(outcome) = &self.outcome {
             let clean = status.clean_stop() && !slot.killed;
             if matches!(outcome, Outcome::Completed { .. }) && node.required && !clean {
-                tracing::error!(
-                    "required node `{}` did not shut down cleanly: {status}",
-                    node.name
-                );
+                tracing::error!("required node `{}` did not shut down cleanly: {status}", node.name);
                 self.outcome = Some(Outcome::Failed {
                     node: node.name.clone(),
                     status,
@@ -818,12 +704,7 @@ impl Supervisor {
             tracing::info!("`{}` exited: {status}", node.name);
             if node.ends_graph {
                 let name = node.name.clone();
-                self.begin_stop(
-                    Outcome::Completed {
-                        ended_by: Some(name),
-                    },
-                    StopMode::Ordered,
-                );
+                self.begin_stop(Outcome::Completed { ended_by: Some(name) }, StopMode::Ordered);
             }
             return;
         }
@@ -841,18 +722,11 @@ impl Supervisor {
         }
         if node.required {
             tracing::error!("required node `{}` failed: {status}", node.name);
-            let outcome = Outcome::Failed {
-                node: node.name.clone(),
-                status,
-                restarts: slot.restarts,
-                during_shutdown: false,
-            };
+            let outcome =
+                Outcome::Failed { node: node.name.clone(), status, restarts: slot.restarts, during_shutdown: false };
             self.begin_stop(outcome, StopMode::Ordered);
         } else {
-            tracing::warn!(
-                "`{}` failed: {status}; it is not required, the graph goes on",
-                node.name
-            );
+            tracing::warn!("`{}` failed: {status}; it is not required, the graph goes on", node.name);
         }
     }
 
@@ -863,9 +737,7 @@ impl Supervisor {
             StopMode::Ordered => "one by one in reverse start order",
             StopMode::AllAtOnce => "all at once",
         };
-        tracing::info!(
-            "{outcome}; stopping {running} running node(s) {how}: SIGINT, SIGKILL after {grace} s"
-        );
+        tracing::info!("{outcome}; stopping {running} running node(s) {how}: SIGINT, SIGKILL after {grace} s");
         self.outcome = Some(outcome);
         self.mode = Some(mode);
         self.stop_queue = self.plan.graph.start_order.iter().rev().copied().collect();
@@ -907,10 +779,7 @@ impl Supervisor {
     }
 
     fn finish(mut self) -> RunReport {
-        let outcome = self
-            .outcome
-            .clone()
-            .unwrap_or(Outcome::Completed { ended_by: None });
+        let outcome = self.outcome.clone().unwrap_or(Outcome::Completed { ended_by: None });
         // Let the stream readers copy the last lines before the report is printed.
         let deadline = Instant::now() + DRAIN_TIMEOUT;
         for slot in &mut self.slots {
@@ -939,11 +808,7 @@ impl Supervisor {
                 pids: s.pids.clone(),
             })
             .collect();
-        RunReport {
-            graph: self.plan.graph.graph.name.clone(),
-            outcome,
-            nodes,
-        }
+        RunReport { graph: self.plan.graph.graph.name.clone(), outcome, nodes }
     }
 }
 
@@ -994,8 +859,7 @@ fn die_with_parent(cmd: &mut Command) {
     // lock or state shared with other threads of the parent.
     unsafe {
         cmd.pre_exec(move || {
-            nix::sys::prctl::set_pdeathsig(Signal::SIGKILL)
-                .map_err(|e| io::Error::from_raw_os_error(e as i32))?;
+            nix::sys::prctl::set_pdeathsig(Signal::SIGKILL).map_err(|e| io::Error::from_raw_os_error(e as i32))?;
             // The launcher died between fork and prctl: do not run orphaned.
             if nix::unistd::getppid() != parent {
                 return Err(io::Error::from_raw_os_error(Errno::ESRCH as i32));

@@ -35,15 +35,9 @@ pub fn allocate_ports(graph: &Graph) -> std::io::Result<Vec<Option<u16>>> {
     if graph.zenoh.mode == ZenohMode::Client {
         return Ok(vec![None; graph.nodes.len()]);
     }
-    let listeners = graph
-        .nodes
-        .iter()
-        .map(|_| TcpListener::bind((Ipv4Addr::LOCALHOST, 0)))
-        .collect::<std::io::Result<Vec<_>>>()?;
-    listeners
-        .iter()
-        .map(|l| l.local_addr().map(|a| Some(a.port())))
-        .collect()
+    let listeners =
+        graph.nodes.iter().map(|_| TcpListener::bind((Ipv4Addr::LOCALHOST, 0))).collect::<std::io::Result<Vec<_>>>()?;
+    listeners.iter().map(|l| l.local_addr().map(|a| Some(a.port()))).collect()
 }
 
 /// The loopback endpoint of a port.
@@ -59,12 +53,8 @@ pub fn node_config(graph: &Graph, index: usize, ports: &[Option<u16>]) -> Value 
         "period_max_ms": RETRY_MAX_MS,
         "period_increase_factor": 2,
     });
-    let mut connect: Vec<String> = ports
-        .iter()
-        .enumerate()
-        .filter(|(i, _)| *i != index)
-        .filter_map(|(_, p)| p.map(loopback_endpoint))
-        .collect();
+    let mut connect: Vec<String> =
+        ports.iter().enumerate().filter(|(i, _)| *i != index).filter_map(|(_, p)| p.map(loopback_endpoint)).collect();
     connect.extend(z.connect.iter().cloned());
     let mode = match z.mode {
         ZenohMode::Peer => "peer",
@@ -84,13 +74,7 @@ pub fn node_config(graph: &Graph, index: usize, ports: &[Option<u16>]) -> Value 
         },
     });
     if z.mode == ZenohMode::Peer {
-        let mut listen: Vec<String> = ports
-            .get(index)
-            .copied()
-            .flatten()
-            .map(loopback_endpoint)
-            .into_iter()
-            .collect();
+        let mut listen: Vec<String> = ports.get(index).copied().flatten().map(loopback_endpoint).into_iter().collect();
         listen.extend(z.listen.iter().cloned());
         config["listen"] = json!({
             "endpoints": listen,
@@ -104,13 +88,9 @@ pub fn node_config(graph: &Graph, index: usize, ports: &[Option<u16>]) -> Value 
 /// [`node_config`] as the JSON5 text written to `{run_dir}/zenoh/{node}.json5` (strict
 /// JSON under a comment line, which JSON5 allows).
 pub fn node_config_text(graph: &Graph, index: usize, ports: &[Option<u16>]) -> String {
-    let body = serde_json::to_string_pretty(&node_config(graph, index, ports))
-        .unwrap_or_else(|_| "{}".to_owned());
+    let body = serde_json::to_string_pretty(&node_config(graph, index, ports)).unwrap_or_else(|_| "{}".to_owned());
     let name = graph.nodes.get(index).map_or("?", |n| n.name.as_str());
-    format!(
-        "// zenoh config of node `{name}` in graph `{}`, written by seg-launch\n{body}\n",
-        graph.graph.name
-    )
+    format!("// zenoh config of node `{name}` in graph `{}`, written by seg-launch\n{body}\n", graph.graph.name)
 }
 
 #[cfg(test)]
@@ -126,19 +106,12 @@ mod tests {
              [[node]]\nname = \"b\"\nexecutable = \"x\"\n\
              [[node]]\nname = \"c\"\nexecutable = \"x\"\n"
         );
-        let options = LoadOptions {
-            executables: ExecutableLookup::Skip,
-            ..LoadOptions::default()
-        };
+        let options = LoadOptions { executables: ExecutableLookup::Skip, ..LoadOptions::default() };
         load_str(&SourceFile::new("g.toml", text), &[], &options).unwrap()
     }
 
     fn strings(v: &serde_json::Value) -> Vec<String> {
-        v.as_array()
-            .unwrap()
-            .iter()
-            .map(|s| s.as_str().unwrap().to_owned())
-            .collect()
+        v.as_array().unwrap().iter().map(|s| s.as_str().unwrap().to_owned()).collect()
     }
 
     #[test]
@@ -155,14 +128,9 @@ mod tests {
             // What the nodes' zenoh will read: JSON5 (a comment line, then JSON).
             let parsed: serde_json::Value = json5::from_str(&text).unwrap();
             assert_eq!(parsed["mode"], "peer");
-            assert_eq!(
-                strings(&parsed["listen"]["endpoints"]),
-                vec![format!("tcp/127.0.0.1:{}", ports_only[i])]
-            );
-            let mut expected: Vec<String> = (0..3)
-                .filter(|&j| j != i)
-                .map(|j| format!("tcp/127.0.0.1:{}", ports_only[j]))
-                .collect();
+            assert_eq!(strings(&parsed["listen"]["endpoints"]), vec![format!("tcp/127.0.0.1:{}", ports_only[i])]);
+            let mut expected: Vec<String> =
+                (0..3).filter(|&j| j != i).map(|j| format!("tcp/127.0.0.1:{}", ports_only[j])).collect();
             expected.push("tcp/10.0.0.2:7447".into());
             assert_eq!(strings(&parsed["connect"]["endpoints"]), expected);
             assert_eq!(parsed["connect"]["timeout_ms"], -1);
@@ -179,10 +147,7 @@ mod tests {
         assert!(ports.iter().all(Option::is_none));
         let parsed: serde_json::Value = json5::from_str(&node_config_text(&g, 1, &ports)).unwrap();
         assert_eq!(parsed["mode"], "client");
-        assert_eq!(
-            strings(&parsed["connect"]["endpoints"]),
-            vec!["tcp/10.0.0.2:7447"]
-        );
+        assert_eq!(strings(&parsed["connect"]["endpoints"]), vec!["tcp/10.0.0.2:7447"]);
         assert!(parsed.get("listen").is_none());
     }
 }

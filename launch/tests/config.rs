@@ -26,10 +26,7 @@ fn shipped() -> Vec<PathBuf> {
 }
 
 fn skip_executables() -> LoadOptions {
-    LoadOptions {
-        executables: ExecutableLookup::Skip,
-        ..LoadOptions::default()
-    }
+    LoadOptions { executables: ExecutableLookup::Skip, ..LoadOptions::default() }
 }
 
 /// STYLE.md: every shipped TOML file is loaded by a test. The node binaries may not be
@@ -37,22 +34,14 @@ fn skip_executables() -> LoadOptions {
 #[test]
 fn every_shipped_graph_validates() {
     let files = shipped();
-    assert!(
-        files.iter().any(|f| f.ends_with("collect.toml")),
-        "{files:?}"
-    );
+    assert!(files.iter().any(|f| f.ends_with("collect.toml")), "{files:?}");
     for file in files {
-        let graph = g::load(&file, &[], &skip_executables())
-            .unwrap_or_else(|e| panic!("{}:\n{e}", file.display()));
+        let graph = g::load(&file, &[], &skip_executables()).unwrap_or_else(|e| panic!("{}:\n{e}", file.display()));
         assert!(!graph.nodes.is_empty());
         // The effective graph written to the run dir is itself a valid graph file.
         let text = graph.to_toml().unwrap();
-        let again = g::load_str(
-            &seg_launch::error::SourceFile::new("graph.toml", text),
-            &[],
-            &skip_executables(),
-        )
-        .unwrap_or_else(|e| panic!("{} re-loaded:\n{e}", file.display()));
+        let again = g::load_str(&seg_launch::error::SourceFile::new("graph.toml", text), &[], &skip_executables())
+            .unwrap_or_else(|e| panic!("{} re-loaded:\n{e}", file.display()));
         assert_eq!(again.nodes.len(), graph.nodes.len());
         assert_eq!(again.start_order, graph.start_order);
     }
@@ -61,28 +50,15 @@ fn every_shipped_graph_validates() {
 #[test]
 fn collect_graph_is_the_papers_protocol() {
     let graph = g::load(&launch_dir().join("collect.toml"), &[], &skip_executables()).unwrap();
-    let names: Vec<&str> = graph
-        .start_order
-        .iter()
-        .map(|&i| graph.nodes[i].name.as_str())
-        .collect();
-    assert_eq!(
-        names.first(),
-        Some(&"recorder"),
-        "the recorder starts first: {names:?}"
-    );
+    let names: Vec<&str> = graph.start_order.iter().map(|&i| graph.nodes[i].name.as_str()).collect();
+    assert_eq!(names.first(), Some(&"recorder"), "the recorder starts first: {names:?}");
     assert_eq!(names.last(), Some(&"sim"), "the sim starts last: {names:?}");
     let sim = graph.node("sim").unwrap();
     assert!(sim.ends_graph && sim.required);
     assert_eq!(sim.executable, "seg-sim");
     assert_eq!(sim.args, ["node"]);
     let p = &sim.params;
-    let types: Vec<&str> = p["task_types"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|v| v.as_str().unwrap())
-        .collect();
+    let types: Vec<&str> = p["task_types"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
     assert_eq!(types, ["i", "ii", "iii"]);
     let slots = p["slots"].as_array().unwrap().len() as i64;
     let per_cell = p["episodes_per_cell"].as_integer().unwrap();
@@ -106,16 +82,9 @@ fn collect_graph_is_the_papers_protocol() {
     assert_eq!(graph.graph.namespace, "seg/w0");
 
     // The quick check people will type.
-    let quick = g::load(
-        &launch_dir().join("collect.toml"),
-        &["sim.episodes_per_cell=1".into()],
-        &skip_executables(),
-    )
-    .unwrap();
-    assert_eq!(
-        quick.node("sim").unwrap().params["episodes_per_cell"].as_integer(),
-        Some(1)
-    );
+    let quick =
+        g::load(&launch_dir().join("collect.toml"), &["sim.episodes_per_cell=1".into()], &skip_executables()).unwrap();
+    assert_eq!(quick.node("sim").unwrap().params["episodes_per_cell"].as_integer(), Some(1));
 }
 
 /// One mistake: the graph body (after `[graph]`), extra CLI args, and what stderr must
@@ -128,12 +97,7 @@ struct Case {
 }
 
 fn case(what: &'static str, text: String, args: &[&'static str], expect: &[&'static str]) -> Case {
-    Case {
-        what,
-        text,
-        args: args.to_vec(),
-        expect: expect.to_vec(),
-    }
+    Case { what, text, args: args.to_vec(), expect: expect.to_vec() }
 }
 
 const OK_NODE: &str = "[[node]]\nname = \"a\"\nexecutable = \"@TN@\"\nends_graph = true\n";
@@ -141,21 +105,12 @@ const OK_NODE: &str = "[[node]]\nname = \"a\"\nexecutable = \"@TN@\"\nends_graph
 #[test]
 fn every_kind_of_mistake_gets_its_clear_error_and_exit_code_2() {
     let cases = vec![
-        case(
-            "TOML syntax",
-            "[graph]\nname = \"t\nx = 1\n".into(),
-            &[],
-            &["graph.toml:2:10", "invalid basic string"],
-        ),
+        case("TOML syntax", "[graph]\nname = \"t\nx = 1\n".into(), &[], &["graph.toml:2:10", "invalid basic string"]),
         case(
             "unknown key",
             graph("[[node]]\nname = \"a\"\nexectuable = \"@TN@\"\n"),
             &[],
-            &[
-                "graph.toml:7:1",
-                "key `node.a.exectuable`",
-                "unknown field `exectuable`",
-            ],
+            &["graph.toml:7:1", "key `node.a.exectuable`", "unknown field `exectuable`"],
         ),
         case(
             "unknown table",
@@ -167,67 +122,38 @@ fn every_kind_of_mistake_gets_its_clear_error_and_exit_code_2() {
             "missing required key",
             graph("[[node]]\nname = \"a\"\n"),
             &[],
-            &[
-                "graph.toml:5:1",
-                "key `node.a`",
-                "missing field `executable`",
-            ],
+            &["graph.toml:5:1", "key `node.a`", "missing field `executable`"],
         ),
-        case(
-            "missing [graph]",
-            OK_NODE.replace("@TN@", TESTNODE),
-            &[],
-            &["graph.toml:1:1", "missing field `graph`"],
-        ),
+        case("missing [graph]", OK_NODE.replace("@TN@", TESTNODE), &[], &["graph.toml:1:1", "missing field `graph`"]),
         case(
             "wrong type",
             graph(&format!("{OK_NODE}required = \"yes\"\n")),
             &[],
-            &[
-                "graph.toml:9:12",
-                "key `node.a.required`",
-                "expected a boolean",
-            ],
+            &["graph.toml:9:12", "key `node.a.required`", "expected a boolean"],
         ),
         case(
             "negative retries",
             graph(&format!("{OK_NODE}respawn = {{ max_retries = -1 }}\n")),
             &[],
-            &[
-                "graph.toml:9:27",
-                "key `node.a.respawn.max_retries`",
-                "integer `-1`, expected u32",
-            ],
+            &["graph.toml:9:27", "key `node.a.respawn.max_retries`", "integer `-1`, expected u32"],
         ),
         case(
             "negative delay",
             graph(&format!("{OK_NODE}respawn = {{ delay_s = -0.5 }}\n")),
             &[],
-            &[
-                "graph.toml:9:23",
-                "key `node.a.respawn.delay_s`",
-                "expected seconds",
-            ],
+            &["graph.toml:9:23", "key `node.a.respawn.delay_s`", "expected seconds"],
         ),
         case(
             "bad grace period",
-            "[graph]\nname = \"t\"\ngrace_period_s = -1\n".to_owned()
-                + &OK_NODE.replace("@TN@", TESTNODE),
+            "[graph]\nname = \"t\"\ngrace_period_s = -1\n".to_owned() + &OK_NODE.replace("@TN@", TESTNODE),
             &[],
             &["graph.toml:3:18", "key `graph.grace_period_s`"],
         ),
         case(
             "duplicate node names",
-            graph(&format!(
-                "{OK_NODE}{}",
-                OK_NODE.replace("ends_graph = true\n", "")
-            )),
+            graph(&format!("{OK_NODE}{}", OK_NODE.replace("ends_graph = true\n", ""))),
             &[],
-            &[
-                "graph.toml:10:8",
-                "duplicate node name `a`",
-                "first used at line 6:8",
-            ],
+            &["graph.toml:10:8", "duplicate node name `a`", "first used at line 6:8"],
         ),
         case(
             "empty node name",
@@ -245,11 +171,7 @@ fn every_kind_of_mistake_gets_its_clear_error_and_exit_code_2() {
             "unknown start_after target",
             graph(&format!("{OK_NODE}start_after = [\"nobody\"]\n")),
             &[],
-            &[
-                "graph.toml:9:16",
-                "key `node.a.start_after[0]`",
-                "no node named `nobody`",
-            ],
+            &["graph.toml:9:16", "key `node.a.start_after[0]`", "no node named `nobody`"],
         ),
         case(
             "start_after cycle",
@@ -271,12 +193,7 @@ fn every_kind_of_mistake_gets_its_clear_error_and_exit_code_2() {
             "missing executable",
             graph("[[node]]\nname = \"a\"\nexecutable = \"seg-no-such-node\"\nends_graph = true\n"),
             &[],
-            &[
-                "graph.toml:7:14",
-                "key `node.a.executable`",
-                "`seg-no-such-node` not found",
-                "nor on PATH",
-            ],
+            &["graph.toml:7:14", "key `node.a.executable`", "`seg-no-such-node` not found", "nor on PATH"],
         ),
         case(
             "executable path that does not exist",
@@ -294,23 +211,12 @@ fn every_kind_of_mistake_gets_its_clear_error_and_exit_code_2() {
             "unknown placeholder",
             graph(&format!("{OK_NODE}args = [\"--out\", \"{{rundir}}/x\"]\n")),
             &[],
-            &[
-                "graph.toml:9:18",
-                "key `node.a.args[1]`",
-                "unknown placeholder `{rundir}`",
-            ],
+            &["graph.toml:9:18", "key `node.a.args[1]`", "unknown placeholder `{rundir}`"],
         ),
-        case(
-            "bad namespace",
-            graph(&format!("{OK_NODE}namespace = \"seg/*\"\n")),
-            &[],
-            &["graph.toml:9:13", "`*`"],
-        ),
+        case("bad namespace", graph(&format!("{OK_NODE}namespace = \"seg/*\"\n")), &[], &["graph.toml:9:13", "`*`"]),
         case(
             "params without the common args",
-            graph(&format!(
-                "{OK_NODE}pass_common_args = false\nparams = {{ x = 1 }}\n"
-            )),
+            graph(&format!("{OK_NODE}pass_common_args = false\nparams = {{ x = 1 }}\n")),
             &[],
             &["key `node.a.params`", "would never see them"],
         ),
@@ -318,16 +224,11 @@ fn every_kind_of_mistake_gets_its_clear_error_and_exit_code_2() {
             "client mode without a router",
             graph(&format!("[zenoh]\nmode = \"client\"\n{OK_NODE}")),
             &[],
-            &[
-                "key `zenoh.connect`",
-                "needs at least one `connect` endpoint",
-            ],
+            &["key `zenoh.connect`", "needs at least one `connect` endpoint"],
         ),
         case(
             "bad endpoint",
-            graph(&format!(
-                "[zenoh]\nconnect = [\"10.0.0.2:7447\"]\n{OK_NODE}"
-            )),
+            graph(&format!("[zenoh]\nconnect = [\"10.0.0.2:7447\"]\n{OK_NODE}")),
             &[],
             &["graph.toml:6:12", "is not a zenoh endpoint"],
         ),
@@ -347,11 +248,7 @@ fn every_kind_of_mistake_gets_its_clear_error_and_exit_code_2() {
             "--set of an unknown param",
             graph(&format!("{OK_NODE}[node.params]\nepisodes_per_cell = 50\n")),
             &["--set", "a.episodes_per_cel=1"],
-            &[
-                "--set a.episodes_per_cel=1",
-                "no param `episodes_per_cel`",
-                "episodes_per_cell",
-            ],
+            &["--set a.episodes_per_cel=1", "no param `episodes_per_cel`", "episodes_per_cell"],
         ),
         case(
             "--set with the wrong type",
@@ -369,28 +266,15 @@ fn every_kind_of_mistake_gets_its_clear_error_and_exit_code_2() {
             "--set of a bad graph value",
             graph(OK_NODE),
             &["--set", "graph.grace_period_s=-3"],
-            &[
-                "--set graph.grace_period_s=-3",
-                "key `graph.grace_period_s`",
-                "expected seconds",
-            ],
+            &["--set graph.grace_period_s=-3", "key `graph.grace_period_s`", "expected seconds"],
         ),
-        case(
-            "--set without a key",
-            graph(OK_NODE),
-            &["--set", "a=1"],
-            &["--set a=1", "is not TARGET.key"],
-        ),
+        case("--set without a key", graph(OK_NODE), &["--set", "a=1"], &["--set a=1", "is not TARGET.key"]),
     ];
     let mut failures = Vec::new();
     for c in &cases {
         let dir = tempfile::tempdir().unwrap();
         let run = launch(dir.path(), &c.text, &c.args);
-        let missing: Vec<&&str> = c
-            .expect
-            .iter()
-            .filter(|e| !run.stderr.contains(**e))
-            .collect();
+        let missing: Vec<&&str> = c.expect.iter().filter(|e| !run.stderr.contains(**e)).collect();
         if run.code != Some(2) || !missing.is_empty() || run_dir(dir.path()).exists() {
             failures.push(format!(
                 "{}: exit {:?}, run dir created: {}, missing {missing:?} in stderr:\n{}",
@@ -413,11 +297,7 @@ fn several_mistakes_are_reported_together() {
     );
     let run = launch(dir.path(), &text, &[]);
     assert_eq!(run.code, Some(2));
-    for e in [
-        "no node named `x`",
-        "duplicate node name `a`",
-        "expected seconds",
-    ] {
+    for e in ["no node named `x`", "duplicate node name `a`", "expected seconds"] {
         assert!(run.stderr.contains(e), "{e} missing in:\n{}", run.stderr);
     }
 }
@@ -454,10 +334,8 @@ fn set_overrides_params_graph_and_zenoh() {
         ],
     );
     assert_eq!(run.code, Some(0), "{}", run.stderr);
-    let params: toml::Table = toml::from_str(
-        &std::fs::read_to_string(run_dir(dir.path()).join("params/sim.toml")).unwrap(),
-    )
-    .unwrap();
+    let params: toml::Table =
+        toml::from_str(&std::fs::read_to_string(run_dir(dir.path()).join("params/sim.toml")).unwrap()).unwrap();
     assert_eq!(params["episodes_per_cell"].as_integer(), Some(1));
     assert_eq!(params["task_types"].as_array().unwrap().len(), 1);
     assert_eq!(params["mode"].as_str(), Some("lockstep"));
@@ -507,9 +385,5 @@ fn relative_executable_paths_resolve_from_the_working_directory() {
     let run = launch(dir.path(), &text, &["--dry-run"]);
     assert_eq!(run.code, Some(0), "{}", run.stderr);
     let expected = Path::new(dir.path()).join("bin/node");
-    assert!(
-        run.stdout.contains(&expected.display().to_string()),
-        "{}",
-        run.stdout
-    );
+    assert!(run.stdout.contains(&expected.display().to_string()), "{}", run.stdout);
 }

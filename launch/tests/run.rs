@@ -13,9 +13,7 @@ use common::{TESTNODE, alive, graph, launch, read_pid, run_dir, start, wait_unti
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use seg_launch::output::{Console, SharedBuffer};
-use seg_launch::{
-    ExecutableLookup, ExitKind, LaunchPlan, LoadOptions, Outcome, Supervisor, graph as g,
-};
+use seg_launch::{ExecutableLookup, ExitKind, LaunchPlan, LoadOptions, Outcome, Supervisor, graph as g};
 
 fn log(dir: &std::path::Path, node: &str) -> String {
     std::fs::read_to_string(run_dir(dir).join("logs").join(format!("{node}.log")))
@@ -31,18 +29,10 @@ fn ends_graph_node_stops_the_others_and_exits_0() {
     );
     let run = launch(dir.path(), &text, &[]);
     assert_eq!(run.code, Some(0), "{}", run.stderr);
-    assert!(
-        run.stderr.contains("done: `main` ended the graph"),
-        "{}",
-        run.stderr
-    );
+    assert!(run.stderr.contains("done: `main` ended the graph"), "{}", run.stderr);
     assert!(log(dir.path(), "other").contains("testnode: stopping on signal"));
     assert!(log(dir.path(), "other").contains("sending SIGINT"));
-    assert!(
-        run.stderr.contains("exit code 0 (stopped)"),
-        "{}",
-        run.stderr
-    );
+    assert!(run.stderr.contains("exit code 0 (stopped)"), "{}", run.stderr);
 }
 
 #[test]
@@ -54,12 +44,7 @@ fn failing_required_node_stops_the_others_and_exits_1() {
     );
     let run = launch(dir.path(), &text, &[]);
     assert_eq!(run.code, Some(1), "{}", run.stderr);
-    assert!(
-        run.stderr
-            .contains("required node `bad` failed: exit code 3"),
-        "{}",
-        run.stderr
-    );
+    assert!(run.stderr.contains("required node `bad` failed: exit code 3"), "{}", run.stderr);
     assert!(log(dir.path(), "main").contains("testnode: stopping on signal"));
 }
 
@@ -72,12 +57,7 @@ fn failing_optional_node_does_not_stop_the_graph() {
     );
     let run = launch(dir.path(), &text, &[]);
     assert_eq!(run.code, Some(0), "{}", run.stderr);
-    assert!(
-        run.stderr
-            .contains("`meh` failed: exit code 4; it is not required"),
-        "{}",
-        run.stderr
-    );
+    assert!(run.stderr.contains("`meh` failed: exit code 4; it is not required"), "{}", run.stderr);
 }
 
 #[test]
@@ -94,17 +74,9 @@ fn respawn_retries_the_configured_number_of_times() {
     assert_eq!(run.code, Some(1), "{}", run.stderr);
     let count = std::fs::read_to_string(&starts).unwrap().lines().count();
     assert_eq!(count, 3, "1 start + 2 restarts");
-    assert!(
-        run.stderr
-            .contains("failed: exit code 2 (after 2 restarts)"),
-        "{}",
-        run.stderr
-    );
+    assert!(run.stderr.contains("failed: exit code 2 (after 2 restarts)"), "{}", run.stderr);
     let flaky = log(dir.path(), "flaky");
-    assert!(
-        flaky.contains("restart 1 of 2") && flaky.contains("restart 2 of 2"),
-        "{flaky}"
-    );
+    assert!(flaky.contains("restart 1 of 2") && flaky.contains("restart 2 of 2"), "{flaky}");
 }
 
 #[test]
@@ -120,11 +92,7 @@ fn respawned_node_that_recovers_lets_the_graph_finish() {
     assert_eq!(run.code, Some(0), "{}", run.stderr);
     assert!(run.stdout.contains("[sim] finally"), "{}", run.stdout);
     // The summary row of `sim`: exit code 0 after 2 restarts.
-    let row = run
-        .stderr
-        .lines()
-        .find(|l| l.trim_start().starts_with("sim "))
-        .unwrap();
+    let row = run.stderr.lines().find(|l| l.trim_start().starts_with("sim ")).unwrap();
     assert!(row.contains("exit code 0") && row.contains(" 2 "), "{row}");
 }
 
@@ -141,10 +109,7 @@ fn logs_are_prefixed_on_the_terminal_and_stored_per_node() {
     assert!(run.stdout.contains("[bee] from bee\n"), "{}", run.stdout);
     assert!(run.stderr.contains("[a]   hello err\n"), "{}", run.stderr);
     let a = log(dir.path(), "a");
-    assert!(
-        a.contains("\nhello out\n") && a.contains("\nhello err\n"),
-        "{a}"
-    );
+    assert!(a.contains("\nhello out\n") && a.contains("\nhello err\n"), "{a}");
     assert!(!a.contains("[a]"), "the per-node log has no prefix: {a}");
     assert!(log(dir.path(), "bee").contains("from bee"));
     // The summary names every log.
@@ -178,23 +143,11 @@ fn nodes_get_the_common_flags_their_args_and_env() {
         "--remap".to_owned(),
         "ego/cmd=ego/cmd_raw".to_owned(),
     ];
-    assert_eq!(
-        args[args.len() - expected_tail.len()..],
-        expected_tail,
-        "{args:?}"
-    );
+    assert_eq!(args[args.len() - expected_tail.len()..], expected_tail, "{args:?}");
     assert_eq!(args[1], rd.join("args.txt").display().to_string());
-    assert!(
-        run.stdout.contains(&format!("WHERE={}/x", rd.display())),
-        "{}",
-        run.stdout
-    );
+    assert!(run.stdout.contains(&format!("WHERE={}/x", rd.display())), "{}", run.stdout);
     assert!(run.stdout.contains("t/n1/seg/w7"), "{}", run.stdout);
-    assert!(
-        run.stdout.contains("[sh] plain /bin/sh sh") || run.stdout.contains("[sh] plain sh sh"),
-        "{}",
-        run.stdout
-    );
+    assert!(run.stdout.contains("[sh] plain /bin/sh sh") || run.stdout.contains("[sh] plain sh sh"), "{}", run.stdout);
     let params = std::fs::read_to_string(rd.join("params/n1.toml")).unwrap();
     assert_eq!(params.trim(), "k = 1");
     assert!(rd.join("graph.toml").exists());
@@ -203,11 +156,7 @@ fn nodes_get_the_common_flags_their_args_and_env() {
 #[test]
 fn sigint_stops_every_child_and_exits_130() {
     let dir = tempfile::tempdir().unwrap();
-    let (pa, pb, pg) = (
-        dir.path().join("a.pid"),
-        dir.path().join("b.pid"),
-        dir.path().join("g.pid"),
-    );
+    let (pa, pb, pg) = (dir.path().join("a.pid"), dir.path().join("b.pid"), dir.path().join("g.pid"));
     let text = graph(&format!(
         "[[node]]\nname = \"a\"\nexecutable = \"@TN@\"\nargs = [\"--pid-file\", \"{}\", \"--sleep\", \"30\"]\nends_graph = true\n\
          [[node]]\nname = \"b\"\nexecutable = \"@TN@\"\nargs = [\"--pid-file\", \"{}\", \"--grandchild\", \"{}\", \"--sleep\", \"30\"]\n",
@@ -218,27 +167,16 @@ fn sigint_stops_every_child_and_exits_130() {
     let file = dir.path().join("graph.toml");
     std::fs::write(&file, text).unwrap();
     let rd = run_dir(dir.path());
-    let running = start(
-        dir.path(),
-        &[file.to_str().unwrap(), "--run-dir", rd.to_str().unwrap()],
-    );
+    let running = start(dir.path(), &[file.to_str().unwrap(), "--run-dir", rd.to_str().unwrap()]);
     let pids = [read_pid(&pa), read_pid(&pb), read_pid(&pg)];
     assert!(pids.iter().all(|&p| alive(p)));
     let launcher = Pid::from_raw(running.child.id() as i32);
     kill(launcher, Signal::SIGINT).unwrap();
     let run = running.wait();
     assert_eq!(run.code, Some(130), "{}", run.stderr);
-    assert!(
-        run.stderr.contains("interrupted by SIGINT"),
-        "{}",
-        run.stderr
-    );
+    assert!(run.stderr.contains("interrupted by SIGINT"), "{}", run.stderr);
     // The grandchild ignores SIGINT: it goes with its node's process group.
-    wait_until(
-        "every node and grandchild gone",
-        Duration::from_secs(10),
-        || pids.iter().all(|&p| !alive(p)),
-    );
+    wait_until("every node and grandchild gone", Duration::from_secs(10), || pids.iter().all(|&p| !alive(p)));
     assert!(log(dir.path(), "a").contains("testnode: stopping on signal"));
 }
 
@@ -253,10 +191,7 @@ fn sigterm_is_an_interrupt_too() {
     let file = dir.path().join("graph.toml");
     std::fs::write(&file, text).unwrap();
     let rd = run_dir(dir.path());
-    let running = start(
-        dir.path(),
-        &[file.to_str().unwrap(), "--run-dir", rd.to_str().unwrap()],
-    );
+    let running = start(dir.path(), &[file.to_str().unwrap(), "--run-dir", rd.to_str().unwrap()]);
     let pid = read_pid(&pa);
     kill(Pid::from_raw(running.child.id() as i32), Signal::SIGTERM).unwrap();
     let run = running.wait();
@@ -275,17 +210,12 @@ fn nodes_die_with_a_launcher_killed_by_sigkill() {
     let file = dir.path().join("graph.toml");
     std::fs::write(&file, text).unwrap();
     let rd = run_dir(dir.path());
-    let running = start(
-        dir.path(),
-        &[file.to_str().unwrap(), "--run-dir", rd.to_str().unwrap()],
-    );
+    let running = start(dir.path(), &[file.to_str().unwrap(), "--run-dir", rd.to_str().unwrap()]);
     let pid = read_pid(&pa);
     kill(Pid::from_raw(running.child.id() as i32), Signal::SIGKILL).unwrap();
     let run = running.wait();
     assert_eq!(run.code, None, "killed");
-    wait_until("orphaned node gone", Duration::from_secs(10), || {
-        !alive(pid)
-    });
+    wait_until("orphaned node gone", Duration::from_secs(10), || !alive(pid));
 }
 
 #[test]
@@ -297,18 +227,8 @@ fn node_ignoring_sigint_is_killed_after_the_grace_period() {
     )
     .replacen("grace_period_s = 2", "grace_period_s = 0.5", 1);
     let run = launch(dir.path(), &text, &[]);
-    assert_eq!(
-        run.code,
-        Some(0),
-        "an optional node may need SIGKILL: {}",
-        run.stderr
-    );
-    assert!(
-        run.stderr
-            .contains("killed by SIGKILL (SIGKILL after the grace period)"),
-        "{}",
-        run.stderr
-    );
+    assert_eq!(run.code, Some(0), "an optional node may need SIGKILL: {}", run.stderr);
+    assert!(run.stderr.contains("killed by SIGKILL (SIGKILL after the grace period)"), "{}", run.stderr);
     assert!(log(dir.path(), "stubborn").contains("the grace period is over: sending SIGKILL"));
 }
 
@@ -321,12 +241,7 @@ fn required_node_that_does_not_shut_down_cleanly_fails_the_run() {
     );
     let run = launch(dir.path(), &text, &[]);
     assert_eq!(run.code, Some(1), "{}", run.stderr);
-    assert!(
-        run.stderr
-            .contains("required node `recorder` did not shut down cleanly: exit code 5"),
-        "{}",
-        run.stderr
-    );
+    assert!(run.stderr.contains("required node `recorder` did not shut down cleanly: exit code 5"), "{}", run.stderr);
 }
 
 #[test]
@@ -365,10 +280,7 @@ fn graph_end_stops_nodes_in_reverse_start_order() {
     let run = launch(dir.path(), &text, &[]);
     assert_eq!(run.code, Some(0), "{}", run.stderr);
     let stops = std::fs::read_to_string(run_dir(dir.path()).join("stops")).unwrap();
-    assert_eq!(
-        stops, "lidar\nrecorder\n",
-        "the recorder, started first, is stopped last"
-    );
+    assert_eq!(stops, "lidar\nrecorder\n", "the recorder, started first, is stopped last");
 }
 
 /// The library without the binary: a stop handle interrupts a supervisor in-process.
@@ -382,10 +294,7 @@ fn in_process_supervisor_stops_on_its_handle() {
     std::fs::write(&file, text).unwrap();
     let options = LoadOptions {
         run_dir: Some(run_dir(dir.path())),
-        executables: ExecutableLookup::Resolve {
-            dirs: vec![],
-            search_path: false,
-        },
+        executables: ExecutableLookup::Resolve { dirs: vec![], search_path: false },
         ..LoadOptions::default()
     };
     let graph = g::load(&file, &[], &options).unwrap();
@@ -393,31 +302,19 @@ fn in_process_supervisor_stops_on_its_handle() {
     let plan = LaunchPlan::new(graph).unwrap();
     plan.write_files().unwrap();
     let out = SharedBuffer::default();
-    let console = Arc::new(Console::new(
-        Box::new(out.clone()),
-        Box::new(std::io::sink()),
-        false,
-        false,
-    ));
+    let console = Arc::new(Console::new(Box::new(out.clone()), Box::new(std::io::sink()), false, false));
     let supervisor = Supervisor::new(plan, console).unwrap();
     let stop = supervisor.stop_handle();
     let watcher = {
         let out = out.clone();
         std::thread::spawn(move || {
-            wait_until("the node's first line", Duration::from_secs(20), || {
-                out.contents().contains("[a] hi")
-            });
+            wait_until("the node's first line", Duration::from_secs(20), || out.contents().contains("[a] hi"));
             stop.interrupt(Signal::SIGINT as i32);
         })
     };
     let report = supervisor.run();
     watcher.join().unwrap();
-    assert_eq!(
-        report.outcome,
-        Outcome::Interrupted {
-            signal: Signal::SIGINT as i32
-        }
-    );
+    assert_eq!(report.outcome, Outcome::Interrupted { signal: Signal::SIGINT as i32 });
     assert_eq!(report.exit_code(), 130);
     assert_eq!(report.nodes[0].status, Some(ExitKind::Code(0)));
     assert!(report.nodes[0].stopped);

@@ -426,11 +426,7 @@ impl ser::SerializeTupleStruct for &mut Serializer<'_> {
 impl ser::SerializeStruct for &mut Serializer<'_> {
     type Ok = ();
     type Error = EncodeError;
-    fn serialize_field<T: Serialize + ?Sized>(
-        &mut self,
-        _key: &'static str,
-        value: &T,
-    ) -> Result<(), EncodeError> {
+    fn serialize_field<T: Serialize + ?Sized>(&mut self, _key: &'static str, value: &T) -> Result<(), EncodeError> {
         value.serialize(&mut **self)
     }
     fn end(self) -> Result<(), EncodeError> {
@@ -510,11 +506,7 @@ impl<'de> Deserializer<'de> {
     /// Checks that only alignment padding (to a multiple of 4) follows the message.
     fn finish(&self) -> Result<(), DecodeError> {
         let count = self.remaining();
-        if count <= padding(self.pos, 4) {
-            Ok(())
-        } else {
-            Err(DecodeError::TrailingBytes { offset: self.pos, count })
-        }
+        if count <= padding(self.pos, 4) { Ok(()) } else { Err(DecodeError::TrailingBytes { offset: self.pos, count }) }
     }
 }
 
@@ -794,8 +786,14 @@ mod tests {
     fn trailing_bytes_beyond_padding_are_rejected() {
         // A u8 at offset 0 may be followed by up to 3 padding bytes, not 4.
         assert_eq!(from_slice::<u8>(&[0, 1, 0, 0, 5, 0, 0, 0]), Ok(5));
-        assert_eq!(from_slice::<u8>(&[0, 1, 0, 0, 5, 0, 0, 0, 0]), Err(DecodeError::TrailingBytes { offset: 5, count: 4 }));
-        assert_eq!(from_slice::<u32>(&[0, 1, 0, 0, 5, 0, 0, 0, 0]), Err(DecodeError::TrailingBytes { offset: 8, count: 1 }));
+        assert_eq!(
+            from_slice::<u8>(&[0, 1, 0, 0, 5, 0, 0, 0, 0]),
+            Err(DecodeError::TrailingBytes { offset: 5, count: 4 })
+        );
+        assert_eq!(
+            from_slice::<u32>(&[0, 1, 0, 0, 5, 0, 0, 0, 0]),
+            Err(DecodeError::TrailingBytes { offset: 8, count: 1 })
+        );
     }
 
     #[test]

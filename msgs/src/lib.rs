@@ -267,7 +267,13 @@ mod tests {
     #[test]
     fn episode_event_schema_contains_each_nested_type_once() {
         let text = EpisodeEvent::schema_text();
-        for dep in ["std_msgs/Header", "builtin_interfaces/Time", "seg_msgs/Scenario", "geometry_msgs/Pose2D", "seg_msgs/EpisodeMetrics"] {
+        for dep in [
+            "std_msgs/Header",
+            "builtin_interfaces/Time",
+            "seg_msgs/Scenario",
+            "geometry_msgs/Pose2D",
+            "seg_msgs/EpisodeMetrics",
+        ] {
             assert_eq!(text.matches(&format!("MSG: {dep}\n")).count(), 1, "{dep} in\n{text}");
         }
         assert_eq!(text.matches("MSG: ").count(), 5);

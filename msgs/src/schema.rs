@@ -15,8 +15,7 @@ pub struct MsgDef {
 }
 
 /// The separator line before each nested definition.
-pub const SEPARATOR: &str =
-    "================================================================================";
+pub const SEPARATOR: &str = "================================================================================";
 
 impl MsgDef {
     /// `pkg/Name` (the form used in `MSG:` lines and field types) of `pkg/msg/Name`.

@@ -19,8 +19,8 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use seg_msgs::{
-    Clock, ControlCommand, EpisodeEvent, EpisodeMetrics, ExpertAction, Header, LaserScan, Message, PathPoint,
-    Point, Pose, Pose2D, Quaternion, Scenario, StepStatus, Time, VehicleState, all_schemas, decode, encode,
+    Clock, ControlCommand, EpisodeEvent, EpisodeMetrics, ExpertAction, Header, LaserScan, Message, PathPoint, Point,
+    Pose, Pose2D, Quaternion, Scenario, StepStatus, Time, VehicleState, all_schemas, decode, encode,
 };
 use serde_json::{Value, json};
 use std::fmt::Debug;
@@ -70,7 +70,11 @@ fn scenario() -> Scenario {
         ov_start: Pose2D::new(41.5, -0.5, std::f64::consts::PI),
         has_ov: true,
         parked_slots: vec![1, 2, 3, 14, 16, 18, 32],
-        parked_poses: vec![Pose2D::new(-22.5, 6.25, 1.55), Pose2D::new(-19.5, 6.3, 1.59), Pose2D::new(18.0, -6.2, -1.53)],
+        parked_poses: vec![
+            Pose2D::new(-22.5, 6.25, 1.55),
+            Pose2D::new(-19.5, 6.3, 1.59),
+            Pose2D::new(18.0, -6.2, -1.53),
+        ],
         time_limit_s: 60.0,
     }
 }
@@ -233,10 +237,7 @@ fn fixtures_dir() -> PathBuf {
 fn parse_hex(text: &str) -> Vec<u8> {
     let digits: Vec<u8> = text.bytes().filter(|b| !b.is_ascii_whitespace()).collect();
     assert!(digits.len().is_multiple_of(2), "odd number of hex digits");
-    digits
-        .chunks(2)
-        .map(|p| u8::from_str_radix(std::str::from_utf8(p).unwrap(), 16).expect("hex digit"))
-        .collect()
+    digits.chunks(2).map(|p| u8::from_str_radix(std::str::from_utf8(p).unwrap(), 16).expect("hex digit")).collect()
 }
 
 fn to_hex(bytes: &[u8]) -> String {
@@ -285,10 +286,8 @@ fn first_difference(a: &Value, b: &Value, path: &str) -> Option<String> {
 fn python() -> Option<PathBuf> {
     let py = std::env::var_os("SEG_PYTHON")
         .map_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../.venv/bin/python"), PathBuf::from);
-    let ok = Command::new(&py)
-        .args(["-c", "import rosbags, mcap_ros2, numpy"])
-        .output()
-        .is_ok_and(|o| o.status.success());
+    let ok =
+        Command::new(&py).args(["-c", "import rosbags, mcap_ros2, numpy"]).output().is_ok_and(|o| o.status.success());
     ok.then_some(py)
 }
 
@@ -318,8 +317,7 @@ fn committed_fixtures_match() {
         run_script(&py, &dir.join("inputs.json"), &dir);
     }
     let committed: Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("inputs.json")).expect("fixtures/inputs.json"))
-            .unwrap();
+        serde_json::from_str(&std::fs::read_to_string(dir.join("inputs.json")).expect("fixtures/inputs.json")).unwrap();
     if let Some(diff) = first_difference(&committed, &inputs, "inputs") {
         panic!(
             "fixtures/inputs.json is stale (a schema or fixture value changed) at {diff}: regenerate with \

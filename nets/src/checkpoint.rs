@@ -4,10 +4,10 @@
 //! A copy of the metadata is written beside it as `<stem>.json` for people and
 //! scripts; loading reads the header only, so the `.safetensors` file is self-contained.
 
+use crate::NetError;
 use crate::actor::PolicyHead;
 use crate::config::NetConfig;
 use crate::normalise::Normaliser;
-use crate::NetError;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
@@ -82,7 +82,9 @@ pub fn save(path: &Path, meta: &CheckpointMeta, parts: &[(&str, &nn::VarStore)])
     let views = named
         .iter()
         .map(|(k, (shape, bytes))| {
-            TensorView::new(Dtype::F32, shape.clone(), bytes).map(|v| (k.clone(), v)).map_err(|e| bad(path, e.to_string()))
+            TensorView::new(Dtype::F32, shape.clone(), bytes)
+                .map(|v| (k.clone(), v))
+                .map_err(|e| bad(path, e.to_string()))
         })
         .collect::<Result<Vec<_>, _>>()?;
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {

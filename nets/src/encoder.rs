@@ -1,9 +1,9 @@
 //! The state encoder `phi` (paper §IV-B, DESIGN.md §7).
 
+use crate::NetError;
 use crate::config::{NetConfig, POSE_DIM};
 use crate::layers::{CrossAttention, Mlp};
 use crate::normalise::Features;
-use crate::NetError;
 use tch::nn::RNN;
 use tch::{Tensor, nn};
 
@@ -42,9 +42,8 @@ impl Encoder {
         let spat = Mlp::new(&(p / "spat"), cfg.l, &[cfg.scan_hidden], e, false);
         let goal = nn::linear(p / "goal", POSE_DIM as i64, e as i64, nn::LinearConfig::default());
         let attn = CrossAttention::new(&(p / "attn"), e, cfg.heads);
-        let norm = cfg
-            .attn_residual
-            .then(|| nn::layer_norm(p / "norm", vec![e as i64], nn::LayerNormConfig::default()));
+        let norm =
+            cfg.attn_residual.then(|| nn::layer_norm(p / "norm", vec![e as i64], nn::LayerNormConfig::default()));
         Ok(Self { temp, lstm, spat, goal, attn, norm, k: cfg.k as i64, l: cfg.l as i64, d_model: e as i64 })
     }
 

@@ -1,7 +1,7 @@
 //! Observations and their normalisation (statistics stored in every checkpoint).
 
-use crate::config::{MOTION_DIM, POSE_DIM};
 use crate::NetError;
+use crate::config::{MOTION_DIM, POSE_DIM};
 use serde::{Deserialize, Serialize};
 use tch::{Device, Kind, Tensor};
 
@@ -28,7 +28,10 @@ impl Obs {
             return Err(NetError::Input(format!("pose has shape {:?}, expected [{b}, 3]", self.pose.size())));
         }
         if self.motion.size() != [b, MOTION_DIM as i64] {
-            return Err(NetError::Input(format!("motion has shape {:?}, expected [{b}, {MOTION_DIM}]", self.motion.size())));
+            return Err(NetError::Input(format!(
+                "motion has shape {:?}, expected [{b}, {MOTION_DIM}]",
+                self.motion.size()
+            )));
         }
         Ok(b)
     }
@@ -87,13 +90,16 @@ impl Normaliser {
             return Err(NetError::Input("normalisation needs at least 2 frames and 2 transitions".to_owned()));
         }
         let (scan_mean_m, scan_std_m) = mean_std(frames)?;
-        let diff_std_m =
-            f32::try_from(diffs.to_kind(Kind::Double).std(false).to_kind(Kind::Float))?.max(MIN_STD);
+        let diff_std_m = f32::try_from(diffs.to_kind(Kind::Double).std(false).to_kind(Kind::Float))?.max(MIN_STD);
         let (pm, ps) = mean_std(pose)?;
         let (mm, ms) = mean_std(motion)?;
         let arr3 = |v: &[f32]| [v[0], v[1], v[2]];
         if pm.len() != POSE_DIM || mm.len() != MOTION_DIM {
-            return Err(NetError::Input(format!("pose/motion widths {} / {}, expected {POSE_DIM} / {MOTION_DIM}", pm.len(), mm.len())));
+            return Err(NetError::Input(format!(
+                "pose/motion widths {} / {}, expected {POSE_DIM} / {MOTION_DIM}",
+                pm.len(),
+                mm.len()
+            )));
         }
         Ok(Self {
             scan_mean_m,

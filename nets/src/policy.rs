@@ -1,12 +1,12 @@
 //! Networks held with their variable stores, and the inference-side [`Policy`]
 //! (encoder + policy head + normalisation + grid), loadable from a checkpoint.
 
+use crate::NetError;
 use crate::actor::{Actor, PolicyHead};
 use crate::checkpoint::{Checkpoint, CheckpointMeta, expect_shape};
 use crate::encoder::Encoder;
 use crate::grid::GridProjector;
 use crate::normalise::{NormTensors, Obs};
-use crate::NetError;
 use std::path::Path;
 use tch::{Device, Tensor, nn};
 

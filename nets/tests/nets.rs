@@ -31,7 +31,8 @@ fn grid_projection_is_the_exact_nearest_neighbour_of_all_242_actions() {
     a = Tensor::cat(&[a, atoms, mids], 0);
     let (idx, proj) = g.project(&a);
     // Brute force over the whole table: squared distance of the projection == the minimum.
-    let d_all = (a.clamp(-1.0, 1.0).unsqueeze(1) - g.table().unsqueeze(0)).square().sum_dim_intlist(-1, false, Kind::Float);
+    let d_all =
+        (a.clamp(-1.0, 1.0).unsqueeze(1) - g.table().unsqueeze(0)).square().sum_dim_intlist(-1, false, Kind::Float);
     let d_min = d_all.amin(1, false);
     let d_proj = (a.clamp(-1.0, 1.0) - &proj).square().sum_dim_intlist(-1, false, Kind::Float);
     let worst = f64::try_from((d_proj - d_min).max()).unwrap();
@@ -79,8 +80,8 @@ fn vectorised_ensemble_equals_its_members_one_by_one() {
     assert_eq!(all.size(), vec![20, b, c]);
     let frozen = q.forward_frozen(&state, &actions);
     assert!(frozen.allclose(&all, 0.0, 0.0, false));
-    let input = Tensor::cat(&[state.unsqueeze(1).expand([b, c, -1], false), actions.shallow_clone()], 2)
-        .reshape([b * c, -1]);
+    let input =
+        Tensor::cat(&[state.unsqueeze(1).expand([b, c, -1], false), actions.shallow_clone()], 2).reshape([b * c, -1]);
     for j in 0..20 {
         let one = CriticEnsemble::member_forward(&q.member(j), &input).view([b, c]);
         let diff = f64::try_from((one - all.get(j as i64)).abs().max()).unwrap();
@@ -110,11 +111,7 @@ fn encoder_output_depends_on_every_input() {
     let enc = Part::build(Device::Cpu, |p| Encoder::new(p, &cfg)).unwrap();
     let norm = Normaliser::fixed(12, 50.0).tensors(Device::Cpu);
     let o = obs(5, 4, 12);
-    let o = Obs {
-        scans_m: o.scans_m.set_requires_grad(true),
-        pose: o.pose.set_requires_grad(true),
-        motion: o.motion,
-    };
+    let o = Obs { scans_m: o.scans_m.set_requires_grad(true), pose: o.pose.set_requires_grad(true), motion: o.motion };
     let f = norm.apply(&o);
     let z = enc.net.forward(&f);
     assert_eq!(z.size(), vec![5, cfg.d_model as i64]);

@@ -166,7 +166,12 @@ impl Graph {
             if listen {
                 a.extend(["--listen".to_owned(), endpoint.clone()]);
             } else {
-                a.extend(["--listen".to_owned(), "tcp/127.0.0.1:0".to_owned(), "--connect".to_owned(), endpoint.clone()]);
+                a.extend([
+                    "--listen".to_owned(),
+                    "tcp/127.0.0.1:0".to_owned(),
+                    "--connect".to_owned(),
+                    endpoint.clone(),
+                ]);
             }
             a
         };
@@ -179,7 +184,12 @@ impl Graph {
         if spec.with_nodes {
             others.push(Proc::spawn("lidar", &bins.lidar, &common(false), dir)?);
             let mut ego = common(false);
-            ego.extend(["--agent".to_owned(), "ego".to_owned(), "--set".to_owned(), format!("epsilon={}", spec.epsilon)]);
+            ego.extend([
+                "--agent".to_owned(),
+                "ego".to_owned(),
+                "--set".to_owned(),
+                format!("epsilon={}", spec.epsilon),
+            ]);
             others.push(Proc::spawn("ego_expert", &bins.expert, &ego, dir)?);
             let mut ov = common(false);
             ov.extend(["--agent".to_owned(), "ov".to_owned()]);
@@ -190,7 +200,11 @@ impl Graph {
 
     /// Args for a probe session of the test connected to this graph.
     pub fn probe_args(&self) -> seg_node::CommonArgs {
-        seg_node::CommonArgs::with_endpoints(&self.namespace, &["tcp/127.0.0.1:0".to_owned()], std::slice::from_ref(&self.endpoint))
+        seg_node::CommonArgs::with_endpoints(
+            &self.namespace,
+            &["tcp/127.0.0.1:0".to_owned()],
+            std::slice::from_ref(&self.endpoint),
+        )
     }
 
     /// Waits for the sim to exit (at most `timeout`), then stops the others with SIGINT.

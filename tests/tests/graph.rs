@@ -7,8 +7,8 @@
 #![allow(clippy::unwrap_used)]
 
 use seg_e2e_tests::{Graph, GraphSpec, node_binaries, temp_dir};
-use seg_node::testing::with_timeout;
 use seg_msgs::{Clock, ControlCommand, EpisodeEvent, ExpertAction, LaserScan, StepStatus, Time, VehicleState};
+use seg_node::testing::with_timeout;
 use seg_node::{Node, Shutdown, Stamped, Subscriber};
 use seg_sim::rollout::{RolloutConfig, episode_specs, run_expert_episode};
 use seg_world::TaskType;
@@ -156,7 +156,9 @@ fn graph_run(name: &str, garbage: bool) {
         // Same outcome and final poses.
         let s = &episodes[e];
         assert_eq!(s["outcome"].as_str().unwrap(), reference.result.outcome.as_str(), "episode {e}: outcome");
-        let pose = |v: &serde_json::Value| [v["x_m"].as_f64().unwrap(), v["y_m"].as_f64().unwrap(), v["yaw_rad"].as_f64().unwrap()];
+        let pose = |v: &serde_json::Value| {
+            [v["x_m"].as_f64().unwrap(), v["y_m"].as_f64().unwrap(), v["yaw_rad"].as_f64().unwrap()]
+        };
         let rp = reference.ev_final.pose;
         assert_eq!(pose(&s["ev_final"]), [rp.x_m, rp.y_m, rp.yaw_rad], "episode {e}: EV final pose");
         if let Some(ov) = reference.ov_final {

@@ -45,7 +45,8 @@ fn collect_quick_check_records_every_tick_of_every_episode() {
     // The recorder strips the namespace: topics are ROS-style `/clock`, `/ego/cmd`, ...
     let key = |s: &str| format!("/{s}");
     let events = bag.read_all::<EpisodeEvent>(&key("episode")).unwrap();
-    let clock: Vec<i64> = bag.read_all::<Clock>(&key("clock")).unwrap().iter().map(|m| m.msg.clock.as_nanos()).collect();
+    let clock: Vec<i64> =
+        bag.read_all::<Clock>(&key("clock")).unwrap().iter().map(|m| m.msg.clock.as_nanos()).collect();
     let ego_state = bag.read_all::<VehicleState>(&key("ego/state")).unwrap();
     let ov_state = bag.read_all::<VehicleState>(&key("ov/state")).unwrap();
     let scans = bag.read_all::<LaserScan>(&key("ego/scan")).unwrap();

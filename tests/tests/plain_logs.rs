@@ -27,8 +27,16 @@ fn run(dir: &Path, name: &str, bin: &Path, args: &[&str], interrupt_after: Optio
     let deadline = Instant::now() + Duration::from_mins(1);
     if let Some(text) = interrupt_after {
         while !std::fs::read_to_string(&log).unwrap().contains(text) {
-            assert!(child.try_wait().unwrap().is_none(), "{name} exited early:\n{}", std::fs::read_to_string(&log).unwrap());
-            assert!(Instant::now() < deadline, "{name} never logged {text:?}:\n{}", std::fs::read_to_string(&log).unwrap());
+            assert!(
+                child.try_wait().unwrap().is_none(),
+                "{name} exited early:\n{}",
+                std::fs::read_to_string(&log).unwrap()
+            );
+            assert!(
+                Instant::now() < deadline,
+                "{name} never logged {text:?}:\n{}",
+                std::fs::read_to_string(&log).unwrap()
+            );
             std::thread::sleep(Duration::from_millis(50));
         }
         let _ = Command::new("kill").args(["-INT", &child.id().to_string()]).status();

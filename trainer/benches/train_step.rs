@@ -61,7 +61,8 @@ fn main() {
     }
 
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
-    let python = std::env::var("SEG_BENCH_PYTHON").unwrap_or_else(|_| root.join(".venv/bin/python").display().to_string());
+    let python =
+        std::env::var("SEG_BENCH_PYTHON").unwrap_or_else(|_| root.join(".venv/bin/python").display().to_string());
     if python == "none" {
         return;
     }
@@ -96,12 +97,15 @@ fn main() {
             return;
         }
     };
-    println!("\n| algorithm | ours (tch) steps/s | PyTorch mirror steps/s | ours / mirror | PyTorch naive steps/s | ours / naive |");
+    println!(
+        "\n| algorithm | ours (tch) steps/s | PyTorch mirror steps/s | ours / mirror | PyTorch naive steps/s | ours / naive |"
+    );
     println!("| --- | --- | --- | --- | --- | --- |");
     let mut refs: BTreeMap<(String, String), f64> = BTreeMap::new();
     for line in String::from_utf8_lossy(&out.stdout).lines() {
         if let Ok(v) = serde_json::from_str::<serde_json::Value>(line) {
-            let (Some(imp), Some(algo), Some(sps)) = (v["impl"].as_str(), v["algo"].as_str(), v["steps_per_s"].as_f64())
+            let (Some(imp), Some(algo), Some(sps)) =
+                (v["impl"].as_str(), v["algo"].as_str(), v["steps_per_s"].as_f64())
             else {
                 continue;
             };

@@ -16,9 +16,9 @@
 //! the policy only for detached candidates and targets), so one backward pass over
 //! their sum gives each group exactly its own loss's gradient. The tests check this.
 
+use crate::TrainError;
 use crate::config::{ActorInit, BcTarget, TrainConfig};
 use crate::data::Batch;
-use crate::TrainError;
 use seg_nets::checkpoint::{self, CHECKPOINT_FORMAT, CheckpointMeta, DatasetRef};
 use seg_nets::{
     Actor, Checkpoint, CriticEnsemble, Encoder, GridProjector, NetConfig, NormTensors, Normaliser, Part, PolicyHead,
@@ -204,7 +204,8 @@ fn pairs(target: &nn::VarStore, online: &nn::VarStore) -> Result<Vec<(Tensor, Te
     let src = online.variables();
     let mut out: Vec<(String, Tensor, Tensor)> = Vec::new();
     for (name, t) in target.variables() {
-        let s = src.get(&name).ok_or_else(|| TrainError::Other(format!("target variable {name} has no online twin")))?;
+        let s =
+            src.get(&name).ok_or_else(|| TrainError::Other(format!("target variable {name} has no online twin")))?;
         out.push((name, t, s.shallow_clone()));
     }
     out.sort_by(|a, b| a.0.cmp(&b.0));
@@ -297,7 +298,12 @@ impl Learner {
     /// Stage 2 of `algo`, starting from the stage 1 learner `pre` (its encoder; for BC,
     /// or with `rl.actor_init = "bc-head"`, also its action head). `None` starts from a
     /// fresh encoder (tests).
-    pub fn rl(algo: Algo, cfg: &TrainConfig, normaliser: Normaliser, pre: Option<&Learner>) -> Result<Self, TrainError> {
+    pub fn rl(
+        algo: Algo,
+        cfg: &TrainConfig,
+        normaliser: Normaliser,
+        pre: Option<&Learner>,
+    ) -> Result<Self, TrainError> {
         let device = device_of(cfg)?;
         let net = &cfg.net;
         let head = algo.head();
@@ -305,7 +311,8 @@ impl Learner {
         let mut actor = Part::build(device, |p| Ok(Actor::new(p, net, head)))?;
         if let Some(pre) = pre {
             encoder.vs.copy(&pre.encoder.vs)?;
-            let copy_head = algo == Algo::Bc || (cfg.rl.actor_init == ActorInit::BcHead && head == PolicyHead::Deterministic);
+            let copy_head =
+                algo == Algo::Bc || (cfg.rl.actor_init == ActorInit::BcHead && head == PolicyHead::Deterministic);
             if copy_head {
                 actor.vs.copy(&pre.actor.vs)?;
             }
@@ -468,7 +475,14 @@ impl Learner {
         })
     }
 
-    fn critic_loss(&self, b: &Batch, s: &Tensor, s_d: &Tensor, y: &Tensor, out: &mut Vec<(Metric, Tensor)>) -> Option<Tensor> {
+    fn critic_loss(
+        &self,
+        b: &Batch,
+        s: &Tensor,
+        s_d: &Tensor,
+        y: &Tensor,
+        out: &mut Vec<(Metric, Tensor)>,
+    ) -> Option<Tensor> {
         let critic = self.critic.as_ref()?;
         let n = critic.net.len() as f64;
         let a_data = b.action.unsqueeze(1);
@@ -537,14 +551,16 @@ impl Learner {
                 let loss = (alpha * &smp.log_prob - q).mean(Kind::Float);
                 out.push((Metric::ActorLoss, loss.detach()));
                 let target_entropy = self.cfg.sac.target_entropy.unwrap_or(-(seg_nets::ACTION_DIM as f64));
-                let alpha_loss = self.log_alpha.as_ref().map(|la| {
-                    -(&la.net * (smp.log_prob.detach() + target_entropy)).mean(Kind::Float)
-                });
+                let alpha_loss = self
+                    .log_alpha
+                    .as_ref()
+                    .map(|la| -(&la.net * (smp.log_prob.detach() + target_entropy)).mean(Kind::Float));
                 (Some(loss), alpha_loss)
             }
             Algo::Cql | Algo::Bc => {
                 let a = self.actor.net.act(s_d);
-                let q = CriticEnsemble::min_over_members(&critic.net.forward_frozen(s_d, &a.unsqueeze(1))).squeeze_dim(-1);
+                let q =
+                    CriticEnsemble::min_over_members(&critic.net.forward_frozen(s_d, &a.unsqueeze(1))).squeeze_dim(-1);
                 let bc_alpha = self.cfg.cql.bc_alpha;
                 let loss = if bc_alpha > 0.0 {
                     // TD3-BC's actor on CQL's critics (`cql.bc_alpha`).

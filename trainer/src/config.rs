@@ -232,7 +232,13 @@ pub struct SamplingConfig {
 
 impl Default for SamplingConfig {
     fn default() -> Self {
-        Self { still_run_cap_ticks: 3, still_speed_mps: 0.25, setoff_share: 0.0, near_target_m: 0.0, near_target_weight: 1.0 }
+        Self {
+            still_run_cap_ticks: 3,
+            still_speed_mps: 0.25,
+            setoff_share: 0.0,
+            near_target_m: 0.0,
+            near_target_weight: 1.0,
+        }
     }
 }
 
@@ -307,10 +313,10 @@ impl TrainConfig {
                 .map_err(|e| ConfigError::Parse { source_name: name.to_owned(), message: e.to_string() })?;
             merge(&mut tree, file);
             // Check the file alone first, so that an error names the file.
-            let _: Self = tree
-                .clone()
-                .try_into()
-                .map_err(|e: toml::de::Error| ConfigError::Parse { source_name: name.to_owned(), message: e.to_string() })?;
+            let _: Self = tree.clone().try_into().map_err(|e: toml::de::Error| ConfigError::Parse {
+                source_name: name.to_owned(),
+                message: e.to_string(),
+            })?;
         }
         for s in sets {
             let (key, value) = s.split_once('=').ok_or_else(|| ConfigError::BadSet(s.clone()))?;
@@ -320,9 +326,10 @@ impl TrainConfig {
                 message: e.to_string(),
             })?;
         }
-        let cfg: Self = tree
-            .try_into()
-            .map_err(|e: toml::de::Error| ConfigError::Parse { source_name: "config".into(), message: e.to_string() })?;
+        let cfg: Self = tree.try_into().map_err(|e: toml::de::Error| ConfigError::Parse {
+            source_name: "config".into(),
+            message: e.to_string(),
+        })?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -395,15 +402,16 @@ fn set_path(tree: &mut toml::Value, key: &str, value: toml::Value) -> Result<(),
     let mut cur = tree;
     for (i, p) in parts.iter().enumerate() {
         let toml::Value::Table(t) = cur else {
-            return Err(ConfigError::BadKey { key: key.into(), reason: format!("{} is not a table", parts[..i].join(".")) });
+            return Err(ConfigError::BadKey {
+                key: key.into(),
+                reason: format!("{} is not a table", parts[..i].join(".")),
+            });
         };
         if i + 1 == parts.len() {
             t.insert((*p).to_owned(), value);
             return Ok(());
         }
-        cur = t
-            .entry((*p).to_owned())
-            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        cur = t.entry((*p).to_owned()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
     }
     Err(ConfigError::BadKey { key: key.into(), reason: "empty key".into() })
 }

@@ -23,11 +23,11 @@
 //! [`write`] writes this layout from plain vectors, [`Dataset::load`] reads it back
 //! into tensors and checks every shape, dtype and index.
 
+use crate::config::SamplingConfig;
 use rand::Rng;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use seg_nets::{MOTION_DIM, Obs};
 use seg_world::{ActionGrid, RewardConfig};
-use crate::config::SamplingConfig;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -197,7 +197,11 @@ pub fn write(path: &Path, meta: &DatasetMeta, a: &DatasetArrays) -> Result<(), D
     let mut bufs: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = Vec::new();
     let check = |name: &str, len: usize, shape: &[usize]| {
         let want: usize = shape.iter().product();
-        if len == want { Ok(()) } else { Err(fmt_err(path, format!("{name} has {len} values, expected {shape:?} = {want}"))) }
+        if len == want {
+            Ok(())
+        } else {
+            Err(fmt_err(path, format!("{name} has {len} values, expected {shape:?} = {want}")))
+        }
     };
     for (name, v, shape) in f32s {
         check(name, v.len(), &shape)?;

@@ -13,11 +13,11 @@
 //!   too with `checkpoint_every_epoch`);
 //! - `summary.json`: steps, wall time, steps per second, final metrics.
 
+use crate::TrainError;
 use crate::algo::{Algo, Learner, Metric, StepStats, check_net, device_of};
 use crate::config::TrainConfig;
 use crate::data::{Dataset, Sampler};
 use crate::plot::{self, Curve};
-use crate::TrainError;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -142,8 +142,17 @@ impl Csv {
     }
     fn row(&mut self, r: &EpochRow) -> Result<(), TrainError> {
         let vals: Vec<String> = r.values.iter().map(|v| v.map_or(String::new(), |x| format!("{x:.6}"))).collect();
-        writeln!(self.file, "{},{},{},{:.3},{:.3},{}", r.stage, r.epoch, r.steps, r.wall_s, r.steps_per_s, vals.join(","))
-            .map_err(io_err(&self.path))?;
+        writeln!(
+            self.file,
+            "{},{},{},{:.3},{:.3},{}",
+            r.stage,
+            r.epoch,
+            r.steps,
+            r.wall_s,
+            r.steps_per_s,
+            vals.join(",")
+        )
+        .map_err(io_err(&self.path))?;
         self.file.flush().map_err(io_err(&self.path))
     }
 }
@@ -163,7 +172,13 @@ struct Run<'a> {
 
 impl Run<'_> {
     /// Runs `steps` updates of `learner` in epochs of `steps_per_epoch`.
-    fn stage(&mut self, learner: &mut Learner, name: &str, steps: u64, mut on_epoch: impl FnMut(&Learner, usize) -> Result<(), TrainError>) -> Result<f64, TrainError> {
+    fn stage(
+        &mut self,
+        learner: &mut Learner,
+        name: &str,
+        steps: u64,
+        mut on_epoch: impl FnMut(&Learner, usize) -> Result<(), TrainError>,
+    ) -> Result<f64, TrainError> {
         let t0 = Instant::now();
         let pb = if self.progress { ProgressBar::new(steps) } else { ProgressBar::hidden() };
         pb.set_style(
@@ -336,9 +351,7 @@ pub fn fit(opts: &FitOptions) -> Result<FitSummary, TrainError> {
     let final_metrics = run
         .rows
         .last()
-        .map(|r| {
-            Metric::ALL.iter().zip(&r.values).filter_map(|(m, v)| v.map(|v| (m.name().to_owned(), v))).collect()
-        })
+        .map(|r| Metric::ALL.iter().zip(&r.values).filter_map(|(m, v)| v.map(|v| (m.name().to_owned(), v))).collect())
         .unwrap_or_default();
     let summary = FitSummary {
         algo: name.to_owned(),

@@ -10,7 +10,11 @@ use std::io::IsTerminal;
 use std::path::PathBuf;
 
 #[derive(Parser, Debug)]
-#[command(name = "seg-train", version, about = "SEG-Parking offline RL trainer (BC-pretrained encoder + CQL, and baselines)")]
+#[command(
+    name = "seg-train",
+    version,
+    about = "SEG-Parking offline RL trainer (BC-pretrained encoder + CQL, and baselines)"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,

@@ -85,7 +85,8 @@ fn panel(pm: &mut Pixmap, x0: f32, y0: f32, c: &Curve) {
         pb.move_to(sx(b), top);
         pb.line_to(sx(b), bottom);
         if let Some(p) = pb.finish() {
-            let dash = Stroke { width: 1.0, dash: tiny_skia::StrokeDash::new(vec![4.0, 4.0], 0.0), ..Stroke::default() };
+            let dash =
+                Stroke { width: 1.0, dash: tiny_skia::StrokeDash::new(vec![4.0, 4.0], 0.0), ..Stroke::default() };
             pm.stroke_path(&p, &paint([200, 120, 40]), &dash, Transform::identity(), None);
         }
     }
@@ -116,7 +117,11 @@ mod tests {
     #[test]
     fn renders_a_png_with_panels() {
         let curves = vec![
-            Curve { title: "bc_loss".into(), points: vec![(0.0, 1.0), (1.0, 0.5), (2.0, 0.25)], stage_break: Some(1.5) },
+            Curve {
+                title: "bc_loss".into(),
+                points: vec![(0.0, 1.0), (1.0, 0.5), (2.0, 0.25)],
+                stage_break: Some(1.5),
+            },
             Curve { title: "q_data".into(), points: vec![(0.0, f64::NAN), (1.0, 3.0)], stage_break: None },
             Curve { title: "empty".into(), points: vec![], stage_break: None },
             Curve { title: "flat".into(), points: vec![(0.0, 2.0), (1.0, 2.0)], stage_break: None },

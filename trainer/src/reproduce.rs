@@ -18,9 +18,9 @@
 //! 7. **report**: `OUT/report.md` — both tables with the paper's numbers beside ours,
 //!    the expert's table, the training curves and the figures.
 
+use crate::Algo;
 use crate::config::TrainConfig;
 use crate::fit::{FitOptions, fit};
-use crate::Algo;
 use anyhow::Context;
 use seg_policy::eval::{EVAL_SEED, EvalOptions, EvalRun, Split, check_disjoint, render_episodes};
 use seg_sim::report::Table;
@@ -344,7 +344,8 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         let t = stage("collect (seg-launch launch/collect.toml)");
         // An interrupted collection left a partial recording: start it over.
         if l.p("collect").exists() {
-            std::fs::remove_dir_all(l.p("collect")).with_context(|| format!("removing {}", l.p("collect").display()))?;
+            std::fs::remove_dir_all(l.p("collect"))
+                .with_context(|| format!("removing {}", l.p("collect").display()))?;
         }
         // The graph's output (every node's log lines) goes to a file; the nodes' own logs
         // are in collect/logs.
@@ -394,7 +395,11 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         split: Split::All,
         episodes_per_cell: cfg.eval.episodes_per_cell,
         seed: EVAL_SEED,
-        jobs: if cfg.eval.jobs == 0 { std::thread::available_parallelism().map_or(1, std::num::NonZero::get) } else { cfg.eval.jobs },
+        jobs: if cfg.eval.jobs == 0 {
+            std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
+        } else {
+            cfg.eval.jobs
+        },
         record,
         method,
         executor: None,
@@ -442,21 +447,21 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
             (0, Some(_)) if cfg.train.baseline_steps == 0 => None,
             (_, Some(_)) => {
                 let first_steps = stage2_steps(&l.train(first))?;
-                Some(if cfg.train.baseline_steps == 0 { first_steps } else { first_steps.min(cfg.train.baseline_steps) })
+                Some(if cfg.train.baseline_steps == 0 {
+                    first_steps
+                } else {
+                    first_steps.min(cfg.train.baseline_steps)
+                })
             }
             (cap, None) => Some(cap),
         };
-        let opts = FitOptions {
-            algo,
-            data: l.dataset(),
-            out: dir.clone(),
-            cfg: tcfg,
-            max_steps,
-            pretrained,
-            progress: false,
-        };
+        let opts =
+            FitOptions { algo, data: l.dataset(), out: dir.clone(), cfg: tcfg, max_steps, pretrained, progress: false };
         let s = fit(&opts).with_context(|| format!("training {}", algo.name()))?;
-        eprintln!("    {} + {} steps ({:.1} / {:.1} steps/s)", s.steps_bc, s.steps_rl, s.steps_per_s_bc, s.steps_per_s_rl);
+        eprintln!(
+            "    {} + {} steps ({:.1} / {:.1} steps/s)",
+            s.steps_bc, s.steps_rl, s.steps_per_s_bc, s.steps_per_s_rl
+        );
         record(format!("train {}", algo.name()), t)?;
         done("train", t);
     }
@@ -492,8 +497,13 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         for (task, slot) in todo {
             // Episode 0 of the cell: the same scenario as the evaluation's.
             let spec = seg_sim::rollout::episode_specs(&[task], &[slot], 1, EVAL_SEED)[0];
-            let (_, rec) =
-                seg_policy::eval::run_policy_episode(&seg_world::EnvConfig::default(), &lidar, &mut driver, spec, true)?;
+            let (_, rec) = seg_policy::eval::run_policy_episode(
+                &seg_world::EnvConfig::default(),
+                &lidar,
+                &mut driver,
+                spec,
+                true,
+            )?;
             for f in render_episodes(&figs, first.name(), std::slice::from_ref(&rec))? {
                 let to = figs.join(figure_name(first.name(), task, slot));
                 std::fs::rename(&f, &to).with_context(|| format!("renaming {} to {}", f.display(), to.display()))?;
@@ -578,19 +588,89 @@ pub fn expert_run(opts: &EvalOptions) -> anyhow::Result<EvalRun> {
 
 /// The paper's tables (TSR, TFR, CR, TR in %, APE m, AOE deg, APT s), by method name.
 pub const PAPER_ID: [(&str, [[f64; 7]; 3]); 5] = [
-    ("sac", [[2.08, 64.58, 33.33, 0.00, 1.777, 30.776, 21.666], [0.00, 64.58, 33.33, 2.08, 1.572, 27.905, 22.409], [0.00, 6.25, 93.75, 0.00, 0.902, 16.537, 28.978]]),
-    ("sac-n", [[37.50, 43.75, 18.75, 0.00, 1.002, 11.156, 23.038], [45.83, 50.00, 4.17, 0.00, 0.919, 11.810, 23.244], [45.83, 8.33, 45.83, 0.00, 0.816, 8.109, 37.373]]),
-    ("bc", [[60.42, 0.00, 20.83, 18.75, 0.597, 7.296, 38.463], [62.50, 4.17, 20.83, 12.50, 0.628, 6.970, 38.357], [66.67, 0.00, 22.92, 10.42, 0.653, 6.160, 51.794]]),
-    ("td3-bc", [[75.00, 22.92, 2.08, 0.00, 0.624, 9.674, 27.423], [85.42, 14.58, 0.00, 0.00, 0.535, 8.153, 27.802], [72.92, 4.17, 22.92, 0.00, 0.396, 6.657, 41.450]]),
-    ("cql", [[97.92, 2.08, 0.00, 0.00, 0.576, 8.675, 26.165], [91.67, 4.17, 4.17, 0.00, 0.475, 7.925, 26.181], [97.92, 2.08, 0.00, 0.00, 0.526, 10.511, 40.962]]),
+    (
+        "sac",
+        [
+            [2.08, 64.58, 33.33, 0.00, 1.777, 30.776, 21.666],
+            [0.00, 64.58, 33.33, 2.08, 1.572, 27.905, 22.409],
+            [0.00, 6.25, 93.75, 0.00, 0.902, 16.537, 28.978],
+        ],
+    ),
+    (
+        "sac-n",
+        [
+            [37.50, 43.75, 18.75, 0.00, 1.002, 11.156, 23.038],
+            [45.83, 50.00, 4.17, 0.00, 0.919, 11.810, 23.244],
+            [45.83, 8.33, 45.83, 0.00, 0.816, 8.109, 37.373],
+        ],
+    ),
+    (
+        "bc",
+        [
+            [60.42, 0.00, 20.83, 18.75, 0.597, 7.296, 38.463],
+            [62.50, 4.17, 20.83, 12.50, 0.628, 6.970, 38.357],
+            [66.67, 0.00, 22.92, 10.42, 0.653, 6.160, 51.794],
+        ],
+    ),
+    (
+        "td3-bc",
+        [
+            [75.00, 22.92, 2.08, 0.00, 0.624, 9.674, 27.423],
+            [85.42, 14.58, 0.00, 0.00, 0.535, 8.153, 27.802],
+            [72.92, 4.17, 22.92, 0.00, 0.396, 6.657, 41.450],
+        ],
+    ),
+    (
+        "cql",
+        [
+            [97.92, 2.08, 0.00, 0.00, 0.576, 8.675, 26.165],
+            [91.67, 4.17, 4.17, 0.00, 0.475, 7.925, 26.181],
+            [97.92, 2.08, 0.00, 0.00, 0.526, 10.511, 40.962],
+        ],
+    ),
 ];
 /// The paper's out-of-distribution table ({S11, S12}).
 pub const PAPER_OOD: [(&str, [[f64; 7]; 3]); 5] = [
-    ("sac", [[2.08, 10.42, 87.50, 0.00, 2.159, 36.915, 15.322], [6.25, 10.42, 83.33, 0.00, 1.859, 34.184, 20.475], [2.08, 2.08, 95.83, 0.00, 1.830, 30.944, 17.067]]),
-    ("sac-n", [[47.92, 6.25, 45.83, 0.00, 0.588, 6.244, 17.383], [58.33, 22.92, 18.75, 0.00, 0.616, 9.338, 18.278], [16.67, 2.08, 81.25, 0.00, 0.567, 5.855, 29.941]]),
-    ("bc", [[2.08, 0.00, 97.92, 0.00, 0.528, 9.743, 29.733], [4.17, 0.00, 93.75, 2.08, 0.885, 7.555, 33.967], [6.25, 0.00, 93.75, 0.00, 0.784, 5.883, 33.422]]),
-    ("td3-bc", [[18.75, 0.00, 81.25, 0.00, 0.434, 5.787, 22.141], [39.58, 2.08, 58.33, 0.00, 0.442, 4.523, 22.925], [20.83, 0.00, 79.17, 0.00, 0.336, 3.810, 33.033]]),
-    ("cql", [[91.67, 0.00, 8.33, 0.00, 0.302, 6.483, 22.104], [91.67, 0.00, 4.17, 4.17, 0.269, 4.245, 24.223], [97.92, 0.00, 2.08, 0.00, 0.363, 7.158, 36.299]]),
+    (
+        "sac",
+        [
+            [2.08, 10.42, 87.50, 0.00, 2.159, 36.915, 15.322],
+            [6.25, 10.42, 83.33, 0.00, 1.859, 34.184, 20.475],
+            [2.08, 2.08, 95.83, 0.00, 1.830, 30.944, 17.067],
+        ],
+    ),
+    (
+        "sac-n",
+        [
+            [47.92, 6.25, 45.83, 0.00, 0.588, 6.244, 17.383],
+            [58.33, 22.92, 18.75, 0.00, 0.616, 9.338, 18.278],
+            [16.67, 2.08, 81.25, 0.00, 0.567, 5.855, 29.941],
+        ],
+    ),
+    (
+        "bc",
+        [
+            [2.08, 0.00, 97.92, 0.00, 0.528, 9.743, 29.733],
+            [4.17, 0.00, 93.75, 2.08, 0.885, 7.555, 33.967],
+            [6.25, 0.00, 93.75, 0.00, 0.784, 5.883, 33.422],
+        ],
+    ),
+    (
+        "td3-bc",
+        [
+            [18.75, 0.00, 81.25, 0.00, 0.434, 5.787, 22.141],
+            [39.58, 2.08, 58.33, 0.00, 0.442, 4.523, 22.925],
+            [20.83, 0.00, 79.17, 0.00, 0.336, 3.810, 33.033],
+        ],
+    ),
+    (
+        "cql",
+        [
+            [91.67, 0.00, 8.33, 0.00, 0.302, 6.483, 22.104],
+            [91.67, 0.00, 4.17, 4.17, 0.269, 4.245, 24.223],
+            [97.92, 0.00, 2.08, 0.00, 0.363, 7.158, 36.299],
+        ],
+    ),
 ];
 
 fn paper_row(split: &str, method: &str, t: TaskType) -> Option<[f64; 7]> {
@@ -626,7 +706,8 @@ pub fn comparison_markdown(split: &str, tables: &[Table]) -> String {
         "| Method | Task type | Episodes | TSR (%) [95 % CI] | TFR (%) [95 % CI] | CR (%) [95 % CI] | TR (%) [95 % CI] | APE (m) | AOE (deg) | APT (s) | strict TSR (%) |"
     );
     let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
-    let mut rows: Vec<&seg_sim::report::TableRow> = tables.iter().filter(|t| t.split == split).flat_map(|t| &t.rows).collect();
+    let mut rows: Vec<&seg_sim::report::TableRow> =
+        tables.iter().filter(|t| t.split == split).flat_map(|t| &t.rows).collect();
     let rank = |m: &str| PAPER_ORDER.iter().position(|x| *x == m).unwrap_or(PAPER_ORDER.len());
     // A stable sort: rows of one method stay in task type order.
     rows.sort_by_key(|r| rank(&r.method));
@@ -693,15 +774,22 @@ pub fn write_report(l: &Layout, cfg: &ReproduceConfig, timings: &[(String, f64)]
         match (cfg.train.max_steps, cfg.train.baseline_steps) {
             (0, 0) => String::new(),
             (m, 0) => format!(" (capped at {m} gradient steps per method)"),
-            (0, b) => format!(" (the methods after {} capped at {b} stage 2 gradient steps, to save time)", cfg.train.algos[0].name()),
-            (m, b) => format!(" (capped at {m} gradient steps per method, the methods after the first at {b} in stage 2)"),
+            (0, b) => format!(
+                " (the methods after {} capped at {b} stage 2 gradient steps, to save time)",
+                cfg.train.algos[0].name()
+            ),
+            (m, b) =>
+                format!(" (capped at {m} gradient steps per method, the methods after the first at {b} in stage 2)"),
         },
         cfg.train.algos.iter().map(|a| a.name()).collect::<Vec<_>>().join(", "),
         cfg.eval.episodes_per_cell
     );
     let sets: Vec<&String> = cfg.dataset.sets.iter().chain(&cfg.train.sets).collect();
     if !sets.is_empty() {
-        let _ = writeln!(s, "Adaptations (`dataset.sets`, `train.sets`: where we differ from, or choose what is open in, the paper's text):\n");
+        let _ = writeln!(
+            s,
+            "Adaptations (`dataset.sets`, `train.sets`: where we differ from, or choose what is open in, the paper's text):\n"
+        );
         for set in sets {
             let _ = writeln!(s, "- `{set}`{}", why(set).map(|w| format!(": {w}")).unwrap_or_default());
         }
@@ -712,7 +800,10 @@ pub fn write_report(l: &Layout, cfg: &ReproduceConfig, timings: &[(String, f64)]
         "Cells read `ours (paper)`; the paper's numbers are its Tables I and II (CARLA). Rates in %, each of ours with \
          its 95 % Wilson interval.\n"
     );
-    for (split, title) in [("15,16", "In-distribution, target slots {S15, S16}"), ("11,12", "Out-of-distribution, target slots {S11, S12}")] {
+    for (split, title) in [
+        ("15,16", "In-distribution, target slots {S15, S16}"),
+        ("11,12", "Out-of-distribution, target slots {S11, S12}"),
+    ] {
         let _ = writeln!(s, "## {title}\n");
         s.push_str(&comparison_markdown(split, &tables));
         s.push('\n');
@@ -794,10 +885,12 @@ mod tests {
 
     #[test]
     fn config_file_overrides_the_preset_key_by_key() {
-        let c = ReproduceConfig::with_overrides(&ReproduceConfig::quick(), "x.toml", "[eval]\nepisodes_per_cell = 7\n").unwrap();
+        let c = ReproduceConfig::with_overrides(&ReproduceConfig::quick(), "x.toml", "[eval]\nepisodes_per_cell = 7\n")
+            .unwrap();
         assert_eq!(c.eval.episodes_per_cell, 7);
         assert_eq!(c.collect, ReproduceConfig::quick().collect);
-        let e = ReproduceConfig::with_overrides(&ReproduceConfig::quick(), "x.toml", "[eval]\nepisodes = 7\n").unwrap_err();
+        let e =
+            ReproduceConfig::with_overrides(&ReproduceConfig::quick(), "x.toml", "[eval]\nepisodes = 7\n").unwrap_err();
         assert!(format!("{e:#}").contains("x.toml"), "{e:#}");
         assert_eq!(ReproduceConfig::paper().collect.episodes_per_cell, 50);
         assert_eq!(ReproduceConfig::paper().eval.episodes_per_cell, 120);
@@ -873,10 +966,17 @@ mod tests {
                 max_steps: 4,
                 baseline_steps: 0,
                 threads: 1,
-                sets: ["net.d_model=16", "net.scan_hidden=16", "net.heads=2", "net.actor_hidden=[32, 32]", "net.critic_hidden=[32, 32]", "batch_size=32"]
-                    .iter()
-                    .map(|s| (*s).to_owned())
-                    .collect(),
+                sets: [
+                    "net.d_model=16",
+                    "net.scan_hidden=16",
+                    "net.heads=2",
+                    "net.actor_hidden=[32, 32]",
+                    "net.critic_hidden=[32, 32]",
+                    "batch_size=32",
+                ]
+                .iter()
+                .map(|s| (*s).to_owned())
+                .collect(),
             },
             eval: EvalSettings { episodes_per_cell: 1, types: TaskType::ALL.to_vec(), jobs: 2 },
         };
@@ -927,7 +1027,9 @@ mod tests {
         let steps = |m: &str| stage2_steps(&out.join("train").join(m)).unwrap();
         assert_eq!((steps("cql"), steps("bc")), (2, 2));
         for m in ["cql", "bc"] {
-            assert!(text.contains(&format!("train/{m}/curves.png")) && out.join(format!("train/{m}/curves.png")).is_file());
+            assert!(
+                text.contains(&format!("train/{m}/curves.png")) && out.join(format!("train/{m}/curves.png")).is_file()
+            );
         }
         for (t, slot) in FIGURES {
             let name = figure_name("cql", t, slot);
@@ -936,7 +1038,11 @@ mod tests {
             assert!(png.starts_with(b"\x89PNG"), "{name}");
         }
         // Resumable: a second run redoes nothing and writes the same report.
-        let kept = [out.join("train/cql/checkpoint.safetensors"), out.join("eval/bc/episodes.json"), out.join("figures").join(figure_name("cql", TaskType::Ii, 15))];
+        let kept = [
+            out.join("train/cql/checkpoint.safetensors"),
+            out.join("eval/bc/episodes.json"),
+            out.join("figures").join(figure_name("cql", TaskType::Ii, 15)),
+        ];
         let before: Vec<_> = kept.iter().map(|p| modified(p)).collect();
         let again = run_with(&cfg, &out).unwrap();
         assert_eq!(std::fs::read_to_string(&again).unwrap(), text);

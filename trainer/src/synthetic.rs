@@ -47,7 +47,11 @@ const WALL_RADIUS_M: f64 = 20.0;
 /// The expert of the synthetic world: a deterministic function of the pose.
 fn expert(pose: [f64; 3]) -> Action {
     let [dx, dy, dyaw] = pose;
-    Action::new((0.3 * dx).clamp(-1.0, 1.0), (0.5 * dy + 0.3 * dyaw).clamp(-1.0, 1.0), if dx >= 0.0 { 1.0 } else { -1.0 })
+    Action::new(
+        (0.3 * dx).clamp(-1.0, 1.0),
+        (0.5 * dy + 0.3 * dyaw).clamp(-1.0, 1.0),
+        if dx >= 0.0 { 1.0 } else { -1.0 },
+    )
 }
 
 /// Builds the arrays and the summary.
@@ -64,7 +68,8 @@ pub fn generate(cfg: &SynthConfig) -> (DatasetMeta, DatasetArrays) {
     for ep in 0..cfg.episodes {
         let task = ep % 3;
         let first_frame = (a.frames.len() / l) as i64;
-        let mut pose: [f64; 3] = [rng.random_range(3.0..10.0), rng.random_range(-2.0..2.0), rng.random_range(-0.5..0.5)];
+        let mut pose: [f64; 3] =
+            [rng.random_range(3.0..10.0), rng.random_range(-2.0..2.0), rng.random_range(-0.5..0.5)];
         let mut pos: [f64; 2] = [rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0)];
         let mut v = 0.0f64;
         let d_total = (pose[0] * pose[0] + pose[1] * pose[1]).sqrt().max(1.0);

@@ -31,7 +31,15 @@ fn fit_cql_300_steps_on_a_synthetic_data_set() {
         .unwrap();
     let log = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "seg-train fit failed:\n{log}");
-    for f in ["config.toml", "metrics.csv", "curves.png", "pretrain.safetensors", "checkpoint.safetensors", "checkpoint.json", "summary.json"] {
+    for f in [
+        "config.toml",
+        "metrics.csv",
+        "curves.png",
+        "pretrain.safetensors",
+        "checkpoint.safetensors",
+        "checkpoint.json",
+        "summary.json",
+    ] {
         assert!(out.join(f).exists(), "{f} missing; log:\n{log}");
     }
     let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
@@ -39,7 +47,8 @@ fn fit_cql_300_steps_on_a_synthetic_data_set() {
     assert!(rows[0].starts_with("stage,epoch,steps,wall_s,steps_per_s,bc_loss,critic_loss"));
     assert!(rows.iter().any(|r| r.starts_with("bc,")) && rows.iter().any(|r| r.starts_with("cql,")));
     assert!(rows.last().unwrap().split(',').nth(2) == Some("300"), "last row {:?}", rows.last());
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["steps_bc"].as_u64().unwrap() + summary["steps_rl"].as_u64().unwrap(), 300);
     let p = seg_nets::Policy::load(&out.join("checkpoint.safetensors"), tch::Device::Cpu).unwrap();
     assert_eq!((p.k(), p.l(), p.meta.algorithm.as_str(), p.meta.steps), (4, 360, "cql", 300));

@@ -26,7 +26,10 @@ fn write_then_load_round_trips_and_batches_gather_the_stacks() {
     assert!(ds.file_hash.starts_with("sha256:") && ds.file_hash.len() == 7 + 64);
     assert_eq!(Vec::<f32>::try_from(ds.frames.reshape([-1])).unwrap(), arrays.frames);
     assert_eq!(Vec::<i64>::try_from(ds.obs_idx.reshape([-1])).unwrap(), arrays.obs_idx);
-    assert_eq!(Vec::<i64>::try_from(&ds.task_type).unwrap(), arrays.task_type.iter().map(|&t| i64::from(t)).collect::<Vec<_>>());
+    assert_eq!(
+        Vec::<i64>::try_from(&ds.task_type).unwrap(),
+        arrays.task_type.iter().map(|&t| i64::from(t)).collect::<Vec<_>>()
+    );
     // The first state of an episode repeats its first scan (padding, DESIGN.md §3).
     assert_eq!(Vec::<i64>::try_from(ds.obs_idx.get(0)).unwrap(), vec![0, 0, 0, 0]);
     assert_eq!(Vec::<i64>::try_from(ds.next_obs_idx.get(0)).unwrap(), vec![0, 0, 0, 1]);

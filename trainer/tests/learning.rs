@@ -65,7 +65,8 @@ fn cvs(l: &Learner) -> &nn::VarStore {
 }
 
 fn learner(algo: Algo, cfg: &TrainConfig, ds: &seg_train::Dataset) -> Learner {
-    let cfg = TrainConfig { sac: seg_train::config::SacConfig { n_critics_sac_n: 5, ..cfg.sac.clone() }, ..cfg.clone() };
+    let cfg =
+        TrainConfig { sac: seg_train::config::SacConfig { n_critics_sac_n: 5, ..cfg.sac.clone() }, ..cfg.clone() };
     Learner::rl(algo, &cfg, normaliser(ds), None).unwrap()
 }
 
@@ -190,7 +191,8 @@ fn actor_warmup_holds_the_actor_while_the_critics_learn() {
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     for algo in [Algo::Cql, Algo::Sac] {
         let mut l = learner(algo, &cfg, &ds);
-        let actor = |l: &Learner| l.actor.vs.variables().into_iter().map(|(n, t)| (n, t.detach().copy())).collect::<Vec<_>>();
+        let actor =
+            |l: &Learner| l.actor.vs.variables().into_iter().map(|(n, t)| (n, t.detach().copy())).collect::<Vec<_>>();
         let same = |a: &[(String, tch::Tensor)], b: &[(String, tch::Tensor)]| {
             a.iter().all(|(n, t)| b.iter().any(|(m, u)| m == n && t.equal(u)))
         };
@@ -289,7 +291,12 @@ fn probe_q(algo: Algo) -> (f64, f64) {
         let s = l.update(&ds.sample_batch(&mut rng, 32)).unwrap();
         q.push(s.get(Metric::QData).unwrap());
         if trace && i % 50 == 0 {
-            eprintln!("{algo:?} step {i}: Q {:.3}, Q(pi) {:?}, td {:?}", q[i], s.get(Metric::QPolicy), s.get(Metric::TdLoss));
+            eprintln!(
+                "{algo:?} step {i}: Q {:.3}, Q(pi) {:?}, td {:?}",
+                q[i],
+                s.get(Metric::QPolicy),
+                s.get(Metric::TdLoss)
+            );
         }
     }
     let tail = &q[q.len() - 50..];

@@ -42,7 +42,8 @@ fn sample_recording_to_data_set_to_cql_smoke_run() {
     let text = ok("seg-train dataset --info", &seg_train(&["dataset", "--info", &d]));
     assert!(text.contains("sample.safetensors"), "{text}");
     let info: serde_json::Value =
-        serde_json::from_str(&ok("seg-train dataset --info --json", &seg_train(&["dataset", "--info", &d, "--json"]))).unwrap();
+        serde_json::from_str(&ok("seg-train dataset --info --json", &seg_train(&["dataset", "--info", &d, "--json"])))
+            .unwrap();
     let meta = &info["seg_dataset"];
     let transitions = meta["transitions"].as_u64().unwrap();
     let episodes = meta["episodes"].as_u64().unwrap();
@@ -63,9 +64,30 @@ fn sample_recording_to_data_set_to_cql_smoke_run() {
     let out = dir.join("cql");
     let o = out.display().to_string();
     let args = [
-        "fit", "--algo", "cql", "--data", &d, "--out", &o, "--steps", "300", "--seed", "5", "--threads", "1",
-        "--no-progress", "--set", "batch_size=32", "--set", "net.d_model=32", "--set", "net.scan_hidden=64",
-        "--set", "net.actor_hidden=[64, 64]", "--set", "net.critic_hidden=[64, 64]",
+        "fit",
+        "--algo",
+        "cql",
+        "--data",
+        &d,
+        "--out",
+        &o,
+        "--steps",
+        "300",
+        "--seed",
+        "5",
+        "--threads",
+        "1",
+        "--no-progress",
+        "--set",
+        "batch_size=32",
+        "--set",
+        "net.d_model=32",
+        "--set",
+        "net.scan_hidden=64",
+        "--set",
+        "net.actor_hidden=[64, 64]",
+        "--set",
+        "net.critic_hidden=[64, 64]",
     ];
     ok("seg-train fit", &seg_train(&args));
     let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
@@ -74,7 +96,8 @@ fn sample_recording_to_data_set_to_cql_smoke_run() {
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert!(rows.iter().any(|r| r[0] == "bc") && rows.iter().any(|r| r[0] == "cql"), "{csv}");
     assert_eq!(rows.last().unwrap()[2], "300", "{csv}");
-    let col = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}: {header:?}"));
+    let col =
+        |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}: {header:?}"));
     for r in &rows {
         assert_eq!(r.len(), header.len(), "{csv}");
         for (h, v) in header.iter().zip(r).skip(2).filter(|(_, v)| !v.is_empty()) {
@@ -86,7 +109,8 @@ fn sample_recording_to_data_set_to_cql_smoke_run() {
         assert!(cql_rows.iter().all(|r| !r[col(c)].is_empty()), "cql rows lack {c}: {csv}");
     }
     assert!(rows.iter().filter(|r| r[0] == "bc").all(|r| !r[col("bc_loss")].is_empty()), "{csv}");
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["steps_bc"].as_u64().unwrap() + summary["steps_rl"].as_u64().unwrap(), 300);
     for (name, v) in summary["final_metrics"].as_object().unwrap() {
         assert!(v.as_f64().unwrap().is_finite(), "final {name} = {v}");

@@ -19,6 +19,7 @@
 //! on it is frozen: its speed is set to 0 and its actions are ignored; it stays an
 //! obstacle for the EV.
 
+use crate::SimError;
 use crate::geometry::{Obb, Pose2};
 use crate::lot::{Lot, LotConfig};
 use crate::metrics::{EpisodeResult, Outcome};
@@ -26,7 +27,6 @@ use crate::obstacles::{Agent, ObstacleKind, World};
 use crate::reward::{self, RewardConfig, RewardTerms};
 use crate::scenario::{Scenario, ScenarioConfig, TaskType};
 use crate::vehicle::{self, Action, VehicleParams, VehicleState};
-use crate::SimError;
 use serde::{Deserialize, Serialize};
 
 /// Episode-end thresholds (DESIGN.md §2; paper §V; strict ones from E2E-Parking).
@@ -297,11 +297,7 @@ impl Env {
             ov_parked: false,
             near_target: dist < self.cfg.termination.near_target_radius_m,
             done: None,
-            reward: RewardTerms {
-                goal: 0.0,
-                progress: reward::progress(&self.cfg.reward, d, d),
-                collision: 0.0,
-            },
+            reward: RewardTerms { goal: 0.0, progress: reward::progress(&self.cfg.reward, d, d), collision: 0.0 },
             distance_to_target_m: dist,
             se2_distance_m: d,
         };
@@ -616,7 +612,13 @@ mod tests {
         for (bad, key) in [
             (EnvConfig { dt_s: 0.0, ..d.clone() }, "dt_s"),
             (EnvConfig { substeps: 0, ..d.clone() }, "substeps"),
-            (EnvConfig { termination: TerminationConfig { success_yaw_deg: -1.0, ..TerminationConfig::default() }, ..d.clone() }, "success_yaw_deg"),
+            (
+                EnvConfig {
+                    termination: TerminationConfig { success_yaw_deg: -1.0, ..TerminationConfig::default() },
+                    ..d.clone()
+                },
+                "success_yaw_deg",
+            ),
         ] {
             let e = Env::new(bad).unwrap_err();
             assert!(e.to_string().contains(key), "{e}");

@@ -35,10 +35,7 @@ impl Pose2 {
     /// Maps a point given in this pose's frame to the world frame.
     pub fn transform_point(&self, local: [f64; 2]) -> [f64; 2] {
         let (s, c) = self.yaw_rad.sin_cos();
-        [
-            self.x_m + c * local[0] - s * local[1],
-            self.y_m + s * local[0] + c * local[1],
-        ]
+        [self.x_m + c * local[0] - s * local[1], self.y_m + s * local[0] + c * local[1]]
     }
 
     /// Maps a world point into this pose's frame.
@@ -119,10 +116,7 @@ impl Obb {
         let (s, c) = self.center.yaw_rad.sin_cos();
         let ex = c.abs() * self.half_length_m + s.abs() * self.half_width_m;
         let ey = s.abs() * self.half_length_m + c.abs() * self.half_width_m;
-        (
-            [self.center.x_m - ex, self.center.y_m - ey],
-            [self.center.x_m + ex, self.center.y_m + ey],
-        )
+        ([self.center.x_m - ex, self.center.y_m - ey], [self.center.x_m + ex, self.center.y_m + ey])
     }
 
     /// Whether the point lies inside or on the boundary.
@@ -141,10 +135,7 @@ impl Obb {
 
     /// The parry2d shape of this box (f32).
     pub fn parry_cuboid(&self) -> parry2d::shape::Cuboid {
-        parry2d::shape::Cuboid::new(parry2d::math::Vec2::new(
-            self.half_length_m as f32,
-            self.half_width_m as f32,
-        ))
+        parry2d::shape::Cuboid::new(parry2d::math::Vec2::new(self.half_length_m as f32, self.half_width_m as f32))
     }
 
     /// Exact overlap test of two oriented boxes (touching counts as contact): an AABB
@@ -166,10 +157,8 @@ impl Obb {
     /// instead of losing bits to absolute coordinates.
     pub fn intersects_narrow(&self, other: &Obb) -> bool {
         let rel = self.center.relative(&other.center);
-        let pos12 = parry2d::math::Pose::new(
-            parry2d::math::Vec2::new(rel.x_m as f32, rel.y_m as f32),
-            rel.yaw_rad as f32,
-        );
+        let pos12 =
+            parry2d::math::Pose::new(parry2d::math::Vec2::new(rel.x_m as f32, rel.y_m as f32), rel.yaw_rad as f32);
         parry2d::query::details::intersection_test_cuboid_cuboid(&pos12, &self.parry_cuboid(), &other.parry_cuboid())
     }
 }

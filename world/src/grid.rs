@@ -5,8 +5,8 @@
 //! onto the grid is per-dimension rounding, which for a Cartesian grid is the exact
 //! Euclidean nearest neighbour (paper eq. 3).
 
-use crate::vehicle::Action;
 use crate::SimError;
+use crate::vehicle::Action;
 use serde::{Deserialize, Serialize};
 
 /// The grid's shape.
@@ -76,11 +76,8 @@ impl ActionGrid {
     /// Projects a continuous action onto the grid: `(index, grid action)`.
     pub fn project(&self, a: Action) -> (u16, Action) {
         let arr = a.to_array();
-        let idx = self.index_of([
-            self.nearest_atom(0, arr[0]),
-            self.nearest_atom(1, arr[1]),
-            self.nearest_atom(2, arr[2]),
-        ]);
+        let idx =
+            self.index_of([self.nearest_atom(0, arr[0]), self.nearest_atom(1, arr[1]), self.nearest_atom(2, arr[2])]);
         let act = self.action(idx).unwrap_or_default();
         (idx, act)
     }

@@ -19,10 +19,10 @@ pub mod scenario;
 pub mod vehicle;
 
 pub use env::{Collision, Env, EnvConfig, StepStatus, TerminationConfig};
-pub use geometry::{wrap_angle, Obb, Pose2};
+pub use geometry::{Obb, Pose2, wrap_angle};
 pub use grid::{ActionGrid, Executor, Quantizer};
-pub use lot::{Lot, LotConfig, Region, Row, Slot, SLOT_COUNT};
-pub use metrics::{wilson95, EpisodeResult, Metrics, MetricsRow, Outcome};
+pub use lot::{Lot, LotConfig, Region, Row, SLOT_COUNT, Slot};
+pub use metrics::{EpisodeResult, Metrics, MetricsRow, Outcome, wilson95};
 pub use obstacles::{Agent, ObstacleKind, StaticObstacle, World};
 pub use reward::{RewardConfig, RewardTerms};
 pub use scenario::{Scenario, ScenarioConfig, TaskType};

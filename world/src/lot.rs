@@ -8,8 +8,8 @@
 //! and ends in a wall. Slot poses point nose-in: a car parked forward into a north slot
 //! has yaw `+pi/2`.
 
-use crate::geometry::{Obb, Pose2};
 use crate::SimError;
+use crate::geometry::{Obb, Pose2};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::FRAC_PI_2;
 
@@ -109,10 +109,7 @@ pub struct Region {
 impl Region {
     /// The point at fractions `(u, v)` in `[0, 1]^2` of the region.
     pub fn lerp(&self, u: f64, v: f64) -> [f64; 2] {
-        [
-            self.min[0] + u * (self.max[0] - self.min[0]),
-            self.min[1] + v * (self.max[1] - self.min[1]),
-        ]
+        [self.min[0] + u * (self.max[0] - self.min[0]), self.min[1] + v * (self.max[1] - self.min[1])]
     }
 
     /// Whether the point lies inside or on the boundary.
@@ -149,10 +146,7 @@ impl Lot {
             }
         }
         if c.slots_per_row == 0 || 2 * u16::from(c.slots_per_row) > 255 {
-            return Err(SimError::Config(format!(
-                "lot.slots_per_row must be in 1..=127, got {}",
-                c.slots_per_row
-            )));
+            return Err(SimError::Config(format!("lot.slots_per_row must be in 1..=127, got {}", c.slots_per_row)));
         }
         if c.start_region_width_m >= c.aisle_width_m {
             return Err(SimError::Config("lot.start_region_width_m must be < aisle_width_m".into()));

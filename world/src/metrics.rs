@@ -142,11 +142,7 @@ impl MetricsRow {
         let rate = |k: usize| if n == 0 { 0.0 } else { k as f64 / n as f64 };
         let parked: Vec<&EpisodeResult> = episodes.iter().filter(|e| e.outcome.ended_parked()).collect();
         let mean = |f: fn(&EpisodeResult) -> f64| {
-            if parked.is_empty() {
-                None
-            } else {
-                Some(parked.iter().map(|e| f(e)).sum::<f64>() / parked.len() as f64)
-            }
+            if parked.is_empty() { None } else { Some(parked.iter().map(|e| f(e)).sum::<f64>() / parked.len() as f64) }
         };
         let strict = episodes.iter().filter(|e| e.outcome == Outcome::Success && e.strict_success).count();
         MetricsRow {
@@ -230,7 +226,10 @@ mod tests {
 
     #[test]
     fn no_parked_episode_gives_none_and_empty_gives_zero_rates() {
-        let m = Metrics::from_episodes(&[ep(Outcome::Collision, 1.0, 1.0, 1.0, false), ep(Outcome::Timeout, 1.0, 1.0, 45.0, false)]);
+        let m = Metrics::from_episodes(&[
+            ep(Outcome::Collision, 1.0, 1.0, 1.0, false),
+            ep(Outcome::Timeout, 1.0, 1.0, 45.0, false),
+        ]);
         assert_eq!((m.cr, m.tr, m.tsr), (0.5, 0.5, 0.0));
         assert_eq!((m.ape_m, m.aoe_deg, m.apt_s), (None, None, None));
         let e = Metrics::from_episodes(&[]);

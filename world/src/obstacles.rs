@@ -56,20 +56,14 @@ pub struct World {
 impl World {
     /// Builds the world from the lot and the parked cars `(slot, footprint)`.
     pub fn new(lot: Lot, parked: &[(u8, Obb)]) -> Self {
-        let mut obstacles: Vec<StaticObstacle> = lot
-            .walls()
-            .iter()
-            .map(|&obb| StaticObstacle { kind: ObstacleKind::Wall, obb })
-            .collect();
-        obstacles.extend(
-            parked.iter().map(|&(slot, obb)| StaticObstacle { kind: ObstacleKind::ParkedCar { slot }, obb }),
-        );
+        let mut obstacles: Vec<StaticObstacle> =
+            lot.walls().iter().map(|&obb| StaticObstacle { kind: ObstacleKind::Wall, obb }).collect();
+        obstacles
+            .extend(parked.iter().map(|&(slot, obb)| StaticObstacle { kind: ObstacleKind::ParkedCar { slot }, obb }));
         let (min, max) = lot.bounds();
         let origin = [min[0] - CELL_M, min[1] - CELL_M];
-        let dims = [
-            ((max[0] - origin[0]) / CELL_M).ceil() as usize + 2,
-            ((max[1] - origin[1]) / CELL_M).ceil() as usize + 2,
-        ];
+        let dims =
+            [((max[0] - origin[0]) / CELL_M).ceil() as usize + 2, ((max[1] - origin[1]) / CELL_M).ceil() as usize + 2];
         let mut cells = vec![Vec::new(); dims[0] * dims[1]];
         let aabbs = obstacles.iter().map(|o| o.obb.aabb()).collect();
         let mut w = Self { lot, obstacles: Vec::new(), origin, dims, cells: Vec::new(), aabbs };
@@ -128,7 +122,8 @@ impl World {
     /// Exact test of `footprint` (with AABB `(a, b)`) against obstacle `i`.
     fn touches(&self, i: usize, footprint: &Obb, a: [f64; 2], b: [f64; 2]) -> bool {
         let (c, d) = self.aabbs[i];
-        !(a[0] > d[0] || c[0] > b[0] || a[1] > d[1] || c[1] > b[1]) && footprint.intersects_narrow(&self.obstacles[i].obb)
+        !(a[0] > d[0] || c[0] > b[0] || a[1] > d[1] || c[1] > b[1])
+            && footprint.intersects_narrow(&self.obstacles[i].obb)
     }
 
     /// The first static obstacle the box touches, if any (walls before cars).
@@ -168,11 +163,7 @@ impl World {
             return None;
         }
         let (a, b) = footprint.aabb();
-        candidates
-            .iter()
-            .map(|&i| i as usize)
-            .find(|&i| self.touches(i, footprint, a, b))
-            .map(|i| self.obstacles[i])
+        candidates.iter().map(|&i| i as usize).find(|&i| self.touches(i, footprint, a, b)).map(|i| self.obstacles[i])
     }
 
     /// Whether the box touches any static obstacle.
@@ -205,10 +196,7 @@ mod tests {
         let into_wall = Obb::new(Pose2::new(s15.center.x_m, 9.0, 0.0), 1.0, 0.2);
         assert_eq!(world.first_collision(&into_wall).map(|o| o.kind), Some(ObstacleKind::Wall));
         let onto_car = Obb::new(s14.center, 0.5, 0.5);
-        assert_eq!(
-            world.first_collision(&onto_car).map(|o| o.kind),
-            Some(ObstacleKind::ParkedCar { slot: 14 })
-        );
+        assert_eq!(world.first_collision(&onto_car).map(|o| o.kind), Some(ObstacleKind::ParkedCar { slot: 14 }));
         assert!(world.collides(&onto_car));
     }
 }

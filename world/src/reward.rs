@@ -31,9 +31,9 @@
 //!   heading part of the SE(2) distance is measured in the same currency as the
 //!   position part.
 
+use crate::SimError;
 use crate::geometry::Pose2;
 use crate::vehicle::Action;
-use crate::SimError;
 use serde::{Deserialize, Serialize};
 
 /// Floor of `d_total` in [`progress`]: an episode that starts at (or very near) the

@@ -9,12 +9,12 @@
 //! same EV start and the same parked cars for every task type and target slot: the
 //! evaluation compares task types and slots on common random numbers.
 
+use crate::SimError;
 use crate::env::EnvConfig;
-use crate::geometry::{wrap_angle, Pose2};
+use crate::geometry::{Pose2, wrap_angle};
 use crate::lot::Lot;
 use crate::obstacles::World;
 use crate::vehicle::VehicleParams;
-use crate::SimError;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -132,7 +132,9 @@ impl ScenarioConfig {
     /// Checks slot numbers against the lot and that every jittered parked car stays
     /// strictly inside its slot (so parked cars never touch each other or an aisle car).
     pub fn validate(&self, lot: &Lot, vehicle: &VehicleParams) -> Result<(), SimError> {
-        for (name, list) in [("ev_slot_candidates", &self.ev_slot_candidates), ("ov_slot_candidates", &self.ov_slot_candidates)] {
+        for (name, list) in
+            [("ev_slot_candidates", &self.ev_slot_candidates), ("ov_slot_candidates", &self.ov_slot_candidates)]
+        {
             if list.is_empty() {
                 return Err(SimError::Config(format!("scenario.{name} must not be empty")));
             }

@@ -7,8 +7,8 @@
 //! command, reached at most at `max_steer_rate`. Integration is exact per sub-step for
 //! constant steering (circular arcs) and piecewise-constant acceleration.
 
-use crate::geometry::{wrap_angle, Obb, Pose2};
 use crate::SimError;
+use crate::geometry::{Obb, Pose2, wrap_angle};
 use serde::{Deserialize, Serialize};
 
 /// Physical parameters and limits of a car.
@@ -290,11 +290,8 @@ mod tests {
     fn full_lock_turning_radius() {
         let p = VehicleParams::default();
         let r = p.wheelbase_m / p.max_steer_rad.tan();
-        let mut s = VehicleState {
-            speed_mps: 1.0,
-            steer_rad: p.max_steer_rad,
-            ..VehicleState::at_rest(Pose2::default())
-        };
+        let mut s =
+            VehicleState { speed_mps: 1.0, steer_rad: p.max_steer_rad, ..VehicleState::at_rest(Pose2::default()) };
         // Circle centre is at (0, r) for a left turn from the origin facing east.
         for _ in 0..2000 {
             substep(&p, &mut s, Action::new(0.0, 1.0, 1.0), 0.01);
@@ -367,7 +364,8 @@ mod tests {
         // environment integrates it: the rear axle ends on the circle, at arc length v dt.
         let p = VehicleParams::default();
         let r = p.min_turning_radius_m();
-        let mut s = VehicleState { speed_mps: 2.0, steer_rad: p.max_steer_rad, ..VehicleState::at_rest(Pose2::default()) };
+        let mut s =
+            VehicleState { speed_mps: 2.0, steer_rad: p.max_steer_rad, ..VehicleState::at_rest(Pose2::default()) };
         for _ in 0..10 {
             substep(&p, &mut s, Action::new(0.0, 1.0, 1.0), 0.01);
         }

@@ -91,7 +91,11 @@ fn check(cfg: &EnvConfig, case: &Case) {
         Agent::Ego => env.ev().speed_mps,
         Agent::Ov => env.ov().unwrap().speed_mps,
     };
-    assert!((speed - v_contact).abs() < 2.0 * frac * v.max_accel_mps2 * h + 1e-9, "{}: speed {speed} vs {v_contact}", case.name);
+    assert!(
+        (speed - v_contact).abs() < 2.0 * frac * v.max_accel_mps2 * h + 1e-9,
+        "{}: speed {speed} vs {v_contact}",
+        case.name
+    );
     if frac == FULL {
         assert!((speed - v.max_speed_mps).abs() < 1e-12, "{}: not at full speed ({speed})", case.name);
     }
@@ -117,9 +121,8 @@ fn walls_parked_cars_and_the_other_vehicle_at_full_and_low_speed() {
     let west_wall_face = -c.aisle_extension_west_m;
     let east_wall_face = c.row_length_m() + c.aisle_extension_east_m;
     let back_wall_face = aisle + c.slot_depth_m;
-    let wall_with_face = |pt: [f64; 2]| -> Obb {
-        *lot.walls().iter().find(|w| w.contains_point(pt)).expect("a wall at the face point")
-    };
+    let wall_with_face =
+        |pt: [f64; 2]| -> Obb { *lot.walls().iter().find(|w| w.contains_point(pt)).expect("a wall at the face point") };
     let s14 = slot_center(&cfg, 14);
     let s15 = slot_center(&cfg, 15);
     let far_ev = Pose2::new(-5.0, 0.0, 0.0);
@@ -189,7 +192,10 @@ fn walls_parked_cars_and_the_other_vehicle_at_full_and_low_speed() {
         sc.parked.iter_mut().find(|p| p.0 == 14).unwrap().1 = turned;
         let ev_box = v.footprint_at_center(&ev);
         let aabb_gap = face - ev_box.aabb().1[1];
-        assert!(straight_contact_distance(&ev_box, &obstacle) > aabb_gap + 0.03, "the case must separate OBB from AABB");
+        assert!(
+            straight_contact_distance(&ev_box, &obstacle) > aabb_gap + 0.03,
+            "the case must separate OBB from AABB"
+        );
         cases.push(Case {
             name: if frac == FULL { "turned parked car, full" } else { "turned parked car, slow" },
             scenario: sc,
@@ -300,7 +306,11 @@ fn starting_in_collision_is_rejected() {
 }
 
 /// The first contact by brute force: every obstacle of the world, no grid, no sweep bound.
-fn brute_contact(env: &seg_world::Env, ev: &seg_world::VehicleState, ov: Option<&seg_world::VehicleState>) -> Option<(Agent, ObstacleKind)> {
+fn brute_contact(
+    env: &seg_world::Env,
+    ev: &seg_world::VehicleState,
+    ov: Option<&seg_world::VehicleState>,
+) -> Option<(Agent, ObstacleKind)> {
     let p = &env.config().vehicle;
     let first = |fp: &Obb| env.world().obstacles().iter().find(|o| o.obb.intersects(fp)).map(|o| o.kind);
     let evf = p.footprint(&ev.pose);
@@ -332,7 +342,9 @@ fn culled_collision_checks_equal_brute_force_on_random_drives() {
         let sc = Scenario::generate(&cfg, seed, task_type, 1 + (seed % 32) as u8).unwrap();
         let mut env = env_with(&cfg, &sc);
         let (mut ev, mut ov) = (*env.ev(), env.ov().copied());
-        let act = |r: &mut rand_chacha::ChaCha8Rng| Action::new(r.random_range(-0.3..1.0), r.random_range(-1.0..1.0), r.random_range(-1.0..1.0));
+        let act = |r: &mut rand_chacha::ChaCha8Rng| {
+            Action::new(r.random_range(-0.3..1.0), r.random_range(-1.0..1.0), r.random_range(-1.0..1.0))
+        };
         let (mut a_ev, mut a_ov) = (act(&mut rng), act(&mut rng));
         while !env.done() {
             // Hold each action for a while so the cars get somewhere.

@@ -39,7 +39,10 @@ fn all_slots_types_and_seeds_generate_valid_collision_free_states() {
                     let ovc = v.center_from_rear_axle(&os);
                     assert!(ovr.contains([ovc.x_m, ovc.y_m]), "{tag}: OV at {ovc:?}");
                     assert_eq!(os.yaw_rad, PI, "{tag}");
-                    assert!(sc_cfg.ov_slot_candidates.contains(&ov_slot) && ov_slot != ev_slot, "{tag}: OV -> S{ov_slot}");
+                    assert!(
+                        sc_cfg.ov_slot_candidates.contains(&ov_slot) && ov_slot != ev_slot,
+                        "{tag}: OV -> S{ov_slot}"
+                    );
                 }
                 // Every other slot holds one jittered car.
                 let empty = 1 + usize::from(task_type.has_ov());
@@ -52,9 +55,17 @@ fn all_slots_types_and_seeds_generate_valid_collision_free_states() {
                     let centre = lot.slot(slot).unwrap().center;
                     let rel = centre.relative(&pose);
                     assert!(rel.y_m.abs() <= sc_cfg.parked_lateral_jitter_m, "{tag}: S{slot} lateral {}", rel.y_m);
-                    assert!(rel.x_m.abs() <= sc_cfg.parked_longitudinal_jitter_m, "{tag}: S{slot} longitudinal {}", rel.x_m);
+                    assert!(
+                        rel.x_m.abs() <= sc_cfg.parked_longitudinal_jitter_m,
+                        "{tag}: S{slot} longitudinal {}",
+                        rel.x_m
+                    );
                     let yaw_off = wrap_angle(rel.yaw_rad).abs().min(PI - wrap_angle(rel.yaw_rad).abs());
-                    assert!(yaw_off <= sc_cfg.parked_yaw_jitter_deg.to_radians() + 1e-12, "{tag}: S{slot} yaw {}", rel.yaw_rad);
+                    assert!(
+                        yaw_off <= sc_cfg.parked_yaw_jitter_deg.to_radians() + 1e-12,
+                        "{tag}: S{slot} yaw {}",
+                        rel.yaw_rad
+                    );
                 }
                 // Independent collision check of every pair of boxes, and the walls.
                 let mut boxes: Vec<Obb> = sc.parked.iter().map(|(_, p)| v.footprint_at_center(p)).collect();
@@ -68,7 +79,10 @@ fn all_slots_types_and_seeds_generate_valid_collision_free_states() {
                         assert!(!boxes[i].intersects(&boxes[j]), "{tag}: boxes {i} and {j} overlap");
                     }
                     if i >= cars {
-                        assert!(lot.walls().iter().all(|w| !w.intersects(&boxes[i])), "{tag}: a driven car touches a wall");
+                        assert!(
+                            lot.walls().iter().all(|w| !w.intersects(&boxes[i])),
+                            "{tag}: a driven car touches a wall"
+                        );
                     }
                 }
                 // The environment accepts it, and its first tick is collision-free.
@@ -139,8 +153,14 @@ fn distributions_cover_the_regions_and_both_choices() {
     }
     for k in 0..2 {
         let span = [evr.max[0] - evr.min[0], evr.max[1] - evr.min[1]][k];
-        assert!(emin[k] - evr.min[k] < 0.03 * span && evr.max[k] - emax[k] < 0.03 * span, "EV dim {k}: {emin:?}..{emax:?}");
-        assert!(omin[k] - ovr.min[k] < 0.03 * span && ovr.max[k] - omax[k] < 0.03 * span, "OV dim {k}: {omin:?}..{omax:?}");
+        assert!(
+            emin[k] - evr.min[k] < 0.03 * span && evr.max[k] - emax[k] < 0.03 * span,
+            "EV dim {k}: {emin:?}..{emax:?}"
+        );
+        assert!(
+            omin[k] - ovr.min[k] < 0.03 * span && ovr.max[k] - omax[k] < 0.03 * span,
+            "OV dim {k}: {omin:?}..{omax:?}"
+        );
     }
     let frac17 = ov17 as f64 / n as f64;
     assert!((0.4..0.6).contains(&frac17), "OV S17 share {frac17}");
@@ -166,7 +186,11 @@ fn episode_hash(cfg: &EnvConfig, sc: &Scenario) -> (u64, u64, Option<Outcome>) {
     let mut h = Fnv::new();
     for k in 0..400u32 {
         let t = f64::from(k) * 0.1;
-        let ev = Action::new(0.6 * (0.3 * t).sin() + 0.2, 0.9 * (0.7 * t).sin(), if (k / 60).is_multiple_of(2) { 1.0 } else { -1.0 });
+        let ev = Action::new(
+            0.6 * (0.3 * t).sin() + 0.2,
+            0.9 * (0.7 * t).sin(),
+            if (k / 60).is_multiple_of(2) { 1.0 } else { -1.0 },
+        );
         let ov = Action::new(0.4 * (0.5 * t).cos(), -0.8 * (0.4 * t).sin(), 1.0);
         let s = env.step(ev, Some(ov));
         for st in std::iter::once(env.ev()).chain(env.ov()) {

@@ -77,7 +77,8 @@ fn off_centre_within_three_metres_is_a_target_failure() {
     assert_eq!(s.done, Some(Outcome::Success));
     assert!(r.strict_success, "{r:?}");
     // Nose-out in the slot centre: a yaw error of 180 deg.
-    let (_, s, r) = run_still(&cfg, &in_slot(&cfg, TaskType::I, 15, Pose2::new(c.x_m, c.y_m, c.yaw_rad + std::f64::consts::PI)));
+    let (_, s, r) =
+        run_still(&cfg, &in_slot(&cfg, TaskType::I, 15, Pose2::new(c.x_m, c.y_m, c.yaw_rad + std::f64::consts::PI)));
     assert_eq!(s.done, Some(Outcome::TargetFailure));
     assert!((r.yaw_error_deg - 180.0).abs() < 1e-9);
 }

@@ -62,9 +62,7 @@ fn run() -> Result<ExitCode, String> {
     let mut i = 0;
     let next = |i: &mut usize| -> Result<String, String> {
         *i += 1;
-        args.get(*i)
-            .cloned()
-            .ok_or_else(|| format!("{} needs a value", args[*i - 1]))
+        args.get(*i).cloned().ok_or_else(|| format!("{} needs a value", args[*i - 1]))
     };
     while i < args.len() {
         let flag = args[i].clone();
@@ -103,9 +101,7 @@ fn run() -> Result<ExitCode, String> {
                 return Ok(ExitCode::from(code));
             }
             "--exit-on-signal" => {
-                exit_on_signal = next(&mut i)?
-                    .parse()
-                    .map_err(|e| format!("--exit-on-signal: {e}"))?;
+                exit_on_signal = next(&mut i)?.parse().map_err(|e| format!("--exit-on-signal: {e}"))?;
             }
             "--ignore-sigint" => ignore = true,
             "--record" => {
@@ -123,9 +119,7 @@ fn run() -> Result<ExitCode, String> {
                 on_stop = Some((path, next(&mut i)?));
             }
             "--fail-first" => {
-                let n: usize = next(&mut i)?
-                    .parse()
-                    .map_err(|e| format!("--fail-first: {e}"))?;
+                let n: usize = next(&mut i)?.parse().map_err(|e| format!("--fail-first: {e}"))?;
                 let path = next(&mut i)?;
                 let seen = std::fs::read_to_string(&path).map_or(0, |s| s.lines().count());
                 if seen < n {
@@ -136,8 +130,7 @@ fn run() -> Result<ExitCode, String> {
             }
             "--pid-file" => {
                 let path = next(&mut i)?;
-                std::fs::write(&path, std::process::id().to_string())
-                    .map_err(|e| format!("{path}: {e}"))?;
+                std::fs::write(&path, std::process::id().to_string()).map_err(|e| format!("{path}: {e}"))?;
             }
             "--grandchild" => {
                 let path = next(&mut i)?;
@@ -146,8 +139,7 @@ fn run() -> Result<ExitCode, String> {
                     .args(["--ignore-sigint", "--sleep", "60"])
                     .spawn()
                     .map_err(|e| format!("grandchild: {e}"))?;
-                std::fs::write(&path, child.id().to_string())
-                    .map_err(|e| format!("{path}: {e}"))?;
+                std::fs::write(&path, child.id().to_string()).map_err(|e| format!("{path}: {e}"))?;
             }
             other => return Err(format!("unknown argument `{other}`")),
         }
@@ -157,10 +149,6 @@ fn run() -> Result<ExitCode, String> {
 }
 
 fn append(path: &str, text: &str) -> Result<(), String> {
-    let mut f = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(path)
-        .map_err(|e| format!("{path}: {e}"))?;
+    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(|e| format!("{path}: {e}"))?;
     writeln!(f, "{text}").map_err(|e| format!("{path}: {e}"))
 }

@@ -18,10 +18,7 @@ pub const HARD_TIMEOUT: Duration = Duration::from_mins(1);
 /// A graph file: `[graph]` with name `t` and a short grace period, then `body`, where
 /// `@TN@` stands for the seg-testnode path.
 pub fn graph(body: &str) -> String {
-    format!(
-        "[graph]\nname = \"t\"\ngrace_period_s = 2\n\n{}",
-        body.replace("@TN@", TESTNODE)
-    )
+    format!("[graph]\nname = \"t\"\ngrace_period_s = 2\n\n{}", body.replace("@TN@", TESTNODE))
 }
 
 /// What a finished seg-launch did.
@@ -61,11 +58,7 @@ pub fn start(cwd: &Path, args: &[&str]) -> Running {
         .expect("start seg-launch");
     let out = collect(child.stdout.take().unwrap());
     let err = collect(child.stderr.take().unwrap());
-    Running {
-        child,
-        out: Some(out),
-        err: Some(err),
-    }
+    Running { child, out: Some(out), err: Some(err) }
 }
 
 impl Running {
@@ -99,11 +92,7 @@ pub fn launch(dir: &Path, text: &str, extra: &[&str]) -> Finished {
     let file = dir.join("graph.toml");
     std::fs::write(&file, text).unwrap();
     let run_dir = run_dir(dir);
-    let mut args = vec![
-        file.to_str().unwrap(),
-        "--run-dir",
-        run_dir.to_str().unwrap(),
-    ];
+    let mut args = vec![file.to_str().unwrap(), "--run-dir", run_dir.to_str().unwrap()];
     args.extend_from_slice(extra);
     start(dir, &args).wait()
 }
@@ -136,14 +125,8 @@ pub fn wait_until(what: &str, timeout: Duration, mut pred: impl FnMut() -> bool)
 
 /// Reads a pid written by `seg-testnode --pid-file` (waiting for it to appear).
 pub fn read_pid(path: &Path) -> u32 {
-    wait_until(
-        &format!("{}", path.display()),
-        Duration::from_secs(20),
-        || std::fs::read_to_string(path).is_ok_and(|s| s.trim().parse::<u32>().is_ok()),
-    );
-    std::fs::read_to_string(path)
-        .unwrap()
-        .trim()
-        .parse()
-        .unwrap()
+    wait_until(&format!("{}", path.display()), Duration::from_secs(20), || {
+        std::fs::read_to_string(path).is_ok_and(|s| s.trim().parse::<u32>().is_ok())
+    });
+    std::fs::read_to_string(path).unwrap().trim().parse().unwrap()
 }

@@ -10,7 +10,7 @@
 //! Run: `cargo bench -p seg-expert --bench lqr`.
 
 use seg_expert::driver::{DriverInput, DriverStatus, ExpertConfig, ExpertDriver, OtherVehicle, Priority};
-use seg_expert::lqr::{solve_finite_horizon, HorizonPoint, LqrWeights, TrackingModel};
+use seg_expert::lqr::{HorizonPoint, LqrWeights, TrackingModel, solve_finite_horizon};
 use seg_expert::{PathBuilder, TrackPhase, Tracker, TrackerConfig};
 use seg_world::grid::ActionGrid;
 use seg_world::vehicle::substep;

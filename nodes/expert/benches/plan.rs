@@ -12,8 +12,8 @@
 //! grid heuristics, as the first plan in a new world does).
 
 use seg_expert::collision::{CollisionChecker, FootprintShape};
+use seg_expert::fixtures::{SplitMix, default_lot, ev_starts, ov_starts, parked_world, scenario_problems, slot_goal};
 use seg_expert::heuristic::GridHeuristic;
-use seg_expert::fixtures::{default_lot, ev_starts, ov_starts, parked_world, scenario_problems, slot_goal, SplitMix};
 use seg_expert::reeds_shepp::{self, CostModel};
 use seg_expert::{Planner, PlannerConfig, SearchDirection};
 use seg_world::{Gear, Obb, Pose2, TaskType, VehicleParams};
@@ -171,8 +171,10 @@ fn main() {
     let only: Option<Vec<u8>> =
         values_of("--slots").first().map(|s| s.split(',').filter_map(|x| x.trim().parse().ok()).collect());
     let slots = only.clone().unwrap_or_else(|| (1..=32).collect());
-    let all: Vec<Case> =
-        slots.iter().map(|&slot| Case { slot, starts: ev.clone(), extra: Vec::new(), also_empty: Vec::new() }).collect();
+    let all: Vec<Case> = slots
+        .iter()
+        .map(|&slot| Case { slot, starts: ev.clone(), extra: Vec::new(), also_empty: Vec::new() })
+        .collect();
     let name = format!("EV -> {} slots x {} starts", slots.len(), ev.len());
     summary(&name, &run(&mut planner, &all, &params, &opts));
     if only.is_some() {
@@ -222,7 +224,8 @@ fn main() {
                         Ok(_) => {
                             f.times_ms.push(ms);
                             f.expansions.push(planner.last_stats().expansions as f64);
-                            f.forward_wins += usize::from(planner.last_stats().found_by == Some(SearchDirection::Forward));
+                            f.forward_wins +=
+                                usize::from(planner.last_stats().found_by == Some(SearchDirection::Forward));
                         }
                         Err(e) => f.failures.push(format!("{}: {e}", p.what)),
                     }
@@ -281,13 +284,8 @@ fn main() {
     let goal = slot_goal(&lot, &params, 15).unwrap_or_default();
     let model = CostModel { forward_factor: 1.0, reverse_factor: 1.5, gear_switch_cost_m: 4.0, turn_cost_per_m: 0.0 };
     let n = 200_000u32;
-    let pose = |i: u32| {
-        Pose2::new(
-            30.0 + f64::from(i % 97) * 0.1,
-            -2.0 + f64::from(i % 41) * 0.1,
-            f64::from(i % 72) * 0.087,
-        )
-    };
+    let pose =
+        |i: u32| Pose2::new(30.0 + f64::from(i % 97) * 0.1, -2.0 + f64::from(i % 41) * 0.1, f64::from(i % 72) * 0.087);
     let t = Instant::now();
     let mut acc = 0.0;
     for i in 0..n {
@@ -298,11 +296,7 @@ fn main() {
     let checker = CollisionChecker::new(&world, &[]);
     let shape = FootprintShape::new(&params, 0.15);
     let aisle_pose = |i: u32| {
-        Pose2::new(
-            -10.0 + f64::from(i % 600) * 0.1,
-            -3.0 + f64::from(i % 61) * 0.1,
-            f64::from(i % 72) * 0.087,
-        )
+        Pose2::new(-10.0 + f64::from(i % 600) * 0.1, -3.0 + f64::from(i % 61) * 0.1, f64::from(i % 72) * 0.087)
     };
     let time_per = |f: &mut dyn FnMut(Pose2) -> bool| {
         let t = Instant::now();

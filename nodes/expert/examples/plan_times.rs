@@ -41,7 +41,8 @@ fn main() {
                 let (mut ev_n, mut ov_n) = (0, 0);
                 while !env.done() {
                     let (ev, ov) = pair.act(&env);
-                    for (d, n) in std::iter::once((&pair.ev, &mut ev_n)).chain(pair.ov.as_ref().map(|d| (d, &mut ov_n))) {
+                    for (d, n) in std::iter::once((&pair.ev, &mut ev_n)).chain(pair.ov.as_ref().map(|d| (d, &mut ov_n)))
+                    {
                         let now = plans_made(d);
                         if now != *n {
                             *n = now;

@@ -47,7 +47,14 @@ fn main() {
                 .collect();
             println!(
                 "  PLAN #{plans} t {:.1}: {} exp, {:?}, found by {:?}, margin {:.3}, polished {}, from {:?}: {}",
-                ev_in.time_s, st.expansions, st.elapsed, st.found_by, st.margin_m, st.polished, ev_in.own.pose, segs.join(", ")
+                ev_in.time_s,
+                st.expansions,
+                st.elapsed,
+                st.found_by,
+                st.margin_m,
+                st.polished,
+                ev_in.own.pose,
+                segs.join(", ")
             );
             if std::env::var_os("DUMP_PATH").is_some() {
                 dump_path(p, 5);
@@ -88,7 +95,10 @@ fn main() {
 fn dump_path(p: &seg_expert::Path, every: usize) {
     for (i, q) in p.points.iter().enumerate() {
         if i % every == 0 || p.points.get(i + 1).is_some_and(|n| n.gear != q.gear) || i + 1 == p.points.len() {
-            println!("    s {:6.2} {:?} k {:+.4} pose ({:.2},{:.2},{:+.3})", q.s_m, q.gear, q.curvature_1pm, q.pose.x_m, q.pose.y_m, q.pose.yaw_rad);
+            println!(
+                "    s {:6.2} {:?} k {:+.4} pose ({:.2},{:.2},{:+.3})",
+                q.s_m, q.gear, q.curvature_1pm, q.pose.x_m, q.pose.y_m, q.pose.yaw_rad
+            );
         }
     }
 }

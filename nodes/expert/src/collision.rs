@@ -68,10 +68,7 @@ impl BoxGeom {
     /// Half extents of the axis-aligned bounds.
     pub fn aabb_half_extents(&self) -> [f64; 2] {
         let (c, s) = (self.cos.abs(), self.sin.abs());
-        [
-            c * self.half_length_m + s * self.half_width_m,
-            s * self.half_length_m + c * self.half_width_m,
-        ]
+        [c * self.half_length_m + s * self.half_width_m, s * self.half_length_m + c * self.half_width_m]
     }
 
     /// Exact overlap test (separating axis theorem); touching counts as overlap.

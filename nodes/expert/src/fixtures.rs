@@ -6,7 +6,7 @@
 use crate::path::Path;
 use seg_world::env::{Env, EnvConfig};
 use seg_world::scenario::{Scenario, TaskType};
-use seg_world::{wrap_angle, Lot, LotConfig, Obb, Pose2, SimError, VehicleParams, World};
+use seg_world::{Lot, LotConfig, Obb, Pose2, SimError, VehicleParams, World, wrap_angle};
 
 /// A small deterministic generator (splitmix64) for jitter, so fixtures need no RNG crate.
 #[derive(Clone, Debug)]
@@ -105,7 +105,12 @@ pub struct Problem {
 /// crate, in the order they happen: type i, the EV alone; type ii, the EV while the OV
 /// waits at its start, then the OV with the EV parked; type iii, the OV while the EV
 /// waits at its start, then the EV with the OV parked.
-pub fn scenario_problems(cfg: &EnvConfig, seed: u64, task_type: TaskType, ev_slot: u8) -> Result<Vec<Problem>, SimError> {
+pub fn scenario_problems(
+    cfg: &EnvConfig,
+    seed: u64,
+    task_type: TaskType,
+    ev_slot: u8,
+) -> Result<Vec<Problem>, SimError> {
     let sc = Scenario::generate(cfg, seed, task_type, ev_slot)?;
     let env = Env::with_scenario(cfg.clone(), &sc)?;
     let v = &cfg.vehicle;

@@ -110,7 +110,7 @@ impl GridHeuristic {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::collision::{point_box_distance, BoxGeom};
+    use crate::collision::{BoxGeom, point_box_distance};
     use seg_world::{Obb, Pose2};
 
     fn wall(min: [f64; 2], max: [f64; 2]) -> BoxGeom {

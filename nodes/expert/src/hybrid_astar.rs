@@ -37,8 +37,8 @@
 use crate::collision::{Blocker, CollisionChecker, FootprintShape};
 use crate::heuristic::GridHeuristic;
 use crate::path::Path;
-use crate::reeds_shepp::{self, advance, append_samples, CostModel, PathSample, RsPath};
-use seg_world::{wrap_angle, Gear, Obb, Pose2, VehicleParams, World};
+use crate::reeds_shepp::{self, CostModel, PathSample, RsPath, advance, append_samples};
+use seg_world::{Gear, Obb, Pose2, VehicleParams, World, wrap_angle};
 use serde::{Deserialize, Serialize};
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
@@ -195,10 +195,7 @@ impl PlannerConfig {
             }
         }
         if self.steer_fraction > 1.0 {
-            return Err(PlanError::Config(format!(
-                "planner.steer_fraction must be <= 1, got {}",
-                self.steer_fraction
-            )));
+            return Err(PlanError::Config(format!("planner.steer_fraction must be <= 1, got {}", self.steer_fraction)));
         }
         if !(self.reverse_cost_factor.is_finite() && self.reverse_cost_factor >= 1.0) {
             return Err(PlanError::Config(format!(
@@ -531,8 +528,7 @@ fn run_length(path: &Path, first: usize, last: usize) -> f64 {
 /// `path` with its points strictly between `a` and `b` replaced by `rs` driven from
 /// point `a` (which must end at point `b`).
 fn splice(path: &Path, a: usize, b: usize, rs: &RsPath, radius_m: f64, step_m: f64) -> Path {
-    let mut samples: Vec<PathSample> =
-        path.points[..=a].iter().map(|p| (p.pose, p.gear, p.curvature_1pm)).collect();
+    let mut samples: Vec<PathSample> = path.points[..=a].iter().map(|p| (p.pose, p.gear, p.curvature_1pm)).collect();
     let mut mid = rs.sample(&path.points[a].pose, radius_m, step_m);
     if let Some(last) = mid.last_mut() {
         // Exactly the old point (the analytic end is within rounding of it).
@@ -540,7 +536,9 @@ fn splice(path: &Path, a: usize, b: usize, rs: &RsPath, radius_m: f64, step_m: f
     }
     samples.extend(mid.into_iter().skip(1));
     samples.extend(path.points[b + 1..].iter().map(|p| (p.pose, p.gear, p.curvature_1pm)));
-    if a == 0 && let Some(&(_, g, k)) = samples.get(1) {
+    if a == 0
+        && let Some(&(_, g, k)) = samples.get(1)
+    {
         samples[0].1 = g;
         samples[0].2 = k;
     }
@@ -703,7 +701,8 @@ impl Planner {
         };
         // Interleave the trees in slices; the first to connect wins. The second tree is
         // only set up when the first did not connect within its first slice (most plans).
-        let slices = if dirs.len() > 1 { [self.cfg.first_tree_slice, self.cfg.second_tree_slice] } else { [usize::MAX; 2] };
+        let slices =
+            if dirs.len() > 1 { [self.cfg.first_tree_slice, self.cfg.second_tree_slice] } else { [usize::MAX; 2] };
         let mut started = [false; 2];
         loop {
             let mut active = false;
@@ -845,8 +844,7 @@ impl Planner {
                 });
             }
 
-            let analytic =
-                node.h <= self.cfg.analytic_near_goal_m || tree.expansions % self.cfg.analytic_interval == 1;
+            let analytic = node.h <= self.cfg.analytic_near_goal_m || tree.expansions % self.cfg.analytic_interval == 1;
             if analytic && let Some(rs) = self.analytic_expansion(checker, shape, &node, &to, flipped) {
                 let path = self.build_path(tree, ni, &rs);
                 return Ok(Step::Found(self.polish_short_runs(path, checker, shape)));
@@ -1050,7 +1048,8 @@ impl Planner {
             })
             .collect();
         cands.sort_by(|a, b| a.0.total_cmp(&b.0));
-        cands.into_iter()
+        cands
+            .into_iter()
             .take(self.cfg.analytic_candidates)
             .find(|(_, rs)| self.rs_path_free(checker, shape, &node.pose, rs))
             .map(|(_, rs)| rs)
@@ -1222,7 +1221,8 @@ mod tests {
         let back: PlannerConfig = toml::from_str(&text).expect("parse");
         assert_eq!(back, cfg);
         // Partial files take the defaults for the rest; unknown keys are errors.
-        let partial: PlannerConfig = toml::from_str("direction = \"backward\"\nsafety_margin_m = 0.2").expect("partial");
+        let partial: PlannerConfig =
+            toml::from_str("direction = \"backward\"\nsafety_margin_m = 0.2").expect("partial");
         assert_eq!(partial.direction, SearchDirection::Backward);
         assert_eq!(partial.max_expansions, cfg.max_expansions);
         let err = toml::from_str::<PlannerConfig>("max_expansion = 3").expect_err("typo");

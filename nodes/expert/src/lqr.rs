@@ -136,15 +136,7 @@ pub struct LqrWeights {
 
 impl Default for LqrWeights {
     fn default() -> Self {
-        Self {
-            lateral: 80.0,
-            heading: 40.0,
-            steer: 1.0,
-            speed: 4.0,
-            steer_rate: 0.4,
-            accel: 1.0,
-            terminal_factor: 4.0,
-        }
+        Self { lateral: 80.0, heading: 40.0, steer: 1.0, speed: 4.0, steer_rate: 0.4, accel: 1.0, terminal_factor: 4.0 }
     }
 }
 
@@ -365,11 +357,7 @@ mod tests {
             let refs: Vec<HorizonPoint> = (0..16)
                 .map(|k| {
                     let kappa = if k < 8 { 0.0 } else { 0.2 };
-                    HorizonPoint {
-                        speed_mps: sign * 1.5,
-                        curvature_1pm: kappa,
-                        steer_rad: (2.875 * kappa).atan(),
-                    }
+                    HorizonPoint { speed_mps: sign * 1.5, curvature_1pm: kappa, steer_rad: (2.875 * kappa).atan() }
                 })
                 .collect();
             let stages: Vec<_> = refs.windows(2).map(|w| model.stage(&w[0], &w[1])).collect();
@@ -379,7 +367,8 @@ mod tests {
             assert!((sol.gains[0].input(&x0) - u_dense[0]).amax() < 1e-9);
             // Closed loop on the linear model with a long receding horizon converges.
             let mut x = x0;
-            let straight: Vec<HorizonPoint> = refs.iter().map(|r| HorizonPoint { curvature_1pm: 0.0, steer_rad: 0.0, ..*r }).collect();
+            let straight: Vec<HorizonPoint> =
+                refs.iter().map(|r| HorizonPoint { curvature_1pm: 0.0, steer_rad: 0.0, ..*r }).collect();
             for _ in 0..100 {
                 let u = model.first_input(&straight, &x).expect("solve");
                 x = model.stage(&straight[0], &straight[1]).a * x + model.stage(&straight[0], &straight[1]).b * u;

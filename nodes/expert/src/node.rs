@@ -161,7 +161,9 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
         )));
     }
     let (own_state, other_state, cmd_topic, expert_topic, agent_wire) = match agent {
-        Agent::Ego => (suffix::EGO_STATE, suffix::OV_STATE, suffix::EGO_CMD, suffix::EGO_EXPERT, ControlCommand::AGENT_EGO),
+        Agent::Ego => {
+            (suffix::EGO_STATE, suffix::OV_STATE, suffix::EGO_CMD, suffix::EGO_EXPERT, ControlCommand::AGENT_EGO)
+        }
         Agent::Ov => (suffix::OV_STATE, suffix::EGO_STATE, suffix::OV_CMD, suffix::OV_EXPERT, ControlCommand::AGENT_OV),
     };
     let mut io = Io {
@@ -185,7 +187,9 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
                 continue;
             }
             let built = scenario_from_msg(&ev.scenario)
-                .and_then(|sc| Env::with_scenario(cfg.clone(), &sc).map_err(|e| NodeError::Invalid(format!("scenario: {e}"))))
+                .and_then(|sc| {
+                    Env::with_scenario(cfg.clone(), &sc).map_err(|e| NodeError::Invalid(format!("scenario: {e}")))
+                })
                 .and_then(|env| driver_for(agent, &env, params.epsilon).map(|d| (env, d)));
             match built {
                 Ok((env, driver)) => current = Some(Episode { number: ev.episode, env, driver, plans_seen: 0 }),

@@ -8,8 +8,8 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use seg_world::grid::ActionGrid;
 use seg_world::Action;
+use seg_world::grid::ActionGrid;
 use serde::{Deserialize, Serialize};
 
 /// Errors of the behaviour policy.

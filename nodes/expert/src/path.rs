@@ -59,7 +59,12 @@ mod tests {
     fn segments_split_at_gear_changes() {
         let pt = |s: f64, gear| PathPoint { pose: Pose2::new(s, 0.0, 0.0), gear, curvature_1pm: 0.0, s_m: s };
         let p = Path {
-            points: vec![pt(0.0, Gear::Forward), pt(0.1, Gear::Forward), pt(0.2, Gear::Reverse), pt(0.3, Gear::Forward)],
+            points: vec![
+                pt(0.0, Gear::Forward),
+                pt(0.1, Gear::Forward),
+                pt(0.2, Gear::Reverse),
+                pt(0.3, Gear::Forward),
+            ],
         };
         let segs = p.segments();
         assert_eq!(segs.iter().map(|s| s.len()).collect::<Vec<_>>(), vec![2, 1, 1]);

@@ -2,7 +2,7 @@
 //! planner's output (about 0.1 m apart). For tests, benchmarks and demos of the tracker.
 
 use crate::path::{Path, PathPoint};
-use seg_world::{wrap_angle, Gear, Pose2};
+use seg_world::{Gear, Pose2, wrap_angle};
 
 /// Builds a [`Path`] piece by piece from a start pose.
 ///
@@ -106,10 +106,7 @@ mod tests {
 
     #[test]
     fn cusp_splits_segments() {
-        let p = PathBuilder::new(Pose2::default())
-            .straight(3.0, Gear::Forward)
-            .straight(2.0, Gear::Reverse)
-            .build();
+        let p = PathBuilder::new(Pose2::default()).straight(3.0, Gear::Forward).straight(2.0, Gear::Reverse).build();
         assert_eq!(p.cusp_count(), 1);
         assert!((p.length_m() - 5.0).abs() < 1e-9);
         let end = p.points.last().expect("points").pose;

@@ -23,7 +23,7 @@
 //! left. Lengths are in metres, `length_m >= 0`, the sign lives in `gear`.
 
 use crate::path::{Path, PathPoint};
-use seg_world::{wrap_angle, Gear, Pose2};
+use seg_world::{Gear, Pose2, wrap_angle};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_2, PI};
 
@@ -230,11 +230,7 @@ pub(crate) fn append_samples(path: &mut Path, samples: &[PathSample]) {
 fn arc_between(a: &Pose2, b: &Pose2, kappa: f64) -> f64 {
     let chord = a.distance(b);
     let dyaw = wrap_angle(b.yaw_rad - a.yaw_rad).abs();
-    if kappa.abs() < 1e-12 || dyaw < 1e-9 {
-        chord
-    } else {
-        dyaw / kappa.abs()
-    }
+    if kappa.abs() < 1e-12 || dyaw < 1e-9 { chord } else { dyaw / kappa.abs() }
 }
 
 /// A word in the normalised frame: up to five `(kind, signed length)` pairs.
@@ -381,12 +377,7 @@ fn lp_rup_lum_rm(x: f64, y: f64, phi: f64, sp: f64, cp: f64) -> Option<Word> {
     let trig = TauOmegaTrig { su, cu: rho, sd: 2.0 * su * rho, cd: 2.0 * rho * rho - 1.0, cv: rho };
     let (t, v) = tau_omega(u, -u, trig, xi, eta, phi);
     (t >= -ZERO && v <= ZERO).then(|| {
-        Word::new(&[
-            (SegmentKind::Left, t),
-            (SegmentKind::Right, u),
-            (SegmentKind::Left, -u),
-            (SegmentKind::Right, v),
-        ])
+        Word::new(&[(SegmentKind::Left, t), (SegmentKind::Right, u), (SegmentKind::Left, -u), (SegmentKind::Right, v)])
     })
 }
 
@@ -407,12 +398,7 @@ fn lp_rum_lum_rp(x: f64, y: f64, phi: f64, sp: f64, cp: f64) -> Option<Word> {
     let trig = TauOmegaTrig { su, cu: rho, sd: 0.0, cd: 1.0, cv: rho };
     let (t, v) = tau_omega(u, u, trig, xi, eta, phi);
     (t >= -ZERO && v >= -ZERO).then(|| {
-        Word::new(&[
-            (SegmentKind::Left, t),
-            (SegmentKind::Right, u),
-            (SegmentKind::Left, u),
-            (SegmentKind::Right, v),
-        ])
+        Word::new(&[(SegmentKind::Left, t), (SegmentKind::Right, u), (SegmentKind::Left, u), (SegmentKind::Right, v)])
     })
 }
 
@@ -776,7 +762,8 @@ mod tests {
 
     #[test]
     fn cheapest_cost_matches_the_candidates() {
-        let model = CostModel { forward_factor: 1.2, reverse_factor: 2.0, gear_switch_cost_m: 3.0, turn_cost_per_m: 0.5 };
+        let model =
+            CostModel { forward_factor: 1.2, reverse_factor: 2.0, gear_switch_cost_m: 3.0, turn_cost_per_m: 0.5 };
         for (s, g) in queries().into_iter().step_by(7) {
             for before in [None, Some(Gear::Forward), Some(Gear::Reverse)] {
                 let best = candidates(&s, &g, R).iter().map(|c| model.cost(c, before)).fold(f64::INFINITY, f64::min);

@@ -10,7 +10,7 @@
 //! takes, whatever sign convention a planner uses for `curvature_1pm` when reversing.
 
 use crate::path::{Path, PathPoint};
-use seg_world::{wrap_angle, Gear, VehicleParams};
+use seg_world::{Gear, VehicleParams, wrap_angle};
 use serde::{Deserialize, Serialize};
 
 /// Limits of the speed profile (magnitudes, in the gear's direction).
@@ -196,11 +196,7 @@ impl SpeedProfile {
         if let Some(c) = caps_mps
             && c.len() != path.points.len()
         {
-            return Err(ProfileError::Config(format!(
-                "{} speed caps for {} path points",
-                c.len(),
-                path.points.len()
-            )));
+            return Err(ProfileError::Config(format!("{} speed caps for {} path points", c.len(), path.points.len())));
         }
         if path.points.is_empty() {
             return Err(ProfileError::EmptyPath);
@@ -244,7 +240,13 @@ fn segment_profile(
     // Steering curvature from the poses, interval i -> i+1 assigned to point i.
     let mut curvature_1pm: Vec<f64> = (0..n)
         .map(|i| {
-            let (a, b) = if i + 1 < n { (i, i + 1) } else if i > 0 { (i - 1, i) } else { (i, i) };
+            let (a, b) = if i + 1 < n {
+                (i, i + 1)
+            } else if i > 0 {
+                (i - 1, i)
+            } else {
+                (i, i)
+            };
             let ds = pts[b].s_m - pts[a].s_m;
             if ds > 1e-9 {
                 sign * wrap_angle(pts[b].pose.yaw_rad - pts[a].pose.yaw_rad) / ds
@@ -275,9 +277,8 @@ fn segment_profile(
         while hi + 1 < n && s_m[hi + 1] <= s_m[i] + half {
             hi += 1;
         }
-        let (mn, mx) = steer_rad[lo..=hi]
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &d| (a.min(d), b.max(d)));
+        let (mn, mx) =
+            steer_rad[lo..=hi].iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &d| (a.min(d), b.max(d)));
         let dd = mx - mn;
         let rate_cap = if dd > 1e-9 { rate * cfg.steer_window_m / dd } else { f64::INFINITY };
         let k = curvature_1pm[i].abs();
@@ -310,10 +311,8 @@ mod tests {
     fn trapezoid_on_a_straight_with_a_cusp() {
         let cfg = SpeedProfileConfig::default();
         let params = VehicleParams::default();
-        let path = PathBuilder::new(Pose2::default())
-            .straight(20.0, Gear::Forward)
-            .straight(6.0, Gear::Reverse)
-            .build();
+        let path =
+            PathBuilder::new(Pose2::default()).straight(20.0, Gear::Forward).straight(6.0, Gear::Reverse).build();
         let prof = SpeedProfile::new(&path, &cfg, &params, 0.0).expect("profile");
         assert_eq!(prof.segments.len(), 2);
         let f = &prof.segments[0];

@@ -22,11 +22,11 @@
 //!    with the deceleration that stops the car at the end (`u^2 / 2d`; full brake past
 //!    it).
 
-use crate::lqr::{HorizonPoint, LqrError, LqrWeights, TrackingModel, TRACK_N};
+use crate::lqr::{HorizonPoint, LqrError, LqrWeights, TRACK_N, TrackingModel};
 use crate::path::Path;
 use crate::speed_profile::{ProfileError, SegmentProfile, SpeedProfile, SpeedProfileConfig};
 use nalgebra::SVector;
-use seg_world::{wrap_angle, Action, VehicleParams, VehicleState};
+use seg_world::{Action, VehicleParams, VehicleState, wrap_angle};
 use serde::{Deserialize, Serialize};
 
 /// Settings of the tracker.
@@ -388,7 +388,11 @@ impl Tracker {
         for _ in 0..=self.cfg.horizon_steps {
             let smp = seg.sample(s);
             let v = if s >= s_end - 1e-6 { 0.0 } else { smp.speed_mps.max(vmin) };
-            self.refs.push(HorizonPoint { speed_mps: sign * v, curvature_1pm: smp.curvature_1pm, steer_rad: smp.steer_rad });
+            self.refs.push(HorizonPoint {
+                speed_mps: sign * v,
+                curvature_1pm: smp.curvature_1pm,
+                steer_rad: smp.steer_rad,
+            });
             v_nom.push(v);
             s = (s + v * dt).min(s_end);
         }

@@ -37,7 +37,9 @@ fn episode(seed: u64, task: TaskType, slot: u8, epsilon: f64) -> Episode {
         sweep_zone(env.lot(), slot, &env.lot().ov_start_region(), clearance).expect("zone")
     });
     let inside = |zone: &Obb, b: &Obb| {
-        b.corners().iter().all(|c| (c[0] - zone.center.x_m).abs() <= zone.half_length_m && (c[1] - zone.center.y_m).abs() <= zone.half_width_m)
+        b.corners().iter().all(|c| {
+            (c[0] - zone.center.x_m).abs() <= zone.half_length_m && (c[1] - zone.center.y_m).abs() <= zone.half_width_m
+        })
     };
     let res = run_episode(&mut env, &expert, seed, |env, ev, _ov| {
         replans = ev.replans;

@@ -10,10 +10,22 @@ use seg_world::{Gear, Lot, Obb, ObstacleKind, Pose2, VehicleParams, World};
 use std::time::{Duration, Instant};
 
 /// Everything a returned path must satisfy.
-fn assert_valid(world: &World, extra: &[Obb], params: &VehicleParams, planner: &Planner, path: &Path, start: &Pose2, goal: &Pose2, what: &str) {
+fn assert_valid(
+    world: &World,
+    extra: &[Obb],
+    params: &VehicleParams,
+    planner: &Planner,
+    path: &Path,
+    start: &Pose2,
+    goal: &Pose2,
+    what: &str,
+) {
     let first = path.points.first().expect("non-empty path");
     let last = path.points.last().expect("non-empty path");
-    assert!(first.pose.distance(start) < 1e-9 && first.pose.yaw_error(start) < 1e-9, "{what}: does not start at the start");
+    assert!(
+        first.pose.distance(start) < 1e-9 && first.pose.yaw_error(start) < 1e-9,
+        "{what}: does not start at the start"
+    );
     assert!(
         last.pose.distance(goal) < 0.05 && last.pose.yaw_error(goal) < 1f64.to_radians(),
         "{what}: ends at {:?}, goal {goal:?}",
@@ -42,7 +54,13 @@ fn assert_valid(world: &World, extra: &[Obb], params: &VehicleParams, planner: &
         let (s, c) = (a.yaw_rad + 0.5 * seg_world::wrap_angle(b.yaw_rad - a.yaw_rad)).sin_cos();
         let along = (b.x_m - a.x_m) * c + (b.y_m - a.y_m) * s;
         if along.abs() > 1e-6 {
-            assert_eq!(along > 0.0, w[1].gear == Gear::Forward, "{what}: step against its gear: {:?} -> {:?}", w[0], w[1]);
+            assert_eq!(
+                along > 0.0,
+                w[1].gear == Gear::Forward,
+                "{what}: step against its gear: {:?} -> {:?}",
+                w[0],
+                w[1]
+            );
         }
     }
 }
@@ -66,9 +84,7 @@ fn every_slot_from_the_ev_start_region() {
         for &k in &picks {
             let start = starts[k];
             let t = Instant::now();
-            let path = planner
-                .plan(&world, &[], start, goal)
-                .unwrap_or_else(|e| panic!("S{slot} from {start:?}: {e}"));
+            let path = planner.plan(&world, &[], start, goal).unwrap_or_else(|e| panic!("S{slot} from {start:?}: {e}"));
             if t.elapsed() > worst.0 {
                 worst = (t.elapsed(), slot);
             }
@@ -88,7 +104,8 @@ fn world_scenarios_of_every_task_type() {
         let slot = 1 + (seed * 7 % 32) as u8;
         for task in [seg_world::TaskType::I, seg_world::TaskType::Ii, seg_world::TaskType::Iii] {
             for p in scenario_problems(&cfg, 100 + seed, task, slot).expect("scenario") {
-                let path = planner.plan(&p.world, &p.extra, p.start, p.goal).unwrap_or_else(|e| panic!("{}: {e}", p.what));
+                let path =
+                    planner.plan(&p.world, &p.extra, p.start, p.goal).unwrap_or_else(|e| panic!("{}: {e}", p.what));
                 assert_valid(&p.world, &p.extra, &cfg.vehicle, &planner, &path, &p.start, &p.goal, &p.what);
             }
         }
@@ -177,7 +194,16 @@ fn ov_to_s17_s18_from_the_ov_start_region() {
         let ev_parked = params.footprint(&slot_goal(&lot, &params, 16).expect("slot"));
         let start = ov_starts(&lot, &params, 1, 1)[0];
         let path = planner.plan(&world, &[ev_parked], start, goal).unwrap_or_else(|e| panic!("S{slot}: {e}"));
-        assert_valid(&world, &[ev_parked], &params, &planner, &path, &start, &goal, &format!("OV to S{slot}, EV in S16"));
+        assert_valid(
+            &world,
+            &[ev_parked],
+            &params,
+            &planner,
+            &path,
+            &start,
+            &goal,
+            &format!("OV to S{slot}, EV in S16"),
+        );
     }
 }
 
@@ -203,7 +229,13 @@ fn start_in_collision_and_bad_poses_are_clear_errors() {
     let goal = slot_goal(&lot, &params, 15).expect("slot");
     let on_car = slot_goal(&lot, &params, 14).expect("slot");
     let err = planner.plan(&world, &[], on_car, goal).expect_err("start on a car");
-    assert!(matches!(err, PlanError::StartInCollision { blocker: Blocker::World(ObstacleKind::ParkedCar { slot: 14 }), .. }), "{err}");
+    assert!(
+        matches!(
+            err,
+            PlanError::StartInCollision { blocker: Blocker::World(ObstacleKind::ParkedCar { slot: 14 }), .. }
+        ),
+        "{err}"
+    );
     let outside = Pose2::new(200.0, 0.0, 0.0);
     let err = planner.plan(&world, &[], outside, goal).expect_err("outside");
     assert!(matches!(err, PlanError::StartInCollision { blocker: Blocker::OutOfBounds, .. }), "{err}");

@@ -62,7 +62,10 @@ fn track_cusp_flips(params: &VehicleParams) -> (f64, f64, f64) {
 fn cusp_wheel_flip_heading_loss_tracker() {
     let params = VehicleParams::default();
     let (head, lat, end) = track_cusp_flips(&params);
-    eprintln!("after the cusps: max heading error {:.2} deg, max lateral {lat:.3} m, end {end:.3} m", head.to_degrees());
+    eprintln!(
+        "after the cusps: max heading error {:.2} deg, max lateral {lat:.3} m, end {end:.3} m",
+        head.to_degrees()
+    );
     // Before the fix: 5.8 deg (and 6.5 deg in the episode); after it 2.5 deg.
     assert!(head < 3.5f64.to_radians(), "heading error {:.2} deg after the cusps", head.to_degrees());
     assert!(lat < 0.1 && end < 0.1, "lateral {lat:.3} m, end {end:.3} m");
@@ -81,7 +84,9 @@ fn noise_free_episode(seed: u64, task: TaskType, slot: u8) -> (Outcome, f64) {
 fn cusp_wheel_flip_heading_loss_episodes() {
     // The scenario seeds `seg-sim rollout` derived (type i S32: --seed 12, episode 0 of the
     // cell; type ii S28: --seed 11, episode 2).
-    for (seed, task, slot) in [(13_691_101_894_566_389_166, TaskType::I, 32), (11_489_841_901_336_564_829, TaskType::Ii, 28)] {
+    for (seed, task, slot) in
+        [(13_691_101_894_566_389_166, TaskType::I, 32), (11_489_841_901_336_564_829, TaskType::Ii, 28)]
+    {
         let (outcome, t) = noise_free_episode(seed, task, slot);
         assert_eq!(outcome, Outcome::Success, "type {} S{slot} seed {seed}: {outcome} after {t:.1} s", task.as_str());
     }

@@ -121,7 +121,10 @@ impl CommonArgs {
     pub fn apply_nice(&self) -> Result<(), NodeError> {
         let Some(n) = self.nice else { return Ok(()) };
         if !(0..=19).contains(&n) {
-            return Err(NodeError::BadArgument { arg: format!("--nice {n}"), message: "expected 0 (normal) to 19 (lowest)".to_owned() });
+            return Err(NodeError::BadArgument {
+                arg: format!("--nice {n}"),
+                message: "expected 0 (normal) to 19 (lowest)".to_owned(),
+            });
         }
         rustix::process::setpriority_process(None, n)
             .map_err(|e| NodeError::BadArgument { arg: format!("--nice {n}"), message: format!("setpriority: {e}") })?;
@@ -179,9 +182,7 @@ pub fn embedded_default() -> Result<zenoh::Config, NodeError> {
 }
 
 fn insert(config: &mut zenoh::Config, key: &str, value: &str) -> Result<(), NodeError> {
-    config
-        .insert_json5(key, value)
-        .map_err(|e| NodeError::ZenohSetting { key: key.to_owned(), message: e.to_string() })
+    config.insert_json5(key, value).map_err(|e| NodeError::ZenohSetting { key: key.to_owned(), message: e.to_string() })
 }
 
 fn json_string(s: &str) -> String {
@@ -208,8 +209,21 @@ mod tests {
         let cli = Cli::parse_from(["x"]);
         assert_eq!(cli.common.namespace(), "seg/w0");
         let cli = Cli::parse_from([
-            "x", "--namespace", "/seg/w1/", "--mode", "client", "--connect", "tcp/127.0.0.1:1", "--connect",
-            "tcp/127.0.0.1:2", "--set", "a=1", "--set", "b.c=\"x\"", "--remap", "ego/cmd=ego/raw",
+            "x",
+            "--namespace",
+            "/seg/w1/",
+            "--mode",
+            "client",
+            "--connect",
+            "tcp/127.0.0.1:1",
+            "--connect",
+            "tcp/127.0.0.1:2",
+            "--set",
+            "a=1",
+            "--set",
+            "b.c=\"x\"",
+            "--remap",
+            "ego/cmd=ego/raw",
         ]);
         assert_eq!(cli.common.namespace(), "seg/w1");
         assert_eq!(cli.common.mode, Some(Mode::Client));

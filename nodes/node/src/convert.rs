@@ -143,7 +143,13 @@ pub fn outcome_to_msg(o: Option<w::Outcome>) -> u8 {
 
 /// One step's status as `seg_msgs/StepStatus` (`r_unsafe` is the caller's: it needs the
 /// expert's action; `reward` is the sum of the four terms).
-pub fn step_status_to_msg(s: &w::StepStatus, header: m::Header, episode: u32, tick: u32, r_unsafe: f64) -> m::StepStatus {
+pub fn step_status_to_msg(
+    s: &w::StepStatus,
+    header: m::Header,
+    episode: u32,
+    tick: u32,
+    r_unsafe: f64,
+) -> m::StepStatus {
     let (agent, kind) = match &s.collision {
         Some(c) => (agent_to_msg(c.agent), collision_kind_to_msg(&c.with).0),
         None => (m::StepStatus::AGENT_NONE, m::StepStatus::COLLISION_NONE),

@@ -43,8 +43,8 @@ pub use shutdown::Shutdown;
 /// the port, release it). For tests and benchmarks that need a fixed listener address;
 /// another process could take the port in between, which on loopback is rare.
 pub fn free_tcp_endpoint() -> Result<String, NodeError> {
-    let listener = std::net::TcpListener::bind("127.0.0.1:0")
-        .map_err(|e| NodeError::zenoh("finding a free loopback port", e))?;
+    let listener =
+        std::net::TcpListener::bind("127.0.0.1:0").map_err(|e| NodeError::zenoh("finding a free loopback port", e))?;
     let port = listener.local_addr().map_err(|e| NodeError::zenoh("finding a free loopback port", e))?.port();
     Ok(format!("tcp/127.0.0.1:{port}"))
 }

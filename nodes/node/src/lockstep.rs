@@ -12,8 +12,8 @@ use crate::error::NodeError;
 use crate::node::Node;
 use crate::pubsub::{Stamped, Subscriber};
 use seg_msgs::{Message, Time};
-use std::sync::atomic::{AtomicI64, Ordering};
 use std::sync::Arc;
+use std::sync::atomic::{AtomicI64, Ordering};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
@@ -78,7 +78,8 @@ impl AckServer {
             .declare_queryable(key.clone())
             .callback(move |query: zenoh::query::Query| {
                 let episode = cb_last.load(Ordering::Acquire);
-                let body = if episode < 0 { "{\"episode\":null}".to_owned() } else { format!("{{\"episode\":{episode}}}") };
+                let body =
+                    if episode < 0 { "{\"episode\":null}".to_owned() } else { format!("{{\"episode\":{episode}}}") };
                 if let Err(e) = query.reply(query.key_expr().clone(), body).wait() {
                     tracing::warn!("answering a recorder ack query: {e}");
                 }

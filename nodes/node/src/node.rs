@@ -136,10 +136,7 @@ impl Node {
     /// the namespace is taken as full.
     pub fn key(&self, name: &str) -> String {
         let name = name.trim_start_matches('/');
-        let rel = name
-            .strip_prefix(&self.namespace)
-            .and_then(|r| r.strip_prefix('/'))
-            .unwrap_or(name);
+        let rel = name.strip_prefix(&self.namespace).and_then(|r| r.strip_prefix('/')).unwrap_or(name);
         for (from, to) in &self.remaps {
             if from == rel {
                 return match to.strip_prefix('/') {
@@ -247,7 +244,9 @@ impl Node {
             let mut still = Vec::new();
             for role in &missing {
                 let key = self.ready_key(role);
-                let wait = deadline.saturating_duration_since(Instant::now()).clamp(Duration::from_millis(10), Duration::from_millis(500));
+                let wait = deadline
+                    .saturating_duration_since(Instant::now())
+                    .clamp(Duration::from_millis(10), Duration::from_millis(500));
                 let replies = self
                     .session
                     .get(key.clone())

@@ -13,8 +13,8 @@ use std::path::Path;
 pub fn load_params<P: DeserializeOwned>(file: Option<&Path>, sets: &[String]) -> Result<P, NodeError> {
     let (mut table, origin) = match file {
         Some(path) => {
-            let text =
-                std::fs::read_to_string(path).map_err(|source| NodeError::ParamsRead { path: path.to_owned(), source })?;
+            let text = std::fs::read_to_string(path)
+                .map_err(|source| NodeError::ParamsRead { path: path.to_owned(), source })?;
             let origin = format!("file {}", path.display());
             // Parse straight into P first when there is nothing to override: the error
             // then points at the file's own line.
@@ -117,7 +117,8 @@ mod tests {
         let f = write("seed = 3\n[inner]\ntimeout_s = 1.5\n");
         let p: P = load_params(Some(&f.0), &[]).unwrap();
         assert_eq!((p.seed, p.inner.timeout_s), (3, 1.5));
-        let p: P = load_params(Some(&f.0), &["seed=9".into(), "mode=realtime".into(), "slots=[11, 12]".into()]).unwrap();
+        let p: P =
+            load_params(Some(&f.0), &["seed=9".into(), "mode=realtime".into(), "slots=[11, 12]".into()]).unwrap();
         assert_eq!((p.seed, p.mode.as_str(), p.slots), (9, "realtime", vec![11, 12]));
         let p: P = load_params(None, &["inner.timeout_s=2.0".into()]).unwrap();
         assert_eq!(p.inner.timeout_s, 2.0);

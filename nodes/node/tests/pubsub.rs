@@ -13,7 +13,8 @@ use std::time::{Duration, Instant};
 /// Two nodes: `a` listens on a free port, `b` connects to it.
 fn pair(ns: &str, role_a: &str, role_b: &str) -> (Node, Node) {
     let ep = free_tcp_endpoint().unwrap();
-    let a = Node::open(role_a, &CommonArgs::with_endpoints(ns, std::slice::from_ref(&ep), &[]), Shutdown::new()).unwrap();
+    let a =
+        Node::open(role_a, &CommonArgs::with_endpoints(ns, std::slice::from_ref(&ep), &[]), Shutdown::new()).unwrap();
     let b = Node::open(role_b, &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], &[ep]), Shutdown::new())
         .unwrap();
     (a, b)
@@ -104,7 +105,10 @@ fn gather_takes_the_right_tick_and_times_out_naming_topic_and_producer() {
         let err = g.take(&mut sub, "expert-ego").unwrap_err();
         assert!(matches!(err, NodeError::Timeout { .. }), "{err}");
         let text = err.to_string();
-        assert!(text.contains("test/gather/ego/cmd") && text.contains("expert-ego") && text.contains("tick 3"), "{text}");
+        assert!(
+            text.contains("test/gather/ego/cmd") && text.contains("expert-ego") && text.contains("tick 3"),
+            "{text}"
+        );
         a.close();
         b.close();
     });
@@ -171,8 +175,12 @@ fn announce_after_holds_the_token_until_the_named_roles_are_up() {
         };
         let mut rec = Node::open("recorder", &rec_args, Shutdown::new()).unwrap();
         let connect = |role: &str| {
-            Node::open(role, &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], std::slice::from_ref(&ep)), Shutdown::new())
-                .unwrap()
+            Node::open(
+                role,
+                &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], std::slice::from_ref(&ep)),
+                Shutdown::new(),
+            )
+            .unwrap()
         };
         let mut sim = connect("sim");
         let mut lidar = connect("lidar");
@@ -225,7 +233,8 @@ fn nice_lowers_the_priority_of_the_node_thread_and_rejects_bad_values() {
         assert!(err.to_string().contains("--nice 25"), "{err}");
         assert_eq!(rustix::process::getpriority_process(None).unwrap(), before, "a rejected value changes nothing");
         let n = (before + 7).min(19);
-        let args = CommonArgs { nice: Some(n), ..CommonArgs::with_endpoints("test/nice", &["tcp/127.0.0.1:0".into()], &[]) };
+        let args =
+            CommonArgs { nice: Some(n), ..CommonArgs::with_endpoints("test/nice", &["tcp/127.0.0.1:0".into()], &[]) };
         let node = Node::open("observer", &args, Shutdown::new()).unwrap();
         assert_eq!(rustix::process::getpriority_process(None).unwrap(), n);
         // A thread started afterwards inherits it.

@@ -2,8 +2,8 @@
 //! the same code.
 
 use crate::eval::{
-    DEFAULT_EPISODES_PER_CELL, EVAL_SEED, EvalOptions, EvalRun, GraphOptions, Split, evaluate,
-    evaluate_graph, render_episodes,
+    DEFAULT_EPISODES_PER_CELL, EVAL_SEED, EvalOptions, EvalRun, GraphOptions, Split, evaluate, evaluate_graph,
+    render_episodes,
 };
 use anyhow::Context;
 use seg_sim::report::Table;
@@ -99,21 +99,16 @@ fn parse_executor(s: &str) -> Result<seg_world::Executor, String> {
 /// Runs an evaluation as `args` say; prints the tables; returns the run and its tables.
 pub fn run_eval(args: &EvalArgs) -> anyhow::Result<(EvalRun, Vec<Table>)> {
     anyhow::ensure!(!args.types.is_empty(), "--types is empty");
-    anyhow::ensure!(
-        args.episodes_per_cell > 0,
-        "--episodes-per-cell must be > 0"
-    );
+    anyhow::ensure!(args.episodes_per_cell > 0, "--episodes-per-cell must be > 0");
     let opts = args.options();
     let total = opts.specs().len();
     let started = std::time::Instant::now();
     let run = if args.graph {
-        anyhow::ensure!(
-            args.render_dir.is_none(),
-            "--render-dir needs the in-process evaluation (drop --graph)"
-        );
-        let run_dir = args.run_dir.clone().unwrap_or_else(|| {
-            std::env::temp_dir().join(format!("seg-policy-eval-{}", std::process::id()))
-        });
+        anyhow::ensure!(args.render_dir.is_none(), "--render-dir needs the in-process evaluation (drop --graph)");
+        let run_dir = args
+            .run_dir
+            .clone()
+            .unwrap_or_else(|| std::env::temp_dir().join(format!("seg-policy-eval-{}", std::process::id())));
         let mut g = GraphOptions::beside_current_exe(run_dir)?;
         if let Some(f) = &args.graph_file {
             g.graph_file.clone_from(f);
@@ -182,15 +177,9 @@ pub fn write_outputs(dir: &Path, run: &EvalRun, tables: &[Table]) -> anyhow::Res
         let stem = table_stem(t);
         write(format!("eval-{stem}.md"), t.to_markdown())?;
         write(format!("eval-{stem}.csv"), t.to_csv())?;
-        write(
-            format!("eval-{stem}.json"),
-            serde_json::to_string_pretty(t)? + "\n",
-        )?;
+        write(format!("eval-{stem}.json"), serde_json::to_string_pretty(t)? + "\n")?;
     }
-    write(
-        "episodes.json".to_owned(),
-        serde_json::to_string(&run.episodes)? + "\n",
-    )?;
+    write("episodes.json".to_owned(), serde_json::to_string(&run.episodes)? + "\n")?;
     if let Some(md) = crate::eval::shadow_summary(&run.episodes) {
         write(
             "shadow.md".to_owned(),
@@ -206,10 +195,7 @@ pub fn write_outputs(dir: &Path, run: &EvalRun, tables: &[Table]) -> anyhow::Res
         "breakdown.md".to_owned(),
         format!("# Where the episodes of {} end\n\n{}", run.method, crate::eval::breakdown(&run.episodes)),
     )?;
-    write(
-        "inference.json".to_owned(),
-        serde_json::to_string_pretty(&run.times.summary())? + "\n",
-    )?;
+    write("inference.json".to_owned(), serde_json::to_string_pretty(&run.times.summary())? + "\n")?;
     Ok(())
 }
 
@@ -239,11 +225,7 @@ pub fn run_init(a: &InitArgs) -> anyhow::Result<()> {
     let net = if a.tiny {
         seg_nets::NetConfig::tiny(a.k, a.l)
     } else {
-        seg_nets::NetConfig {
-            k: a.k,
-            l: a.l,
-            ..seg_nets::NetConfig::default()
-        }
+        seg_nets::NetConfig { k: a.k, l: a.l, ..seg_nets::NetConfig::default() }
     };
     let range = seg_lidar::LidarConfig::default().range_max_m as f32;
     crate::random::write_random_checkpoint(&a.out, &net, a.seed, "random", range)?;

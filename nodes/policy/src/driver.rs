@@ -42,11 +42,7 @@ pub fn resolve_checkpoint(path: &Path) -> anyhow::Result<PathBuf> {
         );
         return Ok(file);
     }
-    anyhow::ensure!(
-        path.is_file(),
-        "checkpoint {} does not exist",
-        path.display()
-    );
+    anyhow::ensure!(path.is_file(), "checkpoint {} does not exist", path.display());
     Ok(path.to_path_buf())
 }
 
@@ -85,12 +81,7 @@ impl PolicyDriver {
     /// Loads the checkpoint at `path` (a file or a run folder) for the default lidar
     /// (`L` beams) and observation (`K` scans); the checkpoint must match them.
     pub fn load(path: &Path) -> anyhow::Result<Self> {
-        Self::load_for(
-            path,
-            &ObservationConfig::default(),
-            &LidarConfig::default(),
-            VehicleParams::default(),
-        )
+        Self::load_for(path, &ObservationConfig::default(), &LidarConfig::default(), VehicleParams::default())
     }
 
     /// [`Self::load`] for a given observation shape, lidar and EV.
@@ -166,26 +157,27 @@ impl PolicyDriver {
     /// `Env::ev_target` of that scenario in the default world.
     pub fn start_episode_msg(&mut self, scenario: &seg_msgs::Scenario) -> anyhow::Result<()> {
         let sc = seg_node::convert::scenario_from_msg(scenario).context("the START event's scenario")?;
-        let env = seg_world::Env::with_scenario(seg_world::EnvConfig::default(), &sc).context("the START event's scenario")?;
+        let env = seg_world::Env::with_scenario(seg_world::EnvConfig::default(), &sc)
+            .context("the START event's scenario")?;
         self.start_episode(env.ev_target());
         Ok(())
     }
 
     /// One tick from the messages the node receives (`ego/scan`, `ego/state`), converted
     /// as the node converts them; then [`Self::act`].
-    pub fn act_msg(&mut self, scan: &seg_msgs::LaserScan, state: &seg_msgs::VehicleState) -> anyhow::Result<PolicyAction> {
+    pub fn act_msg(
+        &mut self,
+        scan: &seg_msgs::LaserScan,
+        state: &seg_msgs::VehicleState,
+    ) -> anyhow::Result<PolicyAction> {
         self.act(&Scan::from_msg(scan), &seg_node::convert::vehicle_state_from_msg(state))
     }
 
     /// One tick: the EV's scan and state (before the step) -> the grid action.
     pub fn act(&mut self, scan: &Scan, ego: &VehicleState) -> anyhow::Result<PolicyAction> {
         let started = Instant::now();
-        let target = self
-            .target
-            .context("PolicyDriver::act before start_episode (no target)")?;
-        self.builder
-            .push_into(scan, ego, &self.vehicle, &target, &mut self.obs)
-            .context("building the observation")?;
+        let target = self.target.context("PolicyDriver::act before start_episode (no target)")?;
+        self.builder.push_into(scan, ego, &self.vehicle, &target, &mut self.obs).context("building the observation")?;
         let continuous = continuous_action(&self.policy, &self.obs)?;
         // The grid's own atoms (f64), as the expert's grid actions are: exactly the values
         // the data set's actions take.

@@ -113,12 +113,7 @@ impl Default for EvalOptions {
 impl EvalOptions {
     /// The episodes, in the sim node's order (types, then slots, then index).
     pub fn specs(&self) -> Vec<EpisodeSpec> {
-        episode_specs(
-            &self.types,
-            &self.split.slots(),
-            self.episodes_per_cell,
-            self.seed,
-        )
+        episode_specs(&self.types, &self.split.slots(), self.episodes_per_cell, self.seed)
     }
 }
 
@@ -162,11 +157,7 @@ pub struct EvalRun {
 impl EvalRun {
     /// One table per slot group of `split` (method x task type).
     pub fn tables(&self, types: &[TaskType], split: Split) -> Vec<Table> {
-        split
-            .groups()
-            .iter()
-            .map(|slots| table(&self.method, types, slots, &self.episodes))
-            .collect()
+        split.groups().iter().map(|slots| table(&self.method, types, slots, &self.episodes)).collect()
     }
 }
 
@@ -180,17 +171,10 @@ pub fn table(method: &str, types: &[TaskType], slots: &[u8], episodes: &[EvalEpi
                 .filter(|e| e.task_type == t && slots.contains(&e.slot))
                 .map(|e| e.result.clone())
                 .collect();
-            TableRow {
-                method: method.to_owned(),
-                task_type: t,
-                metrics: MetricsRow::from_episodes(&res),
-            }
+            TableRow { method: method.to_owned(), task_type: t, metrics: MetricsRow::from_episodes(&res) }
         })
         .collect();
-    Table {
-        split: Table::split_name(slots),
-        rows,
-    }
+    Table { split: Table::split_name(slots), rows }
 }
 
 /// Runs one episode with `driver` on the EV; the OV (types ii, iii) by its noise-free
@@ -214,16 +198,10 @@ pub fn run_policy_episode_with(
     record: bool,
     shadow: bool,
 ) -> anyhow::Result<(EvalEpisode, EpisodeRecord)> {
-    let scenario =
-        Scenario::generate(env_cfg, spec.seed, spec.task_type, spec.slot).with_context(|| {
-            format!(
-                "scenario type {} slot S{} seed {}",
-                spec.task_type, spec.slot, spec.seed
-            )
-        })?;
+    let scenario = Scenario::generate(env_cfg, spec.seed, spec.task_type, spec.slot)
+        .with_context(|| format!("scenario type {} slot S{} seed {}", spec.task_type, spec.slot, spec.seed))?;
     let mut env = Env::with_scenario(env_cfg.clone(), &scenario)?;
-    let mut ov =
-        seg_expert::node::driver_for(Agent::Ov, &env, 0.0).context("building the OV's expert")?;
+    let mut ov = seg_expert::node::driver_for(Agent::Ov, &env, 0.0).context("building the OV's expert")?;
     driver.start_episode(env.ev_target());
     let mut shadow_expert = if shadow {
         seg_expert::node::driver_for(Agent::Ego, &env, 0.0).context("building the shadow expert")?
@@ -237,13 +215,7 @@ pub fn run_policy_episode_with(
         let scan = seg_sim::scene::scan_env(lidar, &env);
         let ev = *env.ev();
         let a = driver.act(&scan, &ev).with_context(|| {
-            format!(
-                "tick {} of type {} S{} seed {}",
-                env.tick(),
-                spec.task_type,
-                spec.slot,
-                spec.seed
-            )
+            format!("tick {} of type {} S{} seed {}", env.tick(), spec.task_type, spec.slot, spec.seed)
         })?;
         let (ev_in, ov_in) = ExpertPair::inputs(&env);
         if let Some(x) = shadow_expert.as_mut() {
@@ -277,10 +249,7 @@ pub fn run_policy_episode_with(
             });
         }
     }
-    let result = env
-        .episode_result()
-        .cloned()
-        .context("the episode ended without a result")?;
+    let result = env.episode_result().cloned().context("the episode ended without a result")?;
     let ep = EvalEpisode {
         task_type: spec.task_type,
         slot: spec.slot,
@@ -316,10 +285,7 @@ pub fn evaluate(
 ) -> anyhow::Result<EvalRun> {
     single_threaded_torch();
     let specs = opts.specs();
-    anyhow::ensure!(
-        !specs.is_empty(),
-        "nothing to evaluate (no task types or episodes)"
-    );
+    anyhow::ensure!(!specs.is_empty(), "nothing to evaluate (no task types or episodes)");
     // Load once up front so that a bad checkpoint fails before any thread starts.
     let load = || -> anyhow::Result<PolicyDriver> {
         let mut d = PolicyDriver::load(ckpt)?;
@@ -329,10 +295,7 @@ pub fn evaluate(
         Ok(d)
     };
     let first = load()?;
-    let method = opts
-        .method
-        .clone()
-        .unwrap_or_else(|| first.algorithm().to_owned());
+    let method = opts.method.clone().unwrap_or_else(|| first.algorithm().to_owned());
     let env_cfg = EnvConfig::default();
     let jobs = opts.jobs.max(1).min(specs.len());
     let next = AtomicUsize::new(0);
@@ -356,14 +319,7 @@ pub fn evaluate(
                     if i >= specs.len() {
                         break;
                     }
-                    let r = run_policy_episode_with(
-                        &env_cfg,
-                        &lidar,
-                        &mut driver,
-                        specs[i],
-                        opts.record,
-                        opts.shadow,
-                    );
+                    let r = run_policy_episode_with(&env_cfg, &lidar, &mut driver, specs[i], opts.record, opts.shadow);
                     if let Ok((ep, _)) = &r {
                         progress(done.fetch_add(1, Ordering::Relaxed) + 1, ep);
                     }
@@ -378,29 +334,20 @@ pub fn evaluate(
             }));
         }
         for h in handles {
-            h.join()
-                .map_err(|_| anyhow::anyhow!("an evaluation thread panicked"))??;
+            h.join().map_err(|_| anyhow::anyhow!("an evaluation thread panicked"))??;
         }
         Ok(())
     })?;
     let mut episodes = Vec::with_capacity(specs.len());
     let mut records = Vec::with_capacity(specs.len());
     for (slot, spec) in results.into_iter().zip(&specs) {
-        let r = slot
-            .into_inner()
-            .ok()
-            .flatten()
-            .unwrap_or_else(|| Err(anyhow::anyhow!("episode {spec:?} was not run")))?;
+        let r =
+            slot.into_inner().ok().flatten().unwrap_or_else(|| Err(anyhow::anyhow!("episode {spec:?} was not run")))?;
         episodes.push(r.0);
         records.push(r.1);
     }
     let times = times.into_inner().unwrap_or_default();
-    Ok(EvalRun {
-        method,
-        episodes,
-        records,
-        times,
-    })
+    Ok(EvalRun { method, episodes, records, times })
 }
 
 /// Where the episodes fail, per (task type, slot) cell, as Markdown: outcomes; the
@@ -551,11 +498,7 @@ pub fn check_disjoint(specs: &[EpisodeSpec], dataset_seeds: &[u64]) -> anyhow::R
 
 /// Writes one top-view PNG per recorded episode into `dir` (trajectory coloured by
 /// speed, key frames every 5 s); returns the files.
-pub fn render_episodes(
-    dir: &Path,
-    method: &str,
-    records: &[EpisodeRecord],
-) -> anyhow::Result<Vec<PathBuf>> {
+pub fn render_episodes(dir: &Path, method: &str, records: &[EpisodeRecord]) -> anyhow::Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let cfg = EnvConfig::default();
     let mut out = Vec::new();
@@ -599,16 +542,9 @@ impl GraphOptions {
             exe.display()
         );
         let local = PathBuf::from("launch/eval.toml");
-        let graph_file = if local.is_file() {
-            local
-        } else {
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch/eval.toml")
-        };
-        Ok(Self {
-            launcher,
-            graph_file,
-            run_dir,
-        })
+        let graph_file =
+            if local.is_file() { local } else { Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch/eval.toml") };
+        Ok(Self { launcher, graph_file, run_dir })
     }
 }
 
@@ -616,21 +552,13 @@ impl GraphOptions {
 /// lidar, the policy node, the OV expert, the recorder) and reads the results back:
 /// outcome and metrics from the recording's END events, the executed actions from
 /// the sim's summary.
-pub fn evaluate_graph(
-    ckpt: &Path,
-    opts: &EvalOptions,
-    graph: &GraphOptions,
-) -> anyhow::Result<EvalRun> {
+pub fn evaluate_graph(ckpt: &Path, opts: &EvalOptions, graph: &GraphOptions) -> anyhow::Result<EvalRun> {
     let ckpt = crate::driver::resolve_checkpoint(ckpt)?;
-    let ckpt =
-        std::fs::canonicalize(&ckpt).with_context(|| format!("resolving {}", ckpt.display()))?;
+    let ckpt = std::fs::canonicalize(&ckpt).with_context(|| format!("resolving {}", ckpt.display()))?;
     // The method name comes from the checkpoint's metadata (cheap: the header only).
-    let meta = seg_nets::Checkpoint::read(&ckpt)
-        .with_context(|| format!("reading {}", ckpt.display()))?
-        .meta;
+    let meta = seg_nets::Checkpoint::read(&ckpt).with_context(|| format!("reading {}", ckpt.display()))?.meta;
     let method = opts.method.clone().unwrap_or(meta.algorithm);
-    std::fs::create_dir_all(&graph.run_dir)
-        .with_context(|| format!("creating {}", graph.run_dir.display()))?;
+    std::fs::create_dir_all(&graph.run_dir).with_context(|| format!("creating {}", graph.run_dir.display()))?;
     let run_dir = std::fs::canonicalize(&graph.run_dir)?;
     let summary_path = run_dir.join("summary.json");
     let _ = std::fs::remove_file(&summary_path);
@@ -655,9 +583,7 @@ pub fn evaluate_graph(
     for s in &sets {
         cmd.arg("--set").arg(s);
     }
-    let status = cmd
-        .status()
-        .with_context(|| format!("running {}", graph.launcher.display()))?;
+    let status = cmd.status().with_context(|| format!("running {}", graph.launcher.display()))?;
     anyhow::ensure!(
         status.success(),
         "the evaluation graph failed ({status}); logs in {}",
@@ -665,12 +591,7 @@ pub fn evaluate_graph(
     );
     let episodes = read_graph_results(&summary_path, &run_dir.join("eval.mcap"))?;
     let want = opts.specs();
-    anyhow::ensure!(
-        episodes.len() == want.len(),
-        "the graph ran {} episodes, expected {}",
-        episodes.len(),
-        want.len()
-    );
+    anyhow::ensure!(episodes.len() == want.len(), "the graph ran {} episodes, expected {}", episodes.len(), want.len());
     for (e, s) in episodes.iter().zip(&want) {
         anyhow::ensure!(
             (e.task_type, e.slot, e.index, e.seed) == (s.task_type, s.slot, s.index, s.seed),
@@ -678,37 +599,24 @@ pub fn evaluate_graph(
             e.seed
         );
     }
-    Ok(EvalRun {
-        method,
-        episodes,
-        records: Vec::new(),
-        times: InferenceTimes::default(),
-    })
+    Ok(EvalRun { method, episodes, records: Vec::new(), times: InferenceTimes::default() })
 }
 
 /// The sim's summary (`summary_path`) and the END events of the recording.
 pub fn read_graph_results(summary_path: &Path, mcap: &Path) -> anyhow::Result<Vec<EvalEpisode>> {
-    let text = std::fs::read_to_string(summary_path)
-        .with_context(|| format!("reading {}", summary_path.display()))?;
-    let summary: seg_sim::node::RunSummary = serde_json::from_str(&text)
-        .with_context(|| format!("parsing {}", summary_path.display()))?;
+    let text = std::fs::read_to_string(summary_path).with_context(|| format!("reading {}", summary_path.display()))?;
+    let summary: seg_sim::node::RunSummary =
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", summary_path.display()))?;
     let events = read_episode_events(mcap)?;
     let mut out = Vec::with_capacity(summary.episodes.len());
     for s in &summary.episodes {
         let end = events
             .iter()
             .find(|e| e.episode == s.episode && e.kind == seg_msgs::EpisodeEvent::KIND_END)
-            .with_context(|| {
-                format!("{}: no END event of episode {}", mcap.display(), s.episode)
-            })?;
+            .with_context(|| format!("{}: no END event of episode {}", mcap.display(), s.episode))?;
         let outcome = match end.outcome() {
-            Ok(Some(o)) => {
-                world_outcome(o).with_context(|| format!("episode {}: outcome {o:?}", s.episode))?
-            }
-            other => anyhow::bail!(
-                "episode {}: END event without an outcome ({other:?})",
-                s.episode
-            ),
+            Ok(Some(o)) => world_outcome(o).with_context(|| format!("episode {}: outcome {o:?}", s.episode))?,
+            other => anyhow::bail!("episode {}: END event without an outcome ({other:?})", s.episode),
         };
         anyhow::ensure!(
             outcome.as_str() == s.outcome,
@@ -748,9 +656,7 @@ pub fn read_graph_results(summary_path: &Path, mcap: &Path) -> anyhow::Result<Ve
 pub fn read_episode_events(mcap: &Path) -> anyhow::Result<Vec<seg_msgs::EpisodeEvent>> {
     let bytes = std::fs::read(mcap).with_context(|| format!("reading {}", mcap.display()))?;
     let mut out = Vec::new();
-    for m in mcap::MessageStream::new(&bytes)
-        .with_context(|| format!("{}: not an MCAP file", mcap.display()))?
-    {
+    for m in mcap::MessageStream::new(&bytes).with_context(|| format!("{}: not an MCAP file", mcap.display()))? {
         let m = m.with_context(|| format!("reading {}", mcap.display()))?;
         if m.channel.topic == "/episode" {
             out.push(
@@ -778,39 +684,17 @@ fn world_outcome(o: seg_msgs::Outcome) -> Option<seg_world::Outcome> {
 pub fn compare_runs(a: &[EvalEpisode], b: &[EvalEpisode]) -> anyhow::Result<()> {
     anyhow::ensure!(a.len() == b.len(), "{} vs {} episodes", a.len(), b.len());
     for (x, y) in a.iter().zip(b) {
-        let id = format!(
-            "type {} S{} index {} seed {}",
-            x.task_type, x.slot, x.index, x.seed
-        );
+        let id = format!("type {} S{} index {} seed {}", x.task_type, x.slot, x.index, x.seed);
         anyhow::ensure!(
             (x.task_type, x.slot, x.index, x.seed) == (y.task_type, y.slot, y.index, y.seed),
             "{id}: other episode"
         );
-        anyhow::ensure!(
-            x.result.outcome == y.result.outcome,
-            "{id}: {} vs {}",
-            x.result.outcome,
-            y.result.outcome
-        );
+        anyhow::ensure!(x.result.outcome == y.result.outcome, "{id}: {} vs {}", x.result.outcome, y.result.outcome);
         anyhow::ensure!(x.ticks == y.ticks, "{id}: {} vs {} ticks", x.ticks, y.ticks);
-        if let Some(k) = x
-            .ev_actions
-            .iter()
-            .zip(&y.ev_actions)
-            .position(|(p, q)| p != q)
-        {
-            anyhow::bail!(
-                "{id}: tick {k}: actions {:?} vs {:?}",
-                x.ev_actions[k],
-                y.ev_actions[k]
-            );
+        if let Some(k) = x.ev_actions.iter().zip(&y.ev_actions).position(|(p, q)| p != q) {
+            anyhow::bail!("{id}: tick {k}: actions {:?} vs {:?}", x.ev_actions[k], y.ev_actions[k]);
         }
-        anyhow::ensure!(
-            x.result == y.result,
-            "{id}: results differ: {:?} vs {:?}",
-            x.result,
-            y.result
-        );
+        anyhow::ensure!(x.result == y.result, "{id}: results differ: {:?} vs {:?}", x.result, y.result);
     }
     Ok(())
 }
@@ -825,10 +709,7 @@ mod tests {
         let text = std::fs::read_to_string(&path).unwrap();
         let v: toml::Value = toml::from_str(&text).unwrap();
         let nodes = v["node"].as_array().unwrap();
-        let sim = nodes
-            .iter()
-            .find(|n| n["name"].as_str() == Some("sim"))
-            .unwrap();
+        let sim = nodes.iter().find(|n| n["name"].as_str() == Some("sim")).unwrap();
         u64::try_from(sim["params"]["seed"].as_integer().unwrap()).unwrap()
     }
 
@@ -839,25 +720,17 @@ mod tests {
         let mut data = Vec::new();
         for base in [collect_seed(), 0, 1, 2, 3, 42] {
             data.extend(
-                episode_specs(&TaskType::ALL, &(1..=32).collect::<Vec<u8>>(), 1000, base)
-                    .iter()
-                    .map(|s| s.seed),
+                episode_specs(&TaskType::ALL, &(1..=32).collect::<Vec<u8>>(), 1000, base).iter().map(|s| s.seed),
             );
         }
-        let opts = EvalOptions {
-            episodes_per_cell: 1000,
-            ..EvalOptions::default()
-        };
+        let opts = EvalOptions { episodes_per_cell: 1000, ..EvalOptions::default() };
         let eval = opts.specs();
         assert_eq!(eval.len(), 3 * 4 * 1000);
         check_disjoint(&eval, &data).unwrap();
         // And the check does catch an overlap.
         let clash = episode_specs(&[TaskType::I], &[15], 1, collect_seed());
         let err = check_disjoint(&clash, &data).unwrap_err().to_string();
-        assert!(
-            err.contains("1 evaluation episodes use scenario seeds of the data set"),
-            "{err}"
-        );
+        assert!(err.contains("1 evaluation episodes use scenario seeds of the data set"), "{err}");
         // The evaluation's own seeds differ per cell and index.
         let mut seeds: Vec<u64> = eval.iter().map(|s| s.seed).collect();
         seeds.sort_unstable();
@@ -870,24 +743,13 @@ mod tests {
         assert_eq!(Split::Id.slots(), vec![15, 16]);
         assert_eq!(Split::Ood.slots(), vec![11, 12]);
         assert_eq!(Split::All.groups(), vec![vec![15, 16], vec![11, 12]]);
-        let opts = EvalOptions {
-            split: Split::All,
-            episodes_per_cell: 2,
-            ..EvalOptions::default()
-        };
+        let opts = EvalOptions { split: Split::All, episodes_per_cell: 2, ..EvalOptions::default() };
         let specs = opts.specs();
         assert_eq!(specs.len(), 3 * 4 * 2);
         // The same seeds as the sim node's episode list for these params.
-        assert_eq!(
-            specs,
-            episode_specs(&TaskType::ALL, &[15, 16, 11, 12], 2, EVAL_SEED)
-        );
+        assert_eq!(specs, episode_specs(&TaskType::ALL, &[15, 16, 11, 12], 2, EVAL_SEED));
         let cfg = EnvConfig::default();
-        for (t, limit) in [
-            (TaskType::I, 45.0),
-            (TaskType::Ii, 45.0),
-            (TaskType::Iii, 60.0),
-        ] {
+        for (t, limit) in [(TaskType::I, 45.0), (TaskType::Ii, 45.0), (TaskType::Iii, 60.0)] {
             assert_eq!(cfg.scenario.time_limit_s(t), limit);
         }
     }

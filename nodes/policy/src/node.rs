@@ -36,12 +36,7 @@ pub struct PolicyNodeParams {
 
 impl Default for PolicyNodeParams {
     fn default() -> Self {
-        Self {
-            ckpt: PathBuf::new(),
-            role: "policy".to_owned(),
-            input_timeout_s: 10.0,
-            executor: None,
-        }
+        Self { ckpt: PathBuf::new(), role: "policy".to_owned(), input_timeout_s: 10.0, executor: None }
     }
 }
 
@@ -71,11 +66,7 @@ pub fn load_driver(params: &PolicyNodeParams) -> Result<PolicyDriver, NodeError>
 }
 
 /// Runs the node until shutdown with `driver`; closes `node` at the end.
-pub fn run(
-    params: &PolicyNodeParams,
-    driver: PolicyDriver,
-    mut node: Node,
-) -> Result<PolicyNodeStats, NodeError> {
+pub fn run(params: &PolicyNodeParams, driver: PolicyDriver, mut node: Node) -> Result<PolicyNodeStats, NodeError> {
     let r = run_inner(params, driver, &mut node);
     node.close();
     r
@@ -92,11 +83,7 @@ fn run_inner(
     let mut scans = node.subscriber::<LaserScan>(suffix::EGO_SCAN)?;
     let cmd = node.publisher::<ControlCommand>(suffix::EGO_CMD)?;
     node.announce()?;
-    tracing::info!(
-        "policy {} ({}) driving the EV",
-        driver.path().display(),
-        driver.algorithm()
-    );
+    tracing::info!("policy {} ({}) driving the EV", driver.path().display(), driver.algorithm());
     let timeout = Duration::from_secs_f64(params.input_timeout_s.max(0.0));
     let mut current: Option<u32> = None;
     let mut stats = PolicyNodeStats::default();
@@ -121,21 +108,13 @@ fn run_inner(
             }
         }
         if current != Some(state.episode) {
-            tracing::warn!(
-                "state of episode {} tick {} before its START: skipped",
-                state.episode,
-                state.tick
-            );
+            tracing::warn!("state of episode {} tick {} before its START: skipped", state.episode, state.tick);
             stats.skipped += 1;
             continue;
         }
         let stamp = state.stamp();
         let Some(scan) = scans.recv_stamped(stamp, Instant::now() + timeout)? else {
-            tracing::warn!(
-                "episode {} tick {}: no scan in {timeout:?}: skipped",
-                state.episode,
-                state.tick
-            );
+            tracing::warn!("episode {} tick {}: no scan in {timeout:?}: skipped", state.episode, state.tick);
             stats.skipped += 1;
             continue;
         };
@@ -162,12 +141,7 @@ fn run_inner(
         stats.commands += 1;
     }
     stats.inference = driver.times().summary();
-    tracing::info!(
-        "{} commands published, {} states skipped; {}",
-        stats.commands,
-        stats.skipped,
-        stats.inference
-    );
+    tracing::info!("{} commands published, {} states skipped; {}", stats.commands, stats.skipped, stats.inference);
     Ok(stats)
 }
 
@@ -181,8 +155,7 @@ pub struct NodeArgs {
 /// Entry of `seg-policy node`: tracing, params, the checkpoint, session, [`run`].
 pub fn main(args: &NodeArgs) -> anyhow::Result<()> {
     seg_node::init_tracing(args.common.log_level.as_deref());
-    let params: PolicyNodeParams =
-        seg_node::load_params(args.common.params.as_deref(), &args.common.set)?;
+    let params: PolicyNodeParams = seg_node::load_params(args.common.params.as_deref(), &args.common.set)?;
     let driver = load_driver(&params)?;
     let node = Node::open(&params.role, &args.common, seg_node::Shutdown::on_signals())?;
     let stats = run(&params, driver, node)?;

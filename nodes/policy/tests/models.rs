@@ -30,9 +30,15 @@ fn committed_checkpoints_load_and_park_a_certified_episode() {
             assert_eq!(t.rows.len(), 3, "{}", p.display());
             assert!(t.rows.iter().all(|r| r.metrics.episodes == 240), "{}", p.display());
         }
-        let opts = EvalOptions { types: vec![TaskType::I], split: Split::Id, episodes_per_cell: 1, ..EvalOptions::default() };
+        let opts =
+            EvalOptions { types: vec![TaskType::I], split: Split::Id, episodes_per_cell: 1, ..EvalOptions::default() };
         let run = evaluate(&dir, &opts, &|_, _| {}).unwrap();
         let s15 = run.episodes.iter().find(|e| e.slot == 15).unwrap();
-        assert_eq!(s15.result.outcome.as_str(), "success", "{rel}: type i S15 episode 0 ended {:?}", s15.result.outcome);
+        assert_eq!(
+            s15.result.outcome.as_str(),
+            "success",
+            "{rel}: type i S15 episode 0 ended {:?}",
+            s15.result.outcome
+        );
     }
 }

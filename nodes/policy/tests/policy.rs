@@ -39,39 +39,21 @@ fn checkpoint_errors_name_the_path_and_what_is_wrong() {
     // Missing file, and a folder without a checkpoint.
     let missing = dir.join("nope.safetensors");
     let e = format!("{:#}", PolicyDriver::load(&missing).unwrap_err());
-    assert!(
-        e.contains("nope.safetensors") && e.contains("does not exist"),
-        "{e}"
-    );
+    assert!(e.contains("nope.safetensors") && e.contains("does not exist"), "{e}");
     let e = format!("{:#}", PolicyDriver::load(&dir).unwrap_err());
-    assert!(
-        e.contains(&dir.display().to_string()) && e.contains("checkpoint.safetensors"),
-        "{e}"
-    );
+    assert!(e.contains(&dir.display().to_string()) && e.contains("checkpoint.safetensors"), "{e}");
     // Wrong K and wrong L.
     let k3 = tiny_checkpoint(&dir, "k3", 3, 360, 1);
     let e = format!("{:#}", PolicyDriver::load(&k3).unwrap_err());
-    assert!(
-        e.contains("k3.safetensors") && e.contains('K') && e.contains('3') && e.contains('4'),
-        "{e}"
-    );
+    assert!(e.contains("k3.safetensors") && e.contains('K') && e.contains('3') && e.contains('4'), "{e}");
     let l90 = tiny_checkpoint(&dir, "l90", 4, 90, 1);
     let e = format!("{:#}", PolicyDriver::load(&l90).unwrap_err());
-    assert!(
-        e.contains("l90.safetensors") && e.contains('L') && e.contains("90") && e.contains("360"),
-        "{e}"
-    );
+    assert!(e.contains("l90.safetensors") && e.contains('L') && e.contains("90") && e.contains("360"), "{e}");
     // Wrong architecture: the metadata says d_model 16, the tensors are of d_model 32.
-    let stored = NetConfig {
-        d_model: 32,
-        ..NetConfig::tiny(4, 360)
-    };
+    let stored = NetConfig { d_model: 32, ..NetConfig::tiny(4, 360) };
     let claimed = NetConfig::tiny(4, 360);
     let enc = Part::build(Device::Cpu, |p| Encoder::new(p, &stored)).unwrap();
-    let actor = Part::build(Device::Cpu, |p| {
-        Ok(Actor::new(p, &stored, PolicyHead::Deterministic))
-    })
-    .unwrap();
+    let actor = Part::build(Device::Cpu, |p| Ok(Actor::new(p, &stored, PolicyHead::Deterministic))).unwrap();
     let meta = CheckpointMeta {
         format: CHECKPOINT_FORMAT.into(),
         algorithm: "test".into(),
@@ -115,15 +97,7 @@ fn evaluation_is_deterministic_whatever_the_thread_count() {
         ..EvalOptions::default()
     };
     let a = evaluate(&ck, &opts, &|_, _| {}).unwrap();
-    let b = evaluate(
-        &ck,
-        &EvalOptions {
-            jobs: 2,
-            ..opts.clone()
-        },
-        &|_, _| {},
-    )
-    .unwrap();
+    let b = evaluate(&ck, &EvalOptions { jobs: 2, ..opts.clone() }, &|_, _| {}).unwrap();
     compare_runs(&a.episodes, &b.episodes).unwrap();
     assert_eq!(a.episodes.len(), 2 * 4);
     assert_eq!(a.method, "random");
@@ -137,17 +111,11 @@ fn evaluation_is_deterministic_whatever_the_thread_count() {
     // The episodes are the spec list's, and the tables count them by split and type.
     let specs = opts.specs();
     for (e, s) in a.episodes.iter().zip(&specs) {
-        assert_eq!(
-            (e.task_type, e.slot, e.index, e.seed),
-            (s.task_type, s.slot, s.index, s.seed)
-        );
+        assert_eq!((e.task_type, e.slot, e.index, e.seed), (s.task_type, s.slot, s.index, s.seed));
     }
     let tables = a.tables(&opts.types, opts.split);
     assert_eq!(tables.len(), 2);
-    assert_eq!(
-        (tables[0].split.as_str(), tables[1].split.as_str()),
-        ("15,16", "11,12")
-    );
+    assert_eq!((tables[0].split.as_str(), tables[1].split.as_str()), ("15,16", "11,12"));
     for t in &tables {
         assert_eq!(t.rows.len(), 2);
         for r in &t.rows {
@@ -159,10 +127,7 @@ fn evaluation_is_deterministic_whatever_the_thread_count() {
     // A different policy drives differently.
     let other = tiny_checkpoint(&dir, "other", 4, 360, 8);
     let c = evaluate(&other, &opts, &|_, _| {}).unwrap();
-    assert!(
-        compare_runs(&a.episodes, &c.episodes).is_err(),
-        "two random policies gave the same episodes"
-    );
+    assert!(compare_runs(&a.episodes, &c.episodes).is_err(), "two random policies gave the same episodes");
     let t = table("x", &[TaskType::I], &[15], &a.episodes);
     assert_eq!(t.rows[0].metrics.episodes, 1);
 }
@@ -175,37 +140,25 @@ fn node_answers_every_tick_like_the_in_process_driver() {
     let ck = tiny_checkpoint(&dir, "ck", 4, 360, 3);
     let endpoint = seg_node::free_tcp_endpoint().unwrap();
     let ns = format!("test/policy-node-{}", std::process::id());
-    let params = PolicyNodeParams {
-        ckpt: ck.clone(),
-        ..PolicyNodeParams::default()
-    };
+    let params = PolicyNodeParams { ckpt: ck.clone(), ..PolicyNodeParams::default() };
     let driver = seg_policy::node::load_driver(&params).unwrap();
     let shutdown = Shutdown::new();
     let node_args = CommonArgs::with_endpoints(&ns, std::slice::from_ref(&endpoint), &[]);
     let node = Node::open("policy", &node_args, shutdown.clone()).unwrap();
     let handle = std::thread::spawn(move || run(&params, driver, node).unwrap());
 
-    let probe_args = CommonArgs::with_endpoints(
-        &ns,
-        &["tcp/127.0.0.1:0".to_owned()],
-        std::slice::from_ref(&endpoint),
-    );
+    let probe_args = CommonArgs::with_endpoints(&ns, &["tcp/127.0.0.1:0".to_owned()], std::slice::from_ref(&endpoint));
     let mut probe = Node::open("probe", &probe_args, Shutdown::new()).unwrap();
     let start = probe.publisher::<EpisodeEvent>("episode").unwrap();
     let states = probe.publisher::<MsgState>("ego/state").unwrap();
     let scans = probe.publisher::<LaserScan>("ego/scan").unwrap();
     let mut cmds = probe.subscriber::<ControlCommand>("ego/cmd").unwrap();
-    probe
-        .wait_for_roles(&["policy".to_owned()], Duration::from_mins(1))
-        .unwrap();
+    probe.wait_for_roles(&["policy".to_owned()], Duration::from_mins(1)).unwrap();
     probe.announce().unwrap();
     // Let the node's subscriptions reach the probe before the first message.
     let t0 = std::time::Instant::now();
     while !(states.has_subscribers() && scans.has_subscribers() && start.has_subscribers()) {
-        assert!(
-            t0.elapsed() < Duration::from_secs(30),
-            "the node never subscribed"
-        );
+        assert!(t0.elapsed() < Duration::from_secs(30), "the node never subscribed");
         std::thread::sleep(Duration::from_millis(20));
     }
 
@@ -214,10 +167,7 @@ fn node_answers_every_tick_like_the_in_process_driver() {
     let lidar = Lidar::new(LidarConfig::default()).unwrap();
     let mut g = 0u64;
     let mut answered = 0usize;
-    for (e, spec) in episode_specs(&[TaskType::I, TaskType::Ii], &[15], 1, 5)
-        .iter()
-        .enumerate()
-    {
+    for (e, spec) in episode_specs(&[TaskType::I, TaskType::Ii], &[15], 1, 5).iter().enumerate() {
         let e = u32::try_from(e).unwrap();
         let scenario = Scenario::generate(&cfg, spec.seed, spec.task_type, spec.slot).unwrap();
         let mut env = Env::with_scenario(cfg.clone(), &scenario).unwrap();
@@ -243,30 +193,14 @@ fn node_answers_every_tick_like_the_in_process_driver() {
                 states.put_bytes(vec![0xde, 0xad]).unwrap();
                 scans.put_bytes(Vec::new()).unwrap();
             }
-            states
-                .put(&vehicle_state_to_msg(
-                    &ev,
-                    Agent::Ego,
-                    Header::new(stamp, "map"),
-                    e,
-                    k,
-                    Gear::Forward,
-                ))
-                .unwrap();
+            states.put(&vehicle_state_to_msg(&ev, Agent::Ego, Header::new(stamp, "map"), e, k, Gear::Forward)).unwrap();
             scans.put(&scan.to_msg(Header::new(stamp, "ego"), 0.1)).unwrap();
             let want = reference.act(&scan, &ev).unwrap();
-            let got = cmds
-                .recv_timeout(Duration::from_secs(30))
-                .unwrap()
-                .expect("no ego/cmd for a tick");
+            let got = cmds.recv_timeout(Duration::from_secs(30)).unwrap().expect("no ego/cmd for a tick");
             assert_eq!((got.episode, got.tick), (e, k));
             assert_eq!(seg_node::Stamped::stamp(&got), stamp);
             assert_eq!(got.grid_index, want.index, "episode {e} tick {k}");
-            assert_eq!(
-                [got.accel, got.steer, got.gear],
-                want.action.to_array(),
-                "episode {e} tick {k}"
-            );
+            assert_eq!([got.accel, got.steer, got.gear], want.action.to_array(), "episode {e} tick {k}");
             assert_eq!(got.source, ControlCommand::SOURCE_POLICY);
             let ov_action = env.ov().map(|_| seg_world::Action::new(0.0, 0.0, 1.0));
             env.step(want.action, ov_action);

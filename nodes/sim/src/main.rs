@@ -129,7 +129,7 @@ fn render(a: &RenderArgs) -> anyhow::Result<()> {
 
 fn rollout(a: &RolloutArgs) -> anyhow::Result<()> {
     use seg_sim::report::{Table, TableRow};
-    use seg_sim::rollout::{episode_specs, run_many, RolloutConfig};
+    use seg_sim::rollout::{RolloutConfig, episode_specs, run_many};
     use seg_world::MetricsRow;
 
     let slots: Vec<u8> = a.slots.iter().flatten().copied().collect();
@@ -157,7 +157,13 @@ fn rollout(a: &RolloutArgs) -> anyhow::Result<()> {
     if let Some(dir) = &a.render_dir {
         for r in &records {
             let view = seg_sim::scene::draw_episode(&cfg.env, r, 20.0)?;
-            let name = format!("type-{}_S{:02}_ep{:03}_{}.png", r.spec.task_type, r.spec.slot, r.spec.index, r.result.outcome.as_str());
+            let name = format!(
+                "type-{}_S{:02}_ep{:03}_{}.png",
+                r.spec.task_type,
+                r.spec.slot,
+                r.spec.index,
+                r.result.outcome.as_str()
+            );
             view.save_png(&dir.join(name))?;
         }
         eprintln!("pictures in {}", dir.display());
@@ -176,7 +182,11 @@ fn rollout(a: &RolloutArgs) -> anyhow::Result<()> {
                     .filter(|r| r.spec.task_type == t && r.spec.slot == s)
                     .map(|r| r.result.clone())
                     .collect();
-                rows.push(TableRow { method: format!("{} S{s}", a.driver), task_type: t, metrics: MetricsRow::from_episodes(&res) });
+                rows.push(TableRow {
+                    method: format!("{} S{s}", a.driver),
+                    task_type: t,
+                    metrics: MetricsRow::from_episodes(&res),
+                });
             }
         }
     }

@@ -9,7 +9,9 @@
 use crate::rollout::{EpisodeSpec, episode_specs};
 use seg_msgs::topics::suffix;
 use seg_msgs::{Clock, ControlCommand, EpisodeEvent, ExpertAction, Header, LaserScan, StepStatus, VehicleState};
-use seg_node::convert::{action_from_cmd, episode_result_to_msg, scenario_to_msg, step_status_to_msg, vehicle_state_to_msg};
+use seg_node::convert::{
+    action_from_cmd, episode_result_to_msg, scenario_to_msg, step_status_to_msg, vehicle_state_to_msg,
+};
 use seg_node::{Gather, Node, NodeError, Publisher, Subscriber, tick_stamp, wait_for_ack};
 use seg_world::{Action, Agent, Env, EnvConfig, Gear, Pose2, Scenario, TaskType};
 use serde::{Deserialize, Serialize};
@@ -232,7 +234,10 @@ fn run_inner(params: &SimParams, node: &mut Node) -> Result<RunSummary, NodeErro
         }
         let e = u32::try_from(e).map_err(|_| NodeError::Invalid("too many episodes".to_owned()))?;
         let scenario = Scenario::generate(&env_cfg, spec.seed, spec.task_type, spec.slot).map_err(|err| {
-            NodeError::Invalid(format!("scenario type {} slot S{} seed {}: {err}", spec.task_type, spec.slot, spec.seed))
+            NodeError::Invalid(format!(
+                "scenario type {} slot S{} seed {}: {err}",
+                spec.task_type, spec.slot, spec.seed
+            ))
         })?;
         // A fresh Env per episode, as the in-process rollout does.
         let mut env = Env::with_scenario(env_cfg.clone(), &scenario)
@@ -321,10 +326,14 @@ fn run_episode(
                 if !params.lidar.is_empty() {
                     gather.take(&mut io.scan, &params.lidar)?;
                 }
-                let expert =
-                    if params.wait_for_expert { Some(gather.take(&mut io.ego_expert, &params.ego_driver)?) } else { None };
+                let expert = if params.wait_for_expert {
+                    Some(gather.take(&mut io.ego_expert, &params.ego_driver)?)
+                } else {
+                    None
+                };
                 let ev = action_from_cmd(&gather.take(&mut io.ego_cmd, &params.ego_driver)?);
-                let ov = if has_ov { Some(action_from_cmd(&gather.take(&mut io.ov_cmd, &params.ov_driver)?)) } else { None };
+                let ov =
+                    if has_ov { Some(action_from_cmd(&gather.take(&mut io.ov_cmd, &params.ov_driver)?)) } else { None };
                 (ev, ov, expert)
             }
             SimMode::Realtime => {

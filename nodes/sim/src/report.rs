@@ -72,7 +72,11 @@ impl Table {
         for r in &self.rows {
             let m = &r.metrics;
             let o = |v: Option<f64>| v.map_or(String::new(), |x| format!("{x:.6}"));
-            let ci = [m.tsr_ci95, m.tfr_ci95, m.cr_ci95, m.tr_ci95].iter().map(|[a, b]| format!("{a:.6},{b:.6}")).collect::<Vec<_>>().join(",");
+            let ci = [m.tsr_ci95, m.tfr_ci95, m.cr_ci95, m.tr_ci95]
+                .iter()
+                .map(|[a, b]| format!("{a:.6},{b:.6}"))
+                .collect::<Vec<_>>()
+                .join(",");
             let _ = writeln!(
                 s,
                 "\"{}\",{},{},{},{:.6},{:.6},{:.6},{:.6},{},{},{},{:.6},{}",
@@ -137,8 +141,21 @@ mod tests {
         assert_eq!(v["split"], "15,16");
         let r = &v["rows"][0];
         for key in [
-            "method", "task_type", "episodes", "tsr", "tfr", "cr", "tr", "ape_m", "aoe_deg", "apt_s", "strict_tsr", "tsr_ci95", "tfr_ci95",
-            "cr_ci95", "tr_ci95",
+            "method",
+            "task_type",
+            "episodes",
+            "tsr",
+            "tfr",
+            "cr",
+            "tr",
+            "ape_m",
+            "aoe_deg",
+            "apt_s",
+            "strict_tsr",
+            "tsr_ci95",
+            "tfr_ci95",
+            "cr_ci95",
+            "tr_ci95",
         ] {
             assert!(r.get(key).is_some(), "missing {key} in {r}");
         }

@@ -53,7 +53,12 @@ pub fn episode_specs(types: &[TaskType], slots: &[u8], episodes_per_cell: u32, b
     for &task_type in types {
         for &slot in slots {
             for index in 0..episodes_per_cell {
-                out.push(EpisodeSpec { task_type, slot, index, seed: scenario_seed(base_seed, task_type, slot, index) });
+                out.push(EpisodeSpec {
+                    task_type,
+                    slot,
+                    index,
+                    seed: scenario_seed(base_seed, task_type, slot, index),
+                });
             }
         }
     }

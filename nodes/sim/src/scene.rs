@@ -1,7 +1,7 @@
 //! The `seg-sim render` picture: one scenario's initial state with everything a person
 //! needs to check a world by eye.
 
-use crate::render::{TopView, EV, OV};
+use crate::render::{EV, OV, TopView};
 use seg_lidar::{Lidar, Scan};
 use seg_world::{Env, Pose2};
 
@@ -55,7 +55,11 @@ pub fn scan_env(lidar: &Lidar, env: &Env) -> Scan {
 
 /// Draws a finished episode: the lot, targets, the EV's (and OV's) trajectory coloured by
 /// speed, the EV's planned paths (the first solid, replans dashed), start and final poses.
-pub fn draw_episode(cfg: &seg_world::EnvConfig, rec: &crate::rollout::EpisodeRecord, px_per_m: f32) -> anyhow::Result<TopView> {
+pub fn draw_episode(
+    cfg: &seg_world::EnvConfig,
+    rec: &crate::rollout::EpisodeRecord,
+    px_per_m: f32,
+) -> anyhow::Result<TopView> {
     use crate::render::speed_color;
     let env = Env::with_scenario(cfg.clone(), &rec.scenario)?;
     let params = &cfg.vehicle;

@@ -54,16 +54,24 @@ fn realtime_params(rate: f64) -> SimParams {
 
 /// Starts the sim node on a thread (listening on a free port); returns the endpoint and
 /// the join handle.
-fn start_sim(ns: &str, params: SimParams) -> (String, std::thread::JoinHandle<Result<RunSummary, seg_node::NodeError>>) {
+fn start_sim(
+    ns: &str,
+    params: SimParams,
+) -> (String, std::thread::JoinHandle<Result<RunSummary, seg_node::NodeError>>) {
     let ep = free_tcp_endpoint().unwrap();
-    let sim = Node::open("sim", &CommonArgs::with_endpoints(ns, std::slice::from_ref(&ep), &[]), Shutdown::new()).unwrap();
+    let sim =
+        Node::open("sim", &CommonArgs::with_endpoints(ns, std::slice::from_ref(&ep), &[]), Shutdown::new()).unwrap();
     let handle = std::thread::spawn(move || seg_sim::node::run(&params, sim));
     (ep, handle)
 }
 
 fn driver_node(ns: &str, sim_ep: &str) -> Node {
-    Node::open("driver", &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], &[sim_ep.to_owned()]), Shutdown::new())
-        .unwrap()
+    Node::open(
+        "driver",
+        &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], &[sim_ep.to_owned()]),
+        Shutdown::new(),
+    )
+    .unwrap()
 }
 
 /// The command the test's driver answers every state with: brake, wheels a quarter left.
@@ -116,7 +124,12 @@ fn realtime_mode_steps_on_its_own_and_holds_the_latest_command() {
         assert!(answered > 0, "the driver answered no state");
         // Paced: the sim sleeps until each tick's time, so it is never faster than `rate`.
         let min_wall = f64::from(ep0.ticks - 1) * dt / rate;
-        assert!(summary.wall_s >= min_wall, "{} ticks in {:.3} s, faster than {rate}x real time", ep0.ticks, summary.wall_s);
+        assert!(
+            summary.wall_s >= min_wall,
+            "{} ticks in {:.3} s, faster than {rate}x real time",
+            ep0.ticks,
+            summary.wall_s
+        );
         // Zero action until the first command arrives, then the command, held: never zero
         // again although only every 10th state was answered.
         let zero = [0.0, 0.0, 0.0];
@@ -158,7 +171,9 @@ fn query_map(node: &Node) -> Vec<Result<Vec<u8>, String>> {
     while let Ok(reply) = replies.recv() {
         out.push(match reply.result() {
             Ok(sample) => Ok(sample.payload().to_bytes().into_owned()),
-            Err(err) => Err(err.payload().try_to_string().map_or_else(|_| "<binary>".to_owned(), std::borrow::Cow::into_owned)),
+            Err(err) => {
+                Err(err.payload().try_to_string().map_or_else(|_| "<binary>".to_owned(), std::borrow::Cow::into_owned))
+            }
         });
     }
     out
@@ -169,7 +184,11 @@ fn world_map_answers_the_running_episodes_scenario() {
     with_timeout(Duration::from_mins(2), || {
         let ns = "simtest/map";
         // Two episodes (types i and ii) at 10x real time: long enough to query each.
-        let params = SimParams { task_types: vec![TaskType::I, TaskType::Ii], ov_driver: "driver".to_owned(), ..realtime_params(10.0) };
+        let params = SimParams {
+            task_types: vec![TaskType::I, TaskType::Ii],
+            ov_driver: "driver".to_owned(),
+            ..realtime_params(10.0)
+        };
         let specs = episode_specs(&params.task_types, &params.slots, 1, params.seed);
         let (ep, sim) = start_sim(ns, params);
         let mut node = driver_node(ns, &ep);

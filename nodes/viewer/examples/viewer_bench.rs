@@ -26,7 +26,13 @@ use std::time::Duration;
 type ThreadStat = (String, f64, u64, u64);
 
 /// One run: ticks, the sim's wall seconds, `.rrd` bytes, the viewer's threads.
-fn run(viewer: Option<&std::path::Path>, rays: bool, nice: i32, per_cell: u32, round: u32) -> anyhow::Result<(u64, f64, u64, Vec<ThreadStat>)> {
+fn run(
+    viewer: Option<&std::path::Path>,
+    rays: bool,
+    nice: i32,
+    per_cell: u32,
+    round: u32,
+) -> anyhow::Result<(u64, f64, u64, Vec<ThreadStat>)> {
     let bins = node_binaries()?;
     let dir = temp_dir(&format!("viewer-bench-{round}-{}", viewer.is_some()))?;
     let summary_path = dir.join("summary.json");
@@ -45,8 +51,12 @@ fn run(viewer: Option<&std::path::Path>, rays: bool, nice: i32, per_cell: u32, r
     let rrd = dir.join("bench.rrd");
     let mut viewer_proc = match viewer {
         Some(exe) => {
-            let mut args: Vec<String> = vec!["node".into(), "--save".into(), rrd.display().to_string(), "--nice".into(), nice.to_string()];
-            args.extend(["--namespace", "vbench/w0", "--listen", "tcp/127.0.0.1:0", "--connect", graph.endpoint.as_str()].map(str::to_owned));
+            let mut args: Vec<String> =
+                vec!["node".into(), "--save".into(), rrd.display().to_string(), "--nice".into(), nice.to_string()];
+            args.extend(
+                ["--namespace", "vbench/w0", "--listen", "tcp/127.0.0.1:0", "--connect", graph.endpoint.as_str()]
+                    .map(str::to_owned),
+            );
             args.extend(["--announce-after".to_owned(), "sim,lidar,ego_expert,ov_expert".to_owned()]);
             if rays {
                 args.extend(["--set".to_owned(), "rays=true".to_owned()]);
@@ -82,7 +92,9 @@ fn threads(pid: u32) -> Option<Vec<ThreadStat>> {
         let comm = stat[stat.find('(')? + 1..stat.rfind(')')?].to_owned();
         let f: Vec<&str> = stat[stat.rfind(')')? + 2..].split(' ').collect();
         let cpu = (f[11].parse::<f64>().ok()? + f[12].parse::<f64>().ok()?) / tick;
-        let field = |k: &str| status.lines().find_map(|l| l.strip_prefix(k)).and_then(|v| v.trim().parse::<u64>().ok()).unwrap_or(0);
+        let field = |k: &str| {
+            status.lines().find_map(|l| l.strip_prefix(k)).and_then(|v| v.trim().parse::<u64>().ok()).unwrap_or(0)
+        };
         out.push((comm, cpu, field("voluntary_ctxt_switches:"), field("nonvoluntary_ctxt_switches:")));
     }
     Some(out)
@@ -167,7 +179,10 @@ fn main() -> anyhow::Result<()> {
         println!("    {name:18} x{n}: {cpu:6.2} s CPU, {vol:6} voluntary + {invol:6} involuntary switches");
     }
     println!("  lock-step graph without viewer : {a:8.0} ticks/s (mean)");
-    println!("  lock-step graph with viewer    : {b:8.0} ticks/s (mean), rrd {:.1} kB per tick", rrd as f64 / ticks as f64 / 1e3);
+    println!(
+        "  lock-step graph with viewer    : {b:8.0} ticks/s (mean), rrd {:.1} kB per tick",
+        rrd as f64 / ticks as f64 / 1e3
+    );
     println!("  slowdown (of the means)        : {:8.1} %", 100.0 * (1.0 - b / a));
     println!(
         "  slowdown per round            : median {median:.1} %, range {:.1} .. {:.1} %",

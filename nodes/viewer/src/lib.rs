@@ -16,9 +16,9 @@
 //! the run; the tick within the episode is in the episode text).
 
 pub mod entities;
+mod logger;
 pub mod node;
 pub mod replay;
-mod logger;
 pub mod rows;
 mod sink;
 pub mod tally;

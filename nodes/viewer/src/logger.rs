@@ -4,12 +4,11 @@ use crate::entities as ent;
 use crate::entities::plots;
 use crate::rows::{Row, RowBuffer, RowTime};
 use rerun::{Clear, Color, LineStrips2D, Points2D, RecordingStream, TextLog};
+use seg_msgs::topics::suffix;
 use seg_msgs::{
-    Clock, ControlCommand, EpisodeEvent, ExpertAction, LaserScan, Message, Pose2D, StepStatus, Time,
-    VehicleState,
+    Clock, ControlCommand, EpisodeEvent, ExpertAction, LaserScan, Message, Pose2D, StepStatus, Time, VehicleState,
 };
 use seg_world::{Env, EnvConfig, Lot, ObstacleKind, Pose2};
-use seg_msgs::topics::suffix;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::time::Duration;
@@ -271,7 +270,11 @@ impl SceneLogger {
             .unzip();
         self.rec.log_static(
             ent::SLOT_NUMBERS,
-            &Points2D::new(pos).with_labels(labels).with_radii([0.05_f32]).with_colors([SLOT_COLOR]).with_show_labels(true),
+            &Points2D::new(pos)
+                .with_labels(labels)
+                .with_radii([0.05_f32])
+                .with_colors([SLOT_COLOR])
+                .with_show_labels(true),
         )?;
         let walls: Vec<_> = self.lot.walls().iter().map(|w| closed(&w.corners())).collect();
         self.rec.log_static(
@@ -288,7 +291,10 @@ impl SceneLogger {
         };
         self.rec.log_static(ent::EV, &vehicle(EV_COLOR, "EV"))?;
         self.rec.log_static(ent::OV, &vehicle(OV_COLOR, "OV"))?;
-        self.rec.log_static(ent::EV_TRAIL, &LineStrips2D::update_fields().with_radii([TRAIL_RADIUS]).with_draw_order(TRAIL_ORDER))?;
+        self.rec.log_static(
+            ent::EV_TRAIL,
+            &LineStrips2D::update_fields().with_radii([TRAIL_RADIUS]).with_draw_order(TRAIL_ORDER),
+        )?;
         self.rec.log_static(
             ent::LIDAR_HITS,
             &Points2D::update_fields().with_colors([HIT_COLOR]).with_radii([0.08_f32]).with_draw_order(8.0_f32),
@@ -358,7 +364,6 @@ impl SceneLogger {
         r
     }
 
-
     fn log<AS: ?Sized + rerun::AsComponents>(&self, path: &str, what: &AS) {
         if let Err(e) = self.rec.log(path, what) {
             tracing::warn!("rerun: logging {path}: {e}");
@@ -391,7 +396,10 @@ impl SceneLogger {
             self.scalar(plots::EV_GEAR, f64::from(m.gear));
             let c = pose.advanced(self.opts.env.vehicle.center_offset_m());
             let p = [c.x_m, c.y_m];
-            let moved = self.trail.last().is_none_or(|(q, _)| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt() >= TRAIL_STEP_M);
+            let moved = self
+                .trail
+                .last()
+                .is_none_or(|(q, _)| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt() >= TRAIL_STEP_M);
             if moved {
                 self.trail.push((p, m.speed_mps));
                 if self.trail.len() > TRAIL_PIECE {
@@ -399,7 +407,13 @@ impl SceneLogger {
                     // last point.
                     let piece = format!("{}/{}", ent::EV_TRAIL, self.trail_pieces);
                     let (strips, colors) = self.trail_strips();
-                    self.log(&piece, &LineStrips2D::new(strips).with_colors(colors).with_radii([TRAIL_RADIUS]).with_draw_order(TRAIL_ORDER));
+                    self.log(
+                        &piece,
+                        &LineStrips2D::new(strips)
+                            .with_colors(colors)
+                            .with_radii([TRAIL_RADIUS])
+                            .with_draw_order(TRAIL_ORDER),
+                    );
                     self.trail_pieces += 1;
                     self.trail.drain(..TRAIL_PIECE);
                 }
@@ -425,7 +439,10 @@ impl SceneLogger {
     /// speed at its start.
     fn trail_strips(&self) -> (Vec<Vec<[f32; 2]>>, Vec<Color>) {
         let vmax = self.opts.env.vehicle.max_speed_mps;
-        self.trail.windows(2).map(|w| (vec![view(w[0].0), view(w[1].0)], Color::from(speed_color(w[0].1, vmax)))).unzip()
+        self.trail
+            .windows(2)
+            .map(|w| (vec![view(w[0].0), view(w[1].0)], Color::from(speed_color(w[0].1, vmax))))
+            .unzip()
     }
 
     fn scan(&mut self, scan: LaserScan) {
@@ -462,7 +479,8 @@ impl SceneLogger {
         let mut rays = Vec::new();
         for (r, d) in scan.ranges.iter().zip(&self.beams.1) {
             let hit = r.is_finite() && *r < scan.range_max;
-            let r = if r.is_finite() { f64::from(*r).min(f64::from(scan.range_max)) } else { f64::from(scan.range_max) };
+            let r =
+                if r.is_finite() { f64::from(*r).min(f64::from(scan.range_max)) } else { f64::from(scan.range_max) };
             let end = [o.x_m + r * (c * d[0] - s * d[1]), o.y_m + r * (s * d[0] + c * d[1])];
             if hit {
                 hits.push(view(end));
@@ -560,7 +578,10 @@ impl SceneLogger {
             .filter(|o| matches!(o.kind, ObstacleKind::ParkedCar { .. }))
             .map(|o| closed(&o.obb.corners()))
             .collect();
-        self.log(ent::PARKED, &LineStrips2D::new(parked).with_colors([PARKED_COLOR]).with_radii([0.06_f32]).with_draw_order(6.0_f32));
+        self.log(
+            ent::PARKED,
+            &LineStrips2D::new(parked).with_colors([PARKED_COLOR]).with_radii([0.06_f32]).with_draw_order(6.0_f32),
+        );
         let target = |slot: u8, color: [u8; 4], label: &str| -> Result<LineStrips2D, LogError> {
             let s = self.lot.slot(slot).map_err(|e| bad(e.to_string()))?;
             Ok(LineStrips2D::new([closed(&s.area().corners())])
@@ -582,7 +603,8 @@ impl SceneLogger {
         self.log(ent::EV_TRAIL, &Clear::recursive());
         self.log(ent::EV_PLAN, &empty);
         self.log(ent::OUTCOME, &Points2D::new(Vec::<[f32; 2]>::new()));
-        let task = seg_msgs::TaskType::try_from(sc.task_type).map_or_else(|_| format!("?{}", sc.task_type), |t| format!("{} ({t:?})", t.roman()));
+        let task = seg_msgs::TaskType::try_from(sc.task_type)
+            .map_or_else(|_| format!("?{}", sc.task_type), |t| format!("{} ({t:?})", t.roman()));
         let ov = if sc.has_ov { format!("OV -> S{}", sc.ov_slot) } else { "no OV".to_owned() };
         self.log(
             ent::EPISODES_LOG,
@@ -608,7 +630,11 @@ impl SceneLogger {
             x.yaw_error_deg,
             if x.strict_success { ", strict success" } else { "" }
         );
-        let level = if m.outcome == seg_msgs::Outcome::Success.to_wire() { rerun::TextLogLevel::INFO } else { rerun::TextLogLevel::WARN };
+        let level = if m.outcome == seg_msgs::Outcome::Success.to_wire() {
+            rerun::TextLogLevel::INFO
+        } else {
+            rerun::TextLogLevel::WARN
+        };
         self.log(ent::EPISODES_LOG, &TextLog::new(text).with_level(level));
         let slot = if self.episode == Some(m.episode) { self.ev_slot } else { 0 };
         if let Ok(s) = self.lot.slot(slot) {

@@ -155,7 +155,10 @@ pub fn run(params: &ViewerNodeParams, mut node: Node, logger: &mut SceneLogger) 
     }
     let stats = logger.stats();
     if stats.total_lost() > 0 {
-        tracing::warn!("{} messages of per-tick topics never came (or never found their ego state)", stats.total_lost());
+        tracing::warn!(
+            "{} messages of per-tick topics never came (or never found their ego state)",
+            stats.total_lost()
+        );
     }
     tracing::info!("{}", stats.summary());
     if !params.summary_path.is_empty() {

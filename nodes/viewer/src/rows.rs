@@ -152,7 +152,10 @@ impl RowBuffer {
                 TimeColumn::new_sequence("tick", b.tick.drain(..)),
                 TimeColumn::new_sequence("episode", b.episode.drain(..)),
             ];
-            let sent = b.columns().map_err(rerun::RecordingStreamError::from).and_then(|cols| rec.send_columns(*path, times, cols));
+            let sent = b
+                .columns()
+                .map_err(rerun::RecordingStreamError::from)
+                .and_then(|cols| rec.send_columns(*path, times, cols));
             if let Err(e) = sent {
                 tracing::warn!("rerun: logging {path}: {e}");
             }

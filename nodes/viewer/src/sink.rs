@@ -2,7 +2,9 @@
 
 use crate::entities as ent;
 use anyhow::Context;
-use rerun::blueprint::{Blueprint, BlueprintActivation, Horizontal, Spatial2DView, TextLogView, TimeSeriesView, Vertical};
+use rerun::blueprint::{
+    Blueprint, BlueprintActivation, Horizontal, Spatial2DView, TextLogView, TimeSeriesView, Vertical,
+};
 use rerun::{RecordingStream, RecordingStreamBuilder};
 use std::path::PathBuf;
 
@@ -59,8 +61,9 @@ impl SinkArgs {
 
     /// The chosen sink, or an error naming the flags (`what`: the command).
     pub fn require(&self, what: &str) -> anyhow::Result<Sink> {
-        self.sink()
-            .ok_or_else(|| anyhow::anyhow!("{what} needs a rerun sink: one of --spawn, --connect-rerun URL, --save FILE.rrd"))
+        self.sink().ok_or_else(|| {
+            anyhow::anyhow!("{what} needs a rerun sink: one of --spawn, --connect-rerun URL, --save FILE.rrd")
+        })
     }
 }
 
@@ -92,11 +95,16 @@ pub fn open_stream(sink: &Sink, recording_name: &str) -> anyhow::Result<Recordin
     let rec = match sink {
         Sink::Spawn { executable } => {
             let opts = rerun::SpawnOptions { executable_path: executable.clone(), ..Default::default() };
-            builder
-                .spawn_opts(&opts)
-                .with_context(|| format!("spawning the rerun viewer `{}` (install it: pip install rerun-sdk==0.36.3)", executable.as_deref().unwrap_or("rerun")))?
+            builder.spawn_opts(&opts).with_context(|| {
+                format!(
+                    "spawning the rerun viewer `{}` (install it: pip install rerun-sdk==0.36.3)",
+                    executable.as_deref().unwrap_or("rerun")
+                )
+            })?
         }
-        Sink::Connect(url) => builder.connect_grpc_opts(url.clone()).with_context(|| format!("connecting to the rerun viewer at {url}"))?,
+        Sink::Connect(url) => builder
+            .connect_grpc_opts(url.clone())
+            .with_context(|| format!("connecting to the rerun viewer at {url}"))?,
         Sink::Save(path) => {
             if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
                 std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

@@ -11,8 +11,15 @@ use seg_msgs::topics::suffix;
 use std::collections::{BTreeMap, BTreeSet};
 
 /// The topics that carry one message per tick of an episode.
-pub const PER_TICK_TOPICS: [&str; 7] =
-    [suffix::EGO_STATE, suffix::EGO_SCAN, suffix::EGO_CMD, suffix::EGO_EXPERT, suffix::OV_STATE, suffix::OV_EXPERT, suffix::STATUS];
+pub const PER_TICK_TOPICS: [&str; 7] = [
+    suffix::EGO_STATE,
+    suffix::EGO_SCAN,
+    suffix::EGO_CMD,
+    suffix::EGO_EXPERT,
+    suffix::OV_STATE,
+    suffix::OV_EXPERT,
+    suffix::STATUS,
+];
 
 /// Episodes kept open at most (a bound on memory for a viewer that never sees END).
 const MAX_OPEN: usize = 8;

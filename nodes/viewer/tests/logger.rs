@@ -4,14 +4,14 @@
 
 mod common;
 
-use common::{enc, start_event, state, scan};
+use common::{enc, scan, start_event, state};
 use rerun::RecordingStreamBuilder;
-use seg_msgs::VehicleState;
 use rerun::log::{Chunk, LogMsg};
+use seg_msgs::VehicleState;
 use seg_viewer::entities as ent;
 use seg_viewer::{LogError, SceneLogger, ViewerOptions};
-use std::collections::BTreeMap;
 use seg_world::TaskType;
+use std::collections::BTreeMap;
 
 #[test]
 fn logs_known_topics_counts_malformed_and_ignores_unknown() {

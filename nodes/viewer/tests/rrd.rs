@@ -39,12 +39,7 @@ fn rerun_python() -> PathBuf {
 fn summary(py: &Path, rrd: &Path) -> Value {
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/rrd_summary.py");
     let out = Command::new(py).arg(&script).arg(rrd).output().unwrap();
-    assert!(
-        out.status.success(),
-        "rrd_summary.py {} failed: {}",
-        rrd.display(),
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "rrd_summary.py {} failed: {}", rrd.display(), String::from_utf8_lossy(&out.stderr));
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
@@ -183,7 +178,11 @@ fn live_graph_and_its_recording_give_the_same_rrd() {
         assert_eq!(rows(&s, path), ticks, "live: {path} rows (ticks {ticks})\n{}", live.log_text());
     }
     // The trail: cleared at START, then one row per 5 cm moved (at most one per tick).
-    assert!(rows(&s, ent::EV_TRAIL) > 10 && rows(&s, ent::EV_TRAIL) <= ticks + 1, "live: trail rows {}", rows(&s, ent::EV_TRAIL));
+    assert!(
+        rows(&s, ent::EV_TRAIL) > 10 && rows(&s, ent::EV_TRAIL) <= ticks + 1,
+        "live: trail rows {}",
+        rows(&s, ent::EV_TRAIL)
+    );
     assert!((1..=ticks).contains(&rows(&s, ent::EV_PLAN)), "live: plan rows {}", rows(&s, ent::EV_PLAN));
 
     // The recording, converted without the stack: the same picture.
@@ -263,7 +262,8 @@ fn committed_sample_recording_converts() {
     // Every episode drives more than one trail piece (32 steps of 5 cm): the first piece
     // of each is logged once, to its own entity.
     assert_eq!(rows(&s, &format!("{}/0", ent::EV_TRAIL)), episodes, "sample: first trail piece rows");
-    let pieces = s["entities"].as_object().unwrap().keys().filter(|k| k.starts_with(&format!("{}/", ent::EV_TRAIL))).count();
+    let pieces =
+        s["entities"].as_object().unwrap().keys().filter(|k| k.starts_with(&format!("{}/", ent::EV_TRAIL))).count();
     assert!(pieces >= 2, "sample: trail pieces {pieces}");
 }
 

@@ -83,7 +83,10 @@ fn main() -> anyhow::Result<()> {
         // collect.toml's sim writes its summary into the run directory.
         let summary = read_run_summary(&run_dir.join("summary.json"))?;
         let (ticks, secs) = (summary.ticks, summary.wall_s);
-        anyhow::ensure!(ticks == graph_ticks, "tick counts differ: harness graph {graph_ticks}, launched graph {ticks}");
+        anyhow::ensure!(
+            ticks == graph_ticks,
+            "tick counts differ: harness graph {graph_ticks}, launched graph {ticks}"
+        );
         let mcap_bytes = std::fs::metadata(run_dir.join("collect.mcap")).map_or(0, |m| m.len());
         Some((secs, total_s, mcap_bytes))
     } else {
@@ -109,13 +112,24 @@ fn main() -> anyhow::Result<()> {
         "graph_bench: {} episodes ({per_cell} per cell, types i/ii/iii x S15/S16, epsilon {epsilon}), {ticks} ticks; {profile} build, {cpus} CPUs",
         specs.len()
     );
-    println!("  graph, lock-step, 4 processes (no recorder)        : {graph_s:8.3} s  {:8.0} ticks/s", graph_ticks as f64 / graph_s);
+    println!(
+        "  graph, lock-step, 4 processes (no recorder)        : {graph_s:8.3} s  {:8.0} ticks/s",
+        graph_ticks as f64 / graph_s
+    );
     if let Some((secs, total_s, bytes)) = launched {
-        println!("  seg-launch collect.toml, 5 processes (+ recorder)  : {secs:8.3} s  {:8.0} ticks/s", ticks as f64 / secs);
-        println!("    whole launch (start, readiness, MCAP finalised)  : {total_s:8.3} s  MCAP {:.2} MB", bytes as f64 / 1e6);
+        println!(
+            "  seg-launch collect.toml, 5 processes (+ recorder)  : {secs:8.3} s  {:8.0} ticks/s",
+            ticks as f64 / secs
+        );
+        println!(
+            "    whole launch (start, readiness, MCAP finalised)  : {total_s:8.3} s  MCAP {:.2} MB",
+            bytes as f64 / 1e6
+        );
     }
-    println!("  in-process rollout, 1 thread                       : {in_s:8.3} s  {:8.0} ticks/s", ticks as f64 / in_s);
+    println!(
+        "  in-process rollout, 1 thread                       : {in_s:8.3} s  {:8.0} ticks/s",
+        ticks as f64 / in_s
+    );
     println!("  graph (4 processes) / in-process time              : {:8.2}x", graph_s / in_s);
     Ok(())
 }
-

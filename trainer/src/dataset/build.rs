@@ -272,7 +272,12 @@ pub fn build(paths: &[PathBuf], cfg: &DatasetConfig, opts: &BuildOptions) -> Res
                     if opts.strict {
                         return Err(DatasetError::Dropped { file: path.clone(), episode: number, reason: r.detail });
                     }
-                    warnings.warn(format!("{} episode {number} dropped ({}): {}", path.display(), r.reason.as_str(), r.detail));
+                    warnings.warn(format!(
+                        "{} episode {number} dropped ({}): {}",
+                        path.display(),
+                        r.reason.as_str(),
+                        r.detail
+                    ));
                     dropped.push(DroppedEpisode { source, episode: number, reason: r.reason, detail: r.detail });
                 }
             }
@@ -355,7 +360,10 @@ pub fn build(paths: &[PathBuf], cfg: &DatasetConfig, opts: &BuildOptions) -> Res
             max: total_stats.max,
             term_means: term_stats.iter().filter(|(k, _)| *k != "total").map(|(k, v)| (k.clone(), v.mean)).collect(),
         },
-        sources: sources.iter().map(|s| SourceFile { path: s.path.clone(), bytes: s.bytes, hash: s.hash.clone() }).collect(),
+        sources: sources
+            .iter()
+            .map(|s| SourceFile { path: s.path.clone(), bytes: s.bytes, hash: s.hash.clone() })
+            .collect(),
         hash,
     };
     let summary = BuildSummary {

@@ -150,10 +150,8 @@ pub fn assemble<S: BuildHasher>(
         Ok(None) => return Err(reject(DropReason::Inconsistent, "END event has no outcome")),
         Err(e) => return Err(reject(DropReason::Inconsistent, format!("END event: {e}"))),
     };
-    let task_type = start
-        .scenario
-        .task_type()
-        .map_err(|e| reject(DropReason::BadScenario, format!("START scenario: {e}")))?;
+    let task_type =
+        start.scenario.task_type().map_err(|e| reject(DropReason::BadScenario, format!("START scenario: {e}")))?;
     let scenario = scenario_from_msg(&start.scenario)
         .map_err(|e| reject(DropReason::BadScenario, format!("START scenario: {e}")))?;
     let has_ov = scenario.ov_start.is_some();
@@ -235,8 +233,7 @@ pub fn assemble<S: BuildHasher>(
     }
 
     // The replay.
-    let ego: Vec<VehicleState> =
-        ticks.iter().filter_map(|t| t.ego.as_ref()).map(vehicle_state_from_msg).collect();
+    let ego: Vec<VehicleState> = ticks.iter().filter_map(|t| t.ego.as_ref()).map(vehicle_state_from_msg).collect();
     let ov: Vec<Option<VehicleState>> = ticks.iter().map(|t| t.ov.as_ref().map(vehicle_state_from_msg)).collect();
     let mut env = Env::with_scenario(cfg.env.clone(), &scenario)
         .map_err(|e| reject(DropReason::BadScenario, format!("the world rejects the START scenario: {e}")))?;
@@ -278,11 +275,8 @@ pub fn assemble<S: BuildHasher>(
             return Err(missing(k, EGO_CMD));
         };
         let ev_action = action_from_cmd(cmd);
-        let ov_action = if has_ov {
-            Some(action_from_cmd(t.ov_cmd.as_ref().ok_or_else(|| missing(k, OV_CMD))?))
-        } else {
-            None
-        };
+        let ov_action =
+            if has_ov { Some(action_from_cmd(t.ov_cmd.as_ref().ok_or_else(|| missing(k, OV_CMD))?)) } else { None };
         let st = env.step(ev_action, ov_action);
         let same = st.collision.is_some() == status.collision
             && st.ev_parked == status.ev_parked
@@ -314,12 +308,8 @@ pub fn assemble<S: BuildHasher>(
     let ov_final = env.ov().copied();
 
     // The terminal scan, and the check of the lidar geometry on the last recorded tick.
-    let lidar = Lidar::new(LidarConfig {
-        beams,
-        range_max_m: f64::from(range_max),
-        range_min_m: f64::from(range_min),
-    })
-    .map_err(|e| reject(DropReason::Inconsistent, format!("{EGO_SCAN} geometry: {e}")))?;
+    let lidar = Lidar::new(LidarConfig { beams, range_max_m: f64::from(range_max), range_min_m: f64::from(range_min) })
+        .map_err(|e| reject(DropReason::Inconsistent, format!("{EGO_SCAN} geometry: {e}")))?;
     let params = &cfg.env.vehicle;
     let cast = |ego: &VehicleState, ov: Option<&VehicleState>| {
         let others: Vec<_> = ov.map(|o| params.footprint(&o.pose)).into_iter().collect();
@@ -327,11 +317,8 @@ pub fn assemble<S: BuildHasher>(
     };
     let last = ticks.len() - 1;
     let recast = cast(&ego[last], ov[last].as_ref());
-    let recast_error = recast
-        .iter()
-        .zip(&tick_scans[last].ranges)
-        .map(|(a, b)| f64::from((a - b).abs()))
-        .fold(0.0, f64::max);
+    let recast_error =
+        recast.iter().zip(&tick_scans[last].ranges).map(|(a, b)| f64::from((a - b).abs())).fold(0.0, f64::max);
     let terminal_scan = cast(&ev_final, ov_final.as_ref());
 
     let mut ego = ego;

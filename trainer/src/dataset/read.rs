@@ -53,8 +53,7 @@ pub fn expand(paths: &[PathBuf], warnings: &mut Warnings) -> Result<Vec<PathBuf>
     let mut out: Vec<PathBuf> = Vec::new();
     let mut seen: Vec<PathBuf> = Vec::new();
     for path in paths {
-        let meta =
-            std::fs::metadata(path).map_err(|source| BagError::Open { path: path.clone(), source })?;
+        let meta = std::fs::metadata(path).map_err(|source| BagError::Open { path: path.clone(), source })?;
         let files = if meta.is_dir() {
             let mut names: Vec<PathBuf> = std::fs::read_dir(path)
                 .map_err(|source| BagError::Open { path: path.clone(), source })?
@@ -327,10 +326,12 @@ fn dispatch(out: &mut FileRead, topic: &'static str, m: &BagMessage) -> Result<(
         }
         EGO_SCAN => {
             let s: LaserScan = decode(m)?;
-            out.scans
-                .entry(m.log_time_ns)
-                .and_modify(|r| r.count += 1)
-                .or_insert(RecordedScan { ranges: s.ranges, range_min: s.range_min, range_max: s.range_max, count: 1 });
+            out.scans.entry(m.log_time_ns).and_modify(|r| r.count += 1).or_insert(RecordedScan {
+                ranges: s.ranges,
+                range_min: s.range_min,
+                range_max: s.range_max,
+                count: 1,
+            });
         }
         EPISODE => {
             let e: EpisodeEvent = decode(m)?;

@@ -328,7 +328,8 @@ pub fn render(path: &Path, file_bytes: u64, meta: &DatasetMeta, build: Option<&B
         }
         let _ = writeln!(s);
     }
-    let _ = writeln!(s, "\n  {:<10} {:>10} {:>10} {:>10} {:>10} {:>8}", "reward", "mean", "std", "min", "max", "nonzero");
+    let _ =
+        writeln!(s, "\n  {:<10} {:>10} {:>10} {:>10} {:>10} {:>8}", "reward", "mean", "std", "min", "max", "nonzero");
     for name in ["goal", "progress", "collision", "unsafe", "total"] {
         if let Some(t) = b.reward.get(name) {
             let _ = writeln!(
@@ -346,7 +347,8 @@ pub fn render(path: &Path, file_bytes: u64, meta: &DatasetMeta, build: Option<&B
     );
     let _ = writeln!(s, "\n  sources:");
     for (i, src) in b.sources.iter().enumerate() {
-        let state = if src.finalised { "finalised".to_owned() } else { format!("TRUNCATED, {} bytes lost", src.lost_bytes) };
+        let state =
+            if src.finalised { "finalised".to_owned() } else { format!("TRUNCATED, {} bytes lost", src.lost_bytes) };
         let _ = writeln!(
             s,
             "  [{i}] {} ({}, {state}, {} messages, {} malformed) {}: {} of {} episodes used",

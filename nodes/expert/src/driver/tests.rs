@@ -167,7 +167,8 @@ fn waiting_driver_drives_until_the_other_moves_then_yields_and_plans_afresh() {
 
 #[test]
 fn without_yield_on_motion_a_waiting_driver_holds_from_the_first_tick() {
-    let Waiting { params, mut d, calls, own, other } = waiting(ExpertConfig { yield_on_motion_mps: None, ..noise_free() });
+    let Waiting { params, mut d, calls, own, other } =
+        waiting(ExpertConfig { yield_on_motion_mps: None, ..noise_free() });
     for tick in 0..20 {
         let o = OtherVehicle { state: other, footprint: params.footprint(&other.pose), parked: false };
         let out = d.act(&input(tick, own, Some(o)));
@@ -213,8 +214,16 @@ fn planning_failures_end_in_failed_without_panicking() {
     let params = VehicleParams::default();
     let count = Rc::new(RefCell::new(0));
     let cfg = ExpertConfig { max_plan_attempts: 3, plan_retry_interval_ticks: 4, ..noise_free() };
-    let mut d = ExpertDriver::with_planner(Failing(count.clone()), cfg, &params, world.clone(), Pose2::new(5.0, 0.0, 0.0), Priority::Go, 0)
-        .expect("driver");
+    let mut d = ExpertDriver::with_planner(
+        Failing(count.clone()),
+        cfg,
+        &params,
+        world.clone(),
+        Pose2::new(5.0, 0.0, 0.0),
+        Priority::Go,
+        0,
+    )
+    .expect("driver");
     let own = VehicleState::at_rest(ev_start(&world, 0.1, 0.5));
     let mut statuses = Vec::new();
     for tick in 0..40 {

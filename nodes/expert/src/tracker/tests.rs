@@ -119,7 +119,14 @@ fn tracks_arcs_with_bounded_error() {
     let params = VehicleParams::default();
     let rmin = params.min_turning_radius_m();
     let cases = [
-        ("arc R=6 m", PathBuilder::new(Pose2::default()).straight(5.0, Gear::Forward).arc(6.0, PI / 2.0, Gear::Forward).straight(5.0, Gear::Forward).build()),
+        (
+            "arc R=6 m",
+            PathBuilder::new(Pose2::default())
+                .straight(5.0, Gear::Forward)
+                .arc(6.0, PI / 2.0, Gear::Forward)
+                .straight(5.0, Gear::Forward)
+                .build(),
+        ),
         (
             "S-curve at 1.1 R_min",
             PathBuilder::new(Pose2::default())
@@ -163,7 +170,10 @@ fn tracks_cusps_and_reverse_into_a_slot() {
                 .straight(2.0, Gear::Forward)
                 .build(),
         ),
-        ("reverse only", PathBuilder::new(Pose2::default()).straight(4.0, Gear::Reverse).arc(6.0, PI / 2.0, Gear::Reverse).build()),
+        (
+            "reverse only",
+            PathBuilder::new(Pose2::default()).straight(4.0, Gear::Reverse).arc(6.0, PI / 2.0, Gear::Reverse).build(),
+        ),
     ];
     for (name, path) in cases {
         let r = run(&path, VehicleState::at_rest(Pose2::default()), true, 900);
