@@ -78,6 +78,13 @@ impl Algo {
     }
 }
 
+/// TD3-BC's actor loss (Fujimoto & Gu 2021): `-lambda Q + mean (a - target)^2`, with
+/// `lambda = alpha / mean|Q|` held constant (no gradient through it).
+fn td3bc_actor_loss(q: &Tensor, a: &Tensor, target: &Tensor, alpha: f64) -> Tensor {
+    let lambda = alpha / (q.abs().mean(Kind::Float).detach() + 1e-6);
+    -q.mean(Kind::Float) * lambda + (a - target).square().mean(Kind::Float)
+}
+
 /// Stage 1 or stage 2.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Stage {
@@ -538,8 +545,7 @@ impl Learner {
             Algo::Td3Bc => {
                 let a = self.actor.net.act(s_d);
                 let q1 = critic.net.forward_frozen(s_d, &a.unsqueeze(1)).get(0).squeeze_dim(-1);
-                let lambda = self.cfg.td3bc.alpha / (q1.abs().mean(Kind::Float).detach() + 1e-6);
-                let loss = -q1.mean(Kind::Float) * lambda + (&a - self.bc_target(b)).square().mean(Kind::Float);
+                let loss = td3bc_actor_loss(&q1, &a, self.bc_target(b), self.cfg.td3bc.alpha);
                 out.push((Metric::ActorLoss, loss.detach()));
                 (Some(loss), None)
             }
@@ -561,12 +567,9 @@ impl Learner {
                 let a = self.actor.net.act(s_d);
                 let q =
                     CriticEnsemble::min_over_members(&critic.net.forward_frozen(s_d, &a.unsqueeze(1))).squeeze_dim(-1);
-                let bc_alpha = self.cfg.cql.bc_alpha;
-                let loss = if bc_alpha > 0.0 {
+                let loss = if self.cfg.cql.bc_alpha > 0.0 {
                     // TD3-BC's actor on CQL's critics (`cql.bc_alpha`).
-                    let lambda = bc_alpha / (q.abs().mean(Kind::Float).detach() + 1e-6);
-                    let bc = (&a - self.bc_target(b)).square().mean(Kind::Float);
-                    -(q.mean(Kind::Float) * lambda) + bc
+                    td3bc_actor_loss(&q, &a, self.bc_target(b), self.cfg.cql.bc_alpha)
                 } else {
                     -q.mean(Kind::Float)
                 };

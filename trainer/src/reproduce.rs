@@ -22,9 +22,9 @@ use crate::Algo;
 use crate::config::TrainConfig;
 use crate::fit::{FitOptions, fit};
 use anyhow::Context;
-use seg_policy::eval::{EVAL_SEED, EvalOptions, EvalRun, Split, check_disjoint, render_episodes};
+use seg_policy::eval::{EVAL_SEED, EvalOptions, EvalRun, OOD_SLOTS, Split, check_disjoint, render_episodes};
 use seg_sim::report::Table;
-use seg_world::TaskType;
+use seg_world::{SLOT_COUNT, TaskType};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -101,7 +101,7 @@ fn why(set: &str) -> Option<&'static str> {
 /// Every slot of the lot but the out-of-distribution pair S11/S12: the wide collection
 /// of the main job and of the beyond-the-paper preset.
 pub fn wide_slots() -> Vec<u8> {
-    (1..=32).filter(|s| *s != 11 && *s != 12).collect()
+    (1..=SLOT_COUNT).filter(|s| !OOD_SLOTS.contains(s)).collect()
 }
 
 /// Data set settings.
@@ -304,7 +304,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
     anyhow::ensure!(!cfg.eval.types.is_empty(), "eval.types is empty");
     anyhow::ensure!(!cfg.collect.slots.is_empty(), "collect.slots is empty");
     anyhow::ensure!(
-        cfg.collect.slots.iter().all(|s| (1..=32).contains(s) && *s != 11 && *s != 12),
+        cfg.collect.slots.iter().all(|s| (1..=SLOT_COUNT).contains(s) && !OOD_SLOTS.contains(s)),
         "collect.slots {:?}: slots are 1..=32 and never 11 or 12 (the out-of-distribution split)",
         cfg.collect.slots
     );

@@ -424,17 +424,32 @@ pub fn breakdown(episodes: &[EvalEpisode]) -> String {
 pub fn shadow_summary(episodes: &[EvalEpisode]) -> Option<String> {
     use std::collections::BTreeMap;
     use std::fmt::Write as _;
+    /// Sums over ticks: count, |accel diff|, |steer diff|, ticks in the other gear.
     #[derive(Default)]
-    struct Acc {
-        episodes: usize,
+    struct Sums {
         n: usize,
         accel: f64,
         steer: f64,
         gear: usize,
-        last_n: usize,
-        last_accel: f64,
-        last_steer: f64,
-        last_gear: usize,
+    }
+    impl Sums {
+        fn add(&mut self, da: f64, ds: f64, gear: usize) {
+            self.n += 1;
+            self.accel += da;
+            self.steer += ds;
+            self.gear += gear;
+        }
+        fn means(&self) -> (f64, f64, f64) {
+            let n = self.n.max(1) as f64;
+            (self.accel / n, self.steer / n, 100.0 * self.gear as f64 / n)
+        }
+    }
+    /// A cell: its episodes, every tick, the last 3 s of each episode.
+    #[derive(Default)]
+    struct Acc {
+        episodes: usize,
+        all: Sums,
+        last: Sums,
     }
     if episodes.iter().all(|e| e.shadow.is_empty()) {
         return None;
@@ -447,15 +462,9 @@ pub fn shadow_summary(episodes: &[EvalEpisode]) -> Option<String> {
         for (i, r) in e.shadow.iter().enumerate() {
             let (da, ds) = (f64::from((r[0] - r[3]).abs()), f64::from((r[1] - r[4]).abs()));
             let gear = usize::from((r[2] >= 0.0) != (r[5] >= 0.0));
-            acc.n += 1;
-            acc.accel += da;
-            acc.steer += ds;
-            acc.gear += gear;
+            acc.all.add(da, ds, gear);
             if i >= last_from {
-                acc.last_n += 1;
-                acc.last_accel += da;
-                acc.last_steer += ds;
-                acc.last_gear += gear;
+                acc.last.add(da, ds, gear);
             }
         }
     }
@@ -464,17 +473,11 @@ pub fn shadow_summary(episodes: &[EvalEpisode]) -> Option<String> {
          |---|---|---|---:|---:|---:|---:|---:|---:|---:|\n",
     );
     for ((t, slot, outcome), a) in &cells {
-        let (n, l) = (a.n.max(1) as f64, a.last_n.max(1) as f64);
+        let ((aa, sa, ga), (al, sl, gl)) = (a.all.means(), a.last.means());
         let _ = writeln!(
             s,
-            "| {t} | S{slot} | {outcome} | {} | {:.3} | {:.3} | {:.1} | {:.3} | {:.3} | {:.1} |",
-            a.episodes,
-            a.accel / n,
-            a.steer / n,
-            100.0 * a.gear as f64 / n,
-            a.last_accel / l,
-            a.last_steer / l,
-            100.0 * a.last_gear as f64 / l
+            "| {t} | S{slot} | {outcome} | {} | {aa:.3} | {sa:.3} | {ga:.1} | {al:.3} | {sl:.3} | {gl:.1} |",
+            a.episodes
         );
     }
     Some(s)

@@ -3,7 +3,8 @@
 //! 240 episodes per task type and split. Both parked every type i episode of S15 in
 //! certification (120 of 120), so the first of them must park here too: a change to
 //! the checkpoint format, the normaliser, the observation or the executor that broke
-//! them would show as a failure of this test.
+//! them would show as a failure of this test. The shadow expert diagnostic is tested
+//! on the same checkpoint.
 
 // Test helpers outside #[test] fns unwrap too: a failed unwrap is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -41,4 +42,32 @@ fn committed_checkpoints_load_and_park_a_certified_episode() {
             s15.result.outcome
         );
     }
+}
+
+/// `--shadow`: one row per tick beside the policy's own action, and the summary has the
+/// episode's cell; the policy's action column is the one the episode executed from.
+#[test]
+fn shadow_expert_rows_follow_every_tick_of_the_policy() {
+    let dir = model("best");
+    let opts = EvalOptions {
+        types: vec![TaskType::I],
+        split: Split::Id,
+        episodes_per_cell: 1,
+        shadow: true,
+        ..EvalOptions::default()
+    };
+    let run = evaluate(&dir, &opts, &|_, _| {}).unwrap();
+    let e = run.episodes.iter().find(|e| e.slot == 15).unwrap();
+    assert_eq!(e.shadow.len(), e.ticks as usize, "one shadow row per tick");
+    assert_eq!(e.shadow.len(), e.ev_actions.len());
+    // The expert's proposal is a real one (it steers somewhere in the episode) and
+    // differs from the policy's action (two different drivers).
+    assert!(e.shadow.iter().any(|r| r[4].abs() > 0.05), "the shadow expert never steered");
+    assert!(e.shadow.iter().any(|r| (r[0] - r[3]).abs() > 1e-3));
+    let md = seg_policy::eval::shadow_summary(&run.episodes).unwrap();
+    assert!(md.contains("| i | S15 | success | 1 |"), "{md}");
+    // Without --shadow, no rows and no summary.
+    let plain = evaluate(&dir, &EvalOptions { shadow: false, ..opts }, &|_, _| {}).unwrap();
+    assert!(plain.episodes.iter().all(|e| e.shadow.is_empty()));
+    assert!(seg_policy::eval::shadow_summary(&plain.episodes).is_none());
 }
