@@ -30,6 +30,12 @@ pub struct NetConfig {
     pub critic_hidden: Vec<usize>,
     /// The discrete action grid the policy's actions are projected onto.
     pub grid: ActionGrid,
+    /// Near-field pose features appended to the heads' state (`z ++ m ++ q`), one triple
+    /// `(tanh(dx / s), tanh(dy / s), tanh(dyaw * POSE_YAW_LEVER_M / s))` per scale `s`
+    /// (metres) of the raw target pose. Empty (the default, the paper's state): the
+    /// pose reaches the heads only through `z`, z-scored over the data set, where 10 cm
+    /// near the slot is about 0.006 of an input unit; a 1 m scale makes it 0.1.
+    pub pose_scales_m: Vec<f64>,
 }
 
 impl Default for NetConfig {
@@ -44,6 +50,7 @@ impl Default for NetConfig {
             actor_hidden: vec![256, 256],
             critic_hidden: vec![128, 128],
             grid: ActionGrid::default(),
+            pose_scales_m: Vec::new(),
         }
     }
 }
@@ -53,6 +60,9 @@ impl Default for NetConfig {
 pub const MOTION_DIM: usize = 3;
 /// Width of the target pose `p = (dx, dy, dyaw)`.
 pub const POSE_DIM: usize = 3;
+/// The lever (metres) that turns the heading error into a length for the near-field
+/// pose features ([`NetConfig::pose_scales_m`]): 1 degree is 4.4 cm at 2.5 m.
+pub const POSE_YAW_LEVER_M: f64 = 2.5;
 /// Width of an action `(a1, a2, a3)`.
 pub const ACTION_DIM: usize = 3;
 
@@ -69,6 +79,7 @@ impl NetConfig {
             actor_hidden: vec![32, 32],
             critic_hidden: vec![32, 32],
             grid: ActionGrid::default(),
+            pose_scales_m: Vec::new(),
         }
     }
 
@@ -90,12 +101,15 @@ impl NetConfig {
         if self.actor_hidden.contains(&0) || self.critic_hidden.contains(&0) {
             return bad("hidden widths must be > 0".to_owned());
         }
+        if let Some(s) = self.pose_scales_m.iter().find(|s| !(s.is_finite() && **s > 0.0)) {
+            return bad(format!("pose_scales_m must be finite and > 0 (got {s})"));
+        }
         ActionGrid::new(self.grid.n).map_err(|e| NetError::Config(e.to_string()))?;
         Ok(())
     }
 
-    /// Width of the heads' state input `z ++ m`.
+    /// Width of the heads' state input `z ++ m ++ q` (`q`: [`Self::pose_scales_m`]).
     pub fn state_dim(&self) -> usize {
-        self.d_model + MOTION_DIM
+        self.d_model + MOTION_DIM + POSE_DIM * self.pose_scales_m.len()
     }
 }

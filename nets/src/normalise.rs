@@ -153,8 +153,28 @@ pub struct Features {
     pub scan: Tensor,
     /// `p_t`, `[B, 3]`.
     pub pose: Tensor,
-    /// `m_t`, `[B, 2]`.
+    /// `m_t`, `[B, 3]`.
     pub motion: Tensor,
+    /// `p_t` as given (metres, radians), `[B, 3]`: the near-field features' input.
+    pub pose_raw: Tensor,
+}
+
+impl Features {
+    /// The heads' state input `z ++ m ++ q`: `q` holds, per scale `s` of
+    /// `pose_scales_m` (metres), `tanh(dx / s), tanh(dy / s), tanh(dyaw * lever / s)`
+    /// ([`crate::config::POSE_YAW_LEVER_M`]); nothing when `pose_scales_m` is empty.
+    pub fn state(&self, z: &Tensor, pose_scales_m: &[f64]) -> Tensor {
+        let mut parts = vec![z.shallow_clone(), self.motion.shallow_clone()];
+        if !pose_scales_m.is_empty() {
+            let lever = Tensor::from_slice(&[1.0f32, 1.0, crate::config::POSE_YAW_LEVER_M as f32])
+                .to_device(self.pose_raw.device());
+            let scaled = &self.pose_raw * lever;
+            for s in pose_scales_m {
+                parts.push((&scaled / *s).tanh());
+            }
+        }
+        Tensor::cat(&parts, 1)
+    }
 }
 
 impl NormTensors {
@@ -165,6 +185,6 @@ impl NormTensors {
         let scan = (obs.scans_m.select(1, k - 1) - &self.scan_mean) * &self.scan_inv_std;
         let pose = (&obs.pose - &self.pose_mean) * &self.pose_inv_std;
         let motion = (&obs.motion - &self.motion_mean) * &self.motion_inv_std;
-        Features { diffs, scan, pose, motion }
+        Features { diffs, scan, pose, motion, pose_raw: obs.pose.shallow_clone() }
     }
 }

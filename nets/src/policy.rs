@@ -107,7 +107,7 @@ impl Policy {
         Ok(tch::no_grad(|| {
             let f = self.norm.apply(obs);
             let z = self.encoder.net.forward(&f);
-            self.actor.net.act(&Tensor::cat(&[z, f.motion], 1))
+            self.actor.net.act(&f.state(&z, &self.meta.net.pose_scales_m))
         }))
     }
 

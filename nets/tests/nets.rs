@@ -104,6 +104,46 @@ fn frozen_forward_sends_no_gradient_to_the_critic() {
     assert!(f64::try_from(actions.grad().abs().sum(Kind::Float)).unwrap() > 0.0);
 }
 
+/// The heads' state `z ++ m ++ q`: without scales it is `z ++ m`; with scales (1 m,
+/// 4 m) it appends `tanh` of the raw pose (heading times the lever) per scale, whatever
+/// the normaliser, and an actor built for that config takes it.
+#[test]
+fn near_field_pose_features_extend_the_heads_state() {
+    let cfg = NetConfig { pose_scales_m: vec![1.0, 4.0], ..NetConfig::tiny(3, 12) };
+    assert_eq!(cfg.state_dim(), NetConfig::tiny(3, 12).state_dim() + 6);
+    let norm = Normaliser::fixed(12, 50.0).tensors(Device::Cpu);
+    let mut o = obs(2, 3, 12);
+    o.pose = Tensor::from_slice(&[0.1f32, -0.2, 0.02, 30.0, 2.0, -1.0]).reshape([2, 3]);
+    let f = norm.apply(&o);
+    let z = Tensor::zeros([2, cfg.d_model as i64], (Kind::Float, Device::Cpu));
+    assert!(f.state(&z, &[]).equal(&Tensor::cat(&[&z, &f.motion], 1)));
+    let s = f.state(&z, &cfg.pose_scales_m);
+    assert_eq!(s.size(), vec![2, cfg.state_dim() as i64]);
+    let q = Vec::<f32>::try_from(s.narrow(1, (cfg.d_model + seg_nets::MOTION_DIM) as i64, 6).reshape([-1])).unwrap();
+    let lever = seg_nets::config::POSE_YAW_LEVER_M as f32;
+    let want = [
+        0.1f32.tanh(),
+        (-0.2f32).tanh(),
+        (0.02 * lever).tanh(),
+        (0.1f32 / 4.0).tanh(),
+        (-0.2f32 / 4.0).tanh(),
+        (0.02 * lever / 4.0).tanh(),
+        30.0f32.tanh(),
+        2.0f32.tanh(),
+        (-lever).tanh(),
+        (30.0f32 / 4.0).tanh(),
+        (2.0f32 / 4.0).tanh(),
+        (-lever / 4.0).tanh(),
+    ];
+    for (i, (g, w)) in q.iter().zip(want).enumerate() {
+        assert!((g - w).abs() < 1e-6, "feature {i}: {g} != {w}");
+    }
+    let actor = Part::build(Device::Cpu, |p| Ok(Actor::new(p, &cfg, PolicyHead::Deterministic))).unwrap();
+    assert_eq!(actor.net.act(&s).size(), vec![2, 3]);
+    let bad = NetConfig { pose_scales_m: vec![0.0], ..NetConfig::tiny(3, 12) };
+    assert!(bad.validate().unwrap_err().to_string().contains("pose_scales_m"));
+}
+
 #[test]
 fn encoder_output_depends_on_every_input() {
     tch::manual_seed(2);
@@ -185,7 +225,7 @@ fn save_policy(dir: &std::path::Path, cfg: &NetConfig, head: PolicyHead) -> (std
     let a = tch::no_grad(|| {
         let f = norm.apply(&o);
         let z = enc.net.forward(&f);
-        actor.net.act(&Tensor::cat(&[z, f.motion.shallow_clone()], 1))
+        actor.net.act(&f.state(&z, &cfg.pose_scales_m))
     });
     (path, o, a)
 }

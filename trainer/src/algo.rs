@@ -397,7 +397,7 @@ impl Learner {
     pub fn losses(&self, b: &Batch) -> Losses {
         let f = self.norm.apply(&b.obs);
         let z = self.encoder.net.forward(&f);
-        let s = Tensor::cat(&[&z, &f.motion], 1);
+        let s = f.state(&z, &self.cfg.net.pose_scales_m);
         let mut scalars = Vec::new();
         if self.stage == Stage::Pretrain || self.algo == Algo::Bc {
             let target = self.bc_target(b);
@@ -458,7 +458,7 @@ impl Learner {
             let Some(t) = &self.targets else { return b.reward.zeros_like() };
             let nf = self.norm.apply(&b.next_obs);
             let z2 = t.encoder.net.forward(&nf);
-            let s2 = Tensor::cat(&[&z2, &nf.motion], 1);
+            let s2 = nf.state(&z2, &self.cfg.net.pose_scales_m);
             let (a2, log_prob) = match self.algo {
                 Algo::Td3Bc => {
                     let a = t.actor.net.act(&s2);

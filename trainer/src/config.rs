@@ -228,6 +228,12 @@ pub struct SamplingConfig {
     pub near_target_m: f64,
     /// The weight of those transitions (1: off).
     pub near_target_weight: f64,
+    /// Transitions of the episodes whose expert switches gear (its proposal's `a3`
+    /// changes sign: a multi-point manoeuvre, as into the row-end slots S16 and S17)
+    /// weigh this many times as much (on top of the other weights; 1: off). On data
+    /// of every slot they are a few per cent, and a policy trained on them drives the
+    /// one-sweep entry of the other slots into S16 (docs/findings, 2026-12-22).
+    pub cusp_episode_weight: f64,
 }
 
 impl Default for SamplingConfig {
@@ -238,6 +244,7 @@ impl Default for SamplingConfig {
             setoff_share: 0.0,
             near_target_m: 0.0,
             near_target_weight: 1.0,
+            cusp_episode_weight: 1.0,
         }
     }
 }
@@ -357,6 +364,10 @@ impl TrainConfig {
         }
         if !(0.0..1.0).contains(&self.sampling.setoff_share) {
             return bad(format!("sampling.setoff_share = {} must be in [0, 1)", self.sampling.setoff_share));
+        }
+        let cusp = self.sampling.cusp_episode_weight;
+        if !(cusp.is_finite() && cusp > 0.0) {
+            return bad(format!("sampling.cusp_episode_weight = {cusp} must be finite and > 0"));
         }
         if self.td3bc.policy_delay == 0 {
             return bad("td3bc.policy_delay must be >= 1".into());

@@ -534,7 +534,8 @@ impl Dataset {
     /// The sampler of `cfg` for this data set.
     pub fn sampler(&self, cfg: &SamplingConfig) -> Result<Sampler, DataError> {
         let near = cfg.near_target_m > 0.0 && cfg.near_target_weight != 1.0;
-        if cfg.still_run_cap_ticks == 0 && cfg.setoff_share <= 0.0 && !near {
+        let cusp = cfg.cusp_episode_weight != 1.0;
+        if cfg.still_run_cap_ticks == 0 && cfg.setoff_share <= 0.0 && !near && !cusp {
             return Ok(Sampler::uniform());
         }
         let v = Vec::<f32>::try_from(self.motion.select(1, 0).to_device(Device::Cpu))
@@ -555,6 +556,16 @@ impl Dataset {
                 100.0 * n_near as f64 / w.len().max(1) as f64,
                 cfg.near_target_m,
                 cfg.near_target_weight
+            );
+        }
+        if cusp {
+            let gear = Vec::<f32>::try_from(self.expert_proposal.select(1, 2).to_device(Device::Cpu))
+                .map_err(|e| fmt_err(&self.path, format!("reading expert proposals: {e}")))?;
+            let (n_ep, n_tr) = weight_cusp_episodes(&mut w, &ep, &gear, cfg.cusp_episode_weight);
+            tracing::info!(
+                "sampling: {n_ep} episodes ({:.1} % of the transitions) switch gear, weighted x{}",
+                100.0 * n_tr as f64 / w.len().max(1) as f64,
+                cfg.cusp_episode_weight
             );
         }
         let n_still = v.iter().filter(|x| x.abs() < still).count();
@@ -655,6 +666,29 @@ pub fn weight_near_target(w: &mut [f64], pose: &[f32], radius_m: f64, weight: f6
         }
     }
     n
+}
+
+/// Multiplies by `weight` the weights of every transition of the episodes (`episode`,
+/// rows in episode order) whose expert gear `gear` (the proposal's `a3`: `>= 0`
+/// forward) changes within the episode; returns `(episodes, transitions)` weighted
+/// (see [`SamplingConfig::cusp_episode_weight`]).
+pub fn weight_cusp_episodes(w: &mut [f64], episode: &[i64], gear: &[f32], weight: f64) -> (usize, usize) {
+    let (mut n_ep, mut n_tr) = (0, 0);
+    let mut i = 0;
+    while i < episode.len() {
+        let mut j = i;
+        while j < episode.len() && episode[j] == episode[i] {
+            j += 1;
+        }
+        let forward = gear[i] >= 0.0;
+        if gear[i..j].iter().any(|g| (*g >= 0.0) != forward) {
+            w[i..j].iter_mut().for_each(|x| *x *= weight);
+            n_ep += 1;
+            n_tr += j - i;
+        }
+        i = j;
+    }
+    (n_ep, n_tr)
 }
 
 /// Draws transition indices: uniformly, or in proportion to per-transition weights.
@@ -758,6 +792,18 @@ mod sampler_tests {
         let mut w = vec![1.0, 0.5, 1.0, 1.0];
         assert_eq!(weight_near_target(&mut w, &pose, 5.0, 4.0), 2);
         assert_eq!(w, vec![1.0, 2.0, 4.0, 1.0]);
+    }
+
+    #[test]
+    fn cusp_episodes_are_weighted_whole() {
+        // Episode 0 forward only, 1 forward-reverse-forward, 2 reverse only, 3 one
+        // tick forward then reverse.
+        let episode = [0, 0, 0, 1, 1, 1, 1, 2, 2, 3, 3];
+        let gear = [1.0, 1.0, 0.0, 1.0, -1.0, -1.0, 1.0, -1.0, -1.0, 1.0, -0.5];
+        let mut w = vec![1.0; 11];
+        w[4] = 0.5;
+        assert_eq!(weight_cusp_episodes(&mut w, &episode, &gear, 3.0), (2, 6));
+        assert_eq!(w, [1.0, 1.0, 1.0, 3.0, 1.5, 3.0, 3.0, 1.0, 1.0, 3.0, 3.0]);
     }
 
     #[test]

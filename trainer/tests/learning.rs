@@ -332,7 +332,7 @@ fn save_then_load_gives_identical_actions() {
         let ours = tch::no_grad(|| {
             let f = l.normaliser.tensors(Device::Cpu).apply(&b.obs);
             let z = l.encoder.net.forward(&f);
-            l.actor.net.act(&tch::Tensor::cat(&[z, f.motion], 1))
+            l.actor.net.act(&f.state(&z, &cfg.net.pose_scales_m))
         });
         assert!(p.act(&b.obs).unwrap().equal(&ours), "{algo:?}: actions differ after save -> load");
         // The learner reloads its own checkpoint too (the --pretrained path).

@@ -1,32 +1,312 @@
-//! The expert driver (DESIGN.md §4): Reeds-Shepp curves, Hybrid A*, a speed profile
-//! tracked by a finite-horizon LQR, the paper's epsilon-noise behaviour policy and the
-//! priority rule between the two cars.
+//! The expert node (`seg-expert node --agent ego|ov`): drives one car of the graph with
+//! an [`ExpertDriver`], answering every state of its car with `{agent}/expert` then
+//! `{agent}/cmd` for the same tick (protocol: `nodes/node/README.md`).
+//!
+//! Its inputs are bit-identical to the in-process rollout's (`seg_sim::rollout`): the
+//! world is rebuilt from the START event's scenario with the shared default
+//! `EnvConfig`; the driver is built by [`ExpertPair::new`] with the rollout's noise
+//! seed; the [`DriverInput`] of tick `k` holds the car's own state,
+//! the other car's state and footprint of tick `k`, and the other car's parked flag from
+//! the `status` of tick `k - 1` (false at tick 0), as `ev_input`/`ov_input` read them
+//! from the Env (`ExpertPair::inputs`).
 
-pub mod collision;
-pub mod driver;
-pub mod episode;
-pub mod fixtures;
-pub mod heuristic;
-pub mod hybrid_astar;
-pub mod lqr;
-pub mod node;
-pub mod noise;
-pub mod path;
-pub mod path_builder;
-pub mod reeds_shepp;
-pub mod speed_profile;
-pub mod tracker;
+use crate::driver::{DriverInput, DriverStatus, ExpertConfig, ExpertDriver, ExpertOutput, OtherVehicle};
+use crate::episode::ExpertPair;
+use seg_msgs::topics::suffix;
+use seg_msgs::{ControlCommand, EpisodeEvent, ExpertAction, Header, StepStatus, Time, VehicleState};
+use seg_node::convert::{pose_to_msg, scenario_from_msg, vehicle_state_from_msg};
+use seg_node::{Node, NodeError, Publisher, Stamped, Subscriber};
+use seg_world::{Agent, Env, EnvConfig, Gear};
+use serde::{Deserialize, Serialize};
+use std::time::{Duration, Instant};
 
-pub use driver::{
-    ClearanceSpeed, DriverInput, DriverStatus, ExpertConfig, ExpertDriver, ExpertError, ExpertOutput, HoldShortConfig,
-    OtherVehicle, PathPlanner, Priority,
-};
-pub use episode::{ExpertPair, run_episode, sweep_zone};
-pub use hybrid_astar::{PlanError, PlanStats, Planner, PlannerConfig, SearchDirection};
-pub use lqr::{LqrError, LqrWeights};
-pub use noise::{BehaviourPolicy, NoiseError, Selection};
-pub use path::{Path, PathPoint};
-pub use path_builder::PathBuilder;
-pub use reeds_shepp::{RsPath, RsSegment, SegmentKind};
-pub use speed_profile::{SpeedProfile, SpeedProfileConfig};
-pub use tracker::{TrackError, TrackPhase, Tracker, TrackerConfig, TrackingErrors};
+/// The expert node's params.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExpertNodeParams {
+    /// Behaviour noise of the EV's expert: probability per tick of a uniform random grid
+    /// action (paper eq. 3). The OV's expert always runs without noise; a non-zero value
+    /// for `--agent ov` is an error.
+    pub epsilon: f64,
+    /// How long to wait for the other car's state and the previous status of a tick.
+    pub input_timeout_s: f64,
+    /// Liveliness role; default `ego_expert` / `ov_expert`.
+    pub role: Option<String>,
+}
+
+impl Default for ExpertNodeParams {
+    fn default() -> Self {
+        ExpertNodeParams { epsilon: 0.0, input_timeout_s: 10.0, role: None }
+    }
+}
+
+/// `SplitMix64` finaliser (the same as `seg_sim::rollout`'s, so the noise seeds agree).
+fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Noise seed of the EV's expert for a scenario seed (= `seg_sim::rollout::ego_noise_seed`).
+pub fn ego_noise_seed(scenario_seed: u64) -> u64 {
+    mix(scenario_seed ^ 0x45_56)
+}
+
+/// The driver of `agent` for the episode loaded in `env`, built by [`ExpertPair::new`]
+/// exactly as the in-process rollout builds it (seed [`ego_noise_seed`] of the
+/// scenario's seed; `epsilon` is the EV's noise, the OV's driver runs without). `None`
+/// for the OV of an episode without one.
+pub fn driver_for(agent: Agent, env: &Env, epsilon: f64) -> Result<Option<ExpertDriver>, NodeError> {
+    let cfg = ExpertConfig { epsilon, ..ExpertConfig::default() };
+    let pair = ExpertPair::new(env, &cfg, ego_noise_seed(env.scenario().seed))
+        .map_err(|e| NodeError::Invalid(format!("building the {agent:?} expert: {e}")))?;
+    Ok(match agent {
+        Agent::Ego => Some(pair.ev),
+        Agent::Ov => pair.ov,
+    })
+}
+
+fn status_to_msg(s: DriverStatus) -> u8 {
+    match s {
+        DriverStatus::Waiting => ExpertAction::STATUS_WAITING,
+        DriverStatus::Planning => ExpertAction::STATUS_PLANNING,
+        DriverStatus::Tracking => ExpertAction::STATUS_TRACKING,
+        DriverStatus::Done => seg_msgs::ExpertStatus::Done.to_wire(),
+        DriverStatus::Failed => seg_msgs::ExpertStatus::Failed.to_wire(),
+    }
+}
+
+/// The `{agent}/expert` message of one tick. `new_plan`: the driver has planned anew
+/// this tick, so its path is attached (the path travels only when it changes, which
+/// keeps messages small; the last non-empty path is the one being tracked).
+pub fn expert_msg(
+    out: &ExpertOutput,
+    driver: &ExpertDriver,
+    header: Header,
+    episode: u32,
+    tick: u32,
+    agent: u8,
+    new_plan: bool,
+) -> ExpertAction {
+    let path = match (new_plan, driver.path()) {
+        (true, Some(p)) => p
+            .points
+            .iter()
+            .map(|q| seg_msgs::PathPoint {
+                pose: pose_to_msg(&q.pose),
+                gear: match q.gear {
+                    Gear::Forward => seg_msgs::PathPoint::GEAR_FORWARD,
+                    Gear::Reverse => seg_msgs::PathPoint::GEAR_REVERSE,
+                },
+                curvature_1pm: q.curvature_1pm,
+            })
+            .collect(),
+        _ => Vec::new(),
+    };
+    ExpertAction {
+        header,
+        episode,
+        tick,
+        agent,
+        proposal: out.proposal.to_array(),
+        expert_action: out.expert_action.to_array(),
+        expert_index: out.expert_index,
+        executed: out.executed.to_array(),
+        executed_index: out.executed_index,
+        noise: out.noise,
+        status: status_to_msg(out.status),
+        path,
+        replans: out.replans,
+    }
+}
+
+struct Episode {
+    number: u32,
+    env: Env,
+    driver: Option<ExpertDriver>,
+    plans_seen: usize,
+}
+
+/// What the node did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ExpertNodeStats {
+    /// Commands published.
+    pub commands: u64,
+    /// States skipped (no episode for them, or an input missing).
+    pub skipped: u64,
+}
+
+struct Io {
+    episodes: Subscriber<EpisodeEvent>,
+    status: Subscriber<StepStatus>,
+    own: Subscriber<VehicleState>,
+    other: Subscriber<VehicleState>,
+    cmd: Publisher<ControlCommand>,
+    expert: Publisher<ExpertAction>,
+}
+
+/// Runs the expert node of `agent` until shutdown; closes `node` at the end.
+pub fn run(agent: Agent, params: &ExpertNodeParams, mut node: Node) -> Result<ExpertNodeStats, NodeError> {
+    let r = run_inner(agent, params, &mut node);
+    node.close();
+    r
+}
+
+fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result<ExpertNodeStats, NodeError> {
+    if !(0.0..=1.0).contains(&params.epsilon) || (agent == Agent::Ov && params.epsilon != 0.0) {
+        return Err(NodeError::Invalid(format!(
+            "epsilon must be in [0, 1] (and 0 for the OV), got {} for {agent:?}",
+            params.epsilon
+        )));
+    }
+    let (own_state, other_state, cmd_topic, expert_topic, agent_wire) = match agent {
+        Agent::Ego => {
+            (suffix::EGO_STATE, suffix::OV_STATE, suffix::EGO_CMD, suffix::EGO_EXPERT, ControlCommand::AGENT_EGO)
+        }
+        Agent::Ov => (suffix::OV_STATE, suffix::EGO_STATE, suffix::OV_CMD, suffix::OV_EXPERT, ControlCommand::AGENT_OV),
+    };
+    let mut io = Io {
+        episodes: node.subscriber(suffix::EPISODE)?,
+        status: node.subscriber(suffix::STATUS)?,
+        own: node.subscriber(own_state)?,
+        other: node.subscriber(other_state)?,
+        cmd: node.publisher(cmd_topic)?,
+        expert: node.publisher(expert_topic)?,
+    };
+    node.announce()?;
+    let cfg = EnvConfig::default();
+    let dt_nanos = (cfg.dt_s * 1e9).round() as i64;
+    let timeout = Duration::from_secs_f64(params.input_timeout_s.max(0.0));
+    let mut current: Option<Episode> = None;
+    let mut stats = ExpertNodeStats::default();
+    while !node.shutdown().is_triggered() {
+        let Some(state) = io.own.recv_timeout(Duration::from_millis(100))? else { continue };
+        while let Some(ev) = io.episodes.try_recv() {
+            if ev.kind != EpisodeEvent::KIND_START {
+                continue;
+            }
+            let built = scenario_from_msg(&ev.scenario)
+                .and_then(|sc| {
+                    Env::with_scenario(cfg.clone(), &sc).map_err(|e| NodeError::Invalid(format!("scenario: {e}")))
+                })
+                .and_then(|env| driver_for(agent, &env, params.epsilon).map(|d| (env, d)));
+            match built {
+                Ok((env, driver)) => current = Some(Episode { number: ev.episode, env, driver, plans_seen: 0 }),
+                Err(e) => {
+                    tracing::error!("episode {}: {e}", ev.episode);
+                    current = None;
+                }
+            }
+        }
+        let Some(ep) = current.as_mut().filter(|c| c.number == state.episode) else {
+            tracing::warn!("state of episode {} tick {} before its START: skipped", state.episode, state.tick);
+            stats.skipped += 1;
+            continue;
+        };
+        let Some(input) = driver_input(&mut io, ep, &state, dt_nanos, timeout)? else {
+            stats.skipped += 1;
+            continue;
+        };
+        let Some(driver) = ep.driver.as_mut() else {
+            tracing::warn!("episode {} has no {agent:?} to drive: state skipped", ep.number);
+            stats.skipped += 1;
+            continue;
+        };
+        let out = driver.act(&input);
+        let plans = driver.replans() as usize + usize::from(driver.path().is_some());
+        let new_plan = plans > ep.plans_seen;
+        ep.plans_seen = plans;
+        let header = Header::new(state.stamp(), "map");
+        io.expert.put(&expert_msg(&out, driver, header.clone(), state.episode, state.tick, agent_wire, new_plan))?;
+        let [accel, steer, gear] = out.executed.to_array();
+        io.cmd.put(&ControlCommand {
+            header,
+            episode: state.episode,
+            tick: state.tick,
+            agent: agent_wire,
+            accel,
+            steer,
+            gear,
+            grid_index: out.executed_index,
+            source: ControlCommand::SOURCE_EXPERT,
+        })?;
+        stats.commands += 1;
+    }
+    tracing::info!("{agent:?} expert: {} commands published, {} states skipped", stats.commands, stats.skipped);
+    Ok(stats)
+}
+
+/// The driver input of `state`'s tick, as the in-process rollout builds it from the Env.
+/// `None` (with a warning) when the other car's state or the previous status does not
+/// come in time.
+fn driver_input(
+    io: &mut Io,
+    ep: &Episode,
+    state: &VehicleState,
+    dt_nanos: i64,
+    timeout: Duration,
+) -> Result<Option<DriverInput>, NodeError> {
+    let deadline = Instant::now() + timeout;
+    let stamp = state.stamp();
+    let has_other = ep.env.ov().is_some();
+    let other_parked = if state.tick == 0 {
+        false
+    } else {
+        let prev = Time::from_nanos(stamp.as_nanos() - dt_nanos);
+        let Some(s) = io.status.recv_stamped(prev, deadline)? else {
+            tracing::warn!("episode {} tick {}: no status of the previous tick: skipped", ep.number, state.tick);
+            return Ok(None);
+        };
+        if state.agent == VehicleState::AGENT_EGO { s.ov_parked } else { s.ev_parked }
+    };
+    let other = if has_other {
+        let Some(o) = io.other.recv_stamped(stamp, deadline)? else {
+            tracing::warn!("episode {} tick {}: no state of the other car: skipped", ep.number, state.tick);
+            return Ok(None);
+        };
+        let s = vehicle_state_from_msg(&o);
+        Some(OtherVehicle { state: s, footprint: ep.env.config().vehicle.footprint(&s.pose), parked: other_parked })
+    } else {
+        None
+    };
+    Ok(Some(DriverInput {
+        tick: state.tick,
+        time_s: f64::from(state.tick) * ep.env.config().dt_s,
+        own: vehicle_state_from_msg(state),
+        other,
+    }))
+}
+
+/// Which car an expert node drives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum AgentArg {
+    /// The ego vehicle.
+    Ego,
+    /// The other vehicle.
+    Ov,
+}
+
+/// `seg-expert node` command-line args.
+#[derive(Debug, clap::Args)]
+pub struct NodeArgs {
+    /// The car to drive.
+    #[arg(long, value_enum)]
+    pub agent: AgentArg,
+    #[command(flatten)]
+    pub common: seg_node::CommonArgs,
+}
+
+/// Entry of `seg-expert node`: tracing, params, session, [`run`].
+pub fn main(args: &NodeArgs) -> anyhow::Result<()> {
+    seg_node::init_tracing(args.common.log_level.as_deref());
+    let params: ExpertNodeParams = seg_node::load_params(args.common.params.as_deref(), &args.common.set)?;
+    let (agent, default_role) = match args.agent {
+        AgentArg::Ego => (Agent::Ego, "ego_expert"),
+        AgentArg::Ov => (Agent::Ov, "ov_expert"),
+    };
+    let role = params.role.clone().unwrap_or_else(|| default_role.to_owned());
+    let node = Node::open(&role, &args.common, seg_node::Shutdown::on_signals())?;
+    run(agent, &params, node)?;
+    Ok(())
+}

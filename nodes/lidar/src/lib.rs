@@ -1,39 +1,126 @@
-//! 2D lidar of the ego vehicle (EV) and the builder of the learning state `s_t`
-//! (DESIGN.md §3, paper §III "State Space").
+//! The lidar node (`seg-lidar node`): for every `ego/state` of the graph, the EV's scan
+//! against the static world of the current episode and the OV of the same tick,
+//! published on `ego/scan` with the state's stamp (protocol: `nodes/node/README.md`).
 //!
-//! - [`Lidar`] casts `L` beams over 360 degrees from the EV box centre against the
-//!   static world (walls and parked cars) and the dynamic boxes passed in (the OV). The
-//!   EV is never part of the casting set, so it never sees itself. Ray-box tests are
-//!   exact; see [`cast`] for the method and [`reference`](mod@reference) for the parry2d-based
-//!   candidates it was benchmarked against (and is tested against).
-//! - [`Scan`] holds the ranges in the `sensor_msgs/LaserScan` layout.
-//! - [`ObservationBuilder`] keeps the last `K` scans in a ring buffer and builds
-//!   [`Observation`] = (`D_t`, `p_t`, `m_t`).
-//!
-//! The casting and state code has no I/O; [`node`] wraps it as the graph's lidar node
-//! (`seg-lidar node`, over zenoh).
+//! The static world is rebuilt from the START event's scenario with the shared default
+//! `EnvConfig`, exactly as the sim builds it, and the scan is the one
+//! `seg_sim::scene::scan_env` casts in-process: origin the EV's box centre, the OV's
+//! footprint as the only dynamic box.
 
-pub mod cast;
-pub mod config;
-pub mod fixtures;
-pub mod node;
-pub mod observation;
-pub mod reference;
-pub mod scan;
+use crate::{Lidar, LidarConfig};
+use seg_msgs::topics::suffix;
+use seg_msgs::{EpisodeEvent, Header, LaserScan, VehicleState};
+use seg_node::convert::{pose_from_msg, scenario_from_msg};
+use seg_node::{Node, NodeError, Stamped};
+use seg_world::{Env, EnvConfig};
+use serde::{Deserialize, Serialize};
+use std::time::{Duration, Instant};
 
-pub use cast::{Lidar, box_center};
-pub use config::LidarConfig;
-pub use observation::{Observation, ObservationBuilder, ObservationConfig};
-pub use reference::{ParryBvhScene, scan_parry_brute_force};
-pub use scan::{LaserScanFields, Scan};
+/// The lidar node's params.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LidarNodeParams {
+    /// Beam count and ranges.
+    pub lidar: LidarConfig,
+    /// `frame_id` of the scans (the EV's box-centre frame).
+    pub frame_id: String,
+    /// How long to wait for the OV's state of a tick once the EV's has come.
+    pub input_timeout_s: f64,
+    /// Liveliness role (the sim's `lidar` param names it).
+    pub role: String,
+}
 
-/// Errors of the lidar library.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum LidarError {
-    /// A configuration value is out of range.
-    #[error("invalid configuration: {0}")]
-    Config(String),
-    /// A scan with the wrong number of beams was given to the observation builder.
-    #[error("scan has {got} beams, the observation builder expects {expected}")]
-    BeamCount { expected: usize, got: usize },
+impl Default for LidarNodeParams {
+    fn default() -> Self {
+        LidarNodeParams {
+            lidar: LidarConfig::default(),
+            frame_id: "ego".to_owned(),
+            input_timeout_s: 10.0,
+            role: "lidar".to_owned(),
+        }
+    }
+}
+
+/// What the node did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LidarNodeStats {
+    /// Scans published.
+    pub scans: u64,
+    /// States skipped (no episode started for them, or the OV's state never came).
+    pub skipped: u64,
+}
+
+/// Runs the lidar node until shutdown; closes `node` at the end.
+pub fn run(params: &LidarNodeParams, mut node: Node) -> Result<LidarNodeStats, NodeError> {
+    let r = run_inner(params, &mut node);
+    node.close();
+    r
+}
+
+fn run_inner(params: &LidarNodeParams, node: &mut Node) -> Result<LidarNodeStats, NodeError> {
+    let lidar = Lidar::new(params.lidar.clone()).map_err(|e| NodeError::Invalid(format!("lidar params: {e}")))?;
+    let cfg = EnvConfig::default();
+    let timeout = Duration::from_secs_f64(params.input_timeout_s.max(0.0));
+    let mut episodes = node.subscriber::<EpisodeEvent>(suffix::EPISODE)?;
+    let mut ego = node.subscriber::<VehicleState>(suffix::EGO_STATE)?;
+    let mut ov = node.subscriber::<VehicleState>(suffix::OV_STATE)?;
+    let scans = node.publisher::<LaserScan>(suffix::EGO_SCAN)?;
+    node.announce()?;
+    let mut current: Option<(u32, Env)> = None;
+    let mut stats = LidarNodeStats::default();
+    while !node.shutdown().is_triggered() {
+        let Some(state) = ego.recv_timeout(Duration::from_millis(100))? else { continue };
+        // Every START published before this state has been queued before it.
+        while let Some(ev) = episodes.try_recv() {
+            if ev.kind != EpisodeEvent::KIND_START {
+                continue;
+            }
+            match scenario_from_msg(&ev.scenario).and_then(|sc| {
+                Env::with_scenario(cfg.clone(), &sc).map_err(|e| NodeError::Invalid(format!("scenario: {e}")))
+            }) {
+                Ok(env) => current = Some((ev.episode, env)),
+                Err(e) => {
+                    tracing::error!("episode {}: cannot rebuild the world: {e}", ev.episode);
+                    current = None;
+                }
+            }
+        }
+        let Some((episode, env)) = current.as_ref().filter(|(ep, _)| *ep == state.episode) else {
+            tracing::warn!("ego/state of episode {} tick {} before its START: skipped", state.episode, state.tick);
+            stats.skipped += 1;
+            continue;
+        };
+        let params_v = &env.config().vehicle;
+        let mut others = Vec::with_capacity(1);
+        if env.ov().is_some() {
+            let Some(o) = ov.recv_stamped(state.stamp(), Instant::now() + timeout)? else {
+                tracing::warn!("episode {episode} tick {}: no ov/state for it within {timeout:?}: skipped", state.tick);
+                stats.skipped += 1;
+                continue;
+            };
+            others.push(params_v.footprint(&pose_from_msg(&o.pose)));
+        }
+        let center = params_v.center_from_rear_axle(&pose_from_msg(&state.pose));
+        let scan = lidar.scan(env.world(), &center, &others);
+        scans.put(&scan.to_msg(Header::new(state.stamp(), params.frame_id.clone()), env.config().dt_s as f32))?;
+        stats.scans += 1;
+    }
+    tracing::info!("lidar: {} scans published, {} states skipped", stats.scans, stats.skipped);
+    Ok(stats)
+}
+
+/// `seg-lidar node` command-line args.
+#[derive(Debug, clap::Args)]
+pub struct NodeArgs {
+    #[command(flatten)]
+    pub common: seg_node::CommonArgs,
+}
+
+/// Entry of `seg-lidar node`: tracing, params, session, [`run`].
+pub fn main(args: &NodeArgs) -> anyhow::Result<()> {
+    seg_node::init_tracing(args.common.log_level.as_deref());
+    let params: LidarNodeParams = seg_node::load_params(args.common.params.as_deref(), &args.common.set)?;
+    let node = Node::open(&params.role, &args.common, seg_node::Shutdown::on_signals())?;
+    run(&params, node)?;
+    Ok(())
 }

@@ -79,9 +79,18 @@ pub struct PolicyDriver {
 
 impl PolicyDriver {
     /// Loads the checkpoint at `path` (a file or a run folder) for the default lidar
-    /// (`L` beams) and observation (`K` scans); the checkpoint must match them.
+    /// (`L` beams, which the checkpoint must match) and stacks as many scans per state
+    /// as the checkpoint was trained on (its `K`: the data set's, `seg-train dataset
+    /// --set k=N`). The driver builds the stack itself from one scan per tick, so any
+    /// `K >= 2` runs in-process and in the graph alike.
     pub fn load(path: &Path) -> anyhow::Result<Self> {
-        Self::load_for(path, &ObservationConfig::default(), &LidarConfig::default(), VehicleParams::default())
+        let file = resolve_checkpoint(path)?;
+        let k = seg_nets::Checkpoint::read(&file)
+            .with_context(|| format!("loading the policy checkpoint {}", file.display()))?
+            .meta
+            .net
+            .k;
+        Self::load_for(&file, &ObservationConfig { k }, &LidarConfig::default(), VehicleParams::default())
     }
 
     /// [`Self::load`] for a given observation shape, lidar and EV.

@@ -42,10 +42,8 @@ fn checkpoint_errors_name_the_path_and_what_is_wrong() {
     assert!(e.contains("nope.safetensors") && e.contains("does not exist"), "{e}");
     let e = format!("{:#}", PolicyDriver::load(&dir).unwrap_err());
     assert!(e.contains(&dir.display().to_string()) && e.contains("checkpoint.safetensors"), "{e}");
-    // Wrong K and wrong L.
-    let k3 = tiny_checkpoint(&dir, "k3", 3, 360, 1);
-    let e = format!("{:#}", PolicyDriver::load(&k3).unwrap_err());
-    assert!(e.contains("k3.safetensors") && e.contains('K') && e.contains('3') && e.contains('4'), "{e}");
+    // Wrong L (the lidar's; the checkpoint's K is taken as it is: see
+    // `the_driver_stacks_the_checkpoints_k`).
     let l90 = tiny_checkpoint(&dir, "l90", 4, 90, 1);
     let e = format!("{:#}", PolicyDriver::load(&l90).unwrap_err());
     assert!(e.contains("l90.safetensors") && e.contains('L') && e.contains("90") && e.contains("360"), "{e}");
@@ -83,6 +81,38 @@ fn checkpoint_errors_name_the_path_and_what_is_wrong() {
     let ck = tiny_checkpoint(&run, "checkpoint", 4, 360, 1);
     assert_eq!(resolve_checkpoint(&run).unwrap(), ck);
     assert!(PolicyDriver::load(&run).is_ok());
+}
+
+/// The driver stacks as many scans as the checkpoint was trained on: a K = 3 and a
+/// K = 8 checkpoint both load, and their observations hold K scans, the first tick's
+/// scan repeated (padding), then the newest last.
+#[test]
+fn the_driver_stacks_the_checkpoints_k() {
+    let dir = temp_dir("k");
+    let cfg = EnvConfig::default();
+    let scenario = Scenario::generate(&cfg, 3, TaskType::I, 15).unwrap();
+    let env = Env::with_scenario(cfg, &scenario).unwrap();
+    let lidar = Lidar::new(LidarConfig::default()).unwrap();
+    let scan0 = seg_sim::scene::scan_env(&lidar, &env);
+    let ego = *env.ev();
+    let mut scan1 = scan0.clone();
+    for r in &mut scan1.ranges_m {
+        *r = (*r * 0.5).max(scan1.range_min_m);
+    }
+    for k in [3usize, 8] {
+        let ck = tiny_checkpoint(&dir, &format!("k{k}"), k, 360, 1);
+        let mut d = PolicyDriver::load(&ck).unwrap();
+        assert_eq!(d.policy().k(), k);
+        d.start_episode(env.ev_target());
+        d.act(&scan0, &ego).unwrap();
+        let o = d.observation();
+        assert_eq!((o.k, o.beams, o.scans.len()), (k, 360, k * 360), "K = {k}");
+        assert!(o.scans.chunks(360).all(|c| c == &scan0.ranges_m[..]), "K = {k}: the first tick pads");
+        d.act(&scan1, &ego).unwrap();
+        let o = d.observation();
+        assert_eq!(&o.scans[(k - 1) * 360..], &scan1.ranges_m[..], "K = {k}: the newest scan is last");
+        assert!(o.scans[..(k - 1) * 360].chunks(360).all(|c| c == &scan0.ranges_m[..]), "K = {k}: older ones");
+    }
 }
 
 #[test]
