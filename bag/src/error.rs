@@ -97,9 +97,6 @@ pub enum BagError {
         /// The codec's error.
         source: seg_msgs::EncodeError,
     },
-    /// The node layer (zenoh session, subscribers, params) failed.
-    #[error(transparent)]
-    Node(Box<seg_node::NodeError>),
     /// A message references a channel the writer was not told about.
     #[error("{}: unknown channel id {id}", path.display())]
     UnknownChannel {
@@ -108,12 +105,6 @@ pub enum BagError {
         /// The channel id.
         id: u16,
     },
-}
-
-impl From<seg_node::NodeError> for BagError {
-    fn from(e: seg_node::NodeError) -> Self {
-        BagError::Node(Box::new(e))
-    }
 }
 
 impl BagError {

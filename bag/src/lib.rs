@@ -1,4 +1,6 @@
-//! SEG-Parking recorder and bag tool (DESIGN.md §6, "Recorder").
+//! SEG-Parking's MCAP files (DESIGN.md §6, "Recorder"), without transport: the recorder
+//! node and the `seg-bag` tool (`nodes/recorder`, crate `seg-recorder`) write and read
+//! them with this crate, and so do the data set builder and the viewer's replay.
 //!
 //! - [`writer::BagWriter`]: writes MCAP files the way the recorder does (`ros2`
 //!   profile, zstd chunks flushed as soon as they close, one channel per topic with its
@@ -19,9 +21,7 @@
 
 pub mod error;
 pub mod info;
-pub mod play;
 pub mod reader;
-pub mod record;
 pub mod recover;
 pub mod scan;
 pub mod synth;

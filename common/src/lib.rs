@@ -3,5 +3,9 @@
 //!
 //! - [`logging`]: the one tracing set-up of every binary (filter, stderr, colours only
 //!   on a terminal).
+//! - [`color`]: the speed colour ramp of the PNGs and the viewer.
+//! - [`bins`]: where the workspace's other binaries are (beside the running one).
 
+pub mod bins;
+pub mod color;
 pub mod logging;

@@ -1,10 +1,27 @@
 //! Conversions between the world library's types (seg-world) and the wire types
-//! (seg-msgs). Every `f64` travels unchanged, so a node that rebuilds world state from
-//! messages has bit-identical inputs to the in-process loop.
+//! (seg-msgs), without any transport: the nodes (through `seg_node::convert`), the data
+//! set builder and the viewer all convert with these. Every `f64` travels unchanged, so
+//! a node that rebuilds world state from messages has bit-identical inputs to the
+//! in-process loop.
 
-use crate::error::NodeError;
 use seg_msgs as m;
 use seg_world as w;
+
+/// A message that has no world value.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConvertError {
+    /// A `task_type` outside the wire's values.
+    #[error("scenario task_type: {0}")]
+    TaskType(String),
+    /// A scenario whose parked-car lists differ in length.
+    #[error("scenario has {slots} parked slots but {poses} parked poses")]
+    ParkedLists {
+        /// `parked_slots.len()`.
+        slots: usize,
+        /// `parked_poses.len()`.
+        poses: usize,
+    },
+}
 
 /// `Pose2` -> `geometry_msgs/Pose2D`.
 pub fn pose_to_msg(p: &w::Pose2) -> m::Pose2D {
@@ -26,12 +43,12 @@ pub fn task_type_to_msg(t: w::TaskType) -> u8 {
 }
 
 /// Wire value -> world task type.
-pub fn task_type_from_msg(v: u8) -> Result<w::TaskType, NodeError> {
+pub fn task_type_from_msg(v: u8) -> Result<w::TaskType, ConvertError> {
     match m::TaskType::try_from(v) {
         Ok(m::TaskType::Solo) => Ok(w::TaskType::I),
         Ok(m::TaskType::OvYields) => Ok(w::TaskType::Ii),
         Ok(m::TaskType::EvYields) => Ok(w::TaskType::Iii),
-        Err(e) => Err(NodeError::Invalid(format!("scenario task_type: {e}"))),
+        Err(e) => Err(ConvertError::TaskType(e.to_string())),
     }
 }
 
@@ -52,13 +69,9 @@ pub fn scenario_to_msg(s: &w::Scenario) -> m::Scenario {
 }
 
 /// `seg_msgs/Scenario` -> world scenario (exact inverse of [`scenario_to_msg`]).
-pub fn scenario_from_msg(s: &m::Scenario) -> Result<w::Scenario, NodeError> {
+pub fn scenario_from_msg(s: &m::Scenario) -> Result<w::Scenario, ConvertError> {
     if s.parked_slots.len() != s.parked_poses.len() {
-        return Err(NodeError::Invalid(format!(
-            "scenario has {} parked slots but {} parked poses",
-            s.parked_slots.len(),
-            s.parked_poses.len()
-        )));
+        return Err(ConvertError::ParkedLists { slots: s.parked_slots.len(), poses: s.parked_poses.len() });
     }
     Ok(w::Scenario {
         seed: s.seed,
@@ -215,6 +228,17 @@ mod tests {
             let bytes = m::encode(&scenario_to_msg(&s)).unwrap();
             assert_eq!(scenario_from_msg(&m::decode::<m::Scenario>(&bytes).unwrap()).unwrap(), s);
         }
+    }
+
+    #[test]
+    fn messages_without_a_world_value_are_typed_errors() {
+        assert!(matches!(task_type_from_msg(9), Err(ConvertError::TaskType(_))));
+        let mut msg =
+            scenario_to_msg(&w::Scenario::generate(&w::EnvConfig::default(), 1, w::TaskType::Ii, 15).unwrap());
+        msg.parked_poses.pop();
+        let e = scenario_from_msg(&msg).unwrap_err();
+        assert_eq!(e, ConvertError::ParkedLists { slots: msg.parked_slots.len(), poses: msg.parked_poses.len() });
+        assert!(e.to_string().contains("parked poses"), "{e}");
     }
 
     #[test]

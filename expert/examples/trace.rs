@@ -5,13 +5,6 @@
 use seg_expert::{DriverStatus, ExpertConfig, ExpertPair};
 use seg_world::{Env, EnvConfig, Scenario, TaskType};
 
-fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let task = match args.first().map(String::as_str) {
@@ -22,7 +15,8 @@ fn main() {
     let slot: u8 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(15);
     let seed: u64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(1);
     let eps: f64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(0.0);
-    let noise_seed: u64 = args.get(4).and_then(|s| s.parse().ok()).unwrap_or_else(|| mix(seed ^ 0x45_56));
+    let noise_seed: u64 =
+        args.get(4).and_then(|s| s.parse().ok()).unwrap_or_else(|| seg_world::seeds::ego_noise_seed(seed));
     let env_cfg = EnvConfig::default();
     let scenario = Scenario::generate(&env_cfg, seed, task, slot).expect("scenario");
     let mut env = Env::with_scenario(env_cfg, &scenario).expect("env");

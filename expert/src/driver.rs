@@ -234,7 +234,7 @@ impl Default for ExpertConfig {
             planner: PlannerConfig { steer_fraction: 0.8, ..PlannerConfig::default() },
             // No standing pre-steer: the wheels turn while the car creeps. Standing
             // (`presteer_still_ticks` 3, the tracker's default) had a slightly higher
-            // noisy TSR (nodes/expert/README.md), but a learner cannot imitate it: the
+            // noisy TSR (expert/README.md), but a learner cannot imitate it: the
             // three standing ticks and the tick the car sets off are, to the policy, one
             // state with the labels "brake" and "go", and a policy that picks "brake"
             // never leaves its start (the first CQL and BC runs: TSR 0-4 %).

@@ -53,6 +53,20 @@ impl ExpertPair {
         Ok(Self { ev, ov })
     }
 
+    /// The driver of `agent` for the episode loaded in `env`, built as the in-process
+    /// rollout builds it (noise seed [`seg_world::seeds::ego_noise_seed`] of the
+    /// scenario's seed; `epsilon` is the EV's noise, the OV's driver runs without), as
+    /// the expert nodes and the policy's evaluation (the OV, the shadow expert) use it.
+    /// `None` for the OV of an episode without one.
+    pub fn driver_for(agent: seg_world::Agent, env: &Env, epsilon: f64) -> Result<Option<ExpertDriver>, ExpertError> {
+        let cfg = ExpertConfig { epsilon, ..ExpertConfig::default() };
+        let pair = Self::new(env, &cfg, seg_world::seeds::ego_noise_seed(env.scenario().seed))?;
+        Ok(match agent {
+            seg_world::Agent::Ego => Some(pair.ev),
+            seg_world::Agent::Ov => pair.ov,
+        })
+    }
+
     /// The inputs of this tick, from the environment's state.
     pub fn inputs(env: &Env) -> (DriverInput, Option<DriverInput>) {
         let tick = u32::try_from(env.tick()).unwrap_or(u32::MAX);

@@ -9,7 +9,6 @@ pub mod fixtures;
 pub mod heuristic;
 pub mod hybrid_astar;
 pub mod lqr;
-pub mod node;
 pub mod noise;
 pub mod path;
 pub mod path_builder;

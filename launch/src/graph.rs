@@ -120,15 +120,13 @@ impl ExecutableLookup {
     /// parent when that is cargo's `deps/`, so tests find workspace binaries), then `PATH`.
     pub fn beside_current_exe() -> Self {
         let mut dirs = Vec::new();
-        if let Some(dir) = std::env::current_exe().ok().and_then(|p| p.parent().map(Path::to_path_buf)) {
-            if dir.file_name().is_some_and(|n| n == "deps") {
-                if let Some(parent) = dir.parent() {
-                    dirs.push(dir.clone());
-                    dirs.push(parent.to_path_buf());
-                }
-            } else {
-                dirs.push(dir);
+        if let Ok(exe) = std::env::current_exe() {
+            let own = exe.parent().map(Path::to_path_buf).unwrap_or_default();
+            let profile = seg_common::bins::profile_dir_of(&exe);
+            if own != profile {
+                dirs.push(own);
             }
+            dirs.push(profile);
         }
         Self::Resolve { dirs, search_path: true }
     }

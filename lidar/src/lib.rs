@@ -10,13 +10,12 @@
 //! - [`ObservationBuilder`] keeps the last `K` scans in a ring buffer and builds
 //!   [`Observation`] = (`D_t`, `p_t`, `m_t`).
 //!
-//! The casting and state code has no I/O; [`node`] wraps it as the graph's lidar node
-//! (`seg-lidar node`, over zenoh).
+//! The casting and state code has no I/O and no transport; the crate `seg-lidar-node`
+//! (`nodes/lidar`) wraps it as the graph's lidar node (`seg-lidar node`, over zenoh).
 
 pub mod cast;
 pub mod config;
 pub mod fixtures;
-pub mod node;
 pub mod observation;
 pub mod reference;
 pub mod scan;

@@ -35,31 +35,10 @@ pub fn read_run_summary(path: &Path) -> anyhow::Result<seg_sim::node::RunSummary
     serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
 }
 
-/// The profile directory (`target/debug`, `target/release`) of the running executable
-/// (a test in `deps/`, an example in `examples/`, or a binary in the profile dir itself).
-fn profile_dir() -> anyhow::Result<PathBuf> {
-    let exe = std::env::current_exe().context("current_exe")?;
-    let mut dir = exe.parent().context("exe has no parent")?.to_path_buf();
-    if dir.ends_with("deps") || dir.ends_with("examples") {
-        dir.pop();
-    }
-    Ok(dir)
-}
-
 /// A binary of the workspace build, beside the running executable (see the crate docs);
 /// an error naming the command that builds it when it is missing.
 pub fn workspace_binary(name: &str) -> anyhow::Result<PathBuf> {
-    let dir = profile_dir()?;
-    let path = dir.join(name);
-    if !path.is_file() {
-        let release = if dir.file_name().is_some_and(|n| n == "release") { " --release" } else { "" };
-        bail!(
-            "{} is missing; build the workspace first: `cargo build --workspace --all-targets{release}` \
-             (scripts/setup.sh runs it; `cargo test --workspace` builds it too)",
-            path.display()
-        );
-    }
-    Ok(path)
+    Ok(seg_common::bins::sibling_binary(name)?)
 }
 
 /// The node binaries of the workspace build ([`workspace_binary`]).

@@ -271,12 +271,9 @@ fn done(name: &str, t: Instant) {
     eprintln!("    {name} done in {:.1} s", t.elapsed().as_secs_f64());
 }
 
-/// The folder of `seg-launch` and the other node binaries: beside this executable.
+/// `seg-launch` and the other node binaries: beside this executable.
 fn binary(name: &str) -> anyhow::Result<PathBuf> {
-    let exe = std::env::current_exe().context("current_exe")?;
-    let p = exe.parent().context("executable without a folder")?.join(name);
-    anyhow::ensure!(p.is_file(), "{} not found beside {} (cargo build -p {name})", p.display(), exe.display());
-    Ok(p)
+    Ok(seg_common::bins::sibling_binary(name)?)
 }
 
 /// `launch/<name>` of the working directory, else of the source tree.

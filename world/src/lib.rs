@@ -16,6 +16,7 @@ pub mod metrics;
 pub mod obstacles;
 pub mod reward;
 pub mod scenario;
+pub mod seeds;
 pub mod vehicle;
 
 pub use env::{Collision, Env, EnvConfig, StepStatus, TerminationConfig};

@@ -10,8 +10,8 @@
 //! the `status` of tick `k - 1` (false at tick 0), as `ev_input`/`ov_input` read them
 //! from the Env (`ExpertPair::inputs`).
 
-use crate::driver::{DriverInput, DriverStatus, ExpertConfig, ExpertDriver, ExpertOutput, OtherVehicle};
-use crate::episode::ExpertPair;
+use seg_expert::driver::{DriverInput, DriverStatus, ExpertDriver, ExpertOutput, OtherVehicle};
+use seg_expert::episode::ExpertPair;
 use seg_msgs::topics::suffix;
 use seg_msgs::{ControlCommand, EpisodeEvent, ExpertAction, Header, StepStatus, Time, VehicleState};
 use seg_node::convert::{pose_to_msg, scenario_from_msg, vehicle_state_from_msg};
@@ -40,31 +40,10 @@ impl Default for ExpertNodeParams {
     }
 }
 
-/// `SplitMix64` finaliser (the same as `seg_sim::rollout`'s, so the noise seeds agree).
-fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// Noise seed of the EV's expert for a scenario seed (= `seg_sim::rollout::ego_noise_seed`).
-pub fn ego_noise_seed(scenario_seed: u64) -> u64 {
-    mix(scenario_seed ^ 0x45_56)
-}
-
-/// The driver of `agent` for the episode loaded in `env`, built by [`ExpertPair::new`]
-/// exactly as the in-process rollout builds it (seed [`ego_noise_seed`] of the
-/// scenario's seed; `epsilon` is the EV's noise, the OV's driver runs without). `None`
-/// for the OV of an episode without one.
+/// [`ExpertPair::driver_for`] with the node's error.
 pub fn driver_for(agent: Agent, env: &Env, epsilon: f64) -> Result<Option<ExpertDriver>, NodeError> {
-    let cfg = ExpertConfig { epsilon, ..ExpertConfig::default() };
-    let pair = ExpertPair::new(env, &cfg, ego_noise_seed(env.scenario().seed))
-        .map_err(|e| NodeError::Invalid(format!("building the {agent:?} expert: {e}")))?;
-    Ok(match agent {
-        Agent::Ego => Some(pair.ev),
-        Agent::Ov => pair.ov,
-    })
+    ExpertPair::driver_for(agent, env, epsilon)
+        .map_err(|e| NodeError::Invalid(format!("building the {agent:?} expert: {e}")))
 }
 
 fn status_to_msg(s: DriverStatus) -> u8 {
@@ -187,6 +166,7 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
                 continue;
             }
             let built = scenario_from_msg(&ev.scenario)
+                .map_err(NodeError::from)
                 .and_then(|sc| {
                     Env::with_scenario(cfg.clone(), &sc).map_err(|e| NodeError::Invalid(format!("scenario: {e}")))
                 })

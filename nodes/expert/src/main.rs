@@ -13,11 +13,11 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Run an expert driver node: `{agent}/state` -> `{agent}/expert` + `{agent}/cmd`.
-    Node(seg_expert::node::NodeArgs),
+    Node(seg_expert_node::NodeArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
-        Command::Node(a) => seg_expert::node::main(&a),
+        Command::Node(a) => seg_expert_node::main(&a),
     }
 }

@@ -7,7 +7,7 @@
 //! `seg_sim::scene::scan_env` casts in-process: origin the EV's box centre, the OV's
 //! footprint as the only dynamic box.
 
-use crate::{Lidar, LidarConfig};
+use seg_lidar::{Lidar, LidarConfig};
 use seg_msgs::topics::suffix;
 use seg_msgs::{EpisodeEvent, Header, LaserScan, VehicleState};
 use seg_node::convert::{pose_from_msg, scenario_from_msg};
@@ -75,7 +75,7 @@ fn run_inner(params: &LidarNodeParams, node: &mut Node) -> Result<LidarNodeStats
             if ev.kind != EpisodeEvent::KIND_START {
                 continue;
             }
-            match scenario_from_msg(&ev.scenario).and_then(|sc| {
+            match scenario_from_msg(&ev.scenario).map_err(NodeError::from).and_then(|sc| {
                 Env::with_scenario(cfg.clone(), &sc).map_err(|e| NodeError::Invalid(format!("scenario: {e}")))
             }) {
                 Ok(env) => current = Some((ev.episode, env)),

@@ -13,11 +13,11 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Run the lidar node: `ego/state` (+ `ov/state`) -> `ego/scan`, per tick.
-    Node(seg_lidar::node::NodeArgs),
+    Node(seg_lidar_node::NodeArgs),
 }
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
-        Command::Node(a) => seg_lidar::node::main(&a),
+        Command::Node(a) => seg_lidar_node::main(&a),
     }
 }

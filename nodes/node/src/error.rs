@@ -132,6 +132,9 @@ pub enum NodeError {
     /// A message or config value that is well-formed but not usable.
     #[error("invalid input: {0}")]
     Invalid(String),
+    /// A message without a world value (`seg_convert`).
+    #[error("invalid input: {0}")]
+    Convert(#[from] seg_convert::ConvertError),
     /// Shutdown was requested (SIGINT/SIGTERM) while waiting.
     #[error("shutdown requested")]
     Shutdown,

@@ -20,7 +20,8 @@
 //! threads underneath, so nodes need no async runtime of their own.
 
 pub mod args;
-pub mod convert;
+/// World <-> message conversions ([`seg_convert`], re-exported for the nodes).
+pub use seg_convert as convert;
 pub mod error;
 pub mod lockstep;
 pub mod logging;

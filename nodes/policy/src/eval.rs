@@ -201,10 +201,10 @@ pub fn run_policy_episode_with(
     let scenario = Scenario::generate(env_cfg, spec.seed, spec.task_type, spec.slot)
         .with_context(|| format!("scenario type {} slot S{} seed {}", spec.task_type, spec.slot, spec.seed))?;
     let mut env = Env::with_scenario(env_cfg.clone(), &scenario)?;
-    let mut ov = seg_expert::node::driver_for(Agent::Ov, &env, 0.0).context("building the OV's expert")?;
+    let mut ov = seg_expert::ExpertPair::driver_for(Agent::Ov, &env, 0.0).context("building the OV's expert")?;
     driver.start_episode(env.ev_target());
     let mut shadow_expert = if shadow {
-        seg_expert::node::driver_for(Agent::Ego, &env, 0.0).context("building the shadow expert")?
+        seg_expert::ExpertPair::driver_for(Agent::Ego, &env, 0.0).context("building the shadow expert")?
     } else {
         None
     };
@@ -502,23 +502,7 @@ pub fn check_disjoint(specs: &[EpisodeSpec], dataset_seeds: &[u64]) -> anyhow::R
 /// Writes one top-view PNG per recorded episode into `dir` (trajectory coloured by
 /// speed, key frames every 5 s); returns the files.
 pub fn render_episodes(dir: &Path, method: &str, records: &[EpisodeRecord]) -> anyhow::Result<Vec<PathBuf>> {
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let cfg = EnvConfig::default();
-    let mut out = Vec::new();
-    for r in records {
-        let view = seg_sim::scene::draw_episode(&cfg, r, 20.0)?;
-        let name = format!(
-            "{method}_type-{}_S{:02}_ep{:03}_{}.png",
-            r.spec.task_type,
-            r.spec.slot,
-            r.spec.index,
-            r.result.outcome.as_str()
-        );
-        let path = dir.join(name);
-        view.save_png(&path)?;
-        out.push(path);
-    }
-    Ok(out)
+    seg_sim::scene::render_episodes(dir, Some(method), &EnvConfig::default(), records)
 }
 
 /// How [`evaluate_graph`] runs the graph.
@@ -536,14 +520,7 @@ impl GraphOptions {
     /// `seg-launch` beside the running executable, `launch/eval.toml` of the working
     /// directory (else of the source tree), and `run_dir`.
     pub fn beside_current_exe(run_dir: PathBuf) -> anyhow::Result<Self> {
-        let exe = std::env::current_exe().context("current_exe")?;
-        let dir = exe.parent().context("the executable has no folder")?;
-        let launcher = dir.join("seg-launch");
-        anyhow::ensure!(
-            launcher.is_file(),
-            "seg-launch not found beside {} (build it: cargo build -p seg-launch)",
-            exe.display()
-        );
+        let launcher = seg_common::bins::sibling_binary("seg-launch")?;
         let local = PathBuf::from("launch/eval.toml");
         let graph_file =
             if local.is_file() { local } else { Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch/eval.toml") };

@@ -1,4 +1,4 @@
-//! Bag benchmarks that print figures (`cargo bench -p seg-bag`).
+//! Bag benchmarks that print figures (`cargo bench -p seg-recorder`).
 //!
 //! A synthetic run in the lock-step protocol's shape (seg-bag `synth`: per tick clock,
 //! states, a 360-beam scan, expert action with a 40-point path and command per driver,
@@ -14,7 +14,7 @@
 //! - `recover`: rewriting the file cut in the middle.
 //!
 //! Each figure is the median of 5 runs. Arguments filter by name:
-//! `cargo bench -p seg-bag -- write`. Synthetic scans are smooth and compress better
+//! `cargo bench -p seg-recorder -- write`. Synthetic scans are smooth and compress better
 //! than real ones: file sizes of real recordings are in the README.
 
 // A benchmark: a failed unwrap is a failed run.
@@ -24,11 +24,11 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use seg_bag::record::{RecordConfig, RecorderParams, run};
 use seg_bag::synth::{SynthMessage, SynthSpec, synthesize, write_all};
 use seg_bag::{Bag, BagWriter, WriterOptions, recover};
 use seg_msgs::LaserScan;
 use seg_node::{CommonArgs, Node, Shutdown, free_tcp_endpoint, wait_for_ack};
+use seg_recorder::record::{RecordConfig, RecorderParams, run};
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 

@@ -17,10 +17,10 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
-use seg_bag::play::{PlayOptions, play};
-use seg_bag::record::{ROLE, RecordConfig, RecorderParams, run};
 use seg_bag::{Bag, BagInfo, recover};
 use seg_node::{CommonArgs, Node, Shutdown, init_tracing, load_params};
+use seg_recorder::play::{PlayOptions, play};
+use seg_recorder::record::{ROLE, RecordConfig, RecorderParams, run};
 
 #[derive(Parser, Debug)]
 #[command(name = "seg-bag", version, about = "Record, inspect, recover and replay SEG-Parking MCAP recordings")]
@@ -313,9 +313,5 @@ fn viewer_exe() -> PathBuf {
     if let Some(p) = std::env::var_os("SEG_VIEWER") {
         return PathBuf::from(p);
     }
-    std::env::current_exe()
-        .ok()
-        .map(|exe| exe.with_file_name("seg-viewer"))
-        .filter(|p| p.exists())
-        .unwrap_or_else(|| PathBuf::from("seg-viewer"))
+    seg_common::bins::sibling_binary("seg-viewer").unwrap_or_else(|_| PathBuf::from("seg-viewer"))
 }

@@ -9,9 +9,9 @@ use serde::Serialize;
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 
-use crate::error::BagError;
-use crate::reader::Bag;
-use crate::writer::MALFORMED_PREFIX;
+use crate::RecordError;
+use seg_bag::reader::Bag;
+use seg_bag::writer::MALFORMED_PREFIX;
 
 /// How to play.
 #[derive(Clone, Debug, PartialEq)]
@@ -61,7 +61,7 @@ pub fn play(
     session: &zenoh::Session,
     options: &PlayOptions,
     shutdown: &Shutdown,
-) -> Result<PlayReport, BagError> {
+) -> Result<PlayReport, RecordError> {
     let topics: Vec<&str> = options.topics.iter().map(String::as_str).collect();
     let started = Instant::now();
     let mut report = PlayReport::default();

@@ -16,9 +16,10 @@ use seg_msgs::topics::{TopicKind, spec_for_suffix, suffix};
 use seg_node::{AckServer, Node};
 use serde::{Deserialize, Serialize};
 
-use crate::error::BagError;
-use crate::types::{TypeInfo, time_to_ns, type_info};
-use crate::writer::{BagWriter, ChannelId, ChannelKind, WriterOptions};
+use crate::RecordError;
+use seg_bag::BagError;
+use seg_bag::types::{TypeInfo, time_to_ns, type_info};
+use seg_bag::writer::{BagWriter, ChannelId, ChannelKind, WriterOptions};
 
 /// The recorder's params (its `--params` TOML table; every key optional).
 #[derive(Clone, Debug, PartialEq, Deserialize, Serialize)]
@@ -426,7 +427,7 @@ pub const ROLE: &str = "recorder";
 /// Runs the recorder node on `node` until its shutdown token is triggered: subscribes
 /// to `{ns}/**`, declares the acknowledgement queryable, announces itself, records;
 /// at shutdown drains what is still arriving, then finalises the file.
-pub fn run(config: &RecordConfig, mut node: Node) -> Result<RecordReport, BagError> {
+pub fn run(config: &RecordConfig, mut node: Node) -> Result<RecordReport, RecordError> {
     let writer = BagWriter::create(&config.out, config.params.writer_options())?;
     let mut recorder = Recorder::new(writer, &config.out, &config.params);
     for (name, meta) in &config.metadata {
@@ -498,7 +499,7 @@ pub fn run(config: &RecordConfig, mut node: Node) -> Result<RecordReport, BagErr
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synth::{SynthSpec, synthesize};
+    use seg_bag::synth::{SynthSpec, synthesize};
     use std::io::Cursor;
 
     fn recorder() -> Recorder<Cursor<Vec<u8>>> {
@@ -507,11 +508,11 @@ mod tests {
         Recorder::new(writer, "mem.mcap", &params)
     }
 
-    fn read(bytes: Vec<u8>) -> (tempfile::TempDir, crate::Bag) {
+    fn read(bytes: Vec<u8>) -> (tempfile::TempDir, seg_bag::Bag) {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("mem.mcap");
         std::fs::write(&path, bytes).unwrap();
-        let bag = crate::Bag::open(&path).unwrap();
+        let bag = seg_bag::Bag::open(&path).unwrap();
         (dir, bag)
     }
 

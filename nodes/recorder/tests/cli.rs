@@ -10,13 +10,13 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
-use seg_bag::play::{PlayOptions, play};
-use seg_bag::record::{RecordConfig, RecorderParams, run};
 use seg_bag::synth::{SynthEpisode, SynthSpec, synthesize, write_all};
 use seg_bag::{Bag, BagInfo, BagWriter, WriterOptions};
 use seg_msgs::{Outcome, TaskType};
 use seg_node::testing::with_timeout;
 use seg_node::{CommonArgs, Node, Shutdown, free_tcp_endpoint, wait_for_ack};
+use seg_recorder::play::{PlayOptions, play};
+use seg_recorder::record::{RecordConfig, RecorderParams, run};
 
 /// An episode row as the tests compare it.
 type Row<'a> = (u32, &'a str, u8, Option<&'a str>, Option<u32>);

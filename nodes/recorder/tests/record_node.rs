@@ -10,12 +10,12 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use seg_bag::record::{RecordConfig, RecorderParams, run};
 use seg_bag::scan::{Item, walk};
 use seg_bag::synth::{SynthMessage, SynthSpec, synthesize};
 use seg_bag::{Bag, BagInfo, FileState, recover};
 use seg_node::testing::with_timeout;
 use seg_node::{CommonArgs, Node, Shutdown, free_tcp_endpoint, wait_for_ack};
+use seg_recorder::record::{RecordConfig, RecorderParams, run};
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 

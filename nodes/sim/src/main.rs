@@ -155,17 +155,7 @@ fn rollout(a: &RolloutArgs) -> anyhow::Result<()> {
     eprintln!("{total} episodes in {:.1} s", started.elapsed().as_secs_f64());
 
     if let Some(dir) = &a.render_dir {
-        for r in &records {
-            let view = seg_sim::scene::draw_episode(&cfg.env, r, 20.0)?;
-            let name = format!(
-                "type-{}_S{:02}_ep{:03}_{}.png",
-                r.spec.task_type,
-                r.spec.slot,
-                r.spec.index,
-                r.result.outcome.as_str()
-            );
-            view.save_png(&dir.join(name))?;
-        }
+        seg_sim::scene::render_episodes(dir, None, &cfg.env, &records)?;
         eprintln!("pictures in {}", dir.display());
     }
 

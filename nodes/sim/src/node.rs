@@ -426,13 +426,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn expert_node_noise_seeds_equal_the_rollouts() {
-        for s in [0, 1, 42, u64::MAX, 0x1234_5678_9abc_def0] {
-            assert_eq!(seg_expert::node::ego_noise_seed(s), crate::rollout::ego_noise_seed(s));
-        }
-    }
-
-    #[test]
     fn params_defaults_roles_and_overrides() {
         let p: SimParams = seg_node::load_params(None, &[]).unwrap();
         assert_eq!(p.required_roles(), vec!["ego_expert", "ov_expert", "lidar", "recorder"]);

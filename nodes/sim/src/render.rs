@@ -227,29 +227,8 @@ impl TopView {
     }
 }
 
-/// A colour map for speeds: blue (slow / reversing) through green to red (fast).
-pub fn speed_color(speed_mps: f64, max_mps: f64) -> Rgba {
-    let t = (speed_mps.abs() / max_mps.max(1e-9)).clamp(0.0, 1.0);
-    // Piecewise-linear "turbo-like" ramp: blue -> cyan -> green -> yellow -> red.
-    let stops: [(f64, [f64; 3]); 5] = [
-        (0.0, [48.0, 18.0, 160.0]),
-        (0.25, [30.0, 160.0, 220.0]),
-        (0.5, [40.0, 200.0, 90.0]),
-        (0.75, [240.0, 200.0, 30.0]),
-        (1.0, [220.0, 30.0, 30.0]),
-    ];
-    let mut out = stops[4].1;
-    for w in stops.windows(2) {
-        if t <= w[1].0 {
-            let f = (t - w[0].0) / (w[1].0 - w[0].0);
-            for (k, o) in out.iter_mut().enumerate() {
-                *o = w[0].1[k] + f * (w[1].1[k] - w[0].1[k]);
-            }
-            break;
-        }
-    }
-    [out[0] as u8, out[1] as u8, out[2] as u8, 255]
-}
+/// The speed colour ramp (`seg_common::color`, the same as the viewer's).
+pub use seg_common::color::speed_color;
 
 /// Draws `s` on any pixmap with the built-in 5x7 font (digits, A-Z, a few signs; other
 /// characters as a box), top-left at pixel `(x, y)`, `scale` pixels per dot, 6 dots per

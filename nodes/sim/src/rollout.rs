@@ -20,32 +20,7 @@ pub struct EpisodeSpec {
     pub seed: u64,
 }
 
-/// `SplitMix64` finaliser: a bijective mix of 64 bits.
-fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-fn type_code(t: TaskType) -> u64 {
-    match t {
-        TaskType::I => 1,
-        TaskType::Ii => 2,
-        TaskType::Iii => 3,
-    }
-}
-
-/// The scenario seed of episode `index` of cell `(task_type, slot)` under `base_seed`.
-pub fn scenario_seed(base_seed: u64, task_type: TaskType, slot: u8, index: u32) -> u64 {
-    mix(mix(mix(base_seed) ^ (type_code(task_type) << 8 | u64::from(slot))) ^ u64::from(index))
-}
-
-/// Noise seed of the EV's expert for a scenario seed (the OV's is derived from it by
-/// [`ExpertPair::new`]).
-pub fn ego_noise_seed(scenario_seed: u64) -> u64 {
-    mix(scenario_seed ^ 0x45_56)
-}
+pub use seg_world::seeds::{ego_noise_seed, scenario_seed};
 
 /// Every episode of `types x slots x episodes_per_cell`, in that nesting order.
 pub fn episode_specs(types: &[TaskType], slots: &[u8], episodes_per_cell: u32, base_seed: u64) -> Vec<EpisodeSpec> {

@@ -53,6 +53,35 @@ pub fn scan_env(lidar: &Lidar, env: &Env) -> Scan {
     lidar.scan(env.world(), &env.ev_center(), &others)
 }
 
+/// One top-view PNG per episode into `dir` (created): `[{prefix}_]type-{t}_S{slot}_ep{index}_{outcome}.png`
+/// (`seg-sim rollout --render-dir`, `seg-policy eval --render-dir` with the method as
+/// prefix). Returns the files written.
+pub fn render_episodes(
+    dir: &std::path::Path,
+    prefix: Option<&str>,
+    cfg: &seg_world::EnvConfig,
+    records: &[crate::rollout::EpisodeRecord],
+) -> anyhow::Result<Vec<std::path::PathBuf>> {
+    use anyhow::Context;
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut out = Vec::with_capacity(records.len());
+    for r in records {
+        let view = draw_episode(cfg, r, 20.0)?;
+        let name = format!(
+            "{}type-{}_S{:02}_ep{:03}_{}.png",
+            prefix.map(|p| format!("{p}_")).unwrap_or_default(),
+            r.spec.task_type,
+            r.spec.slot,
+            r.spec.index,
+            r.result.outcome.as_str()
+        );
+        let path = dir.join(name);
+        view.save_png(&path)?;
+        out.push(path);
+    }
+    Ok(out)
+}
+
 /// Draws a finished episode: the lot, targets, the EV's (and OV's) trajectory coloured by
 /// speed, the EV's planned paths (the first solid, replans dashed), start and final poses.
 pub fn draw_episode(

@@ -3,7 +3,7 @@
 //! `seg-viewer` process logging everything to an `.rrd` file, alternating A B A B ... in
 //! one run. Prints the figures.
 //!
-//!     cargo build --release -p seg-viewer --bins --examples -p seg-sim -p seg-lidar -p seg-expert -p seg-bag -p seg-launch
+//!     cargo build --release -p seg-viewer --bins --examples -p seg-sim -p seg-lidar-node -p seg-expert-node -p seg-recorder -p seg-launch
 //!     target/release/examples/viewer_bench [EPISODES_PER_CELL] [ROUNDS] [--rays] [--nice N] [--viewer EXE]
 //!
 //! Episodes: types i/ii/iii x S15/S16 x `EPISODES_PER_CELL` (default 1), seed 1,

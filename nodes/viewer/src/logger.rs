@@ -130,29 +130,8 @@ fn stamp_ns(t: Time) -> u64 {
     (i64::from(t.sec) * 1_000_000_000 + i64::from(t.nanosec)).max(0) as u64
 }
 
-/// Speed colour ramp (the same as `seg-sim render`): blue (standing) -> cyan -> green
-/// -> yellow -> red (full speed, either direction).
-pub fn speed_color(speed_mps: f64, max_mps: f64) -> [u8; 4] {
-    let t = (speed_mps.abs() / max_mps.max(1e-9)).clamp(0.0, 1.0);
-    let stops: [(f64, [f64; 3]); 5] = [
-        (0.0, [48.0, 18.0, 160.0]),
-        (0.25, [30.0, 160.0, 220.0]),
-        (0.5, [40.0, 200.0, 90.0]),
-        (0.75, [240.0, 200.0, 30.0]),
-        (1.0, [220.0, 30.0, 30.0]),
-    ];
-    let mut out = stops[4].1;
-    for w in stops.windows(2) {
-        if t <= w[1].0 {
-            let f = (t - w[0].0) / (w[1].0 - w[0].0);
-            for (k, o) in out.iter_mut().enumerate() {
-                *o = w[0].1[k] + f * (w[1].1[k] - w[0].1[k]);
-            }
-            break;
-        }
-    }
-    [out[0] as u8, out[1] as u8, out[2] as u8, 255]
-}
+/// The speed colour ramp (`seg_common::color`, the same as `seg-sim render`).
+pub use seg_common::color::speed_color;
 
 /// The topics [`SceneLogger::handle`] draws (relative to the namespace). The clock and
 /// the OV's command (its expert's action) add nothing to the picture: the live node does
@@ -558,7 +537,7 @@ impl SceneLogger {
     fn start(&mut self, m: &EpisodeEvent) -> Result<(), LogError> {
         let sc = &m.scenario;
         let bad = |reason: String| LogError::Scenario { episode: m.episode, reason };
-        let scenario = seg_node::convert::scenario_from_msg(sc).map_err(|e| bad(e.to_string()))?;
+        let scenario = seg_convert::scenario_from_msg(sc).map_err(|e| bad(e.to_string()))?;
         let env = Env::with_scenario(self.opts.env.clone(), &scenario).map_err(|e| bad(e.to_string()))?;
         self.episode = Some(m.episode);
         self.ev_slot = sc.ev_slot;

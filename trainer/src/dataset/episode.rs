@@ -18,9 +18,9 @@ use super::read::{
     EGO_CMD, EGO_EXPERT, EGO_SCAN, EGO_STATE, EPISODE, EpisodeMsgs, OV_CMD, OV_STATE, RecordedScan, STATUS, TickMsgs,
 };
 use super::summary::DropReason;
+use seg_convert::{action_from_cmd, outcome_to_msg, scenario_from_msg, vehicle_state_from_msg};
 use seg_lidar::{Lidar, LidarConfig, box_center};
 use seg_msgs::{Outcome, StepStatus, TaskType};
-use seg_node::convert::{action_from_cmd, outcome_to_msg, scenario_from_msg, vehicle_state_from_msg};
 use seg_world::{Env, Pose2, VehicleState, wrap_angle};
 use std::collections::HashMap;
 use std::hash::BuildHasher;

@@ -16,7 +16,7 @@ pub fn start_event(task_type: TaskType, slot: u8) -> EpisodeEvent {
         header: header(0),
         episode: 0,
         kind: EpisodeEvent::KIND_START,
-        scenario: seg_node::convert::scenario_to_msg(&sc),
+        scenario: seg_convert::scenario_to_msg(&sc),
         outcome: 0,
         metrics: EpisodeMetrics::default(),
         ticks: 0,
