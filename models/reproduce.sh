@@ -14,7 +14,7 @@ mkdir -p "$OUT"
 which=${1:-all}
 # The reward's constants every model uses (the paper leaves them open).
 REWARD=(--set reward.eps_action=0.15 --set reward.c_unsafe=5)
-# The adaptations of the paper's method (trainer/src/reproduce.rs, ADAPTATIONS).
+# The adaptations of the paper's method (study/src/lib.rs, ADAPTATIONS).
 ADAPT=(--set bc.target=proposal --set bc.lr=1e-3 --set executor=error-diffusion
        --set sampling.near_target_m=8 --set sampling.near_target_weight=4
        --set rl.actor_init=bc-head)

@@ -5,7 +5,9 @@
 //!   on a terminal).
 //! - [`color`]: the speed colour ramp of the PNGs and the viewer.
 //! - [`bins`]: where the workspace's other binaries are (beside the running one).
+//! - [`params`]: params files and `--set key=value` overrides into serde structs.
 
 pub mod bins;
 pub mod color;
 pub mod logging;
+pub mod params;

@@ -30,7 +30,7 @@ pub struct Binaries {
 }
 
 /// The sim's run summary, written where its `summary_path` param says.
-pub fn read_run_summary(path: &Path) -> anyhow::Result<seg_sim::node::RunSummary> {
+pub fn read_run_summary(path: &Path) -> anyhow::Result<seg_eval::summary::RunSummary> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
 }

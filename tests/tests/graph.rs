@@ -7,10 +7,10 @@
 #![allow(clippy::unwrap_used)]
 
 use seg_e2e_tests::{Graph, GraphSpec, node_binaries, temp_dir};
+use seg_eval::rollout::{RolloutConfig, episode_specs, run_expert_episode};
 use seg_msgs::{Clock, ControlCommand, EpisodeEvent, ExpertAction, LaserScan, StepStatus, Time, VehicleState};
 use seg_node::testing::with_timeout;
 use seg_node::{Node, Shutdown, Stamped, Subscriber};
-use seg_sim::rollout::{RolloutConfig, episode_specs, run_expert_episode};
 use seg_world::TaskType;
 use std::time::{Duration, Instant};
 

@@ -9,9 +9,9 @@
 
 use seg_bag::Bag;
 use seg_e2e_tests::{Proc, node_binaries, read_run_summary, temp_dir};
+use seg_eval::rollout::{RolloutConfig, episode_specs, run_expert_episode};
 use seg_msgs::{Clock, ControlCommand, EpisodeEvent, ExpertAction, LaserScan, StepStatus, VehicleState};
 use seg_node::Stamped as _;
-use seg_sim::rollout::{RolloutConfig, episode_specs, run_expert_episode};
 use seg_world::TaskType;
 use std::time::Duration;
 

@@ -326,8 +326,16 @@ impl TrainConfig {
             })?;
         }
         for s in sets {
-            let (key, value) = s.split_once('=').ok_or_else(|| ConfigError::BadSet(s.clone()))?;
-            set_path(&mut tree, key.trim(), parse_value(value.trim()))?;
+            // The one `--set` rule of the stack (seg_common::params).
+            let toml::Value::Table(table) = &mut tree else {
+                return Err(ConfigError::Invalid("the defaults are not a table".into()));
+            };
+            seg_common::params::apply_set(table, s).map_err(|e| match e {
+                seg_common::params::ParamsError::BadSet { message, .. } if message.contains("key=value") => {
+                    ConfigError::BadSet(s.clone())
+                }
+                other => ConfigError::BadKey { key: s.clone(), reason: other.to_string() },
+            })?;
             let _: Self = tree.clone().try_into().map_err(|e: toml::de::Error| ConfigError::Parse {
                 source_name: format!("--set {s}"),
                 message: e.to_string(),
@@ -384,15 +392,8 @@ impl TrainConfig {
     }
 }
 
-fn parse_value(s: &str) -> toml::Value {
-    toml::from_str::<toml::Table>(&format!("v = {s}"))
-        .ok()
-        .and_then(|mut t| t.remove("v"))
-        .unwrap_or_else(|| toml::Value::String(s.to_owned()))
-}
-
 /// Merges the TOML tree `src` into `dst`, table by table (`src`'s values win).
-pub(crate) fn merge(dst: &mut toml::Value, src: toml::Value) {
+pub fn merge(dst: &mut toml::Value, src: toml::Value) {
     match (dst, src) {
         (toml::Value::Table(d), toml::Value::Table(s)) => {
             for (k, v) in s {
@@ -406,25 +407,6 @@ pub(crate) fn merge(dst: &mut toml::Value, src: toml::Value) {
         }
         (d, s) => *d = s,
     }
-}
-
-fn set_path(tree: &mut toml::Value, key: &str, value: toml::Value) -> Result<(), ConfigError> {
-    let parts: Vec<&str> = key.split('.').collect();
-    let mut cur = tree;
-    for (i, p) in parts.iter().enumerate() {
-        let toml::Value::Table(t) = cur else {
-            return Err(ConfigError::BadKey {
-                key: key.into(),
-                reason: format!("{} is not a table", parts[..i].join(".")),
-            });
-        };
-        if i + 1 == parts.len() {
-            t.insert((*p).to_owned(), value);
-            return Ok(());
-        }
-        cur = t.entry((*p).to_owned()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
-    }
-    Err(ConfigError::BadKey { key: key.into(), reason: "empty key".into() })
 }
 
 #[cfg(test)]

@@ -8,7 +8,6 @@
 //! - [`fit`]: the two-stage training loop with metrics, curves and checkpoints;
 //! - [`config`]: the configuration (`--set key=value`);
 //! - [`synthetic`]: a small synthetic data set in the real layout;
-//! - [`reproduce`]: the whole study (collect, train the five methods, evaluate, report).
 //!
 //! The networks live in `seg-nets`, shared with the policy node.
 
@@ -20,7 +19,6 @@ pub mod data;
 pub mod dataset;
 pub mod fit;
 pub mod plot;
-pub mod reproduce;
 pub mod synthetic;
 
 pub use algo::{Algo, Learner, Metric, Stage, StepStats};

@@ -31,8 +31,6 @@ enum Cmd {
     Dataset(seg_train::dataset::DatasetArgs),
     /// Closed-loop evaluation of a checkpoint: the paper's table per split (`seg-policy eval`).
     Eval(seg_policy::cli::EvalArgs),
-    /// The whole study: collect, build the data set, train the five methods, evaluate, report.
-    Reproduce(seg_train::reproduce::ReproduceArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -102,11 +100,6 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().cmd {
         Cmd::Fit(a) => run_fit(a),
         Cmd::Eval(a) => seg_policy::cli::run_eval(&a).map(|_| ()),
-        Cmd::Reproduce(a) => {
-            let report = seg_train::reproduce::run(&a)?;
-            println!("{}", report.display());
-            Ok(())
-        }
         Cmd::Dataset(a) => {
             print!("{}", seg_train::dataset::run_cli(&a)?);
             Ok(())

@@ -107,7 +107,7 @@ fn panel(pm: &mut Pixmap, x0: f32, y0: f32, c: &Curve) {
 }
 
 fn text(pm: &mut Pixmap, x: f32, y: f32, s: &str, scale: u32, rgb: [u8; 3]) {
-    seg_sim::render::draw_text(pm, x, y, s, scale, [rgb[0], rgb[1], rgb[2], 255]);
+    seg_eval::render::draw_text(pm, x, y, s, scale, [rgb[0], rgb[1], rgb[2], 255]);
 }
 
 #[cfg(test)]

@@ -140,6 +140,17 @@ pub enum NodeError {
     Shutdown,
 }
 
+impl From<seg_common::params::ParamsError> for NodeError {
+    fn from(e: seg_common::params::ParamsError) -> Self {
+        use seg_common::params::ParamsError as P;
+        match e {
+            P::Read { path, source } => NodeError::ParamsRead { path, source },
+            P::Parse { origin, message } => NodeError::Params { origin, message },
+            P::BadSet { arg, message } => NodeError::BadArgument { arg, message },
+        }
+    }
+}
+
 impl NodeError {
     /// Wraps a zenoh error with what the node was doing.
     pub fn zenoh(context: impl Into<String>, err: impl std::fmt::Display) -> Self {

@@ -26,7 +26,8 @@ pub mod error;
 pub mod lockstep;
 pub mod logging;
 pub mod node;
-pub mod params;
+/// Params files and `--set` overrides ([`seg_common::params`]).
+pub use seg_common::params;
 pub mod pubsub;
 pub mod shutdown;
 pub mod testing;

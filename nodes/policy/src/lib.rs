@@ -1,15 +1,164 @@
-//! SEG-Parking policy inference (DESIGN.md §8, issue 6): the [`PolicyDriver`] (a
-//! checkpoint's policy, with the scan stack and target of the current episode), the
-//! policy node of the graph ([`node`]), and closed-loop evaluation with the paper's
-//! tables ([`eval`]), in-process or through `launch/eval.toml`.
+//! The policy node (`seg-policy node`): drives the EV of the graph with a checkpoint's
+//! policy. Per lock-step tick it takes `ego/state` and the lidar's `ego/scan` of the
+//! same stamp, builds the state as the data set did ([`PolicyDriver`]), and answers
+//! `ego/cmd` (source `POLICY`, the grid index attached). The target comes from the
+//! episode's START event (its scenario, rebuilt with the shared default `EnvConfig`).
+//! Malformed payloads are counted and dropped by the subscribers; a tick whose scan
+//! does not come in time is skipped with a warning (the sim then reports the missing
+//! command). At shutdown the node logs its inference-time summary (p50/p95 per tick).
+//!
+//! Sim params for a policy driver: `ego_driver = "policy"` (this node's role) and
+//! `wait_for_expert = false` (see `launch/eval.toml`).
 
-pub mod cli;
-pub mod driver;
-pub mod eval;
-pub mod node;
-pub mod random;
-pub mod timing;
+use seg_msgs::topics::suffix;
+use seg_msgs::{ControlCommand, EpisodeEvent, Header, LaserScan, VehicleState};
+use seg_node::{Node, NodeError, Stamped};
+use seg_policy::driver::{PolicyDriver, single_threaded_torch};
+use seg_policy::timing::TimeSummary;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
 
-pub use driver::{PolicyAction, PolicyDriver, resolve_checkpoint};
-pub use eval::{EvalEpisode, EvalOptions, EvalRun, Split, evaluate, evaluate_graph};
-pub use timing::{InferenceTimes, TimeSummary};
+/// The policy node's params (`--params FILE`, `--set key=value`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PolicyNodeParams {
+    /// The checkpoint: a `.safetensors` file or a training run folder.
+    pub ckpt: PathBuf,
+    /// Liveliness role (the sim's `ego_driver`).
+    pub role: String,
+    /// How long to wait for the scan of a state.
+    pub input_timeout_s: f64,
+    /// How the policy's actions become grid actions (`nearest`, `error-diffusion`);
+    /// unset: the checkpoint's.
+    pub executor: Option<seg_world::Executor>,
+}
+
+impl Default for PolicyNodeParams {
+    fn default() -> Self {
+        Self { ckpt: PathBuf::new(), role: "policy".to_owned(), input_timeout_s: 10.0, executor: None }
+    }
+}
+
+/// What the node did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PolicyNodeStats {
+    /// Commands published.
+    pub commands: u64,
+    /// States skipped (no episode for them, no scan in time, or a failed inference).
+    pub skipped: u64,
+    /// Per-tick inference time.
+    pub inference: TimeSummary,
+}
+
+/// Loads the policy named by `params`.
+pub fn load_driver(params: &PolicyNodeParams) -> Result<PolicyDriver, NodeError> {
+    if params.ckpt.as_os_str().is_empty() {
+        return Err(NodeError::Invalid(
+            "policy params: ckpt (the checkpoint file or run folder) is not set".to_owned(),
+        ));
+    }
+    let mut d = PolicyDriver::load(&params.ckpt).map_err(|e| NodeError::Invalid(format!("{e:#}")))?;
+    if let Some(e) = params.executor {
+        d.set_executor(e);
+    }
+    Ok(d)
+}
+
+/// Runs the node until shutdown with `driver`; closes `node` at the end.
+pub fn run(params: &PolicyNodeParams, driver: PolicyDriver, mut node: Node) -> Result<PolicyNodeStats, NodeError> {
+    let r = run_inner(params, driver, &mut node);
+    node.close();
+    r
+}
+
+fn run_inner(
+    params: &PolicyNodeParams,
+    mut driver: PolicyDriver,
+    node: &mut Node,
+) -> Result<PolicyNodeStats, NodeError> {
+    single_threaded_torch();
+    let mut episodes = node.subscriber::<EpisodeEvent>(suffix::EPISODE)?;
+    let mut states = node.subscriber::<VehicleState>(suffix::EGO_STATE)?;
+    let mut scans = node.subscriber::<LaserScan>(suffix::EGO_SCAN)?;
+    let cmd = node.publisher::<ControlCommand>(suffix::EGO_CMD)?;
+    node.announce()?;
+    tracing::info!("policy {} ({}) driving the EV", driver.path().display(), driver.algorithm());
+    let timeout = Duration::from_secs_f64(params.input_timeout_s.max(0.0));
+    let mut current: Option<u32> = None;
+    let mut stats = PolicyNodeStats::default();
+    while !node.shutdown().is_triggered() {
+        let Some(state) = states.recv_timeout(Duration::from_millis(100))? else {
+            continue;
+        };
+        if state.agent != VehicleState::AGENT_EGO {
+            stats.skipped += 1;
+            continue;
+        }
+        while let Some(ev) = episodes.try_recv() {
+            if ev.kind != EpisodeEvent::KIND_START {
+                continue;
+            }
+            match driver.start_episode_msg(&ev.scenario) {
+                Ok(()) => current = Some(ev.episode),
+                Err(e) => {
+                    tracing::error!("episode {}: {e:#}", ev.episode);
+                    current = None;
+                }
+            }
+        }
+        if current != Some(state.episode) {
+            tracing::warn!("state of episode {} tick {} before its START: skipped", state.episode, state.tick);
+            stats.skipped += 1;
+            continue;
+        }
+        let stamp = state.stamp();
+        let Some(scan) = scans.recv_stamped(stamp, Instant::now() + timeout)? else {
+            tracing::warn!("episode {} tick {}: no scan in {timeout:?}: skipped", state.episode, state.tick);
+            stats.skipped += 1;
+            continue;
+        };
+        let a = match driver.act_msg(&scan, &state) {
+            Ok(a) => a,
+            Err(e) => {
+                tracing::error!("episode {} tick {}: {e:#}", state.episode, state.tick);
+                stats.skipped += 1;
+                continue;
+            }
+        };
+        let [accel, steer, gear] = a.action.to_array();
+        cmd.put(&ControlCommand {
+            header: Header::new(stamp, "map"),
+            episode: state.episode,
+            tick: state.tick,
+            agent: ControlCommand::AGENT_EGO,
+            accel,
+            steer,
+            gear,
+            grid_index: a.index,
+            source: ControlCommand::SOURCE_POLICY,
+        })?;
+        stats.commands += 1;
+    }
+    stats.inference = driver.times().summary();
+    tracing::info!("{} commands published, {} states skipped; {}", stats.commands, stats.skipped, stats.inference);
+    Ok(stats)
+}
+
+/// `seg-policy node` command-line args.
+#[derive(Debug, clap::Args)]
+pub struct NodeArgs {
+    #[command(flatten)]
+    pub common: seg_node::CommonArgs,
+}
+
+/// Entry of `seg-policy node`: tracing, params, the checkpoint, session, [`run`].
+pub fn main(args: &NodeArgs) -> anyhow::Result<()> {
+    seg_node::init_tracing(args.common.log_level.as_deref());
+    let params: PolicyNodeParams = seg_node::load_params(args.common.params.as_deref(), &args.common.set)?;
+    let driver = load_driver(&params)?;
+    let node = Node::open(&params.role, &args.common, seg_node::Shutdown::on_signals())?;
+    let stats = run(&params, driver, node)?;
+    eprintln!("{}", stats.inference);
+    Ok(())
+}

@@ -13,7 +13,7 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Run the policy node: `ego/state` + `ego/scan` -> `ego/cmd` (params: ckpt, role).
-    Node(seg_policy::node::NodeArgs),
+    Node(seg_policy_node::NodeArgs),
     /// Closed-loop evaluation of a checkpoint: the paper's table per split.
     Eval(seg_policy::cli::EvalArgs),
     /// Write a randomly initialised (untrained) checkpoint.
@@ -22,7 +22,7 @@ enum Command {
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
-        Command::Node(a) => seg_policy::node::main(&a),
+        Command::Node(a) => seg_policy_node::main(&a),
         Command::Eval(a) => {
             seg_node::init_tracing(None);
             seg_policy::cli::run_eval(&a).map(|_| ())

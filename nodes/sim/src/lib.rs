@@ -1,7 +1,5 @@
-//! The simulator node library and the `seg-sim` command line.
+//! The simulator node library and the `seg-sim` command line. The episode harness
+//! (rollout, tables, drawing) is `seg-eval`, re-exported here under its module names.
 
 pub mod node;
-pub mod render;
-pub mod report;
-pub mod rollout;
-pub mod scene;
+pub use seg_eval::{render, report, rollout, scene};

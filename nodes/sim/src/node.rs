@@ -13,7 +13,7 @@ use seg_node::convert::{
     action_from_cmd, episode_result_to_msg, scenario_to_msg, step_status_to_msg, vehicle_state_to_msg,
 };
 use seg_node::{Gather, Node, NodeError, Publisher, Subscriber, tick_stamp, wait_for_ack};
-use seg_world::{Action, Agent, Env, EnvConfig, Gear, Pose2, Scenario, TaskType};
+use seg_world::{Action, Agent, Env, EnvConfig, Gear, Scenario, TaskType};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex, PoisonError};
@@ -131,36 +131,7 @@ impl SimParams {
     }
 }
 
-/// One finished episode, as the sim saw it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct EpisodeSummary {
-    /// Run-wide episode number.
-    pub episode: u32,
-    /// Task type, slot, index in the cell and scenario seed.
-    pub task_type: TaskType,
-    pub slot: u8,
-    pub index: u32,
-    pub seed: u64,
-    /// `success`, `target_failure`, `collision` or `timeout`.
-    pub outcome: String,
-    /// Steps taken.
-    pub ticks: u32,
-    /// Final rear-axle poses.
-    pub ev_final: Pose2,
-    pub ov_final: Option<Pose2>,
-    /// The EV's executed actions, one per tick (`[accel, steer, gear]`).
-    pub ev_actions: Vec<[f64; 3]>,
-}
-
-/// The run's result.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct RunSummary {
-    pub episodes: Vec<EpisodeSummary>,
-    /// Total steps over all episodes.
-    pub ticks: u64,
-    /// Wall time of the episodes (readiness wait excluded), seconds.
-    pub wall_s: f64,
-}
+pub use seg_eval::summary::{EpisodeSummary, RunSummary};
 
 struct Io {
     clock: Publisher<Clock>,

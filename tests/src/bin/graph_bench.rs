@@ -13,14 +13,14 @@
 //!    ego_expert.epsilon=E`: the dataset graph as shipped, the same four plus the MCAP
 //!    recorder (five processes, full mesh); also the launcher's whole wall time (process
 //!    start, readiness, MCAP finalisation included) and the MCAP's size;
-//! 3. `seg_sim::rollout::run_expert_episode` on one thread.
+//! 3. `seg_eval::rollout::run_expert_episode` on one thread.
 //!
 //! The graphs' time is the sim's own (first START to last END, readiness excluded). The
 //! graphs also cast a 360-beam scan per tick, which the in-process loop does not.
 
 use anyhow::Context;
 use seg_e2e_tests::{Graph, GraphSpec, Proc, node_binaries, read_run_summary, temp_dir};
-use seg_sim::rollout::{RolloutConfig, episode_specs, run_expert_episode};
+use seg_eval::rollout::{RolloutConfig, episode_specs, run_expert_episode};
 use seg_world::TaskType;
 use std::path::Path;
 use std::time::{Duration, Instant};

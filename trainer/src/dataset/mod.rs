@@ -140,7 +140,7 @@ impl DatasetConfig {
     /// keys reach into tables); checked with [`Self::validate`]. Errors name the file
     /// (and line) or the override, and the key.
     pub fn load(file: Option<&std::path::Path>, sets: &[String]) -> Result<Self, DatasetError> {
-        let cfg: Self = seg_node::load_params(file, sets).map_err(|e| DatasetError::Config(e.to_string()))?;
+        let cfg: Self = seg_common::params::load_params(file, sets).map_err(|e| DatasetError::Config(e.to_string()))?;
         cfg.validate()?;
         Ok(cfg)
     }

@@ -1,5 +1,5 @@
 //! Tests of the builder on recordings made in the test, without zenoh: in-process
-//! episodes (`seg_sim::rollout::run_expert_episode`, plus two scripted ones for a
+//! episodes (`seg_eval::rollout::run_expert_episode`, plus two scripted ones for a
 //! collision and a timeout) written to MCAP with seg-bag's writer exactly as the graph's
 //! nodes publish them (nodes/node/README.md: per tick clock, states, scan, expert,
 //! command, status; START before and END after the episode).
@@ -12,12 +12,11 @@ use super::{DatasetArgs, DatasetConfig, DatasetError, run_cli};
 use crate::data::Dataset;
 use seg_bag::{BagWriter, WriterOptions};
 use seg_convert::{episode_result_to_msg, scenario_to_msg, step_status_to_msg, vehicle_state_to_msg};
+use seg_eval::rollout::{EpisodeRecord, EpisodeSpec, RolloutConfig, TickRecord, run_expert_episode, scenario_seed};
 use seg_expert::{DriverStatus, ExpertOutput};
 use seg_lidar::observation::target_in_ev_frame;
 use seg_lidar::{Lidar, LidarConfig, ObservationBuilder, ObservationConfig, Scan, box_center};
 use seg_msgs::{Clock, ControlCommand, EpisodeEvent, ExpertAction, Header};
-use seg_node::tick_stamp;
-use seg_sim::rollout::{EpisodeRecord, EpisodeSpec, RolloutConfig, TickRecord, run_expert_episode, scenario_seed};
 use seg_world::{Action, Agent, Env, EnvConfig, Gear, Outcome, Scenario, TaskType, reward};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -185,7 +184,7 @@ fn record(path: &Path, eps: &[Ep], faults: Faults) -> Option<u64> {
     for (e, ep) in eps.iter().enumerate() {
         let e = e as u32;
         let rec = &ep.rec;
-        let header = |g: u64| Header::new(tick_stamp(g, DT_NS), "map");
+        let header = |g: u64| Header::new(seg_msgs::Time::of_tick(g, DT_NS), "map");
         let ns = |g: u64| g * DT_NS;
         let sc = scenario_to_msg(&rec.scenario);
         let start = EpisodeEvent {
@@ -205,7 +204,7 @@ fn record(path: &Path, eps: &[Ep], faults: Faults) -> Option<u64> {
                 cut_at = Some(std::fs::metadata(path).unwrap().len());
             }
             let h = header(g);
-            w.write_message("/clock", &Clock { clock: tick_stamp(g, DT_NS) }, ns(g)).unwrap();
+            w.write_message("/clock", &Clock { clock: seg_msgs::Time::of_tick(g, DT_NS) }, ns(g)).unwrap();
             w.write_message("/ego/state", &vehicle_state_to_msg(&t.ev, Agent::Ego, h.clone(), e, k, ev_gear), ns(g))
                 .unwrap();
             if let Some(ov) = &t.ov {
@@ -213,7 +212,7 @@ fn record(path: &Path, eps: &[Ep], faults: Faults) -> Option<u64> {
                     .unwrap();
             }
             if faults.drop_scan != Some((e, k)) {
-                let scan = ep.scans[k as usize].to_msg(Header::new(tick_stamp(g, DT_NS), "ego"), 0.1);
+                let scan = ep.scans[k as usize].to_msg(Header::new(seg_msgs::Time::of_tick(g, DT_NS), "ego"), 0.1);
                 w.write_message("/ego/scan", &scan, ns(g)).unwrap();
             }
             w.write_message("/ego/expert", &expert_msg(&t.ev_out, &h, e, k, ExpertAction::AGENT_EGO), ns(g)).unwrap();

@@ -6,7 +6,7 @@ use crate::eval::{
     render_episodes,
 };
 use anyhow::Context;
-use seg_sim::report::Table;
+use seg_eval::report::Table;
 use seg_world::TaskType;
 use std::path::{Path, PathBuf};
 

@@ -1,28 +1,59 @@
-//! Node params: a TOML table from `--params FILE`, then `--set key=value` overrides,
-//! into the node's serde struct (which should use `#[serde(deny_unknown_fields)]` and
-//! `#[serde(default)]`, so that defaults live in code and typos are errors).
+//! Params: a TOML table from `--params FILE`, then `--set key=value` overrides, into a
+//! serde struct (which should use `#[serde(deny_unknown_fields)]` and
+//! `#[serde(default)]`, so that defaults live in code and typos are errors). The one
+//! `--set` rule of the nodes (`seg_node::load_params`), the data set builder and the
+//! trainer (`seg-train fit --set`); the launcher's `--set TARGET.key=value` adds the
+//! node name in front and keeps source spans for its diagnostics.
 
-use crate::error::NodeError;
 use serde::de::DeserializeOwned;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// A params file that cannot be read or parsed, or an override that cannot be applied.
+#[derive(Debug, thiserror::Error)]
+pub enum ParamsError {
+    /// The file given with `--params` could not be read.
+    #[error("params file {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The params (file and overrides) do not deserialise.
+    #[error("params ({origin}): {message}")]
+    Parse {
+        /// `file PATH`, `defaults`, `... with --set k=v`.
+        origin: String,
+        /// The parser's message (line, key).
+        message: String,
+    },
+    /// A `--set` argument that is not `key=value`, or whose key cannot be set.
+    #[error("bad argument {arg}: {message}")]
+    BadSet {
+        /// The argument as given (`--set k=v`).
+        arg: String,
+        /// What is wrong with it.
+        message: String,
+    },
+}
 
 /// Loads params of type `P`: the file's table (if any), with each `key=value` of `sets`
 /// applied on top (dotted keys reach into tables; the value is parsed as TOML and, if
 /// that fails, taken as a string, so `--set mode=lockstep` works). Errors name the file
 /// (with the line) or the override, and the key.
-pub fn load_params<P: DeserializeOwned>(file: Option<&Path>, sets: &[String]) -> Result<P, NodeError> {
+pub fn load_params<P: DeserializeOwned>(file: Option<&Path>, sets: &[String]) -> Result<P, ParamsError> {
     let (mut table, origin) = match file {
         Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|source| NodeError::ParamsRead { path: path.to_owned(), source })?;
+            let text =
+                std::fs::read_to_string(path).map_err(|source| ParamsError::Read { path: path.to_owned(), source })?;
             let origin = format!("file {}", path.display());
             // Parse straight into P first when there is nothing to override: the error
             // then points at the file's own line.
             if sets.is_empty() {
-                return toml::from_str::<P>(&text).map_err(|e| NodeError::Params { origin, message: e.to_string() });
+                return toml::from_str::<P>(&text).map_err(|e| ParamsError::Parse { origin, message: e.to_string() });
             }
             let table = toml::from_str::<toml::Table>(&text)
-                .map_err(|e| NodeError::Params { origin: origin.clone(), message: e.to_string() })?;
+                .map_err(|e| ParamsError::Parse { origin: origin.clone(), message: e.to_string() })?;
             (table, origin)
         }
         None => (toml::Table::new(), "defaults".to_owned()),
@@ -31,12 +62,12 @@ pub fn load_params<P: DeserializeOwned>(file: Option<&Path>, sets: &[String]) ->
         apply_set(&mut table, set)?;
     }
     let origin = if sets.is_empty() { origin } else { format!("{origin} with --set {}", sets.join(" --set ")) };
-    P::deserialize(toml::Value::Table(table)).map_err(|e| NodeError::Params { origin, message: e.to_string() })
+    P::deserialize(toml::Value::Table(table)).map_err(|e| ParamsError::Parse { origin, message: e.to_string() })
 }
 
 /// Applies one `key=value` override to `table`.
-pub fn apply_set(table: &mut toml::Table, set: &str) -> Result<(), NodeError> {
-    let bad = |message: &str| NodeError::BadArgument { arg: format!("--set {set}"), message: message.to_owned() };
+pub fn apply_set(table: &mut toml::Table, set: &str) -> Result<(), ParamsError> {
+    let bad = |message: &str| ParamsError::BadSet { arg: format!("--set {set}"), message: message.to_owned() };
     let (key, value) = set.split_once('=').ok_or_else(|| bad("expected key=value"))?;
     let key = key.trim();
     if key.is_empty() || key.split('.').any(str::is_empty) {
@@ -54,7 +85,9 @@ pub fn apply_set(table: &mut toml::Table, set: &str) -> Result<(), NodeError> {
     Ok(())
 }
 
-fn parse_value(text: &str) -> toml::Value {
+/// A `--set` value: TOML (`3`, `[1, 2]`, `"x"`, `{ a = 1 }`), else the text as a string
+/// (`--set mode=lockstep`).
+pub fn parse_value(text: &str) -> toml::Value {
     // A TOML value parses as the right-hand side of a key.
     match toml::from_str::<toml::Table>(&format!("v = {text}")) {
         Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(text.to_owned())),
@@ -99,7 +132,7 @@ mod tests {
             pub fn new(text: &str) -> Self {
                 static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
                 let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                let p = std::env::temp_dir().join(format!("seg-node-params-{}-{n}.toml", std::process::id()));
+                let p = std::env::temp_dir().join(format!("seg-common-params-{}-{n}.toml", std::process::id()));
                 std::fs::write(&p, text).unwrap();
                 TempFile(p)
             }

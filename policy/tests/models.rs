@@ -9,14 +9,14 @@
 // Test helpers outside #[test] fns unwrap too: a failed unwrap is a failed test.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use seg_eval::report::Table;
 use seg_policy::PolicyDriver;
 use seg_policy::eval::{EvalOptions, Split, evaluate};
-use seg_sim::report::Table;
 use seg_world::{Executor, TaskType};
 use std::path::{Path, PathBuf};
 
 fn model(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models").join(rel)
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../models").join(rel)
 }
 
 #[test]

@@ -5,7 +5,7 @@
 //!
 //! - `D_t`: the last `K` scans of the EV, oldest first, padded at the episode start by
 //!   repeating the first scan ([`seg_lidar::ObservationBuilder`]); the scans are the
-//!   lidar node's (in the graph) or [`seg_sim::scene::scan_env`]'s (in-process), which
+//!   lidar node's (in the graph) or [`seg_eval::scene::scan_env`]'s (in-process), which
 //!   are the same;
 //! - `p_t`: [`seg_lidar::observation::target_in_ev_frame`] of the EV state and the
 //!   episode's target (slot centre, nose-in heading, `Env::ev_target`);
@@ -165,7 +165,7 @@ impl PolicyDriver {
     /// Starts the episode of a START event's scenario, as the node does: its target is
     /// `Env::ev_target` of that scenario in the default world.
     pub fn start_episode_msg(&mut self, scenario: &seg_msgs::Scenario) -> anyhow::Result<()> {
-        let sc = seg_node::convert::scenario_from_msg(scenario).context("the START event's scenario")?;
+        let sc = seg_convert::scenario_from_msg(scenario).context("the START event's scenario")?;
         let env = seg_world::Env::with_scenario(seg_world::EnvConfig::default(), &sc)
             .context("the START event's scenario")?;
         self.start_episode(env.ev_target());
@@ -179,7 +179,7 @@ impl PolicyDriver {
         scan: &seg_msgs::LaserScan,
         state: &seg_msgs::VehicleState,
     ) -> anyhow::Result<PolicyAction> {
-        self.act(&Scan::from_msg(scan), &seg_node::convert::vehicle_state_from_msg(state))
+        self.act(&Scan::from_msg(scan), &seg_convert::vehicle_state_from_msg(state))
     }
 
     /// One tick: the EV's scan and state (before the step) -> the grid action.

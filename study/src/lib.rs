@@ -1,4 +1,5 @@
-//! `seg-train reproduce`: the whole study of the paper in one command (issue 6).
+//! `seg-study`: the whole study of the paper in one command (issue 6), on the data set
+//! builder, learners and fit of `seg-train` and the evaluation of `seg-policy`.
 //!
 //! Stages, each skipped when its output is already there (so an interrupted run
 //! resumes where it stopped; the settings are stored in `OUT/reproduce.toml` and a
@@ -18,12 +19,12 @@
 //! 7. **report**: `OUT/report.md` — both tables with the paper's numbers beside ours,
 //!    the expert's table, the training curves and the figures.
 
-use crate::Algo;
-use crate::config::TrainConfig;
-use crate::fit::{FitOptions, fit};
 use anyhow::Context;
+use seg_eval::report::Table;
 use seg_policy::eval::{EVAL_SEED, EvalOptions, EvalRun, OOD_SLOTS, Split, check_disjoint, render_episodes};
-use seg_sim::report::Table;
+use seg_train::Algo;
+use seg_train::config::TrainConfig;
+use seg_train::fit::{FitOptions, fit};
 use seg_world::{SLOT_COUNT, TaskType};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -210,12 +211,12 @@ impl ReproduceConfig {
     pub fn with_overrides(base: &Self, name: &str, text: &str) -> anyhow::Result<Self> {
         let mut tree = toml::Value::try_from(base).context("serialising the preset")?;
         let over: toml::Value = toml::from_str(text).with_context(|| format!("{name}: not valid TOML"))?;
-        crate::config::merge(&mut tree, over);
+        seg_train::config::merge(&mut tree, over);
         tree.try_into().with_context(|| format!("{name}: not a valid reproduce configuration"))
     }
 }
 
-/// `seg-train reproduce` arguments.
+/// `seg-study` arguments.
 #[derive(Clone, Debug, clap::Args)]
 pub struct ReproduceArgs {
     /// Output folder (`runs/NAME`); an existing one is resumed.
@@ -380,10 +381,10 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         eprintln!("==> dataset: done before");
     } else {
         let t = stage("dataset");
-        let dcfg = crate::dataset::DatasetConfig::load(None, &cfg.dataset.sets)?;
-        let built = crate::dataset::build(&[l.mcap()], &dcfg, &crate::dataset::BuildOptions::default())?;
+        let dcfg = seg_train::dataset::DatasetConfig::load(None, &cfg.dataset.sets)?;
+        let built = seg_train::dataset::build(&[l.mcap()], &dcfg, &seg_train::dataset::BuildOptions::default())?;
         // (written to a temporary file and renamed: an interrupted write leaves no data set)
-        crate::dataset::write(&l.dataset(), &built)?;
+        seg_train::dataset::write(&l.dataset(), &built)?;
         record("dataset".into(), t)?;
         done("dataset", t);
     }
@@ -493,7 +494,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         let lidar = seg_lidar::Lidar::new(seg_lidar::LidarConfig::default())?;
         for (task, slot) in todo {
             // Episode 0 of the cell: the same scenario as the evaluation's.
-            let spec = seg_sim::rollout::episode_specs(&[task], &[slot], 1, EVAL_SEED)[0];
+            let spec = seg_eval::rollout::episode_specs(&[task], &[slot], 1, EVAL_SEED)[0];
             let (_, rec) = seg_policy::eval::run_policy_episode(
                 &seg_world::EnvConfig::default(),
                 &lidar,
@@ -556,7 +557,7 @@ pub fn figure_name(method: &str, task: TaskType, slot: u8) -> String {
 
 /// The scenario seeds of a data set's episodes (its build summary's episode table).
 fn dataset_seeds(path: &Path) -> anyhow::Result<Vec<u64>> {
-    let (_, build, _) = crate::dataset::read_summaries(path)?;
+    let (_, build, _) = seg_train::dataset::read_summaries(path)?;
     Ok(build.map(|b| b.episode_table.iter().map(|e| e.seed).collect()).unwrap_or_default())
 }
 
@@ -564,9 +565,9 @@ fn dataset_seeds(path: &Path) -> anyhow::Result<Vec<u64>> {
 pub fn expert_run(opts: &EvalOptions) -> anyhow::Result<EvalRun> {
     let specs = opts.specs();
     // The expert of the data set without its behaviour noise (the default is 0.2).
-    let mut cfg = seg_sim::rollout::RolloutConfig::default();
+    let mut cfg = seg_eval::rollout::RolloutConfig::default();
     cfg.expert.epsilon = 0.0;
-    let recs = seg_sim::rollout::run_many(&cfg, &specs, true, opts.jobs, &|_, _| {})?;
+    let recs = seg_eval::rollout::run_many(&cfg, &specs, true, opts.jobs, &|_, _| {})?;
     let episodes = recs
         .iter()
         .map(|r| seg_policy::EvalEpisode {
@@ -703,7 +704,7 @@ pub fn comparison_markdown(split: &str, tables: &[Table]) -> String {
         "| Method | Task type | Episodes | TSR (%) [95 % CI] | TFR (%) [95 % CI] | CR (%) [95 % CI] | TR (%) [95 % CI] | APE (m) | AOE (deg) | APT (s) | strict TSR (%) |"
     );
     let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
-    let mut rows: Vec<&seg_sim::report::TableRow> =
+    let mut rows: Vec<&seg_eval::report::TableRow> =
         tables.iter().filter(|t| t.split == split).flat_map(|t| &t.rows).collect();
     let rank = |m: &str| PAPER_ORDER.iter().position(|x| *x == m).unwrap_or(PAPER_ORDER.len());
     // A stable sort: rows of one method stay in task type order.
@@ -719,7 +720,7 @@ pub fn comparison_markdown(split: &str, tables: &[Table]) -> String {
             with_paper(ours.map_or_else(|| "-".to_owned(), |v| format!("{v:.digits$}")), i, digits)
         };
         // A rate with its 95 % Wilson interval, the paper's value after it.
-        let rate = |v: f64, ci: [f64; 2], i: usize| with_paper(seg_sim::report::rate_ci(v, ci), i, 2);
+        let rate = |v: f64, ci: [f64; 2], i: usize| with_paper(seg_eval::report::rate_ci(v, ci), i, 2);
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.2} |",
@@ -951,8 +952,8 @@ mod tests {
         let tmp = tempfile::tempdir().unwrap();
         let out = tmp.path().join("study");
         std::fs::create_dir_all(&out).unwrap();
-        let (meta, arrays) = crate::synthetic::generate(&crate::synthetic::SynthConfig::default());
-        crate::data::write(&out.join("dataset.safetensors"), &meta, &arrays).unwrap();
+        let (meta, arrays) = seg_train::synthetic::generate(&seg_train::synthetic::SynthConfig::default());
+        seg_train::data::write(&out.join("dataset.safetensors"), &meta, &arrays).unwrap();
         let cfg = ReproduceConfig {
             collect: CollectSettings { episodes_per_cell: 1, seed: 1, slots: paper_slots() },
             dataset: DatasetSettings::default(),

@@ -5,7 +5,7 @@
 //! - Splits: in-distribution [`ID_SLOTS`] = {15, 16}, out-of-distribution
 //!   [`OOD_SLOTS`] = {11, 12}; time limits 45 / 45 / 60 s (types i / ii / iii: the
 //!   world's `ScenarioConfig` defaults).
-//! - Seeds: the episodes of a cell are `seg_sim::rollout::episode_specs` of base seed
+//! - Seeds: the episodes of a cell are `seg_eval::rollout::episode_specs` of base seed
 //!   [`EVAL_SEED`], the same derivation as collection and `seg-sim rollout`, from a
 //!   base seed that no collection uses (collection uses small base seeds,
 //!   `launch/collect.toml`'s `seed = 1`); [`check_disjoint`] checks the scenario seeds
@@ -18,10 +18,10 @@
 use crate::driver::{PolicyDriver, single_threaded_torch};
 use crate::timing::InferenceTimes;
 use anyhow::Context;
+use seg_eval::report::{Table, TableRow};
+use seg_eval::rollout::{EpisodeRecord, EpisodeSpec, TickRecord, episode_specs};
 use seg_expert::{DriverStatus, ExpertOutput, ExpertPair};
 use seg_lidar::{Lidar, LidarConfig};
-use seg_sim::report::{Table, TableRow};
-use seg_sim::rollout::{EpisodeRecord, EpisodeSpec, TickRecord, episode_specs};
 use seg_world::{Agent, Env, EnvConfig, EpisodeResult, MetricsRow, Scenario, TaskType};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -212,7 +212,7 @@ pub fn run_policy_episode_with(
     let mut ticks = Vec::new();
     let mut actions = Vec::new();
     while !env.done() {
-        let scan = seg_sim::scene::scan_env(lidar, &env);
+        let scan = seg_eval::scene::scan_env(lidar, &env);
         let ev = *env.ev();
         let a = driver.act(&scan, &ev).with_context(|| {
             format!("tick {} of type {} S{} seed {}", env.tick(), spec.task_type, spec.slot, spec.seed)
@@ -502,7 +502,7 @@ pub fn check_disjoint(specs: &[EpisodeSpec], dataset_seeds: &[u64]) -> anyhow::R
 /// Writes one top-view PNG per recorded episode into `dir` (trajectory coloured by
 /// speed, key frames every 5 s); returns the files.
 pub fn render_episodes(dir: &Path, method: &str, records: &[EpisodeRecord]) -> anyhow::Result<Vec<PathBuf>> {
-    seg_sim::scene::render_episodes(dir, Some(method), &EnvConfig::default(), records)
+    seg_eval::scene::render_episodes(dir, Some(method), &EnvConfig::default(), records)
 }
 
 /// How [`evaluate_graph`] runs the graph.
@@ -523,7 +523,7 @@ impl GraphOptions {
         let launcher = seg_common::bins::sibling_binary("seg-launch")?;
         let local = PathBuf::from("launch/eval.toml");
         let graph_file =
-            if local.is_file() { local } else { Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch/eval.toml") };
+            if local.is_file() { local } else { Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/eval.toml") };
         Ok(Self { launcher, graph_file, run_dir })
     }
 }
@@ -585,7 +585,7 @@ pub fn evaluate_graph(ckpt: &Path, opts: &EvalOptions, graph: &GraphOptions) -> 
 /// The sim's summary (`summary_path`) and the END events of the recording.
 pub fn read_graph_results(summary_path: &Path, mcap: &Path) -> anyhow::Result<Vec<EvalEpisode>> {
     let text = std::fs::read_to_string(summary_path).with_context(|| format!("reading {}", summary_path.display()))?;
-    let summary: seg_sim::node::RunSummary =
+    let summary: seg_eval::summary::RunSummary =
         serde_json::from_str(&text).with_context(|| format!("parsing {}", summary_path.display()))?;
     let events = read_episode_events(mcap)?;
     let mut out = Vec::with_capacity(summary.episodes.len());
@@ -685,7 +685,7 @@ mod tests {
 
     /// `launch/collect.toml`'s sim base seed.
     fn collect_seed() -> u64 {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch/collect.toml");
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/collect.toml");
         let text = std::fs::read_to_string(&path).unwrap();
         let v: toml::Value = toml::from_str(&text).unwrap();
         let nodes = v["node"].as_array().unwrap();
