@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Sets up everything the SEG-Parking stack needs on a fresh machine, idempotently:
 #   - a project Python venv (.venv) with the third-party checkers used by the tests
-#     (rosbags: an independent ROS 2 CDR implementation; mcap + mcap-ros2-support)
+#     (rosbags: an independent ROS 2 CDR implementation; mcap + mcap-ros2-support),
+#     eclipse-zenoh for the Python node of examples/python,
 #     and torch, whose libtorch the learning crates (seg-nets, seg-train) link
 #   - a build of the workspace (dev profile: what the tests and the tools use).
 # Re-running it is cheap: pip skips what is installed, cargo what is built.
@@ -20,7 +21,9 @@ PY=${PYTHON:-python3}
 # $PIP_CACHE_DIR, keeps re-installs cheap). Also the PyTorch reference of the trainer's benchmark.
 # rerun-sdk: the rerun viewer (`rerun`, same version as the Rust SDK of seg-viewer) and the
 # Python reader the viewer's tests check saved .rrd files with.
-PIP_PKGS=(rosbags==0.11.9 mcap==1.6.0 mcap-ros2-support==0.6.0 torch==2.11.0 rerun-sdk==0.36.3)
+# eclipse-zenoh: the transport of the Python node (examples/python, tests/tests/python_node.rs),
+# the version of the Rust crate.
+PIP_PKGS=(rosbags==0.11.9 mcap==1.6.0 mcap-ros2-support==0.6.0 torch==2.11.0 rerun-sdk==0.36.3 eclipse-zenoh==1.10.2)
 
 if [ ! -x .venv/bin/python ]; then
   say "creating Python venv in .venv"

@@ -64,9 +64,24 @@ pub struct Proc {
 impl Proc {
     /// Starts `program args...`, stdout and stderr into `{dir}/{name}.log`.
     pub fn spawn(name: &str, program: &Path, args: &[String], dir: &Path) -> anyhow::Result<Proc> {
+        Self::spawn_in(name, program, args, dir, None)
+    }
+
+    /// [`Self::spawn`] with the working directory `cwd` (default: the test's).
+    pub fn spawn_in(
+        name: &str,
+        program: &Path,
+        args: &[String],
+        dir: &Path,
+        cwd: Option<&Path>,
+    ) -> anyhow::Result<Proc> {
         let log = dir.join(format!("{name}.log"));
         let file = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
-        let child = Command::new(program)
+        let mut cmd = Command::new(program);
+        if let Some(cwd) = cwd {
+            cmd.current_dir(cwd);
+        }
+        let child = cmd
             .args(args)
             .env("RUST_LOG", "info")
             .env("NO_COLOR", "1")

@@ -184,7 +184,12 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
             stats.skipped += 1;
             continue;
         };
-        let Some(input) = driver_input(&mut io, ep, &state, dt_nanos, timeout)? else {
+        let input = match driver_input(&mut io, ep, &state, dt_nanos, timeout, node.shutdown()) {
+            // SIGINT while waiting on a peer: stop as between ticks.
+            Err(NodeError::Shutdown) => break,
+            r => r?,
+        };
+        let Some(input) = input else {
             stats.skipped += 1;
             continue;
         };
@@ -226,6 +231,7 @@ fn driver_input(
     state: &VehicleState,
     dt_nanos: i64,
     timeout: Duration,
+    shutdown: &seg_node::Shutdown,
 ) -> Result<Option<DriverInput>, NodeError> {
     let deadline = Instant::now() + timeout;
     let stamp = state.stamp();
@@ -234,14 +240,14 @@ fn driver_input(
         false
     } else {
         let prev = Time::from_nanos(stamp.as_nanos() - dt_nanos);
-        let Some(s) = io.status.recv_stamped(prev, deadline)? else {
+        let Some(s) = io.status.recv_stamped_until(prev, deadline, shutdown)? else {
             tracing::warn!("episode {} tick {}: no status of the previous tick: skipped", ep.number, state.tick);
             return Ok(None);
         };
         if state.agent == VehicleState::AGENT_EGO { s.ov_parked } else { s.ev_parked }
     };
     let other = if has_other {
-        let Some(o) = io.other.recv_stamped(stamp, deadline)? else {
+        let Some(o) = io.other.recv_stamped_until(stamp, deadline, shutdown)? else {
             tracing::warn!("episode {} tick {}: no state of the other car: skipped", ep.number, state.tick);
             return Ok(None);
         };

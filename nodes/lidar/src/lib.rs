@@ -93,7 +93,12 @@ fn run_inner(params: &LidarNodeParams, node: &mut Node) -> Result<LidarNodeStats
         let params_v = &env.config().vehicle;
         let mut others = Vec::with_capacity(1);
         if env.ov().is_some() {
-            let Some(o) = ov.recv_stamped(state.stamp(), Instant::now() + timeout)? else {
+            let got = match ov.recv_stamped_until(state.stamp(), Instant::now() + timeout, node.shutdown()) {
+                // SIGINT while waiting on the sim: stop as between ticks.
+                Err(NodeError::Shutdown) => break,
+                r => r?,
+            };
+            let Some(o) = got else {
                 tracing::warn!("episode {episode} tick {}: no ov/state for it within {timeout:?}: skipped", state.tick);
                 stats.skipped += 1;
                 continue;

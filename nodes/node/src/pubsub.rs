@@ -280,6 +280,29 @@ impl<T: Message + Stamped> Subscriber<T> {
             }
         }
     }
+
+    /// [`Self::recv_stamped`] that also ends, with [`NodeError::Shutdown`], within
+    /// [`crate::lockstep::SHUTDOWN_POLL`] of `shutdown` being triggered: what a node
+    /// waiting on a peer (that may have died) uses, so that SIGINT always stops it.
+    pub fn recv_stamped_until(
+        &mut self,
+        stamp: Time,
+        deadline: Instant,
+        shutdown: &crate::Shutdown,
+    ) -> Result<Option<T>, NodeError> {
+        loop {
+            let until = deadline.min(Instant::now() + crate::lockstep::SHUTDOWN_POLL);
+            if let Some(msg) = self.recv_stamped(stamp, until)? {
+                return Ok(Some(msg));
+            }
+            if shutdown.is_triggered() {
+                return Err(NodeError::Shutdown);
+            }
+            if Instant::now() >= deadline {
+                return Ok(None);
+            }
+        }
+    }
 }
 
 /// One sample as it came: key expression and payload bytes.

@@ -114,6 +114,43 @@ fn gather_takes_the_right_tick_and_times_out_naming_topic_and_producer() {
     });
 }
 
+/// A gather waiting on a peer that never answers (a killed lidar) ends with
+/// `NodeError::Shutdown` soon after the shutdown token is triggered, not at its
+/// 60 s deadline; messages that did come are still taken first.
+#[test]
+fn gather_until_shutdown_stops_waiting_on_a_silent_peer() {
+    with_timeout(Duration::from_secs(30), || {
+        let (mut a, b) = pair("test/gather-stop", "driver", "sim");
+        let publ = a.publisher::<ControlCommand>("ego/cmd").unwrap();
+        a.announce().unwrap();
+        let mut sub = b.subscriber::<ControlCommand>("ego/cmd").unwrap();
+        b.wait_for_roles(&["driver".into()], Duration::from_secs(10)).unwrap();
+        let t0 = Instant::now();
+        while !publ.has_subscribers() && t0.elapsed() < Duration::from_secs(10) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        publ.put(&cmd(1, 0.5)).unwrap();
+        let stamp = |t: u64| Time::of_tick(t, 100_000_000);
+        let shutdown = seg_node::Shutdown::new();
+        let g = Gather::new(stamp(1), Duration::from_mins(1), "tick 1 of episode 0").until(&shutdown);
+        assert_eq!(g.take(&mut sub, "driver").unwrap().tick, 1);
+        let trigger = shutdown.clone();
+        let stopper = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(200));
+            trigger.trigger();
+        });
+        let started = Instant::now();
+        let g = Gather::new(stamp(2), Duration::from_mins(1), "tick 2 of episode 0").until(&shutdown);
+        let err = g.take(&mut sub, "driver").unwrap_err();
+        let waited = started.elapsed();
+        stopper.join().unwrap();
+        assert!(matches!(err, NodeError::Shutdown), "{err}");
+        assert!(waited >= Duration::from_millis(200) && waited < Duration::from_secs(10), "waited {waited:?}");
+        a.close();
+        b.close();
+    });
+}
+
 #[test]
 fn missing_participant_is_named() {
     with_timeout(Duration::from_secs(30), || {

@@ -113,7 +113,12 @@ fn run_inner(
             continue;
         }
         let stamp = state.stamp();
-        let Some(scan) = scans.recv_stamped(stamp, Instant::now() + timeout)? else {
+        let got = match scans.recv_stamped_until(stamp, Instant::now() + timeout, node.shutdown()) {
+            // SIGINT while waiting on the lidar: stop as between ticks.
+            Err(NodeError::Shutdown) => break,
+            r => r?,
+        };
+        let Some(scan) = got else {
             tracing::warn!("episode {} tick {}: no scan in {timeout:?}: skipped", state.episode, state.tick);
             stats.skipped += 1;
             continue;

@@ -293,7 +293,7 @@ fn run_episode(
         }
         let (ev_action, ov_action, expert) = match params.mode {
             SimMode::Lockstep => {
-                let gather = Gather::new(stamp, timeout, format!("tick {k} of episode {e}"));
+                let gather = Gather::new(stamp, timeout, format!("tick {k} of episode {e}")).until(node.shutdown());
                 if !params.lidar.is_empty() {
                     gather.take(&mut io.scan, &params.lidar)?;
                 }
@@ -388,8 +388,16 @@ pub fn main(args: &NodeArgs) -> anyhow::Result<()> {
     seg_node::init_tracing(args.common.log_level.as_deref());
     let params: SimParams = seg_node::load_params(args.common.params.as_deref(), &args.common.set)?;
     let node = Node::open("sim", &args.common, seg_node::Shutdown::on_signals())?;
-    run(&params, node)?;
-    Ok(())
+    match run(&params, node) {
+        Ok(_) => Ok(()),
+        // SIGINT/SIGTERM (also while waiting on a peer): a clean stop before the episode
+        // list was done, exit status 130 as for an interrupted command, no error trace.
+        Err(NodeError::Shutdown) => {
+            tracing::warn!("stopped by a signal before the last episode");
+            std::process::exit(130);
+        }
+        Err(e) => Err(e.into()),
+    }
 }
 
 #[cfg(test)]

@@ -1,0 +1,79 @@
+//! A node killed mid-run (issue 15, item 2; the first row of the fault matrix): SIGKILL
+//! of the lidar while `launch/collect.toml` runs. The launcher names the node and the
+//! signal and ends within a bound; the sim, which was waiting for that lidar's scan,
+//! stops on the launcher's SIGINT at once (exit status 130, not the grace period's
+//! SIGKILL); the recorder finalises its file; the data set builder uses every complete
+//! episode and drops only the cut one.
+
+// Test helpers outside #[test] fns unwrap too: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used)]
+
+use seg_bag::{Bag, BagInfo};
+use seg_e2e_tests::{Proc, node_binaries, temp_dir, workspace_binary};
+use std::time::{Duration, Instant};
+
+/// The pid the launcher logged for `node` (`started `node` (pid N)`).
+fn pid_of(log: &str, node: &str) -> Option<u32> {
+    let tag = format!("started `{node}` (pid ");
+    let rest = &log[log.find(&tag)? + tag.len()..];
+    rest[..rest.find(')')?].parse().ok()
+}
+
+#[test]
+fn a_killed_lidar_ends_the_graph_promptly_and_loses_only_the_cut_episode() {
+    let bins = node_binaries().unwrap();
+    let dir = temp_dir("faults-lidar").unwrap();
+    let run_dir = dir.join("run");
+    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
+    let args: Vec<String> = vec![
+        repo.join("launch/collect.toml").display().to_string(),
+        "--set".into(),
+        "sim.episodes_per_cell=4".into(),
+        "--run-dir".into(),
+        run_dir.display().to_string(),
+    ];
+    let mut launch = Proc::spawn("seg-launch", &bins.launch, &args, &dir).unwrap();
+    // Wait until two episodes are done, then kill the lidar.
+    let sim_log = run_dir.join("logs/sim.log");
+    let t0 = Instant::now();
+    while std::fs::read_to_string(&sim_log).unwrap_or_default().matches(" after ").count() < 2 {
+        assert!(t0.elapsed() < Duration::from_mins(3), "no two episodes within 3 min:\n{}", launch.log_text());
+        assert!(matches!(launch.child.try_wait(), Ok(None)), "the graph ended early:\n{}", launch.log_text());
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let lidar = pid_of(&launch.log_text(), "lidar").expect("the launcher logs the lidar's pid");
+    assert!(std::process::Command::new("kill").args(["-KILL", &lidar.to_string()]).status().unwrap().success());
+    let killed = Instant::now();
+    let status = launch.wait_timeout(Duration::from_secs(30)).unwrap();
+    let took = killed.elapsed();
+    let log = launch.log_text();
+    let status = status.unwrap_or_else(|| panic!("seg-launch still running 30 s after the kill:\n{log}"));
+    assert_eq!(status.code(), Some(1), "a required node failed: exit status 1\n{log}");
+    assert!(log.contains("required node `lidar` failed: killed by SIGKILL"), "{log}");
+    // Well inside the 10 s grace period: nobody waited for it to run out.
+    assert!(took < Duration::from_secs(8), "the graph took {took:?} to end after the kill\n{log}");
+    let sim = std::fs::read_to_string(&sim_log).unwrap();
+    assert!(sim.contains("stopped by a signal before the last episode"), "{sim}");
+    assert!(sim.contains("exited: exit code 130"), "the sim did not stop on SIGINT by itself:\n{sim}");
+
+    // The recording: finalised, every complete episode in it, the cut one without END.
+    let bag = Bag::open(run_dir.join("collect.mcap")).unwrap();
+    let info = BagInfo::of(&bag).unwrap();
+    assert!(info.files.iter().all(|f| f.finalised), "the recorder did not finalise: {:?}", info.files);
+    let done: Vec<u32> = info.episodes.iter().filter(|e| e.outcome.is_some()).map(|e| e.episode).collect();
+    let cut: Vec<u32> = info.episodes.iter().filter(|e| e.outcome.is_none()).map(|e| e.episode).collect();
+    assert!(done.len() >= 2 && cut.len() == 1, "episodes done {done:?}, cut {cut:?}");
+    // The data set builder uses every complete episode and drops the cut one.
+    let train = workspace_binary("seg-train").unwrap();
+    let out = std::process::Command::new(&train)
+        .args(["dataset", &run_dir.join("collect.mcap").display().to_string(), "--json", "--no-progress", "--out"])
+        .arg(dir.join("data.safetensors"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let b = &v["seg_dataset_build"];
+    assert_eq!(b["episodes"].as_u64(), Some(done.len() as u64), "{b}");
+    assert_eq!(b["dropped_per_reason"]["no_end"].as_u64(), Some(1), "{b}");
+    assert_eq!(b["dropped"][0]["episode"].as_u64(), Some(u64::from(cut[0])), "{b}");
+}
