@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Re-trains the committed checkpoints from scratch into runs/models/ (the same commands
 # that made models/best and models/paper/cql; see models/README.md). After
-# scripts/setup.sh. About 35 min on a 2-core machine (collection 2 + 1 min, training
-# 10 + 19 min, evaluation 2 x 1.2 min).
+# scripts/setup.sh. About 55 min on a 2-core machine (collection 2 + 1 min, training
+# 4 x 6 + 19 min, validation 4 x 0.3 min, evaluation 2 x 1.2 min).
 #
 #   models/reproduce.sh            # both
 #   models/reproduce.sh best       # one of: best, paper
@@ -26,11 +26,24 @@ if [ "$which" = all ] || [ "$which" = best ]; then
   [ -f "$OUT/wide10/collect.mcap" ] || "$BIN/seg-launch" launch/collect.toml --run-dir "$OUT/wide10" \
     --set sim.episodes_per_cell=10 --set sim.seed=7 --set "sim.slots=$WIDE"
   [ -f "$OUT/wide10.safetensors" ] || "$BIN/seg-train" dataset "$OUT/wide10/collect.mcap" --out "$OUT/wide10.safetensors" "${REWARD[@]}"
-  # Stage 1: 40 BC epochs; stage 2: 10 CQL epochs from it.
-  "$BIN/seg-train" fit --algo bc --data "$OUT/wide10.safetensors" --out "$OUT/best-stage1" \
-    --epochs-bc 40 --epochs-rl 0 --threads 2 "${ADAPT[@]}"
-  "$BIN/seg-train" fit --algo cql --data "$OUT/wide10.safetensors" --out "$OUT/best" \
-    --pretrained "$OUT/best-stage1/pretrain.safetensors" --epochs-rl 10 --threads 2 "${ADAPT[@]}" "${RL_ADAPT[@]}"
+  # BC, 40 epochs, seeds 0..3; each evaluated on validation episodes (base seed 777, 24 per
+  # (type, slot)); the best mean validation TSR is certified (models/README.md, "Selection").
+  for seed in 0 1 2 3; do
+    [ -f "$OUT/best-s$seed/checkpoint.safetensors" ] || "$BIN/seg-train" fit --algo bc --data "$OUT/wide10.safetensors" \
+      --out "$OUT/best-s$seed" --epochs-bc 40 --epochs-rl 0 --threads 2 --seed "$seed" "${ADAPT[@]}" --set bc.loss=squared-error
+    "$BIN/seg-train" eval --ckpt "$OUT/best-s$seed" --seed 777 --episodes-per-cell 24 --out "$OUT/best-s$seed/validation" --quiet
+  done
+  best=$(python3 - "$OUT" <<'PY'
+import json, sys
+out = sys.argv[1]
+def tsr(seed):
+    rows = [r for split in ("id", "ood") for r in json.load(open(f"{out}/best-s{seed}/validation/eval-{split}.json"))["rows"]]
+    return sum(r["tsr"] for r in rows) / len(rows)
+print(max(range(4), key=tsr))
+PY
+)
+  echo "[reproduce] best validation TSR: seed $best"
+  rm -rf "$OUT/best" && cp -r "$OUT/best-s$best" "$OUT/best"
   "$BIN/seg-train" eval --ckpt "$OUT/best" --out "$OUT/best/eval"
 fi
 if [ "$which" = all ] || [ "$which" = paper ]; then

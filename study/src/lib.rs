@@ -193,7 +193,7 @@ impl ReproduceConfig {
     /// The collection covers every slot but S11/S12 ([`wide_slots`]: beyond the
     /// paper's S15/S16, still offline, still the noisy expert), 10 episodes per (type,
     /// slot) cell (900 episodes, seed 7: `models/best`'s data); CQL trains 40 + 10 epochs
-    /// (`models/best`'s recipe), the other methods at most 2,000 stage 2 gradient steps
+    /// (findings row 14's recipe), the other methods at most 2,000 stage 2 gradient steps
     /// from CQL's stage 1; 40 evaluation episodes per cell (80 per task type and split);
     /// libtorch on both cores.
     pub fn quick() -> Self {
