@@ -36,3 +36,11 @@ pub fn write_random_checkpoint(
     checkpoint::save(path, &meta, &[("encoder", &enc.vs), ("actor", &actor.vs)])?;
     Ok(())
 }
+
+/// A tiny untrained policy (`NetConfig::tiny(k, l)`, weights from `seed`, scans up to
+/// 80 m) written to `dir/{name}.safetensors`: the checkpoint of the policy crates' tests.
+pub fn tiny_checkpoint(dir: &Path, name: &str, k: usize, l: usize, seed: i64) -> anyhow::Result<std::path::PathBuf> {
+    let path = dir.join(format!("{name}.safetensors"));
+    write_random_checkpoint(&path, &NetConfig::tiny(k, l), seed, "random", 80.0)?;
+    Ok(path)
+}

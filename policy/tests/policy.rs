@@ -8,7 +8,6 @@ use seg_lidar::{Lidar, LidarConfig};
 use seg_nets::checkpoint::{self, CHECKPOINT_FORMAT, CheckpointMeta};
 use seg_nets::{Actor, Encoder, NetConfig, Normaliser, Part, PolicyHead};
 use seg_policy::eval::{EvalOptions, Split, compare_runs, evaluate, table};
-use seg_policy::random::write_random_checkpoint;
 use seg_policy::{PolicyDriver, resolve_checkpoint};
 use seg_world::{Env, EnvConfig, Scenario, TaskType};
 use std::path::{Path, PathBuf};
@@ -22,9 +21,7 @@ fn temp_dir(name: &str) -> PathBuf {
 }
 
 fn tiny_checkpoint(dir: &Path, name: &str, k: usize, l: usize, seed: i64) -> PathBuf {
-    let path = dir.join(format!("{name}.safetensors"));
-    write_random_checkpoint(&path, &NetConfig::tiny(k, l), seed, "random", 80.0).unwrap();
-    path
+    seg_policy::random::tiny_checkpoint(dir, name, k, l, seed).unwrap()
 }
 
 #[test]

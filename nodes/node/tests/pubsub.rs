@@ -77,19 +77,25 @@ fn garbage_is_counted_and_dropped_and_later_messages_still_arrive() {
     });
 }
 
+/// A driver node `a` publishing `ego/cmd` and a sim node `b` subscribed to it, linked
+/// (the subscription has reached the publisher's side).
+fn cmd_link(ns: &str) -> (Node, Node, seg_node::Publisher<ControlCommand>, seg_node::Subscriber<ControlCommand>) {
+    let (mut a, b) = pair(ns, "driver", "sim");
+    let publ = a.publisher::<ControlCommand>("ego/cmd").unwrap();
+    a.announce().unwrap();
+    let sub = b.subscriber::<ControlCommand>("ego/cmd").unwrap();
+    b.wait_for_roles(&["driver".into()], Duration::from_secs(10)).unwrap();
+    let t0 = Instant::now();
+    while !publ.has_subscribers() && t0.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    (a, b, publ, sub)
+}
+
 #[test]
 fn gather_takes_the_right_tick_and_times_out_naming_topic_and_producer() {
     with_timeout(Duration::from_secs(30), || {
-        let (mut a, b) = pair("test/gather", "driver", "sim");
-        let publ = a.publisher::<ControlCommand>("ego/cmd").unwrap();
-        a.announce().unwrap();
-        let mut sub = b.subscriber::<ControlCommand>("ego/cmd").unwrap();
-        b.wait_for_roles(&["driver".into()], Duration::from_secs(10)).unwrap();
-        // Let the subscription reach the publisher's side.
-        let t0 = Instant::now();
-        while !publ.has_subscribers() && t0.elapsed() < Duration::from_secs(10) {
-            std::thread::sleep(Duration::from_millis(5));
-        }
+        let (a, b, publ, mut sub) = cmd_link("test/gather");
         // A stale tick 0, then tick 2 (early), then tick 1.
         for t in [0, 2, 1] {
             publ.put(&cmd(t, f64::from(t))).unwrap();
@@ -120,15 +126,7 @@ fn gather_takes_the_right_tick_and_times_out_naming_topic_and_producer() {
 #[test]
 fn gather_until_shutdown_stops_waiting_on_a_silent_peer() {
     with_timeout(Duration::from_secs(30), || {
-        let (mut a, b) = pair("test/gather-stop", "driver", "sim");
-        let publ = a.publisher::<ControlCommand>("ego/cmd").unwrap();
-        a.announce().unwrap();
-        let mut sub = b.subscriber::<ControlCommand>("ego/cmd").unwrap();
-        b.wait_for_roles(&["driver".into()], Duration::from_secs(10)).unwrap();
-        let t0 = Instant::now();
-        while !publ.has_subscribers() && t0.elapsed() < Duration::from_secs(10) {
-            std::thread::sleep(Duration::from_millis(5));
-        }
+        let (a, b, publ, mut sub) = cmd_link("test/gather-stop");
         publ.put(&cmd(1, 0.5)).unwrap();
         let stamp = |t: u64| Time::of_tick(t, 100_000_000);
         let shutdown = seg_node::Shutdown::new();

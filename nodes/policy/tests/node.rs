@@ -8,10 +8,8 @@ use seg_convert::{scenario_to_msg, vehicle_state_to_msg};
 use seg_eval::rollout::episode_specs;
 use seg_lidar::{Lidar, LidarConfig};
 use seg_msgs::{ControlCommand, EpisodeEvent, Header, LaserScan, VehicleState as MsgState};
-use seg_nets::NetConfig;
 use seg_node::{CommonArgs, Node, Shutdown, tick_stamp};
 use seg_policy::PolicyDriver;
-use seg_policy::random::write_random_checkpoint;
 use seg_policy_node::{PolicyNodeParams, run};
 use seg_world::{Agent, Env, EnvConfig, Gear, Scenario, TaskType};
 use std::path::{Path, PathBuf};
@@ -25,9 +23,7 @@ fn temp_dir(name: &str) -> PathBuf {
 }
 
 fn tiny_checkpoint(dir: &Path, name: &str, k: usize, l: usize, seed: i64) -> PathBuf {
-    let path = dir.join(format!("{name}.safetensors"));
-    write_random_checkpoint(&path, &NetConfig::tiny(k, l), seed, "random", 80.0).unwrap();
-    path
+    seg_policy::random::tiny_checkpoint(dir, name, k, l, seed).unwrap()
 }
 
 /// The policy node answers every tick, with the in-process driver's command for the
