@@ -632,20 +632,14 @@ pub fn read_graph_results(summary_path: &Path, mcap: &Path) -> anyhow::Result<Ve
     Ok(out)
 }
 
-/// Every `/episode` event of an MCAP recording (the recorder strips the namespace).
+/// Every `/episode` event of an MCAP recording (the recorder strips the namespace), read
+/// with `seg-bag`'s reader like every other reader of recordings.
 pub fn read_episode_events(mcap: &Path) -> anyhow::Result<Vec<seg_msgs::EpisodeEvent>> {
-    let bytes = std::fs::read(mcap).with_context(|| format!("reading {}", mcap.display()))?;
-    let mut out = Vec::new();
-    for m in mcap::MessageStream::new(&bytes).with_context(|| format!("{}: not an MCAP file", mcap.display()))? {
-        let m = m.with_context(|| format!("reading {}", mcap.display()))?;
-        if m.channel.topic == "/episode" {
-            out.push(
-                seg_msgs::decode::<seg_msgs::EpisodeEvent>(&m.data)
-                    .with_context(|| format!("{}: a malformed /episode message", mcap.display()))?,
-            );
-        }
-    }
-    Ok(out)
+    let bag = seg_bag::Bag::open(mcap).with_context(|| format!("opening {}", mcap.display()))?;
+    let events = bag
+        .read_all::<seg_msgs::EpisodeEvent>("/episode")
+        .with_context(|| format!("{}: reading the /episode events", mcap.display()))?;
+    Ok(events.into_iter().map(|m| m.msg).collect())
 }
 
 fn world_outcome(o: seg_msgs::Outcome) -> Option<seg_world::Outcome> {
