@@ -1,7 +1,8 @@
-//! A node killed mid-run (issue 15, item 2; the first row of the fault matrix): SIGKILL
-//! of the lidar while `launch/collect.toml` runs. The launcher names the node and the
-//! signal and ends within a bound; the sim, which was waiting for that lidar's scan,
-//! stops on the launcher's SIGINT at once (exit status 130, not the grace period's
+//! A node killed mid-run (issue 15, item 2; the rows of the fault matrix for the peers
+//! the sim waits on): SIGKILL of the lidar, the ego expert or the OV expert while
+//! `launch/collect.toml` runs. The launcher names the node and the
+//! signal and ends within a bound; the sim, which may be waiting for the dead node's
+//! message, stops on the launcher's SIGINT at once (exit status 130, not the grace period's
 //! SIGKILL); the recorder finalises its file; the data set builder uses every complete
 //! episode and drops only the cut one.
 
@@ -19,10 +20,11 @@ fn pid_of(log: &str, node: &str) -> Option<u32> {
     rest[..rest.find(')')?].parse().ok()
 }
 
-#[test]
-fn a_killed_lidar_ends_the_graph_promptly_and_loses_only_the_cut_episode() {
+/// SIGKILL of `node` (a peer the sim waits on each tick) after two episodes of
+/// `launch/collect.toml`; the checks of the module docs.
+fn kill_mid_collection(node: &str) {
     let bins = node_binaries().unwrap();
-    let dir = temp_dir("faults-lidar").unwrap();
+    let dir = temp_dir(&format!("faults-{node}")).unwrap();
     let run_dir = dir.join("run");
     let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
     let args: Vec<String> = vec![
@@ -41,15 +43,15 @@ fn a_killed_lidar_ends_the_graph_promptly_and_loses_only_the_cut_episode() {
         assert!(matches!(launch.child.try_wait(), Ok(None)), "the graph ended early:\n{}", launch.log_text());
         std::thread::sleep(Duration::from_millis(100));
     }
-    let lidar = pid_of(&launch.log_text(), "lidar").expect("the launcher logs the lidar's pid");
-    assert!(std::process::Command::new("kill").args(["-KILL", &lidar.to_string()]).status().unwrap().success());
+    let pid = pid_of(&launch.log_text(), node).expect("the launcher logs every node's pid");
+    assert!(std::process::Command::new("kill").args(["-KILL", &pid.to_string()]).status().unwrap().success());
     let killed = Instant::now();
     let status = launch.wait_timeout(Duration::from_secs(30)).unwrap();
     let took = killed.elapsed();
     let log = launch.log_text();
     let status = status.unwrap_or_else(|| panic!("seg-launch still running 30 s after the kill:\n{log}"));
     assert_eq!(status.code(), Some(1), "a required node failed: exit status 1\n{log}");
-    assert!(log.contains("required node `lidar` failed: killed by SIGKILL"), "{log}");
+    assert!(log.contains(&format!("required node `{node}` failed: killed by SIGKILL")), "{log}");
     // Well inside the 10 s grace period: nobody waited for it to run out.
     assert!(took < Duration::from_secs(8), "the graph took {took:?} to end after the kill\n{log}");
     let sim = std::fs::read_to_string(&sim_log).unwrap();
@@ -76,4 +78,19 @@ fn a_killed_lidar_ends_the_graph_promptly_and_loses_only_the_cut_episode() {
     assert_eq!(b["episodes"].as_u64(), Some(done.len() as u64), "{b}");
     assert_eq!(b["dropped_per_reason"]["no_end"].as_u64(), Some(1), "{b}");
     assert_eq!(b["dropped"][0]["episode"].as_u64(), Some(u64::from(cut[0])), "{b}");
+}
+
+#[test]
+fn a_killed_lidar_ends_the_graph_promptly_and_loses_only_the_cut_episode() {
+    kill_mid_collection("lidar");
+}
+
+#[test]
+fn a_killed_ego_expert_ends_the_graph_promptly_and_loses_only_the_cut_episode() {
+    kill_mid_collection("ego_expert");
+}
+
+#[test]
+fn a_killed_ov_expert_ends_the_graph_promptly_and_loses_only_the_cut_episode() {
+    kill_mid_collection("ov_expert");
 }
