@@ -20,9 +20,9 @@ fn pid_of(log: &str, node: &str) -> Option<u32> {
     rest[..rest.find(')')?].parse().ok()
 }
 
-/// SIGKILL of `node` (a peer the sim waits on each tick) after two episodes of
-/// `launch/collect.toml`; the checks of the module docs.
-fn kill_mid_collection(node: &str) {
+/// SIGKILL of `node` after two episodes of `launch/collect.toml`: the launcher names
+/// it and ends promptly, the sim stops on SIGINT. Returns the test and run folders.
+fn kill_mid_collection(node: &str) -> (std::path::PathBuf, std::path::PathBuf) {
     let bins = node_binaries().unwrap();
     let dir = temp_dir(&format!("faults-{node}")).unwrap();
     let run_dir = dir.join("run");
@@ -57,7 +57,26 @@ fn kill_mid_collection(node: &str) {
     let sim = std::fs::read_to_string(&sim_log).unwrap();
     assert!(sim.contains("stopped by a signal before the last episode"), "{sim}");
     assert!(sim.contains("exited: exit code 130"), "the sim did not stop on SIGINT by itself:\n{sim}");
+    (dir, run_dir)
+}
 
+/// `seg-train dataset FILE --json`: the build summary.
+fn build_data_set(file: &std::path::Path, out: &std::path::Path) -> serde_json::Value {
+    let train = workspace_binary("seg-train").unwrap();
+    let o = std::process::Command::new(&train)
+        .args(["dataset", &file.display().to_string(), "--json", "--no-progress", "--out"])
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    v["seg_dataset_build"].clone()
+}
+
+/// SIGKILL of a peer the sim waits on: the recording is finalised and only the cut
+/// episode is lost.
+fn kill_peer_mid_collection(node: &str) {
+    let (dir, run_dir) = kill_mid_collection(node);
     // The recording: finalised, every complete episode in it, the cut one without END.
     let bag = Bag::open(run_dir.join("collect.mcap")).unwrap();
     let info = BagInfo::of(&bag).unwrap();
@@ -66,15 +85,7 @@ fn kill_mid_collection(node: &str) {
     let cut: Vec<u32> = info.episodes.iter().filter(|e| e.outcome.is_none()).map(|e| e.episode).collect();
     assert!(done.len() >= 2 && cut.len() == 1, "episodes done {done:?}, cut {cut:?}");
     // The data set builder uses every complete episode and drops the cut one.
-    let train = workspace_binary("seg-train").unwrap();
-    let out = std::process::Command::new(&train)
-        .args(["dataset", &run_dir.join("collect.mcap").display().to_string(), "--json", "--no-progress", "--out"])
-        .arg(dir.join("data.safetensors"))
-        .output()
-        .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let b = &v["seg_dataset_build"];
+    let b = &build_data_set(&run_dir.join("collect.mcap"), &dir.join("data.safetensors"));
     assert_eq!(b["episodes"].as_u64(), Some(done.len() as u64), "{b}");
     assert_eq!(b["dropped_per_reason"]["no_end"].as_u64(), Some(1), "{b}");
     assert_eq!(b["dropped"][0]["episode"].as_u64(), Some(u64::from(cut[0])), "{b}");
@@ -82,15 +93,42 @@ fn kill_mid_collection(node: &str) {
 
 #[test]
 fn a_killed_lidar_ends_the_graph_promptly_and_loses_only_the_cut_episode() {
-    kill_mid_collection("lidar");
+    kill_peer_mid_collection("lidar");
 }
 
 #[test]
 fn a_killed_ego_expert_ends_the_graph_promptly_and_loses_only_the_cut_episode() {
-    kill_mid_collection("ego_expert");
+    kill_peer_mid_collection("ego_expert");
 }
 
 #[test]
 fn a_killed_ov_expert_ends_the_graph_promptly_and_loses_only_the_cut_episode() {
-    kill_mid_collection("ov_expert");
+    kill_peer_mid_collection("ov_expert");
+}
+
+/// SIGKILL of the recorder: its file ends without a summary; `recover` turns it into a
+/// valid MCAP with every message the reader sees in the cut file (the complete chunks),
+/// and the data set builder uses its episodes, dropping only those the cut left without
+/// their END or a message.
+#[test]
+fn a_killed_recorder_leaves_a_file_that_recovers_with_every_complete_chunk() {
+    let (dir, run_dir) = kill_mid_collection("recorder");
+    let cut = run_dir.join("collect.mcap");
+    let bag = Bag::open(&cut).unwrap();
+    let info = BagInfo::of(&bag).unwrap();
+    assert!(info.files.iter().all(|f| !f.finalised), "a SIGKILLed recorder cannot finalise: {:?}", info.files);
+    let fixed = dir.join("recovered.mcap");
+    let report = seg_bag::recover(&cut, &fixed).unwrap();
+    assert!(report.chunks >= 1, "{report:?}");
+    let rec = Bag::open(&fixed).unwrap();
+    let rinfo = BagInfo::of(&rec).unwrap();
+    assert!(rinfo.files.iter().all(|f| f.finalised), "{:?}", rinfo.files);
+    assert_eq!((report.messages, rinfo.messages), (info.messages, info.messages), "{report:?}");
+    let ended = rinfo.episodes.iter().filter(|e| e.outcome.is_some()).count() as u64;
+    assert!(ended >= 1, "no complete episode in {:?}", rinfo.episodes);
+    let b = &build_data_set(&fixed, &dir.join("data.safetensors"));
+    let dropped = b["dropped"].as_array().unwrap();
+    assert!(dropped.iter().all(|d| matches!(d["reason"].as_str(), Some("no_end" | "missing_message"))), "{b}");
+    assert_eq!(b["episodes"].as_u64().unwrap() + dropped.len() as u64, rinfo.episodes.len() as u64, "{b}");
+    assert!(b["episodes"].as_u64().unwrap() + 1 >= ended, "more than the cut episode lost: {b}");
 }
