@@ -213,6 +213,83 @@ pub fn episode_result_to_msg(r: &w::EpisodeResult) -> (u8, m::EpisodeMetrics) {
     )
 }
 
+/// The expert's driver status -> the `status` of `seg_msgs/ExpertAction`.
+pub fn expert_status_to_msg(s: seg_expert::DriverStatus) -> u8 {
+    use seg_expert::DriverStatus as D;
+    match s {
+        D::Waiting => m::ExpertAction::STATUS_WAITING,
+        D::Planning => m::ExpertAction::STATUS_PLANNING,
+        D::Tracking => m::ExpertAction::STATUS_TRACKING,
+        D::Done => m::ExpertAction::STATUS_DONE,
+        D::Failed => m::ExpertAction::STATUS_FAILED,
+    }
+}
+
+/// One tick of the expert -> `seg_msgs/ExpertAction` (the `{agent}/expert` message);
+/// `path`: the plan to attach (the expert node attaches it only when it changes, which
+/// keeps messages small; `None`: no path).
+pub fn expert_action_to_msg(
+    out: &seg_expert::ExpertOutput,
+    path: Option<&seg_expert::Path>,
+    header: m::Header,
+    episode: u32,
+    tick: u32,
+    agent: u8,
+) -> m::ExpertAction {
+    let path = path
+        .map(|p| {
+            p.points
+                .iter()
+                .map(|q| m::PathPoint {
+                    pose: pose_to_msg(&q.pose),
+                    gear: match q.gear {
+                        w::Gear::Forward => m::PathPoint::GEAR_FORWARD,
+                        w::Gear::Reverse => m::PathPoint::GEAR_REVERSE,
+                    },
+                    curvature_1pm: q.curvature_1pm,
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    m::ExpertAction {
+        header,
+        episode,
+        tick,
+        agent,
+        proposal: out.proposal.to_array(),
+        expert_action: out.expert_action.to_array(),
+        expert_index: out.expert_index,
+        executed: out.executed.to_array(),
+        executed_index: out.executed_index,
+        noise: out.noise,
+        status: expert_status_to_msg(out.status),
+        path,
+        replans: out.replans,
+    }
+}
+
+/// The command of the expert's executed action (`source` EXPERT).
+pub fn expert_command_to_msg(
+    out: &seg_expert::ExpertOutput,
+    header: m::Header,
+    episode: u32,
+    tick: u32,
+    agent: u8,
+) -> m::ControlCommand {
+    let [accel, steer, gear] = out.executed.to_array();
+    m::ControlCommand {
+        header,
+        episode,
+        tick,
+        agent,
+        accel,
+        steer,
+        gear,
+        grid_index: out.executed_index,
+        source: m::ControlCommand::SOURCE_EXPERT,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -239,6 +316,44 @@ mod tests {
         let e = scenario_from_msg(&msg).unwrap_err();
         assert_eq!(e, ConvertError::ParkedLists { slots: msg.parked_slots.len(), poses: msg.parked_poses.len() });
         assert!(e.to_string().contains("parked poses"), "{e}");
+    }
+
+    /// The expert's tick as messages: every field carried, the status as the wire's
+    /// value (parsed back by seg-msgs), the path only when given, the command the
+    /// executed action.
+    #[test]
+    fn expert_output_becomes_its_action_and_command_messages() {
+        let out = seg_expert::ExpertOutput {
+            proposal: w::Action::new(0.13, -0.07, 1.0),
+            expert_index: 7,
+            expert_action: w::Action::new(0.2, 0.0, 1.0),
+            executed_index: 9,
+            executed: w::Action::new(-0.4, 0.2, -1.0),
+            noise: true,
+            status: seg_expert::DriverStatus::Done,
+            replans: 3,
+            tracking: None,
+        };
+        let point = |x: f64, gear| seg_expert::PathPoint {
+            pose: w::Pose2::new(x, 1.0, 0.5),
+            gear,
+            curvature_1pm: 0.25,
+            s_m: x,
+        };
+        let path = seg_expert::Path { points: vec![point(0.0, w::Gear::Forward), point(2.0, w::Gear::Reverse)] };
+        let h = m::Header::new(m::Time::of_tick(4, 100_000_000), "map");
+        let a = expert_action_to_msg(&out, Some(&path), h.clone(), 2, 4, m::ExpertAction::AGENT_OV);
+        assert_eq!((a.episode, a.tick, a.agent, a.header.clone()), (2, 4, m::ExpertAction::AGENT_OV, h.clone()));
+        assert_eq!((a.proposal, a.expert_action, a.executed), ([0.13, -0.07, 1.0], [0.2, 0.0, 1.0], [-0.4, 0.2, -1.0]));
+        assert_eq!((a.expert_index, a.executed_index, a.noise, a.replans), (7, 9, true, 3));
+        assert_eq!(a.status(), Ok(m::ExpertStatus::Done));
+        let gears: Vec<i8> = a.path.iter().map(|p| p.gear).collect();
+        assert_eq!(gears, [m::PathPoint::GEAR_FORWARD, m::PathPoint::GEAR_REVERSE]);
+        assert_eq!(a.path[1].pose, pose_to_msg(&path.points[1].pose));
+        assert!(expert_action_to_msg(&out, None, h.clone(), 2, 4, 0).path.is_empty());
+        let c = expert_command_to_msg(&out, h, 2, 4, m::ControlCommand::AGENT_OV);
+        assert_eq!(action_from_cmd(&c), out.executed);
+        assert_eq!((c.grid_index, c.source), (9, m::ControlCommand::SOURCE_EXPERT));
     }
 
     #[test]

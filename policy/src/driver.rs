@@ -84,26 +84,30 @@ impl PolicyDriver {
     /// --set k=N`). The driver builds the stack itself from one scan per tick, so any
     /// `K >= 2` runs in-process and in the graph alike.
     pub fn load(path: &Path) -> anyhow::Result<Self> {
-        let file = resolve_checkpoint(path)?;
-        let k = seg_nets::Checkpoint::read(&file)
-            .with_context(|| format!("loading the policy checkpoint {}", file.display()))?
-            .meta
-            .net
-            .k;
-        Self::load_for(&file, &ObservationConfig { k }, &LidarConfig::default(), VehicleParams::default())
+        Self::load_with(path, None, &LidarConfig::default(), VehicleParams::default())
     }
 
-    /// [`Self::load`] for a given observation shape, lidar and EV.
+    /// [`Self::load`] for a given observation shape (the checkpoint must have its `K`),
+    /// lidar and EV.
     pub fn load_for(
         path: &Path,
         obs: &ObservationConfig,
         lidar: &LidarConfig,
         vehicle: VehicleParams,
     ) -> anyhow::Result<Self> {
+        Self::load_with(path, Some(obs.k), lidar, vehicle)
+    }
+
+    /// Reads the checkpoint once; `k`: the `K` it must have (`None`: its own).
+    fn load_with(path: &Path, k: Option<usize>, lidar: &LidarConfig, vehicle: VehicleParams) -> anyhow::Result<Self> {
         let file = resolve_checkpoint(path)?;
-        let policy = Policy::load_expecting(&file, Device::Cpu, obs.k, lidar.beams)
-            .with_context(|| format!("loading the policy checkpoint {}", file.display()))?;
-        let builder = ObservationBuilder::new(obs, lidar).context("observation settings")?;
+        let context = || format!("loading the policy checkpoint {}", file.display());
+        let ck = seg_nets::Checkpoint::read(&file).with_context(context)?;
+        let k = k.unwrap_or(ck.meta.net.k);
+        seg_nets::checkpoint::expect_shape(&ck.meta, &file, k, lidar.beams).with_context(context)?;
+        let policy = Policy::from_checkpoint(&ck, Device::Cpu).with_context(context)?;
+        let obs = ObservationConfig { k };
+        let builder = ObservationBuilder::new(&obs, lidar).context("observation settings")?;
         let quantizer = Quantizer::new(policy.meta.executor);
         Ok(Self {
             quantizer,

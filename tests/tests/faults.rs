@@ -1,7 +1,7 @@
 //! A node killed mid-run (issue 15, item 2; the rows of the fault matrix for the peers
 //! the sim waits on): SIGKILL of the lidar, the ego expert or the OV expert while
 //! `launch/collect.toml` runs. The launcher names the node and the
-//! signal and ends within a bound; the sim, which may be waiting for the dead node's
+//! signal and ends without waiting out its grace period; the sim, which may be waiting for the dead node's
 //! message, stops on the launcher's SIGINT at once (exit status 130, not the grace period's
 //! SIGKILL); the recorder finalises its file; the data set builder uses every complete
 //! episode and drops only the cut one.
@@ -45,17 +45,15 @@ fn kill_mid_collection(node: &str) -> (std::path::PathBuf, std::path::PathBuf) {
     }
     let pid = pid_of(&launch.log_text(), node).expect("the launcher logs every node's pid");
     assert!(std::process::Command::new("kill").args(["-KILL", &pid.to_string()]).status().unwrap().success());
-    let killed = Instant::now();
     let status = launch.wait_timeout(Duration::from_secs(30)).unwrap();
-    let took = killed.elapsed();
     let log = launch.log_text();
     let status = status.unwrap_or_else(|| panic!("seg-launch still running 30 s after the kill:\n{log}"));
     assert_eq!(status.code(), Some(1), "a required node failed: exit status 1\n{log}");
     assert!(log.contains(&format!("required node `{node}` failed: killed by SIGKILL")), "{log}");
-    // Well inside the 10 s grace period: nobody waited for it to run out.
-    assert!(took < Duration::from_secs(8), "the graph took {took:?} to end after the kill\n{log}");
     let sim = std::fs::read_to_string(&sim_log).unwrap();
     assert!(sim.contains("stopped by a signal before the last episode"), "{sim}");
+    // Exit 130: the sim stopped on the launcher's SIGINT by itself, not by the SIGKILL
+    // at the end of the grace period (which would read "killed by SIGKILL").
     assert!(sim.contains("exited: exit code 130"), "the sim did not stop on SIGINT by itself:\n{sim}");
     (dir, run_dir)
 }

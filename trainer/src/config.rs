@@ -8,17 +8,10 @@ use serde::{Deserialize, Serialize};
 /// Errors of the configuration.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    /// A `--set` argument without `=`.
-    #[error("--set {0:?}: expected key=value")]
-    BadSet(String),
-    /// A key path that does not lead to a table.
-    #[error("--set {key}: {reason}")]
-    BadKey {
-        /// The dotted key.
-        key: String,
-        /// Why.
-        reason: String,
-    },
+    /// A `--set` argument that is not `key=value`, or whose key cannot be set (the
+    /// stack's one `--set` rule, `seg_common::params`).
+    #[error(transparent)]
+    Set(#[from] seg_common::params::ParamsError),
     /// The configuration does not deserialise (unknown key, wrong type).
     #[error("{source_name}: {message}")]
     Parse {
@@ -330,12 +323,7 @@ impl TrainConfig {
             let toml::Value::Table(table) = &mut tree else {
                 return Err(ConfigError::Invalid("the defaults are not a table".into()));
             };
-            seg_common::params::apply_set(table, s).map_err(|e| match e {
-                seg_common::params::ParamsError::BadSet { message, .. } if message.contains("key=value") => {
-                    ConfigError::BadSet(s.clone())
-                }
-                other => ConfigError::BadKey { key: s.clone(), reason: other.to_string() },
-            })?;
+            seg_common::params::apply_set(table, s)?;
             let _: Self = tree.clone().try_into().map_err(|e: toml::de::Error| ConfigError::Parse {
                 source_name: format!("--set {s}"),
                 message: e.to_string(),
@@ -435,7 +423,14 @@ mod tests {
         assert!(e.contains("alhpa"), "{e}");
         let e = TrainConfig::resolve(None, &["rl.gamma=1.5".into()]).unwrap_err().to_string();
         assert!(e.contains("gamma"), "{e}");
-        assert!(matches!(TrainConfig::resolve(None, &["novalue".into()]), Err(ConfigError::BadSet(_))));
+        let e = TrainConfig::resolve(None, &["novalue".into()]).unwrap_err();
+        assert!(
+            matches!(&e, ConfigError::Set(seg_common::params::ParamsError::BadSet { arg, .. }) if arg == "--set novalue"),
+            "{e:?}"
+        );
+        assert!(e.to_string().contains("key=value"), "{e}");
+        let e = TrainConfig::resolve(None, &["cql.alpha.x=1".into()]).unwrap_err().to_string();
+        assert!(e.contains("`alpha` is not a table"), "{e}");
     }
 
     #[test]

@@ -10,13 +10,13 @@
 //! the `status` of tick `k - 1` (false at tick 0), as `ev_input`/`ov_input` read them
 //! from the Env (`ExpertPair::inputs`).
 
-use seg_expert::driver::{DriverInput, DriverStatus, ExpertDriver, ExpertOutput, OtherVehicle};
+use seg_expert::driver::{DriverInput, ExpertDriver, OtherVehicle};
 use seg_expert::episode::ExpertPair;
 use seg_msgs::topics::suffix;
 use seg_msgs::{ControlCommand, EpisodeEvent, ExpertAction, Header, StepStatus, Time, VehicleState};
-use seg_node::convert::{pose_to_msg, scenario_from_msg, vehicle_state_from_msg};
+use seg_node::convert::{expert_action_to_msg, expert_command_to_msg, scenario_from_msg, vehicle_state_from_msg};
 use seg_node::{Node, NodeError, Publisher, Stamped, Subscriber};
-use seg_world::{Agent, Env, EnvConfig, Gear};
+use seg_world::{Agent, Env, EnvConfig};
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
@@ -44,60 +44,6 @@ impl Default for ExpertNodeParams {
 pub fn driver_for(agent: Agent, env: &Env, epsilon: f64) -> Result<Option<ExpertDriver>, NodeError> {
     ExpertPair::driver_for(agent, env, epsilon)
         .map_err(|e| NodeError::Invalid(format!("building the {agent:?} expert: {e}")))
-}
-
-fn status_to_msg(s: DriverStatus) -> u8 {
-    match s {
-        DriverStatus::Waiting => ExpertAction::STATUS_WAITING,
-        DriverStatus::Planning => ExpertAction::STATUS_PLANNING,
-        DriverStatus::Tracking => ExpertAction::STATUS_TRACKING,
-        DriverStatus::Done => seg_msgs::ExpertStatus::Done.to_wire(),
-        DriverStatus::Failed => seg_msgs::ExpertStatus::Failed.to_wire(),
-    }
-}
-
-/// The `{agent}/expert` message of one tick. `new_plan`: the driver has planned anew
-/// this tick, so its path is attached (the path travels only when it changes, which
-/// keeps messages small; the last non-empty path is the one being tracked).
-pub fn expert_msg(
-    out: &ExpertOutput,
-    driver: &ExpertDriver,
-    header: Header,
-    episode: u32,
-    tick: u32,
-    agent: u8,
-    new_plan: bool,
-) -> ExpertAction {
-    let path = match (new_plan, driver.path()) {
-        (true, Some(p)) => p
-            .points
-            .iter()
-            .map(|q| seg_msgs::PathPoint {
-                pose: pose_to_msg(&q.pose),
-                gear: match q.gear {
-                    Gear::Forward => seg_msgs::PathPoint::GEAR_FORWARD,
-                    Gear::Reverse => seg_msgs::PathPoint::GEAR_REVERSE,
-                },
-                curvature_1pm: q.curvature_1pm,
-            })
-            .collect(),
-        _ => Vec::new(),
-    };
-    ExpertAction {
-        header,
-        episode,
-        tick,
-        agent,
-        proposal: out.proposal.to_array(),
-        expert_action: out.expert_action.to_array(),
-        expert_index: out.expert_index,
-        executed: out.executed.to_array(),
-        executed_index: out.executed_index,
-        noise: out.noise,
-        status: status_to_msg(out.status),
-        path,
-        replans: out.replans,
-    }
 }
 
 struct Episode {
@@ -184,7 +130,7 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
             stats.skipped += 1;
             continue;
         };
-        let input = match driver_input(&mut io, ep, &state, dt_nanos, timeout, node.shutdown()) {
+        let input = match driver_input(&mut io, ep, &state, dt_nanos, timeout) {
             // SIGINT while waiting on a peer: stop as between ticks.
             Err(NodeError::Shutdown) => break,
             r => r?,
@@ -203,19 +149,10 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
         let new_plan = plans > ep.plans_seen;
         ep.plans_seen = plans;
         let header = Header::new(state.stamp(), "map");
-        io.expert.put(&expert_msg(&out, driver, header.clone(), state.episode, state.tick, agent_wire, new_plan))?;
-        let [accel, steer, gear] = out.executed.to_array();
-        io.cmd.put(&ControlCommand {
-            header,
-            episode: state.episode,
-            tick: state.tick,
-            agent: agent_wire,
-            accel,
-            steer,
-            gear,
-            grid_index: out.executed_index,
-            source: ControlCommand::SOURCE_EXPERT,
-        })?;
+        // The path travels only when it changes (the last one sent is being tracked).
+        let path = driver.path().filter(|_| new_plan);
+        io.expert.put(&expert_action_to_msg(&out, path, header.clone(), state.episode, state.tick, agent_wire))?;
+        io.cmd.put(&expert_command_to_msg(&out, header, state.episode, state.tick, agent_wire))?;
         stats.commands += 1;
     }
     tracing::info!("{agent:?} expert: {} commands published, {} states skipped", stats.commands, stats.skipped);
@@ -231,7 +168,6 @@ fn driver_input(
     state: &VehicleState,
     dt_nanos: i64,
     timeout: Duration,
-    shutdown: &seg_node::Shutdown,
 ) -> Result<Option<DriverInput>, NodeError> {
     let deadline = Instant::now() + timeout;
     let stamp = state.stamp();
@@ -240,14 +176,14 @@ fn driver_input(
         false
     } else {
         let prev = Time::from_nanos(stamp.as_nanos() - dt_nanos);
-        let Some(s) = io.status.recv_stamped_until(prev, deadline, shutdown)? else {
+        let Some(s) = io.status.recv_stamped(prev, deadline)? else {
             tracing::warn!("episode {} tick {}: no status of the previous tick: skipped", ep.number, state.tick);
             return Ok(None);
         };
         if state.agent == VehicleState::AGENT_EGO { s.ov_parked } else { s.ev_parked }
     };
     let other = if has_other {
-        let Some(o) = io.other.recv_stamped_until(stamp, deadline, shutdown)? else {
+        let Some(o) = io.other.recv_stamped(stamp, deadline)? else {
             tracing::warn!("episode {} tick {}: no state of the other car: skipped", ep.number, state.tick);
             return Ok(None);
         };

@@ -93,7 +93,7 @@ fn run_inner(params: &LidarNodeParams, node: &mut Node) -> Result<LidarNodeStats
         let params_v = &env.config().vehicle;
         let mut others = Vec::with_capacity(1);
         if env.ov().is_some() {
-            let got = match ov.recv_stamped_until(state.stamp(), Instant::now() + timeout, node.shutdown()) {
+            let got = match ov.recv_stamped(state.stamp(), Instant::now() + timeout) {
                 // SIGINT while waiting on the sim: stop as between ticks.
                 Err(NodeError::Shutdown) => break,
                 r => r?,

@@ -27,44 +27,28 @@ pub fn tick_stamp(tick: u64, dt_nanos: u64) -> Time {
 }
 
 /// One tick's wait: every [`Gather::take`] shares the deadline set at creation, so the
-/// whole gather takes at most `timeout`, whatever the order of the takes. With
-/// [`Gather::until`] a shutdown (SIGINT) ends the wait within [`SHUTDOWN_POLL`]: a node
-/// waiting on a peer that never answers (a killed lidar) still stops at once.
+/// whole gather takes at most `timeout`, whatever the order of the takes. The node's
+/// shutdown (SIGINT) ends it at once ([`Subscriber::recv_stamped`]), even when the peer
+/// never answers (a killed lidar).
 #[derive(Debug)]
 pub struct Gather {
     stamp: Time,
     deadline: Instant,
     timeout: Duration,
     what: String,
-    shutdown: Option<crate::Shutdown>,
 }
-
-/// How often a [`Gather`] waiting on a peer looks at its shutdown token.
-pub const SHUTDOWN_POLL: Duration = Duration::from_millis(50);
 
 impl Gather {
     /// A gather for messages stamped `stamp`; `what` describes the tick in errors (e.g.
     /// `tick 12 of episode 3`).
     pub fn new(stamp: Time, timeout: Duration, what: impl Into<String>) -> Gather {
-        Gather { stamp, deadline: Instant::now() + timeout, timeout, what: what.into(), shutdown: None }
-    }
-
-    /// Ends every wait of this gather with [`NodeError::Shutdown`] once `shutdown` is
-    /// triggered.
-    #[must_use]
-    pub fn until(mut self, shutdown: &crate::Shutdown) -> Self {
-        self.shutdown = Some(shutdown.clone());
-        self
+        Gather { stamp, deadline: Instant::now() + timeout, timeout, what: what.into() }
     }
 
     /// The message stamped with this gather's stamp on `sub`, expected from node
     /// `producer`.
     pub fn take<T: Message + Stamped>(&self, sub: &mut Subscriber<T>, producer: &str) -> Result<T, NodeError> {
-        let got = match &self.shutdown {
-            Some(s) => sub.recv_stamped_until(self.stamp, self.deadline, s)?,
-            None => sub.recv_stamped(self.stamp, self.deadline)?,
-        };
-        got.ok_or_else(|| NodeError::Timeout {
+        sub.recv_stamped(self.stamp, self.deadline)?.ok_or_else(|| NodeError::Timeout {
             topic: sub.topic().to_owned(),
             producer: producer.to_owned(),
             what: format!("{} (stamp {:.9} s)", self.what, self.stamp.as_secs_f64()),

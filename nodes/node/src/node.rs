@@ -165,7 +165,7 @@ impl Node {
     pub fn subscriber<T: Message + Send + 'static>(&self, name: &str) -> Result<Subscriber<T>, NodeError> {
         let key = self.key(name);
         let stats = self.register(&key, T::TYPE_NAME, "sub");
-        Subscriber::declare(&self.session, &key, stats)
+        Subscriber::declare(&self.session, &key, stats, self.shutdown.clone())
     }
 
     /// An undecoded subscriber on a full key expression (wildcards allowed, e.g.

@@ -174,10 +174,21 @@ pub struct Subscriber<T: Message> {
     rx: Receiver<T>,
     pending: VecDeque<T>,
     stats: Arc<TopicStats>,
+    /// The node's token: a [`Subscriber::recv_stamped`] wait ends when it is triggered.
+    shutdown: crate::Shutdown,
 }
 
+/// How often a [`Subscriber::recv_stamped`] waiting on a peer looks at the node's
+/// shutdown token.
+pub const SHUTDOWN_POLL: Duration = Duration::from_millis(50);
+
 impl<T: Message + Send + 'static> Subscriber<T> {
-    pub(crate) fn declare(session: &zenoh::Session, key: &str, stats: Arc<TopicStats>) -> Result<Self, NodeError> {
+    pub(crate) fn declare(
+        session: &zenoh::Session,
+        key: &str,
+        stats: Arc<TopicStats>,
+        shutdown: crate::Shutdown,
+    ) -> Result<Self, NodeError> {
         let (tx, rx) = mpsc::channel::<T>();
         let cb_stats = Arc::clone(&stats);
         let inner = session
@@ -195,7 +206,7 @@ impl<T: Message + Send + 'static> Subscriber<T> {
             })
             .wait()
             .map_err(|e| NodeError::zenoh(format!("declaring subscriber on `{key}`"), e))?;
-        Ok(Subscriber { _inner: inner, rx, pending: VecDeque::new(), stats })
+        Ok(Subscriber { _inner: inner, rx, pending: VecDeque::new(), stats, shutdown })
     }
 }
 
@@ -252,7 +263,9 @@ impl<T: Message> Subscriber<T> {
 impl<T: Message + Stamped> Subscriber<T> {
     /// Lock-step receive: the message stamped `stamp`, waiting until `deadline`.
     /// Messages with an older stamp are dropped (counted as stale); a newer one is kept
-    /// for later and the wait goes on. `Ok(None)` when the deadline passes.
+    /// for later and the wait goes on. `Ok(None)` when the deadline passes;
+    /// [`NodeError::Shutdown`] within [`SHUTDOWN_POLL`] of the node's shutdown (SIGINT),
+    /// so that a node waiting on a peer that died still stops at once.
     pub fn recv_stamped(&mut self, stamp: Time, deadline: Instant) -> Result<Option<T>, NodeError> {
         loop {
             let now = Instant::now();
@@ -262,9 +275,13 @@ impl<T: Message + Stamped> Subscriber<T> {
                     Ok(m) => m,
                     Err(_) => return Ok(None),
                 },
-                None => match self.rx.recv_timeout(deadline - now) {
+                None if self.shutdown.is_triggered() => match self.rx.try_recv() {
                     Ok(m) => m,
-                    Err(RecvTimeoutError::Timeout) => return Ok(None),
+                    Err(_) => return Err(NodeError::Shutdown),
+                },
+                None => match self.rx.recv_timeout((deadline - now).min(SHUTDOWN_POLL)) {
+                    Ok(m) => m,
+                    Err(RecvTimeoutError::Timeout) => continue,
                     Err(RecvTimeoutError::Disconnected) => {
                         return Err(NodeError::Closed { topic: self.stats.topic.clone() });
                     }
@@ -277,29 +294,6 @@ impl<T: Message + Stamped> Subscriber<T> {
                     tracing::debug!(topic = %self.stats.topic, "dropped a stale message (stamp {:?} < {:?})", msg.stamp(), stamp);
                 }
                 std::cmp::Ordering::Greater => self.pending.push_back(msg),
-            }
-        }
-    }
-
-    /// [`Self::recv_stamped`] that also ends, with [`NodeError::Shutdown`], within
-    /// [`crate::lockstep::SHUTDOWN_POLL`] of `shutdown` being triggered: what a node
-    /// waiting on a peer (that may have died) uses, so that SIGINT always stops it.
-    pub fn recv_stamped_until(
-        &mut self,
-        stamp: Time,
-        deadline: Instant,
-        shutdown: &crate::Shutdown,
-    ) -> Result<Option<T>, NodeError> {
-        loop {
-            let until = deadline.min(Instant::now() + crate::lockstep::SHUTDOWN_POLL);
-            if let Some(msg) = self.recv_stamped(stamp, until)? {
-                return Ok(Some(msg));
-            }
-            if shutdown.is_triggered() {
-                return Err(NodeError::Shutdown);
-            }
-            if Instant::now() >= deadline {
-                return Ok(None);
             }
         }
     }

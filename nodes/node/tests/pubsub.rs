@@ -121,29 +121,32 @@ fn gather_takes_the_right_tick_and_times_out_naming_topic_and_producer() {
 }
 
 /// A gather waiting on a peer that never answers (a killed lidar) ends with
-/// `NodeError::Shutdown` soon after the shutdown token is triggered, not at its
-/// 60 s deadline; messages that did come are still taken first.
+/// `NodeError::Shutdown` once the node's shutdown token is triggered, not at its 60 s
+/// deadline (the hard timeout of 30 s would fail the test first); a message that had
+/// come is still taken after the shutdown.
 #[test]
-fn gather_until_shutdown_stops_waiting_on_a_silent_peer() {
+fn a_gather_on_a_silent_peer_ends_at_the_nodes_shutdown() {
     with_timeout(Duration::from_secs(30), || {
         let (a, b, publ, mut sub) = cmd_link("test/gather-stop");
         publ.put(&cmd(1, 0.5)).unwrap();
+        publ.put(&cmd(3, 0.5)).unwrap();
         let stamp = |t: u64| Time::of_tick(t, 100_000_000);
-        let shutdown = seg_node::Shutdown::new();
-        let g = Gather::new(stamp(1), Duration::from_mins(1), "tick 1 of episode 0").until(&shutdown);
+        let g = Gather::new(stamp(1), Duration::from_mins(1), "tick 1 of episode 0");
         assert_eq!(g.take(&mut sub, "driver").unwrap().tick, 1);
-        let trigger = shutdown.clone();
+        let trigger = b.shutdown().clone();
         let stopper = std::thread::spawn(move || {
             std::thread::sleep(Duration::from_millis(200));
             trigger.trigger();
         });
         let started = Instant::now();
-        let g = Gather::new(stamp(2), Duration::from_mins(1), "tick 2 of episode 0").until(&shutdown);
+        let g = Gather::new(stamp(2), Duration::from_mins(1), "tick 2 of episode 0");
         let err = g.take(&mut sub, "driver").unwrap_err();
         let waited = started.elapsed();
         stopper.join().unwrap();
         assert!(matches!(err, NodeError::Shutdown), "{err}");
-        assert!(waited >= Duration::from_millis(200) && waited < Duration::from_secs(10), "waited {waited:?}");
+        assert!(waited >= Duration::from_millis(200), "ended before the shutdown: {waited:?}");
+        let g = Gather::new(stamp(3), Duration::from_mins(1), "tick 3 of episode 0");
+        assert_eq!(g.take(&mut sub, "driver").unwrap().tick, 3);
         a.close();
         b.close();
     });

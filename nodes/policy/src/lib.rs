@@ -113,7 +113,7 @@ fn run_inner(
             continue;
         }
         let stamp = state.stamp();
-        let got = match scans.recv_stamped_until(stamp, Instant::now() + timeout, node.shutdown()) {
+        let got = match scans.recv_stamped(stamp, Instant::now() + timeout) {
             // SIGINT while waiting on the lidar: stop as between ticks.
             Err(NodeError::Shutdown) => break,
             r => r?,

@@ -293,7 +293,7 @@ fn run_episode(
         }
         let (ev_action, ov_action, expert) = match params.mode {
             SimMode::Lockstep => {
-                let gather = Gather::new(stamp, timeout, format!("tick {k} of episode {e}")).until(node.shutdown());
+                let gather = Gather::new(stamp, timeout, format!("tick {k} of episode {e}"));
                 if !params.lidar.is_empty() {
                     gather.take(&mut io.scan, &params.lidar)?;
                 }

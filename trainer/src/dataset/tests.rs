@@ -11,7 +11,10 @@ use super::summary::{DropReason, read_summaries, render};
 use super::{DatasetArgs, DatasetConfig, DatasetError, run_cli};
 use crate::data::Dataset;
 use seg_bag::{BagWriter, WriterOptions};
-use seg_convert::{episode_result_to_msg, scenario_to_msg, step_status_to_msg, vehicle_state_to_msg};
+use seg_convert::{
+    episode_result_to_msg, expert_action_to_msg, expert_command_to_msg, scenario_to_msg, step_status_to_msg,
+    vehicle_state_to_msg,
+};
 use seg_eval::rollout::{EpisodeRecord, EpisodeSpec, RolloutConfig, TickRecord, run_expert_episode, scenario_seed};
 use seg_expert::{DriverStatus, ExpertOutput};
 use seg_lidar::observation::target_in_ev_frame;
@@ -122,45 +125,6 @@ fn episodes() -> &'static [Ep] {
     })
 }
 
-fn expert_msg(out: &ExpertOutput, header: &Header, episode: u32, tick: u32, agent: u8) -> ExpertAction {
-    ExpertAction {
-        header: header.clone(),
-        episode,
-        tick,
-        agent,
-        proposal: out.proposal.to_array(),
-        expert_action: out.expert_action.to_array(),
-        expert_index: out.expert_index,
-        executed: out.executed.to_array(),
-        executed_index: out.executed_index,
-        noise: out.noise,
-        status: match out.status {
-            DriverStatus::Waiting => ExpertAction::STATUS_WAITING,
-            DriverStatus::Planning => ExpertAction::STATUS_PLANNING,
-            DriverStatus::Tracking => ExpertAction::STATUS_TRACKING,
-            DriverStatus::Done => ExpertAction::STATUS_DONE,
-            DriverStatus::Failed => ExpertAction::STATUS_FAILED,
-        },
-        path: Vec::new(),
-        replans: out.replans,
-    }
-}
-
-fn cmd_msg(out: &ExpertOutput, header: &Header, episode: u32, tick: u32, agent: u8) -> ControlCommand {
-    let a = out.executed;
-    ControlCommand {
-        header: header.clone(),
-        episode,
-        tick,
-        agent,
-        accel: a.accel,
-        steer: a.steer,
-        gear: a.gear,
-        grid_index: out.executed_index,
-        source: ControlCommand::SOURCE_EXPERT,
-    }
-}
-
 /// What to leave out of or change in a recording.
 #[derive(Clone, Copy, Debug, Default)]
 struct Faults {
@@ -215,15 +179,26 @@ fn record(path: &Path, eps: &[Ep], faults: Faults) -> Option<u64> {
                 let scan = ep.scans[k as usize].to_msg(Header::new(seg_msgs::Time::of_tick(g, DT_NS), "ego"), 0.1);
                 w.write_message("/ego/scan", &scan, ns(g)).unwrap();
             }
-            w.write_message("/ego/expert", &expert_msg(&t.ev_out, &h, e, k, ExpertAction::AGENT_EGO), ns(g)).unwrap();
-            let mut cmd = cmd_msg(&t.ev_out, &h, e, k, ControlCommand::AGENT_EGO);
+            w.write_message(
+                "/ego/expert",
+                &expert_action_to_msg(&t.ev_out, None, h.clone(), e, k, ExpertAction::AGENT_EGO),
+                ns(g),
+            )
+            .unwrap();
+            let mut cmd = expert_command_to_msg(&t.ev_out, h.clone(), e, k, ControlCommand::AGENT_EGO);
             if faults.wrong_cmd == Some((e, k)) {
                 cmd.accel = if cmd.accel > 0.0 { -1.0 } else { 1.0 };
             }
             w.write_message("/ego/cmd", &cmd, ns(g)).unwrap();
             if let Some(o) = &t.ov_out {
-                w.write_message("/ov/expert", &expert_msg(o, &h, e, k, ExpertAction::AGENT_OV), ns(g)).unwrap();
-                w.write_message("/ov/cmd", &cmd_msg(o, &h, e, k, ControlCommand::AGENT_OV), ns(g)).unwrap();
+                w.write_message(
+                    "/ov/expert",
+                    &expert_action_to_msg(o, None, h.clone(), e, k, ExpertAction::AGENT_OV),
+                    ns(g),
+                )
+                .unwrap();
+                w.write_message("/ov/cmd", &expert_command_to_msg(o, h.clone(), e, k, ControlCommand::AGENT_OV), ns(g))
+                    .unwrap();
                 ov_gear = Gear::from_action(o.executed.gear);
             }
             let r_unsafe = reward::unsafe_penalty(&env_cfg.reward, t.ev_out.executed, t.ev_out.expert_action);
