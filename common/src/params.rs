@@ -73,7 +73,7 @@ pub fn apply_set(table: &mut toml::Table, set: &str) -> Result<(), ParamsError> 
     if key.is_empty() || key.split('.').any(str::is_empty) {
         return Err(bad("empty key"));
     }
-    let value = parse_value(value.trim());
+    let value = parse_value(value.trim()).map_err(|m| bad(&m))?;
     let mut parts: Vec<&str> = key.split('.').collect();
     let last = parts.pop().unwrap_or(key);
     let mut current = table;
@@ -85,13 +85,33 @@ pub fn apply_set(table: &mut toml::Table, set: &str) -> Result<(), ParamsError> 
     Ok(())
 }
 
-/// A `--set` value: TOML (`3`, `[1, 2]`, `"x"`, `{ a = 1 }`), else the text as a string
-/// (`--set mode=lockstep`).
-pub fn parse_value(text: &str) -> toml::Value {
+/// A `--set` value, the one rule of every `--set` in the stack (nodes, trainer, launcher):
+/// a TOML value (`3`, `2.5`, `true`, `"text"`, `[1, 2]`, `{ a = 1 }`), or a bare word or
+/// path that is not valid TOML (`lockstep`, `/tmp/run`, `tcp/10.0.0.2:7447`) taken as a
+/// string; nothing (`recorder=`) is the empty string. Anything else (`[1, 2`, `two
+/// words`) is an error that says to quote strings.
+pub fn parse_value(text: &str) -> Result<toml::Value, String> {
+    if text.is_empty() {
+        return Ok(toml::Value::String(String::new()));
+    }
     // A TOML value parses as the right-hand side of a key.
     match toml::from_str::<toml::Table>(&format!("v = {text}")) {
-        Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(text.to_owned())),
-        Err(_) => toml::Value::String(text.to_owned()),
+        Ok(mut t) if t.len() == 1 => Ok(t.remove("v").unwrap_or_else(|| toml::Value::String(text.to_owned()))),
+        Ok(_) => Err(format!("the value `{text}` is more than one TOML value; quote strings, e.g. '\"text\"'")),
+        Err(e) => {
+            let bare = text.chars().next().is_some_and(|c| c.is_alphabetic() || matches!(c, '/' | '.' | '_' | '~'))
+                && !text
+                    .chars()
+                    .any(|c| c.is_whitespace() || matches!(c, '"' | '\'' | '[' | ']' | '{' | '}' | ',' | '=' | '#'));
+            if bare {
+                Ok(toml::Value::String(text.to_owned()))
+            } else {
+                Err(format!(
+                    "the value `{text}` is not a TOML value ({}); quote strings, e.g. '\"text\"'",
+                    e.message().trim()
+                ))
+            }
+        }
     }
 }
 
@@ -174,6 +194,26 @@ mod tests {
         assert!(err.contains("--set seed=-1"), "{err}");
         let err = load_params::<P>(None, &["noequals".into()]).unwrap_err().to_string();
         assert!(err.contains("key=value"), "{err}");
+    }
+
+    #[test]
+    fn values_are_toml_or_bare_words() {
+        let v = |t: &str| parse_value(t).unwrap();
+        assert_eq!(v("3"), toml::Value::Integer(3));
+        assert_eq!(v("2.5"), toml::Value::Float(2.5));
+        assert_eq!(v("true"), toml::Value::Boolean(true));
+        assert_eq!(v("\"two words\""), toml::Value::String("two words".into()));
+        assert_eq!(v("[11, 12]"), toml::Value::Array(vec![toml::Value::Integer(11), toml::Value::Integer(12)]));
+        for bare in ["lockstep", "/tmp/run", "tcp/10.0.0.2:7447", "save:/tmp/p.rrd", "cuda:0"] {
+            assert_eq!(v(bare), toml::Value::String(bare.into()), "{bare}");
+        }
+        assert_eq!(v(""), toml::Value::String(String::new()));
+        for bad in ["[1, 2", "two words", "1 2", "{ a = }"] {
+            let e = parse_value(bad).unwrap_err();
+            assert!(e.contains("quote strings"), "{bad}: {e}");
+        }
+        let err = load_params::<P>(None, &["slots=[11, 12".into()]).unwrap_err().to_string();
+        assert!(err.contains("--set slots=[11, 12") && err.contains("quote strings"), "{err}");
     }
 
     #[test]

@@ -6,9 +6,10 @@
 //! - `graph.key=value` replaces `name`, `run_dir`, `namespace` or `grace_period_s`.
 //! - `zenoh.key=value` replaces `mode`, `connect`, `listen` or `multicast_scouting`.
 //!
-//! The value is parsed as a TOML value (`1`, `2.5`, `true`, `"text"`, `["i", "ii"]`,
-//! `{ a = 1 }`); a bare word or path that is not valid TOML (`lockstep`,
-//! `/tmp/run`, `tcp/10.0.0.2:7447`) is taken as a string.
+//! The value follows the one rule of every `--set` in the stack,
+//! [`seg_common::params::parse_value`]: a TOML value (`1`, `2.5`, `true`, `"text"`,
+//! `["i", "ii"]`, `{ a = 1 }`), or a bare word or path that is not valid TOML
+//! (`lockstep`, `/tmp/run`, `tcp/10.0.0.2:7447`) taken as a string.
 
 // `Diagnostic` is large, and these functions return it by value; they run once per
 // `--set` argument, so the size costs nothing worth boxing for.
@@ -54,7 +55,7 @@ impl SetOverride {
                 "`{lhs}` is not TARGET.key: expected a node name, `graph` or `zenoh`, a dot, and a key"
             )));
         }
-        let value = parse_value(raw_value.trim()).map_err(err)?;
+        let value = seg_common::params::parse_value(raw_value.trim()).map_err(err)?;
         Ok(Self { arg: arg.to_owned(), target, key, value })
     }
 
@@ -63,24 +64,6 @@ impl SetOverride {
             origin: Origin::CommandLine { arg: self.arg.clone() },
             key: Some(format!("{}.{}", self.target, self.key.join("."))),
             message,
-        }
-    }
-}
-
-/// Parses a `--set` value: TOML, or a bare word/path taken as a string.
-fn parse_value(raw: &str) -> Result<Value, String> {
-    match raw.parse::<Value>() {
-        Ok(v) => Ok(v),
-        Err(e) => {
-            let bare = raw.chars().next().is_some_and(|c| c.is_alphabetic() || matches!(c, '/' | '.' | '_' | '~'))
-                && !raw
-                    .chars()
-                    .any(|c| c.is_whitespace() || matches!(c, '"' | '\'' | '[' | ']' | '{' | '}' | ',' | '=' | '#'));
-            if bare {
-                Ok(Value::String(raw.to_owned()))
-            } else {
-                Err(format!("the value `{raw}` is not a TOML value ({}); quote strings, e.g. '\"text\"'", e.message()))
-            }
         }
     }
 }
