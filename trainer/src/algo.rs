@@ -219,6 +219,47 @@ fn pairs(target: &nn::VarStore, online: &nn::VarStore) -> Result<Vec<(Tensor, Te
     Ok(out.into_iter().map(|(_, t, s)| (t, s)).collect())
 }
 
+/// An exponential moving average of the encoder and the actor (`bc.ema` in stage 1,
+/// `rl.ema` in stage 2).
+#[derive(Debug)]
+struct Average {
+    decay: f64,
+    encoder: Part<Encoder>,
+    actor: Part<Actor>,
+    pairs: Vec<(Tensor, Tensor)>,
+}
+
+impl Average {
+    fn of(
+        decay: f64,
+        encoder: &Part<Encoder>,
+        actor: &Part<Actor>,
+        net: &NetConfig,
+        head: PolicyHead,
+    ) -> Result<Option<Self>, TrainError> {
+        if decay <= 0.0 {
+            return Ok(None);
+        }
+        let e = encoder.frozen_copy(|p| Encoder::new(p, net))?;
+        let a = actor.frozen_copy(|p| Ok(Actor::new(p, net, head)))?;
+        let mut both = pairs(&e.vs, &encoder.vs)?;
+        both.extend(pairs(&a.vs, &actor.vs)?);
+        Ok(Some(Self { decay, encoder: e, actor: a, pairs: both }))
+    }
+
+    /// Exchanges the averaged and the online weights (in place, the same tensors).
+    fn swap(&self) {
+        tch::no_grad(|| {
+            for (avg, online) in &self.pairs {
+                let tmp = online.copy();
+                let (mut o, mut a) = (online.shallow_clone(), avg.shallow_clone());
+                o.copy_(avg);
+                a.copy_(&tmp);
+            }
+        });
+    }
+}
+
 /// One named optimiser over one part.
 #[derive(Debug)]
 struct Opt {
@@ -250,6 +291,7 @@ pub struct Learner {
     /// `log alpha` (SAC, SAC-N).
     pub log_alpha: Option<Part<Tensor>>,
     opts: Vec<Opt>,
+    average: Option<Average>,
     /// Gradient steps taken by this learner.
     pub steps: u64,
 }
@@ -285,6 +327,7 @@ impl Learner {
             Opt { name: "encoder", opt: adam(&encoder.vs, cfg.bc.lr, cfg.bc.weight_decay)? },
             Opt { name: "actor", opt: adam(&actor.vs, cfg.bc.lr, cfg.bc.weight_decay)? },
         ];
+        let average = Average::of(cfg.bc.ema, &encoder, &actor, net, PolicyHead::Deterministic)?;
         Ok(Self {
             algo: Algo::Bc,
             stage: Stage::Pretrain,
@@ -298,6 +341,7 @@ impl Learner {
             targets: None,
             log_alpha: None,
             opts,
+            average,
             steps: 0,
         })
     }
@@ -324,6 +368,7 @@ impl Learner {
                 actor.vs.copy(&pre.actor.vs)?;
             }
         }
+        let average = Average::of(cfg.rl.ema, &encoder, &actor, net, head)?;
         let n = algo.critics(cfg);
         let critic = if n > 0 { Some(Part::build(device, |p| Ok(CriticEnsemble::new(p, net, n)))?) } else { None };
         let targets = match &critic {
@@ -368,6 +413,7 @@ impl Learner {
             targets,
             log_alpha,
             opts,
+            average,
             steps: 0,
         })
     }
@@ -608,8 +654,44 @@ impl Learner {
                 }
             });
         }
+        if let Some(avg) = &self.average {
+            let w = 1.0 - avg.decay;
+            tch::no_grad(|| {
+                for (tgt, src) in &avg.pairs {
+                    let mut tgt = tgt.shallow_clone();
+                    let _ = tgt.lerp_(src, w);
+                }
+            });
+        }
         self.steps += 1;
         losses.stats()
+    }
+
+    /// Replaces the encoder and actor by their moving average (`bc.ema`, `rl.ema`;
+    /// nothing without one) and stops averaging: the end of a stage.
+    pub fn adopt_average(&mut self) -> Result<(), TrainError> {
+        if let Some(avg) = self.average.take() {
+            self.encoder.vs.copy(&avg.encoder.vs)?;
+            self.actor.vs.copy(&avg.actor.vs)?;
+        }
+        Ok(())
+    }
+
+    /// Writes a checkpoint of the weights that [`Self::adopt_average`] would leave (the
+    /// moving average where there is one); the learner is as before afterwards.
+    pub fn save_averaged(
+        &mut self,
+        path: &Path,
+        dataset: Option<DatasetRef>,
+        total_steps: u64,
+    ) -> Result<(), TrainError> {
+        let Some(avg) = &self.average else { return self.save(path, dataset, total_steps) };
+        avg.swap();
+        let saved = self.save(path, dataset, total_steps);
+        if let Some(avg) = &self.average {
+            avg.swap();
+        }
+        saved
     }
 
     /// Names of the optimised groups, in order.

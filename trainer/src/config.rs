@@ -58,6 +58,10 @@ pub struct BcConfig {
     pub target: BcTarget,
     /// The form of the BC loss per transition.
     pub loss: BcLoss,
+    /// Decay of an exponential moving average of stage 1's weights, per gradient step
+    /// (`w_avg <- ema w_avg + (1 - ema) w`; 0: off). When on, stage 1's result (the
+    /// `pretrain` checkpoint, its snapshots, and the start of stage 2) is the average.
+    pub ema: f64,
 }
 
 /// The BC loss of one transition.
@@ -74,7 +78,7 @@ pub enum BcLoss {
 
 impl Default for BcConfig {
     fn default() -> Self {
-        Self { lr: 1e-4, weight_decay: 1e-5, target: BcTarget::Executed, loss: BcLoss::L2Norm }
+        Self { lr: 1e-4, weight_decay: 1e-5, target: BcTarget::Executed, loss: BcLoss::L2Norm, ema: 0.0 }
     }
 }
 
@@ -111,6 +115,10 @@ pub struct RlConfig {
     /// temperature, wait): an actor started from the stage 1 head is not pushed around
     /// by the gradients of untrained critics. `0`: off (the paper).
     pub actor_warmup_steps: u64,
+    /// Decay of an exponential moving average of stage 2's encoder and actor, per step
+    /// (as `bc.ema`; 0: off). When on, the checkpoints (final and per epoch) hold the
+    /// average; the critics stay as trained.
+    pub ema: f64,
 }
 
 impl Default for RlConfig {
@@ -124,6 +132,7 @@ impl Default for RlConfig {
             polyak: 0.005,
             actor_init: ActorInit::Fresh,
             actor_warmup_steps: 0,
+            ema: 0.0,
         }
     }
 }
@@ -260,7 +269,8 @@ pub struct TrainConfig {
     pub epochs_bc: usize,
     /// Stage 2 epochs (paper: 80).
     pub epochs_rl: usize,
-    /// Also write a checkpoint after every stage 2 epoch.
+    /// Also write a checkpoint after every epoch: `pretrain-epoch-NNN` in stage 1,
+    /// `epoch-NNN` in stage 2.
     pub checkpoint_every_epoch: bool,
     /// Network sizes (`k` and `l` are taken from the data set).
     pub net: NetConfig,
@@ -364,6 +374,12 @@ impl TrainConfig {
         let cusp = self.sampling.cusp_episode_weight;
         if !(cusp.is_finite() && cusp > 0.0) {
             return bad(format!("sampling.cusp_episode_weight = {cusp} must be finite and > 0"));
+        }
+        if !(0.0..1.0).contains(&self.bc.ema) {
+            return bad(format!("bc.ema = {} must be in [0, 1)", self.bc.ema));
+        }
+        if !(0.0..1.0).contains(&self.rl.ema) {
+            return bad(format!("rl.ema = {} must be in [0, 1)", self.rl.ema));
         }
         if self.td3bc.policy_delay == 0 {
             return bad("td3bc.policy_delay must be >= 1".into());

@@ -8,7 +8,9 @@
 //! - `metrics.csv`: one row per epoch of each stage (means over the epoch's steps);
 //! - `curves.png`: one chart per metric;
 //! - `pretrain.safetensors` (+ `.json`): the stage 1 encoder and action head (a usable
-//!   BC policy, and `--pretrained` input for the other algorithms);
+//!   BC policy, and `--pretrained` input for the other algorithms; with `bc.ema` the
+//!   moving average of its weights; `pretrain-epoch-NNN.safetensors` too with
+//!   `checkpoint_every_epoch`);
 //! - `checkpoint.safetensors` (+ `.json`): the final networks (`epoch-NNN.safetensors`
 //!   too with `checkpoint_every_epoch`);
 //! - `summary.json`: steps, wall time, steps per second, final metrics.
@@ -177,7 +179,7 @@ impl Run<'_> {
         learner: &mut Learner,
         name: &str,
         steps: u64,
-        mut on_epoch: impl FnMut(&Learner, usize) -> Result<(), TrainError>,
+        mut on_epoch: impl FnMut(&mut Learner, usize) -> Result<(), TrainError>,
     ) -> Result<f64, TrainError> {
         let t0 = Instant::now();
         let pb = if self.progress { ProgressBar::new(steps) } else { ProgressBar::hidden() };
@@ -322,7 +324,20 @@ pub fn fit(opts: &FitOptions) -> Result<FitSummary, TrainError> {
         tracing::info!("stage 1 skipped: encoder and action head from {}", ck.path.display());
         0.0
     } else {
-        let w = run.stage(&mut pre, "bc", steps_bc, |_, _| Ok(()))?;
+        let every = cfg.checkpoint_every_epoch;
+        let out = opts.out.clone();
+        let dref = dataset_ref.clone();
+        let w = run.stage(&mut pre, "bc", steps_bc, |l, epoch| {
+            if every {
+                l.save_averaged(
+                    &out.join(format!("pretrain-epoch-{epoch:03}.safetensors")),
+                    Some(dref.clone()),
+                    l.steps,
+                )?;
+            }
+            Ok(())
+        })?;
+        pre.adopt_average()?;
         pre.save(&opts.out.join("pretrain.safetensors"), Some(dataset_ref.clone()), run.total_steps)?;
         w
     };
@@ -337,10 +352,12 @@ pub fn fit(opts: &FitOptions) -> Result<FitSummary, TrainError> {
     let steps_before = run.total_steps;
     let wall_rl_s = run.stage(&mut learner, name, steps_rl, |l, epoch| {
         if every {
-            l.save(&out.join(format!("epoch-{epoch:03}.safetensors")), Some(dref.clone()), steps_before + l.steps)?;
+            let steps = steps_before + l.steps;
+            l.save_averaged(&out.join(format!("epoch-{epoch:03}.safetensors")), Some(dref.clone()), steps)?;
         }
         Ok(())
     })?;
+    learner.adopt_average()?;
     let ck_path = opts.out.join("checkpoint.safetensors");
     learner.save(&ck_path, Some(dataset_ref), run.total_steps)?;
 

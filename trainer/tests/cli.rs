@@ -27,6 +27,7 @@ fn fit_cql_300_steps_on_a_synthetic_data_set() {
     let o = seg_train()
         .args(["fit", "--algo", "cql", "--data", data.to_str().unwrap(), "--out", out.to_str().unwrap()])
         .args(["--steps", "300", "--seed", "3", "--threads", "1", "--set", "batch_size=16", "--no-progress"])
+        .args(["--set", "checkpoint_every_epoch=true", "--set", "bc.ema=0.9"])
         .output()
         .unwrap();
     let log = String::from_utf8_lossy(&o.stderr);
@@ -53,6 +54,29 @@ fn fit_cql_300_steps_on_a_synthetic_data_set() {
     let p = seg_nets::Policy::load(&out.join("checkpoint.safetensors"), tch::Device::Cpu).unwrap();
     assert_eq!((p.k(), p.l(), p.meta.algorithm.as_str(), p.meta.steps), (4, 360, "cql", 300));
     assert!(p.meta.dataset.as_ref().unwrap().hash.starts_with("sha256:"));
+    // Snapshots: 180 transitions / 16 = 12 steps per epoch; 60 stage 1 steps (5 epochs),
+    // 240 stage 2 steps (20 epochs). The last stage 1 snapshot holds stage 1's result
+    // (the moving average, `bc.ema`), tensor for tensor.
+    for e in 1..=5 {
+        assert!(out.join(format!("pretrain-epoch-{e:03}.safetensors")).exists(), "stage 1 snapshot {e} missing");
+    }
+    assert!(!out.join("pretrain-epoch-006.safetensors").exists());
+    for e in 1..=20 {
+        assert!(out.join(format!("epoch-{e:03}.safetensors")).exists(), "stage 2 snapshot {e} missing");
+    }
+    let tensors = |f: &str| {
+        let mut v = tch::Tensor::read_safetensors(out.join(f)).unwrap();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v
+    };
+    let (last, pre, first) = (
+        tensors("pretrain-epoch-005.safetensors"),
+        tensors("pretrain.safetensors"),
+        tensors("pretrain-epoch-001.safetensors"),
+    );
+    assert_eq!(last.len(), pre.len());
+    assert!(last.iter().zip(&pre).all(|(a, b)| a.0 == b.0 && a.1.equal(&b.1)), "last snapshot differs from pretrain");
+    assert!(!first.iter().zip(&pre).all(|(a, b)| a.1.equal(&b.1)), "stage 1 snapshots do not move");
     // Stage 2 of another algorithm from this run's pretraining.
     let o = seg_train()
         .args(["fit", "--algo", "td3-bc", "--data", data.to_str().unwrap(), "--out", dir.join("td3").to_str().unwrap()])

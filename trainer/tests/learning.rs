@@ -360,3 +360,72 @@ fn sac_n_ensemble_min_is_over_all_members() {
     assert_eq!(Learner::rl(Algo::Cql, &cfg, normaliser(&ds), None).unwrap().critic.unwrap().net.len(), 2);
     assert!(Learner::rl(Algo::Bc, &cfg, normaliser(&ds), None).unwrap().critic.is_none());
 }
+
+#[test]
+fn bc_ema_averages_stage_1_weights_and_adopt_installs_the_average() {
+    let _rng = seeded(21);
+    let ds = synth(&small_data());
+    let mut cfg = tiny_cfg(3, 16);
+    cfg.bc.ema = 0.75;
+    cfg.bc.lr = 1e-2;
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut l = Learner::pretrain(&cfg, normaliser(&ds)).unwrap();
+    let snapshot = |vs: &nn::VarStore| -> Vec<(String, tch::Tensor)> {
+        let mut v: Vec<_> = vs.variables().into_iter().map(|(n, t)| (n, t.detach().copy())).collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v
+    };
+    let w0 = snapshot(&l.actor.vs);
+    l.update(&ds.sample_batch(&mut rng, 16)).unwrap();
+    let w1 = snapshot(&l.actor.vs);
+    l.update(&ds.sample_batch(&mut rng, 16)).unwrap();
+    let w2 = snapshot(&l.actor.vs);
+    // avg_0 = w0; avg_n = 0.75 avg_(n-1) + 0.25 w_n.
+    let dir = temp_dir("bc_ema");
+    let path = dir.join("avg.safetensors");
+    l.save_averaged(&path, None, l.steps).unwrap();
+    let unchanged = snapshot(&l.actor.vs);
+    assert!(unchanged.iter().zip(&w2).all(|(a, b)| a.1.equal(&b.1)), "saving the average changed the online weights");
+    let obs = ds.batch(&tch::Tensor::arange(8, (Kind::Int64, Device::Cpu))).obs;
+    let act = |l: &Learner| {
+        tch::no_grad(|| {
+            let f = l.normaliser.tensors(Device::Cpu).apply(&obs);
+            let z = l.encoder.net.forward(&f);
+            l.actor.net.act(&f.state(&z, &l.config().net.pose_scales_m))
+        })
+    };
+    let online = act(&l);
+    let saved = Policy::load(&path, Device::Cpu).unwrap().act(&obs).unwrap();
+    l.adopt_average().unwrap();
+    let adopted = snapshot(&l.actor.vs);
+    for i in 0..w0.len() {
+        let avg1 = &w0[i].1 * 0.75 + &w1[i].1 * 0.25;
+        let want = &avg1 * 0.75 + &w2[i].1 * 0.25;
+        assert!(adopted[i].1.allclose(&want, 1e-5, 1e-6, false), "{} is not the moving average", adopted[i].0);
+        assert!(!w2[i].1.equal(&want), "{}: the average equals the last weights", w2[i].0);
+    }
+    // The saved average is what the learner drives after adopting it, not the online weights.
+    let after = act(&l);
+    assert!(saved.allclose(&after, 1e-5, 1e-6, false), "saved average differs from the adopted weights");
+    assert!(!online.allclose(&after, 1e-5, 1e-6, false), "the average drives like the online weights");
+    // A snapshot with averaging off is the online learner itself.
+    cfg.bc.ema = 0.0;
+    let mut plain = Learner::pretrain(&cfg, normaliser(&ds)).unwrap();
+    plain.save_averaged(&path, None, 0).unwrap();
+    let p = Policy::load(&path, Device::Cpu).unwrap().act(&obs).unwrap();
+    assert!(p.allclose(&act(&plain), 1e-6, 1e-7, false));
+    // Stage 2 averages its encoder and actor with `rl.ema` the same way; critics are not averaged.
+    cfg.rl.ema = 0.5;
+    let mut c = Learner::rl(Algo::Td3Bc, &cfg, normaliser(&ds), None).unwrap();
+    let a0 = snapshot(&c.actor.vs);
+    c.update(&ds.sample_batch(&mut rng, 16)).unwrap();
+    let a1 = snapshot(&c.actor.vs);
+    let critic1 = snapshot(&c.critic.as_ref().unwrap().vs);
+    c.adopt_average().unwrap();
+    for i in 0..a0.len() {
+        let want = &a0[i].1 * 0.5 + &a1[i].1 * 0.5;
+        assert!(snapshot(&c.actor.vs)[i].1.allclose(&want, 1e-5, 1e-6, false), "stage 2 average of {}", a0[i].0);
+    }
+    assert!(snapshot(&c.critic.as_ref().unwrap().vs).iter().zip(&critic1).all(|(a, b)| a.1.equal(&b.1)));
+    std::fs::remove_dir_all(&dir).ok();
+}
