@@ -232,3 +232,116 @@ pub fn run_init(a: &InitArgs) -> anyhow::Result<()> {
     eprintln!("wrote {}", a.out.display());
     Ok(())
 }
+
+/// `select`: choose one checkpoint on validation episodes (`crate::select`).
+#[derive(Clone, Debug, clap::Args)]
+pub struct SelectArgs {
+    /// Candidates: `.safetensors` files, or run folders (every per-epoch snapshot in
+    /// them, `pretrain-epoch-NNN` and `epoch-NNN`, written with `checkpoint_every_epoch`).
+    #[arg(required = true)]
+    pub ckpts: Vec<PathBuf>,
+    /// Output folder: `selection.json`, `selection.md` and the chosen checkpoint as
+    /// `checkpoint.safetensors`.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Validation episodes per (task type, slot) cell of the in-distribution split.
+    #[arg(long, default_value_t = crate::select::VALIDATION_EPISODES_PER_CELL)]
+    pub episodes_per_cell: u32,
+    /// Task types, comma separated.
+    #[arg(long, value_delimiter = ',', default_value = "i,ii,iii")]
+    pub types: Vec<TaskType>,
+    /// Base seed of the validation episodes (never the certification's).
+    #[arg(long, default_value_t = crate::select::VALIDATION_SEED)]
+    pub seed: u64,
+    /// Only snapshots of at least this epoch (of their stage) from run folders.
+    #[arg(long, default_value_t = 1)]
+    pub from_epoch: usize,
+    /// Worker threads of the evaluation (results do not depend on it).
+    #[arg(long, default_value_t = std::thread::available_parallelism().map_or(1, std::num::NonZero::get))]
+    pub jobs: usize,
+}
+
+/// The epoch of a snapshot file name (`pretrain-epoch-012.safetensors`, `epoch-003.safetensors`).
+fn snapshot_epoch(name: &str) -> Option<usize> {
+    let stem = name.strip_suffix(".safetensors")?;
+    let n = stem.strip_prefix("pretrain-epoch-").or_else(|| stem.strip_prefix("epoch-"))?;
+    n.parse().ok()
+}
+
+/// The candidate files of `args`: files as given, run folders as their snapshots (stage 1
+/// first, then stage 2, each by epoch) from `from_epoch` on.
+pub fn select_candidates(args: &SelectArgs) -> anyhow::Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for p in &args.ckpts {
+        if p.is_dir() {
+            let mut snaps: Vec<(bool, usize, PathBuf)> = std::fs::read_dir(p)
+                .with_context(|| format!("reading {}", p.display()))?
+                .filter_map(Result::ok)
+                .filter_map(|e| {
+                    let name = e.file_name().to_string_lossy().into_owned();
+                    let epoch = snapshot_epoch(&name)?;
+                    Some((!name.starts_with("pretrain-"), epoch, e.path()))
+                })
+                .filter(|(_, epoch, _)| *epoch >= args.from_epoch)
+                .collect();
+            anyhow::ensure!(
+                !snaps.is_empty(),
+                "{}: no per-epoch snapshot (pretrain-epoch-NNN / epoch-NNN.safetensors) from epoch {}; train with \
+                 --set checkpoint_every_epoch=true",
+                p.display(),
+                args.from_epoch
+            );
+            snaps.sort();
+            out.extend(snaps.into_iter().map(|(_, _, p)| p));
+        } else {
+            anyhow::ensure!(p.is_file(), "{}: no such checkpoint file or run folder", p.display());
+            out.push(p.clone());
+        }
+    }
+    Ok(out)
+}
+
+/// Runs `select`: evaluates every candidate on the validation episodes, prints the table,
+/// writes the selection.
+pub fn run_select(args: &SelectArgs) -> anyhow::Result<crate::select::Selection> {
+    anyhow::ensure!(!args.types.is_empty(), "--types is empty");
+    anyhow::ensure!(args.episodes_per_cell > 0, "--episodes-per-cell must be > 0");
+    let ckpts = select_candidates(args)?;
+    let mut opts = crate::select::validation_options(&args.types, args.episodes_per_cell, args.jobs);
+    opts.seed = args.seed;
+    eprintln!(
+        "validating {} checkpoints on {} episodes each (base seed {})",
+        ckpts.len(),
+        opts.specs().len(),
+        opts.seed
+    );
+    let started = std::time::Instant::now();
+    let sel = crate::select::select(&ckpts, &opts, &|s| {
+        let tsr: Vec<String> = s.tsr.iter().map(|x| format!("{:.1}", 100.0 * x)).collect();
+        eprintln!(
+            "  {}: TSR {} % (mean {:.1}), {:.0} s",
+            s.path.display(),
+            tsr.join(" / "),
+            100.0 * s.mean_tsr,
+            started.elapsed().as_secs_f64()
+        );
+    })?;
+    let dst = crate::select::write_selection(&args.out, &sel)?;
+    print!("{}", sel.to_markdown());
+    eprintln!("chose {} -> {}", sel.chosen().path.display(), dst.display());
+    Ok(sel)
+}
+
+#[cfg(test)]
+mod select_tests {
+    use super::snapshot_epoch;
+
+    #[test]
+    fn snapshot_names_give_their_epoch() {
+        assert_eq!(snapshot_epoch("pretrain-epoch-012.safetensors"), Some(12));
+        assert_eq!(snapshot_epoch("epoch-003.safetensors"), Some(3));
+        assert_eq!(snapshot_epoch("checkpoint.safetensors"), None);
+        assert_eq!(snapshot_epoch("epoch-003.json"), None);
+        assert_eq!(snapshot_epoch("pretrain.safetensors"), None);
+    }
+}

@@ -8,6 +8,7 @@ pub mod cli;
 pub mod driver;
 pub mod eval;
 pub mod random;
+pub mod select;
 pub mod timing;
 
 pub use driver::{PolicyAction, PolicyDriver, resolve_checkpoint};

@@ -152,3 +152,59 @@ fn evaluation_is_deterministic_whatever_the_thread_count() {
     let t = table("x", &[TaskType::I], &[15], &a.episodes);
     assert_eq!(t.rows[0].metrics.episodes, 1);
 }
+
+/// `select` on three random policies: the chosen one is `best_of` over figures computed
+/// independently with `evaluate`, its file is copied byte for byte, the run-folder form
+/// finds the snapshots, and the certification's seed is refused.
+#[test]
+fn select_chooses_by_validation_figures_and_copies_the_choice() {
+    use seg_policy::select::{VALIDATION_SEED, best_of, select, validation_options, write_selection};
+    let dir = temp_dir("select");
+    let run = dir.join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    let cands: Vec<PathBuf> =
+        (1..=3).map(|i| tiny_checkpoint(&run, &format!("pretrain-epoch-{i:03}"), 4, 360, 10 + i)).collect();
+    let opts = validation_options(&[TaskType::I, TaskType::Ii], 2, 2);
+    assert_eq!((opts.seed, opts.split), (VALIDATION_SEED, Split::Id));
+    let sel = select(&cands, &opts, &|_| {}).unwrap();
+    assert_eq!(sel.candidates.len(), 3);
+    // Independent figures, candidate by candidate.
+    let mut scored = Vec::new();
+    for (c, s) in cands.iter().zip(&sel.candidates) {
+        let r = evaluate(c, &opts, &|_, _| {}).unwrap();
+        let t = table(&r.method, &opts.types, &[15, 16], &r.episodes);
+        let tsr: Vec<f64> = t.rows.iter().map(|r| r.metrics.tsr).collect();
+        let cr: Vec<f64> = t.rows.iter().map(|r| r.metrics.cr).collect();
+        assert_eq!((&s.tsr, &s.cr), (&tsr, &cr), "{}", c.display());
+        assert_eq!(r.episodes.len(), 2 * 2 * 2);
+        scored.push(s.clone());
+    }
+    assert_eq!(Some(sel.best), best_of(&scored));
+    let out = dir.join("chosen");
+    let dst = write_selection(&out, &sel).unwrap();
+    assert_eq!(std::fs::read(&dst).unwrap(), std::fs::read(&cands[sel.best]).unwrap());
+    assert!(PolicyDriver::load(&out).is_ok(), "the selection folder is a checkpoint folder");
+    let back: seg_policy::select::Selection =
+        serde_json::from_str(&std::fs::read_to_string(out.join("selection.json")).unwrap()).unwrap();
+    assert_eq!(back, sel);
+    assert!(std::fs::read_to_string(out.join("selection.md")).unwrap().contains("**pretrain-epoch-"));
+    // The run-folder form: every snapshot from --from-epoch, in epoch order.
+    let args = |ckpts: Vec<PathBuf>, from_epoch: usize| seg_policy::cli::SelectArgs {
+        ckpts,
+        out: out.clone(),
+        episodes_per_cell: 1,
+        types: vec![TaskType::I],
+        seed: VALIDATION_SEED,
+        from_epoch,
+        jobs: 1,
+    };
+    assert_eq!(seg_policy::cli::select_candidates(&args(vec![run.clone()], 2)).unwrap(), cands[1..].to_vec());
+    let e = seg_policy::cli::select_candidates(&args(vec![dir.join("chosen")], 1)).unwrap_err().to_string();
+    assert!(e.contains("no per-epoch snapshot") && e.contains("checkpoint_every_epoch"), "{e}");
+    // Never the certification's episodes.
+    let mut cert = opts.clone();
+    cert.seed = seg_policy::eval::EVAL_SEED;
+    let e = select(&cands, &cert, &|_| {}).unwrap_err().to_string();
+    assert!(e.contains("certification"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -31,6 +31,9 @@ enum Cmd {
     Dataset(seg_train::dataset::DatasetArgs),
     /// Closed-loop evaluation of a checkpoint: the paper's table per split (`seg-policy eval`).
     Eval(seg_policy::cli::EvalArgs),
+    /// Choose one of several checkpoints (a run's per-epoch snapshots, several seeds) on
+    /// validation episodes (`seg-policy select`); certify the choice with `eval`.
+    Select(seg_policy::cli::SelectArgs),
 }
 
 #[derive(clap::Args, Debug)]
@@ -100,6 +103,7 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().cmd {
         Cmd::Fit(a) => run_fit(a),
         Cmd::Eval(a) => seg_policy::cli::run_eval(&a).map(|_| ()),
+        Cmd::Select(a) => seg_policy::cli::run_select(&a).map(|_| ()),
         Cmd::Dataset(a) => {
             print!("{}", seg_train::dataset::run_cli(&a)?);
             Ok(())

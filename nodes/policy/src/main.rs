@@ -16,6 +16,8 @@ enum Command {
     Node(seg_policy_node::NodeArgs),
     /// Closed-loop evaluation of a checkpoint: the paper's table per split.
     Eval(seg_policy::cli::EvalArgs),
+    /// Choose one of several checkpoints (a run's snapshots, seeds) on validation episodes.
+    Select(seg_policy::cli::SelectArgs),
     /// Write a randomly initialised (untrained) checkpoint.
     Init(seg_policy::cli::InitArgs),
 }
@@ -26,6 +28,10 @@ fn main() -> anyhow::Result<()> {
         Command::Eval(a) => {
             seg_node::init_tracing(None);
             seg_policy::cli::run_eval(&a).map(|_| ())
+        }
+        Command::Select(a) => {
+            seg_node::init_tracing(None);
+            seg_policy::cli::run_select(&a).map(|_| ())
         }
         Command::Init(a) => seg_policy::cli::run_init(&a),
     }
