@@ -93,10 +93,30 @@ fn strings(sets: &[(&str, &str)]) -> Vec<String> {
     sets.iter().map(|(s, _)| (*s).to_owned()).collect()
 }
 
-/// Why a `--set` of a preset is there, if it is one of [`ADAPTATIONS`] or
-/// [`DATASET_ADAPTATIONS`].
+/// The main job's settings beyond [`ADAPTATIONS`] (docs/findings/2026-12-22-learning-gap.md,
+/// rows 28-33), each with its reason.
+pub const QUICK_ADAPTATIONS: &[(&str, &str)] = &[
+    (
+        "bc.loss=squared-error",
+        "stage 1 regresses the squared error, so the rare large corrections (a stop, a gear change) weigh more",
+    ),
+    (
+        "bc.ema=0.999",
+        "stage 1's result is a moving average of its weights: the closed-loop success of the raw weights moves by tens of \
+         points from one epoch to the next",
+    ),
+    ("rl.ema=0.999", "the same average over stage 2's encoder and actor"),
+    (
+        "cql.bc_alpha=0.5",
+        "a stronger BC term in CQL's actor (lambda = 0.5 / mean|Q|): with 2.5 the actor left the stage 1 policy and \
+         lost 20-30 points in distribution before the critics settled",
+    ),
+];
+
+/// Why a `--set` of a preset is there, if it is one of [`ADAPTATIONS`],
+/// [`QUICK_ADAPTATIONS`] or [`DATASET_ADAPTATIONS`].
 fn why(set: &str) -> Option<&'static str> {
-    ADAPTATIONS.iter().chain(DATASET_ADAPTATIONS).find(|(s, _)| *s == set).map(|(_, w)| *w)
+    ADAPTATIONS.iter().chain(QUICK_ADAPTATIONS).chain(DATASET_ADAPTATIONS).find(|(s, _)| *s == set).map(|(_, w)| *w)
 }
 
 /// Every slot of the lot but the out-of-distribution pair S11/S12: the wide collection
@@ -134,6 +154,31 @@ pub struct TrainSettings {
     pub threads: usize,
     /// Further `seg-train fit --set` overrides.
     pub sets: Vec<String>,
+    /// Choose checkpoints on validation episodes (`seg_policy::select`, another base seed
+    /// than the evaluation's): with `select.bc_from_epoch > 0` stage 1 trains once
+    /// (`train/stage1`) and the method's stage 2 starts from its best snapshot; with
+    /// `select.rl_from_epoch > 0` every method's evaluated checkpoint is its best stage 2
+    /// snapshot from that epoch on (its last one if it trained fewer epochs).
+    #[serde(default)]
+    pub select: SelectSettings,
+}
+
+/// Checkpoint selection on validation episodes ([`TrainSettings::select`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SelectSettings {
+    /// The first stage 1 epoch to choose from (0: no stage 1 selection).
+    pub bc_from_epoch: usize,
+    /// The first stage 2 epoch to choose from (0: no stage 2 selection: the last epoch).
+    pub rl_from_epoch: usize,
+    /// Validation episodes per (type, slot) cell of S15/S16.
+    pub episodes_per_cell: u32,
+}
+
+impl Default for SelectSettings {
+    fn default() -> Self {
+        Self { bc_from_epoch: 0, rl_from_epoch: 0, episodes_per_cell: seg_policy::select::VALIDATION_EPISODES_PER_CELL }
+    }
 }
 
 /// Evaluation settings.
@@ -179,6 +224,7 @@ impl ReproduceConfig {
                 baseline_steps: 0,
                 threads: 0,
                 sets: strings(ADAPTATIONS),
+                select: SelectSettings::default(),
             },
             eval: EvalSettings {
                 episodes_per_cell: seg_policy::eval::DEFAULT_EPISODES_PER_CELL,
@@ -192,17 +238,23 @@ impl ReproduceConfig {
     ///
     /// The collection covers every slot but S11/S12 ([`wide_slots`]: beyond the
     /// paper's S15/S16, still offline, still the noisy expert), 10 episodes per (type,
-    /// slot) cell (900 episodes, seed 7: `models/best`'s data); CQL trains 40 + 10 epochs
-    /// (findings row 14's recipe), the other methods at most 2,000 stage 2 gradient steps
-    /// from CQL's stage 1; 40 evaluation episodes per cell (80 per task type and split);
+    /// slot) cell (900 episodes, seed 7: `models/best`'s data). Stage 1 trains 16 epochs
+    /// once, with a moving average of its weights, and the snapshot of epochs 8..16 with
+    /// the best validation success starts every method's stage 2; CQL trains 10 epochs
+    /// ([`QUICK_ADAPTATIONS`]), the other methods at most 2,000 stage 2 gradient steps;
+    /// each method is evaluated with its best stage 2 snapshot from epoch 3 on (after the
+    /// actor's warm-up) on validation episodes (48 per task type, another base seed than
+    /// the evaluation's); 40 evaluation episodes per cell (80 per task type and split);
     /// libtorch on both cores.
     pub fn quick() -> Self {
         let mut c = Self::paper();
         c.collect = CollectSettings { episodes_per_cell: 10, seed: 7, slots: wide_slots() };
-        c.train.epochs_bc = 40;
+        c.train.epochs_bc = 16;
         c.train.epochs_rl = 10;
         c.train.baseline_steps = 2000;
         c.train.threads = 2;
+        c.train.sets.extend(strings(QUICK_ADAPTATIONS));
+        c.train.select = SelectSettings { bc_from_epoch: 8, rl_from_epoch: 3, ..SelectSettings::default() };
         c.eval.episodes_per_cell = 40;
         c
     }
@@ -252,6 +304,16 @@ impl Layout {
     /// A method's training folder.
     pub fn train(&self, algo: Algo) -> PathBuf {
         self.out.join("train").join(algo.name())
+    }
+    /// The shared stage 1 run when stage 1 is selected on validation episodes.
+    pub fn stage1(&self) -> PathBuf {
+        self.out.join("train").join("stage1")
+    }
+    /// The checkpoint a method is evaluated with: its selected snapshot if it has one,
+    /// else its run folder (the last epoch).
+    pub fn policy(&self, algo: Algo) -> PathBuf {
+        let selected = self.train(algo).join("selected");
+        if selected.join("checkpoint.safetensors").is_file() { selected } else { self.train(algo) }
     }
     /// A method's (or `expert`'s) evaluation folder.
     pub fn eval(&self, method: &str) -> PathBuf {
@@ -422,46 +484,118 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
 
     // 4. train.
     let first = cfg.train.algos[0];
+    let sel = &cfg.train.select;
+    let jobs = if cfg.eval.jobs == 0 {
+        std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
+    } else {
+        cfg.eval.jobs
+    };
+    let val_opts = seg_policy::select::validation_options(&cfg.eval.types, sel.episodes_per_cell, jobs);
+    check_disjoint(&val_opts.specs(), &ds_seeds)?;
+    let base_sets = |epochs_rl: usize| -> Vec<String> {
+        let mut sets = vec![
+            format!("epochs_bc={}", cfg.train.epochs_bc),
+            format!("epochs_rl={epochs_rl}"),
+            format!("threads={}", cfg.train.threads),
+        ];
+        sets.extend(cfg.train.sets.iter().cloned());
+        sets
+    };
+    // 4a. stage 1 once, chosen on validation episodes.
+    let stage1 = if sel.bc_from_epoch > 0 {
+        let chosen = l.stage1().join("selected");
+        if chosen.join("selection.json").is_file() {
+            eprintln!("==> stage 1: done before");
+        } else {
+            let t = stage("train stage 1 (BC, a snapshot per epoch)");
+            let mut sets = base_sets(0);
+            sets.push("checkpoint_every_epoch=true".into());
+            let tcfg = TrainConfig::resolve(None, &sets)?;
+            let opts = FitOptions {
+                algo: Algo::Bc,
+                data: l.dataset(),
+                out: l.stage1(),
+                cfg: tcfg,
+                max_steps: None,
+                pretrained: None,
+                progress: false,
+            };
+            let s = fit(&opts).context("training stage 1")?;
+            eprintln!("    {} steps ({:.1} steps/s)", s.steps_bc, s.steps_per_s_bc);
+            record("train stage 1".into(), t)?;
+            done("train stage 1", t);
+            let t = stage("choose stage 1 on validation episodes");
+            let ckpts = snapshots(&l.stage1(), "pretrain-epoch-", sel.bc_from_epoch)?;
+            let chosen_sel = choose(&ckpts, &val_opts)?;
+            seg_policy::select::write_selection(&chosen, &chosen_sel)?;
+            record("select stage 1".into(), t)?;
+            done("select stage 1", t);
+        }
+        Some(chosen.join("checkpoint.safetensors"))
+    } else {
+        None
+    };
     for &algo in &cfg.train.algos {
         let dir = l.train(algo);
         if dir.join("summary.json").is_file() {
             eprintln!("==> train {}: done before", algo.name());
-            continue;
-        }
-        let t = stage(&format!("train {}", algo.name()));
-        let mut sets = vec![
-            format!("epochs_bc={}", cfg.train.epochs_bc),
-            format!("epochs_rl={}", cfg.train.epochs_rl),
-            format!("threads={}", cfg.train.threads),
-        ];
-        sets.extend(cfg.train.sets.iter().cloned());
-        let tcfg = TrainConfig::resolve(None, &sets)?;
-        let pretrained = (algo != first).then(|| l.train(first).join("pretrain.safetensors")).filter(|p| p.is_file());
-        // With a step cap, `fit` splits it between the stages; a method that starts from
-        // the first one's stage 1 would get the whole cap for stage 2. Give it the first
-        // method's stage 2 steps instead, so that every method trains as long.
-        let max_steps = match (cfg.train.max_steps, &pretrained) {
-            (0, None) => None,
-            (0, Some(_)) if cfg.train.baseline_steps == 0 => None,
-            (_, Some(_)) => {
+        } else {
+            let t = stage(&format!("train {}", algo.name()));
+            let mut sets = base_sets(cfg.train.epochs_rl);
+            if sel.rl_from_epoch > 0 {
+                sets.push("checkpoint_every_epoch=true".into());
+            }
+            let tcfg = TrainConfig::resolve(None, &sets)?;
+            let is_first = algo == first;
+            let pretrained = stage1
+                .clone()
+                .or_else(|| (!is_first).then(|| l.train(first).join("pretrain.safetensors")).filter(|p| p.is_file()));
+            // With a step cap, `fit` splits it between the stages; a method that starts from
+            // a trained stage 1 would get the whole cap for stage 2. Give the methods after
+            // the first the first one's stage 2 steps instead (or `baseline_steps`), so
+            // that every method trains as long.
+            let max_steps = if is_first {
+                (cfg.train.max_steps > 0).then_some(cfg.train.max_steps)
+            } else if pretrained.is_some() && (cfg.train.max_steps > 0 || cfg.train.baseline_steps > 0) {
                 let first_steps = stage2_steps(&l.train(first))?;
                 Some(if cfg.train.baseline_steps == 0 {
                     first_steps
                 } else {
                     first_steps.min(cfg.train.baseline_steps)
                 })
+            } else {
+                (cfg.train.max_steps > 0).then_some(cfg.train.max_steps)
+            };
+            let opts = FitOptions {
+                algo,
+                data: l.dataset(),
+                out: dir.clone(),
+                cfg: tcfg,
+                max_steps,
+                pretrained,
+                progress: false,
+            };
+            let s = fit(&opts).with_context(|| format!("training {}", algo.name()))?;
+            eprintln!(
+                "    {} + {} steps ({:.1} / {:.1} steps/s)",
+                s.steps_bc, s.steps_rl, s.steps_per_s_bc, s.steps_per_s_rl
+            );
+            record(format!("train {}", algo.name()), t)?;
+            done("train", t);
+        }
+        if sel.rl_from_epoch > 0 && !dir.join("selected").join("selection.json").is_file() {
+            let t = stage(&format!("choose {} on validation episodes", algo.name()));
+            let mut ckpts = snapshots(&dir, "epoch-", sel.rl_from_epoch)?;
+            if ckpts.is_empty() {
+                // Fewer epochs than `rl_from_epoch`: the last one.
+                ckpts = snapshots(&dir, "epoch-", 1)?.last().cloned().into_iter().collect();
             }
-            (cap, None) => Some(cap),
-        };
-        let opts =
-            FitOptions { algo, data: l.dataset(), out: dir.clone(), cfg: tcfg, max_steps, pretrained, progress: false };
-        let s = fit(&opts).with_context(|| format!("training {}", algo.name()))?;
-        eprintln!(
-            "    {} + {} steps ({:.1} / {:.1} steps/s)",
-            s.steps_bc, s.steps_rl, s.steps_per_s_bc, s.steps_per_s_rl
-        );
-        record(format!("train {}", algo.name()), t)?;
-        done("train", t);
+            anyhow::ensure!(!ckpts.is_empty(), "{}: no stage 2 snapshot to choose from", dir.display());
+            let chosen = choose(&ckpts, &val_opts)?;
+            seg_policy::select::write_selection(&dir.join("selected"), &chosen)?;
+            record(format!("select {}", algo.name()), t)?;
+            done("select", t);
+        }
     }
 
     // 5. evaluate.
@@ -472,7 +606,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
             continue;
         }
         let t = stage(&format!("eval {}", algo.name()));
-        let run = seg_policy::evaluate(&l.train(algo), &eval_opts(Some(algo.name().to_owned()), false), &|_, _| {})?;
+        let run = seg_policy::evaluate(&l.policy(algo), &eval_opts(Some(algo.name().to_owned()), false), &|_, _| {})?;
         let tables = run.tables(&cfg.eval.types, Split::All);
         seg_policy::cli::write_outputs(&dir, &run, &tables)?;
         eprintln!("    {}", run.times.summary());
@@ -490,7 +624,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         eprintln!("==> figures: done before");
     } else {
         let t = stage("figures");
-        let mut driver = seg_policy::PolicyDriver::load(&l.train(first))?;
+        let mut driver = seg_policy::PolicyDriver::load(&l.policy(first))?;
         let lidar = seg_lidar::Lidar::new(seg_lidar::LidarConfig::default())?;
         for (task, slot) in todo {
             // Episode 0 of the cell: the same scenario as the evaluation's.
@@ -537,6 +671,34 @@ fn slot_list(slots: &[u8]) -> String {
         })
         .collect::<Vec<_>>()
         .join(", ")
+}
+
+/// The per-epoch snapshots `{prefix}NNN.safetensors` of a run folder from epoch `from`
+/// on, by epoch.
+fn snapshots(dir: &Path, prefix: &str, from: usize) -> anyhow::Result<Vec<PathBuf>> {
+    let mut out: Vec<(usize, PathBuf)> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(Result::ok)
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let epoch: usize = name.strip_prefix(prefix)?.strip_suffix(".safetensors")?.parse().ok()?;
+            (epoch >= from).then(|| (epoch, e.path()))
+        })
+        .collect();
+    out.sort();
+    Ok(out.into_iter().map(|(_, p)| p).collect())
+}
+
+/// [`seg_policy::select::select`] with a progress line per candidate.
+fn choose(ckpts: &[PathBuf], opts: &EvalOptions) -> anyhow::Result<seg_policy::select::Selection> {
+    anyhow::ensure!(!ckpts.is_empty(), "no snapshot to choose from");
+    let sel = seg_policy::select::select(ckpts, opts, &|s| {
+        let tsr: Vec<String> = s.tsr.iter().map(|x| format!("{:.1}", 100.0 * x)).collect();
+        let name = s.path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        eprintln!("    {name}: validation TSR {} %", tsr.join(" / "));
+    })?;
+    eprintln!("    chose {}", sel.chosen().path.display());
+    Ok(sel)
 }
 
 /// The stage 2 steps of a finished training run (its `summary.json`).
@@ -793,6 +955,40 @@ pub fn write_report(l: &Layout, cfg: &ReproduceConfig, timings: &[(String, f64)]
         }
         let _ = writeln!(s);
     }
+    let sel = &cfg.train.select;
+    if sel.bc_from_epoch > 0 || sel.rl_from_epoch > 0 {
+        let _ = writeln!(
+            s,
+            "Checkpoints chosen on validation episodes (`seg_policy::select`: {} per (type, slot) cell of S15/S16 from \
+             base seed {}, disjoint from the data set's and the evaluation's; closed-loop episodes used for model \
+             selection only, never as training data):\n",
+            sel.episodes_per_cell,
+            seg_policy::select::VALIDATION_SEED
+        );
+        let mut chosen = Vec::new();
+        if sel.bc_from_epoch > 0 {
+            chosen.push(("stage 1 (shared)".to_owned(), l.stage1().join("selected")));
+        }
+        if sel.rl_from_epoch > 0 {
+            chosen.extend(cfg.train.algos.iter().map(|a| (method_label(a.name()), l.train(*a).join("selected"))));
+        }
+        for (what, dir) in chosen {
+            let text = std::fs::read_to_string(dir.join("selection.json"))
+                .with_context(|| format!("reading {}", dir.join("selection.json").display()))?;
+            let v: seg_policy::select::Selection = serde_json::from_str(&text)
+                .with_context(|| format!("parsing {}", dir.join("selection.json").display()))?;
+            let c = v.chosen();
+            let name = c.path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            let _ = writeln!(
+                s,
+                "- {what}: `{name}` of {} candidates, validation TSR {} % (mean {:.1})",
+                v.candidates.len(),
+                c.tsr.iter().map(|x| format!("{:.1}", 100.0 * x)).collect::<Vec<_>>().join(" / "),
+                100.0 * c.mean_tsr
+            );
+        }
+        let _ = writeln!(s);
+    }
     let _ = writeln!(
         s,
         "Cells read `ours (paper)`; the paper's numbers are its Tables I and II (CARLA). Rates in %, each of ours with \
@@ -941,6 +1137,62 @@ mod tests {
         std::fs::metadata(p).unwrap().modified().unwrap()
     }
 
+    /// With selection on: stage 1 trains once with a snapshot per epoch, the chosen one
+    /// starts every method, each method is evaluated with its chosen stage 2 snapshot, and
+    /// the report names the choices.
+    #[test]
+    fn tiny_study_with_selection_evaluates_the_chosen_snapshots() {
+        let tmp = tempfile::tempdir().unwrap();
+        let out = tmp.path().join("study");
+        std::fs::create_dir_all(&out).unwrap();
+        let (meta, arrays) = seg_train::synthetic::generate(&seg_train::synthetic::SynthConfig::default());
+        seg_train::data::write(&out.join("dataset.safetensors"), &meta, &arrays).unwrap();
+        let small = ["net.d_model=16", "net.scan_hidden=16", "net.heads=2", "net.actor_hidden=[32, 32]"];
+        let cfg = ReproduceConfig {
+            collect: CollectSettings { episodes_per_cell: 1, seed: 1, slots: paper_slots() },
+            dataset: DatasetSettings::default(),
+            train: TrainSettings {
+                algos: vec![Algo::Cql, Algo::Bc],
+                epochs_bc: 2,
+                epochs_rl: 3,
+                max_steps: 0,
+                baseline_steps: 0,
+                threads: 1,
+                sets: small
+                    .iter()
+                    .chain(&["net.critic_hidden=[32, 32]", "batch_size=64"])
+                    .map(|s| (*s).to_owned())
+                    .collect(),
+                select: SelectSettings { bc_from_epoch: 1, rl_from_epoch: 2, episodes_per_cell: 1 },
+            },
+            eval: EvalSettings { episodes_per_cell: 1, types: vec![TaskType::I], jobs: 2 },
+        };
+        let report = std::fs::read_to_string(run_with(&cfg, &out).unwrap()).unwrap();
+        let l = Layout { out: out.clone() };
+        let read = |dir: &Path| -> seg_policy::select::Selection {
+            serde_json::from_str(&std::fs::read_to_string(dir.join("selection.json")).unwrap()).unwrap()
+        };
+        let s1 = read(&l.stage1().join("selected"));
+        let names = |s: &seg_policy::select::Selection| -> Vec<String> {
+            s.candidates.iter().map(|c| c.path.file_name().unwrap().to_string_lossy().into_owned()).collect()
+        };
+        assert_eq!(names(&s1), ["pretrain-epoch-001.safetensors", "pretrain-epoch-002.safetensors"]);
+        let bytes = |p: &Path| std::fs::read(p).unwrap();
+        assert_eq!(bytes(&l.stage1().join("selected/checkpoint.safetensors")), bytes(&s1.chosen().path));
+        for algo in [Algo::Cql, Algo::Bc] {
+            let s = read(&l.train(algo).join("selected"));
+            assert_eq!(names(&s), ["epoch-002.safetensors", "epoch-003.safetensors"], "{algo:?}");
+            assert_eq!(l.policy(algo), l.train(algo).join("selected"));
+            assert_eq!(bytes(&l.policy(algo).join("checkpoint.safetensors")), bytes(&s.chosen().path));
+            // Stage 2 started from the chosen stage 1 (no stage 1 of its own).
+            assert!(!l.train(algo).join("pretrain.safetensors").exists(), "{algo:?} trained its own stage 1");
+            assert_eq!(stage2_steps(&l.train(algo)).unwrap(), 3 * 5, "{algo:?}: 3 epochs of 320 / 64 steps");
+        }
+        assert!(report.contains("Checkpoints chosen on validation episodes"), "{report}");
+        assert!(report.contains("- stage 1 (shared): `pretrain-epoch-00"), "{report}");
+        assert!(report.contains("- Ours (CQL): `epoch-00"), "{report}");
+    }
+
     /// A tiny study on a synthetic data set (collection skipped: the data set is there):
     /// two methods trained a few steps with tiny networks, the expert and both methods
     /// evaluated on one episode per (type, slot) cell; the report holds both tables in
@@ -975,6 +1227,7 @@ mod tests {
                 .iter()
                 .map(|s| (*s).to_owned())
                 .collect(),
+                select: SelectSettings::default(),
             },
             eval: EvalSettings { episodes_per_cell: 1, types: TaskType::ALL.to_vec(), jobs: 2 },
         };
