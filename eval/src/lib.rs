@@ -4,6 +4,8 @@
 //! node's run summary. `seg-sim` (the node and its command line), the policy's
 //! evaluation (`seg-policy`), the study and the tests build on it.
 //!
+//! - [`episode`]: the [`episode::Driver`] trait of the EV's drivers and [`episode::drive`],
+//!   the one in-process episode loop (expert rollout, policy evaluation, tests).
 //! - [`rollout`]: [`rollout::episode_specs`] (types x slots x episodes per cell, seeded
 //!   by [`seg_world::seeds`]), the expert's episode loop, [`rollout::run_many`] on
 //!   threads (results independent of the thread count).
@@ -13,6 +15,7 @@
 //!   speed, plans, lidar rays), with a built-in font.
 //! - [`summary`]: the sim node's `summary.json`.
 
+pub mod episode;
 pub mod render;
 pub mod report;
 pub mod rollout;

@@ -6,7 +6,7 @@
 //! [`scenario_seed`], and every driver sees exactly what the graph's nodes receive.
 
 use anyhow::Context;
-use seg_expert::{ExpertConfig, ExpertDriver, ExpertOutput, ExpertPair, Path};
+use seg_expert::{ExpertConfig, ExpertOutput, ExpertPair, Path};
 use seg_world::{Env, EnvConfig, EpisodeResult, Scenario, StepStatus, TaskType, VehicleState};
 
 /// One episode to run.
@@ -79,60 +79,32 @@ pub struct EpisodeRecord {
     pub ov_paths: Vec<Path>,
 }
 
-/// Runs one episode to its end. With `record`, every tick is kept.
+impl EpisodeRecord {
+    /// The record of `spec`'s episode, `env` at its end, from what [`crate::episode::drive`]
+    /// returned.
+    pub fn new(spec: EpisodeSpec, scenario: Scenario, env: &Env, driven: crate::episode::Driven) -> Self {
+        Self {
+            spec,
+            scenario,
+            result: driven.result,
+            ev_final: *env.ev(),
+            ov_final: env.ov().copied(),
+            ticks: driven.ticks,
+            ev_paths: driven.ev_paths,
+            ov_paths: driven.ov_paths,
+        }
+    }
+}
+
+/// Runs one episode to its end with the expert driving both cars
+/// ([`crate::episode::drive`]). With `record`, every tick and every plan is kept.
 pub fn run_expert_episode(cfg: &RolloutConfig, spec: EpisodeSpec, record: bool) -> anyhow::Result<EpisodeRecord> {
     let scenario = Scenario::generate(&cfg.env, spec.seed, spec.task_type, spec.slot)
         .with_context(|| format!("scenario type {} slot S{} seed {}", spec.task_type, spec.slot, spec.seed))?;
     let mut env = Env::with_scenario(cfg.env.clone(), &scenario)?;
     let mut d = ExpertPair::new(&env, &cfg.expert, ego_noise_seed(spec.seed)).context("building the experts")?;
-    let mut ticks = Vec::new();
-    let (mut ev_paths, mut ov_paths) = (Vec::new(), Vec::new());
-    let (mut ev_plans, mut ov_plans) = (0usize, 0usize);
-    while !env.done() {
-        let (ev_in, ov_in) = ExpertPair::inputs(&env);
-        let ev_out = d.ev.act(&ev_in);
-        let ov_out = d.ov.as_mut().zip(ov_in.as_ref()).map(|(drv, inp)| drv.act(inp));
-        if record {
-            note_new_plan(&d.ev, &mut ev_plans, &mut ev_paths);
-            if let Some(ov) = &d.ov {
-                note_new_plan(ov, &mut ov_plans, &mut ov_paths);
-            }
-        }
-        let status = env.step(ev_out.executed, ov_out.map(|o| o.executed));
-        if record {
-            ticks.push(TickRecord {
-                tick: ev_in.tick.into(),
-                time_s: ev_in.time_s,
-                ev: ev_in.own,
-                ov: ov_in.map(|i| i.own),
-                ev_out,
-                ov_out,
-                status,
-            });
-        }
-    }
-    let result = env.episode_result().cloned().context("the episode ended without a result")?;
-    Ok(EpisodeRecord {
-        spec,
-        scenario,
-        result,
-        ev_final: *env.ev(),
-        ov_final: env.ov().copied(),
-        ticks,
-        ev_paths,
-        ov_paths,
-    })
-}
-
-/// Keeps a copy of the driver's path whenever it has planned anew.
-fn note_new_plan(driver: &ExpertDriver, seen: &mut usize, paths: &mut Vec<Path>) {
-    let plans = driver.replans() as usize + usize::from(driver.path().is_some());
-    if plans > *seen {
-        if let Some(p) = driver.path() {
-            paths.push(p.clone());
-        }
-        *seen = plans;
-    }
+    let driven = crate::episode::drive(&mut env, &mut d.ev, d.ov.as_mut(), record, |_, _| {})?;
+    Ok(EpisodeRecord::new(spec, scenario, &env, driven))
 }
 
 /// Runs `specs` on `jobs` threads; results come back in the order of `specs` whatever

@@ -13,7 +13,7 @@
 
 use crate::driver::{DriverInput, ExpertConfig, ExpertDriver, ExpertError, ExpertOutput, OtherVehicle, Priority};
 use seg_world::Region;
-use seg_world::{Env, EpisodeResult, Lot, Obb, Pose2, TaskType};
+use seg_world::{Env, Lot, Obb, Pose2, TaskType};
 use std::sync::Arc;
 
 /// The EV's and (types ii, iii) the OV's expert drivers for one episode.
@@ -117,23 +117,4 @@ pub fn sweep_zone(lot: &Lot, slot: u8, region: &Region, clearance_m: f64) -> Res
     let half_aisle = 0.5 * lot.config.aisle_width_m;
     let (y0, y1) = if s.center.y_m < 0.0 { (sy0, half_aisle) } else { (-half_aisle, sy1) };
     Ok(Obb::new(Pose2::new(0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.0), 0.5 * (x1 - x0), 0.5 * (y1 - y0)))
-}
-
-/// Runs the episode `env` was reset to until it ends, with expert drivers; calls
-/// `on_tick` after every step with both outputs. Returns the episode's result.
-pub fn run_episode(
-    env: &mut Env,
-    cfg: &ExpertConfig,
-    seed: u64,
-    mut on_tick: impl FnMut(&Env, &ExpertOutput, Option<&ExpertOutput>),
-) -> Result<EpisodeResult, ExpertError> {
-    let mut pair = ExpertPair::new(env, cfg, seed)?;
-    loop {
-        if let Some(r) = env.episode_result() {
-            return Ok(r.clone());
-        }
-        let (ev, ov) = pair.act(env);
-        env.step(ev.executed, ov.map(|o| o.executed));
-        on_tick(env, &ev, ov.as_ref());
-    }
 }

@@ -20,7 +20,7 @@ pub use driver::{
     ClearanceSpeed, DriverInput, DriverStatus, ExpertConfig, ExpertDriver, ExpertError, ExpertOutput, HoldShortConfig,
     OtherVehicle, PathPlanner, Priority,
 };
-pub use episode::{ExpertPair, run_episode, sweep_zone};
+pub use episode::{ExpertPair, sweep_zone};
 pub use hybrid_astar::{PlanError, PlanStats, Planner, PlannerConfig, SearchDirection};
 pub use lqr::{LqrError, LqrWeights};
 pub use noise::{BehaviourPolicy, NoiseError, Selection};

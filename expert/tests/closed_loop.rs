@@ -7,8 +7,9 @@
 //! each, default 1; `SEG_SWEEP_SLOTS=15,16` and `SEG_SWEEP_EPSILON=0.2` to change the set)
 //! is `-- --ignored --nocapture full_sweep`.
 
+use seg_eval::episode::drive;
 use seg_expert::driver::{ExpertConfig, HoldShortConfig};
-use seg_expert::episode::{run_episode, sweep_zone};
+use seg_expert::episode::{ExpertPair, sweep_zone};
 use seg_world::{Env, EnvConfig, Obb, Outcome, Scenario, TaskType};
 
 struct Episode {
@@ -41,8 +42,9 @@ fn episode(seed: u64, task: TaskType, slot: u8, epsilon: f64) -> Episode {
             (c[0] - zone.center.x_m).abs() <= zone.half_length_m && (c[1] - zone.center.y_m).abs() <= zone.half_width_m
         })
     };
-    let res = run_episode(&mut env, &expert, seed, |env, ev, _ov| {
-        replans = ev.replans;
+    let mut pair = ExpertPair::new(&env, &expert, seed).expect("drivers");
+    let res = drive(&mut env, &mut pair.ev, pair.ov.as_mut(), false, |env, t| {
+        replans = t.ev_out.replans;
         if let (TaskType::Iii, Some(zone), Some(ov)) = (task, &zone, env.ov_footprint())
             && !env.ov_parked()
             && (env.ev_footprint().intersects(zone) || !inside(zone, &ov))
@@ -53,7 +55,8 @@ fn episode(seed: u64, task: TaskType, slot: u8, epsilon: f64) -> Episode {
             moved_while_waiting = true;
         }
     })
-    .expect("drivers");
+    .expect("episode")
+    .result;
     Episode {
         outcome: res.outcome,
         time_s: res.duration_s,

@@ -14,8 +14,9 @@
 //! `presteer_still_ticks` still ticks, far from the simulator's 10 that count as parked),
 //! and the stop law brakes with the deceleration that stops at the segment's end.
 
+use seg_eval::episode::drive;
 use seg_expert::driver::ExpertConfig;
-use seg_expert::episode::run_episode;
+use seg_expert::episode::ExpertPair;
 use seg_expert::{PathBuilder, Tracker, TrackerConfig};
 use seg_world::grid::ActionGrid;
 use seg_world::vehicle::substep;
@@ -76,7 +77,8 @@ fn noise_free_episode(seed: u64, task: TaskType, slot: u8) -> (Outcome, f64) {
     let scenario = Scenario::generate(&cfg, seed, task, slot).expect("scenario");
     let mut env = Env::with_scenario(cfg, &scenario).expect("env");
     let expert = ExpertConfig { epsilon: 0.0, ..ExpertConfig::default() };
-    let res = run_episode(&mut env, &expert, seed, |_, _, _| {}).expect("drivers");
+    let mut pair = ExpertPair::new(&env, &expert, seed).expect("drivers");
+    let res = drive(&mut env, &mut pair.ev, pair.ov.as_mut(), false, |_, _| {}).expect("episode").result;
     (res.outcome, res.duration_s)
 }
 

@@ -19,7 +19,7 @@ use crate::driver::{PolicyDriver, single_threaded_torch};
 use crate::timing::InferenceTimes;
 use anyhow::Context;
 use seg_eval::report::{Table, TableRow};
-use seg_eval::rollout::{EpisodeRecord, EpisodeSpec, TickRecord, episode_specs};
+use seg_eval::rollout::{EpisodeRecord, EpisodeSpec, episode_specs};
 use seg_expert::{DriverStatus, ExpertOutput, ExpertPair};
 use seg_lidar::{Lidar, LidarConfig};
 use seg_world::{Agent, Env, EnvConfig, EpisodeResult, MetricsRow, Scenario, TaskType};
@@ -203,74 +203,65 @@ pub fn run_policy_episode_with(
     let mut env = Env::with_scenario(env_cfg.clone(), &scenario)?;
     let mut ov = seg_expert::ExpertPair::driver_for(Agent::Ov, &env, 0.0).context("building the OV's expert")?;
     driver.start_episode(env.ev_target());
-    let mut shadow_expert = if shadow {
+    let shadow = if shadow {
         seg_expert::ExpertPair::driver_for(Agent::Ego, &env, 0.0).context("building the shadow expert")?
     } else {
         None
     };
-    let mut shadow_rows = Vec::new();
-    let mut ticks = Vec::new();
+    let mut ego = EpisodeDriver { driver, lidar, spec, shadow, shadow_rows: Vec::new() };
     let mut actions = Vec::new();
-    while !env.done() {
-        let scan = seg_eval::scene::scan_env(lidar, &env);
-        let ev = *env.ev();
-        let a = driver.act(&scan, &ev).with_context(|| {
-            format!("tick {} of type {} S{} seed {}", env.tick(), spec.task_type, spec.slot, spec.seed)
-        })?;
-        let (ev_in, ov_in) = ExpertPair::inputs(&env);
-        if let Some(x) = shadow_expert.as_mut() {
-            let p = x.act(&ev_in).proposal.clamped().to_array();
-            let c = a.continuous.to_array();
-            shadow_rows.push([c[0], c[1], c[2], p[0], p[1], p[2]].map(|v| v as f32));
-        }
-        let ov_out = ov.as_mut().zip(ov_in.as_ref()).map(|(d, i)| d.act(i));
-        let status = env.step(a.action, ov_out.as_ref().map(|o| o.executed));
-        actions.push(a.action.to_array());
-        if record {
-            let ev_out = ExpertOutput {
-                proposal: a.continuous,
-                expert_index: a.index,
-                expert_action: a.action,
-                executed_index: a.index,
-                executed: a.action,
-                noise: false,
-                status: DriverStatus::Tracking,
-                replans: 0,
-                tracking: None,
-            };
-            ticks.push(TickRecord {
-                tick: ev_in.tick.into(),
-                time_s: ev_in.time_s,
-                ev,
-                ov: ov_in.map(|i| i.own),
-                ev_out,
-                ov_out,
-                status,
-            });
-        }
-    }
-    let result = env.episode_result().cloned().context("the episode ended without a result")?;
+    let driven = seg_eval::episode::drive(&mut env, &mut ego, ov.as_mut(), record, |_, t| {
+        actions.push(t.ev_out.executed.to_array());
+    })?;
+    let shadow_rows = std::mem::take(&mut ego.shadow_rows);
     let ep = EvalEpisode {
         task_type: spec.task_type,
         slot: spec.slot,
         index: spec.index,
         seed: spec.seed,
         ticks: u32::try_from(env.tick()).unwrap_or(u32::MAX),
-        result: result.clone(),
+        result: driven.result.clone(),
         ev_actions: actions,
         shadow: shadow_rows,
     };
-    let rec = EpisodeRecord {
-        spec,
-        scenario,
-        result,
-        ev_final: *env.ev(),
-        ov_final: env.ov().copied(),
-        ticks,
-        ev_paths: Vec::new(),
-        ov_paths: Vec::new(),
-    };
-    Ok((ep, rec))
+    Ok((ep, EpisodeRecord::new(spec, scenario, &env, driven)))
+}
+
+/// The learned policy as the EV's [`seg_eval::episode::Driver`]: the lidar scan of the
+/// world, the driver's grid action, and (with a shadow expert) the expert's proposal
+/// for the same state beside the policy's continuous action.
+struct EpisodeDriver<'a> {
+    driver: &'a mut PolicyDriver,
+    lidar: &'a Lidar,
+    spec: EpisodeSpec,
+    shadow: Option<seg_expert::ExpertDriver>,
+    shadow_rows: Vec<[f32; 6]>,
+}
+
+impl seg_eval::episode::Driver for EpisodeDriver<'_> {
+    fn act(&mut self, env: &Env) -> anyhow::Result<ExpertOutput> {
+        let scan = seg_eval::scene::scan_env(self.lidar, env);
+        let a = self.driver.act(&scan, env.ev()).with_context(|| {
+            let s = &self.spec;
+            format!("tick {} of type {} S{} seed {}", env.tick(), s.task_type, s.slot, s.seed)
+        })?;
+        if let Some(x) = self.shadow.as_mut() {
+            let p = x.act(&ExpertPair::inputs(env).0).proposal.clamped().to_array();
+            let c = a.continuous.to_array();
+            self.shadow_rows.push([c[0], c[1], c[2], p[0], p[1], p[2]].map(|v| v as f32));
+        }
+        Ok(ExpertOutput {
+            proposal: a.continuous,
+            expert_index: a.index,
+            expert_action: a.action,
+            executed_index: a.index,
+            executed: a.action,
+            noise: false,
+            status: DriverStatus::Tracking,
+            replans: 0,
+            tracking: None,
+        })
+    }
 }
 
 type ResultSlot = Mutex<Option<anyhow::Result<(EvalEpisode, EpisodeRecord)>>>;
