@@ -10,8 +10,10 @@
 //! 2. **dataset**: the data set builder -> `OUT/dataset.safetensors`;
 //! 3. **expert**: the expert's own table on the evaluation episodes (in-process
 //!    rollout, no noise) -> `OUT/eval/expert/`;
-//! 4. **train** each method (CQL first; the others start from its stage 1, the shared
-//!    BC-pretrained encoder) -> `OUT/train/<algo>/`;
+//! 4. **train**: stage 1 once (the BC-pretrained encoder and action head) ->
+//!    `OUT/train/stage1/`, then every method's stage 2 from it, `train.parallel`
+//!    `seg-train fit` processes at a time -> `OUT/train/<algo>/` (output in
+//!    `OUT/train/<algo>.log`);
 //! 5. **eval** each method on both splits (in-process, `seg_policy::eval`) ->
 //!    `OUT/eval/<algo>/`;
 //! 6. **figures**: the paper's two qualitative episodes (type ii on S15, type iii on
@@ -94,7 +96,7 @@ fn strings(sets: &[(&str, &str)]) -> Vec<String> {
 }
 
 /// The main job's settings beyond [`ADAPTATIONS`] (docs/findings/2026-12-22-learning-gap.md,
-/// rows 28-33), each with its reason.
+/// rows 28-38), each with its reason.
 pub const QUICK_ADAPTATIONS: &[(&str, &str)] = &[
     (
         "bc.loss=squared-error",
@@ -107,9 +109,14 @@ pub const QUICK_ADAPTATIONS: &[(&str, &str)] = &[
     ),
     ("rl.ema=0.999", "the same average over stage 2's encoder and actor"),
     (
-        "cql.bc_alpha=0.5",
-        "a stronger BC term in CQL's actor (lambda = 0.5 / mean|Q|): with 2.5 the actor left the stage 1 policy and \
-         lost 20-30 points in distribution before the critics settled",
+        "rl.encoder_lr=0",
+        "every method's stage 2 keeps stage 1's encoder: in CQL the critics' gradients moved the features under the actor, \
+         8 points of mean validation success in distribution (findings rows 36, 37)",
+    ),
+    (
+        "cql.bc_alpha=0.03",
+        "a strong BC term in CQL's actor (lambda = 0.03 / mean|Q|): with 2.5 or 0.5 the critics pulled the actor off the \
+         stage 1 policy at S16 and every snapshot lost 5-20 points in distribution (rows 35-38)",
     ),
 ];
 
@@ -138,20 +145,25 @@ pub struct DatasetSettings {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainSettings {
-    /// Methods, in order (the first one trains stage 1; the others reuse it).
+    /// Methods, in order (the first is the one of the qualitative figures).
     pub algos: Vec<Algo>,
     /// Stage 1 epochs (paper: 20).
     pub epochs_bc: usize,
     /// Stage 2 epochs (paper: 80).
     pub epochs_rl: usize,
-    /// Cap on the gradient steps per method (0: none).
+    /// Cap on the gradient steps of stage 1 and of each method's stage 2 (0: none).
     pub max_steps: u64,
     /// Cap on the stage 2 gradient steps of the methods after the first (0: as many as
-    /// the first method's stage 2). The main job's way to give the baselines less time.
+    /// the first). The main job's way to give the baselines less time.
     #[serde(default)]
     pub baseline_steps: u64,
-    /// libtorch intra-op threads of training (0: one per core).
+    /// libtorch intra-op threads of each training process (0: the cores shared out
+    /// among the `parallel` processes).
     pub threads: usize,
+    /// Methods trained at once, each in its own `seg-train fit` process (0: one per
+    /// core). Stage 1 trains first, once, and every method's stage 2 starts from it.
+    #[serde(default = "one")]
+    pub parallel: usize,
     /// Further `seg-train fit --set` overrides.
     pub sets: Vec<String>,
     /// Choose checkpoints on validation episodes (`seg_policy::select`, another base seed
@@ -161,6 +173,19 @@ pub struct TrainSettings {
     /// snapshot from that epoch on (its last one if it trained fewer epochs).
     #[serde(default)]
     pub select: SelectSettings,
+}
+
+fn one() -> usize {
+    1
+}
+
+impl TrainSettings {
+    /// The training processes at once: `parallel`, 0 meaning one per core, at most one
+    /// per method.
+    pub fn parallel_processes(&self) -> usize {
+        let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
+        if self.parallel == 0 { cores } else { self.parallel }.min(self.algos.len()).max(1)
+    }
 }
 
 /// Checkpoint selection on validation episodes ([`TrainSettings::select`]).
@@ -223,6 +248,7 @@ impl ReproduceConfig {
                 max_steps: 0,
                 baseline_steps: 0,
                 threads: 0,
+                parallel: 0,
                 sets: strings(ADAPTATIONS),
                 select: SelectSettings::default(),
             },
@@ -252,7 +278,8 @@ impl ReproduceConfig {
         c.train.epochs_bc = 16;
         c.train.epochs_rl = 10;
         c.train.baseline_steps = 2000;
-        c.train.threads = 2;
+        c.train.threads = 0;
+        c.train.parallel = 2;
         c.train.sets.extend(strings(QUICK_ADAPTATIONS));
         c.train.select = SelectSettings { bc_from_epoch: 8, rl_from_epoch: 3, ..SelectSettings::default() };
         c.eval.episodes_per_cell = 40;
@@ -387,8 +414,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
     let timings_path = l.p("timings.json");
     let mut timings: Vec<(String, f64)> =
         std::fs::read_to_string(&timings_path).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default();
-    let mut record = |name: String, t: Instant| -> anyhow::Result<()> {
-        let secs = t.elapsed().as_secs_f64();
+    let mut record = |name: String, secs: f64| -> anyhow::Result<()> {
         timings.retain(|(n, _)| *n != name);
         timings.push((name, secs));
         std::fs::write(&timings_path, serde_json::to_string_pretty(&timings)? + "\n")
@@ -434,7 +460,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
             l.p("collect/logs").display()
         );
         std::fs::write(l.p("collect/DONE"), "")?;
-        record("collect".into(), t)?;
+        record("collect".into(), t.elapsed().as_secs_f64())?;
         done("collect", t);
     }
 
@@ -447,7 +473,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         let built = seg_train::dataset::build(&[l.mcap()], &dcfg, &seg_train::dataset::BuildOptions::default())?;
         // (written to a temporary file and renamed: an interrupted write leaves no data set)
         seg_train::dataset::write(&l.dataset(), &built)?;
-        record("dataset".into(), t)?;
+        record("dataset".into(), t.elapsed().as_secs_f64())?;
         done("dataset", t);
     }
     let eval_opts = |method: Option<String>, record: bool| EvalOptions {
@@ -478,7 +504,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         let run = expert_run(&eval_opts(Some("expert".into()), false))?;
         let tables = run.tables(&cfg.eval.types, Split::All);
         seg_policy::cli::write_outputs(&expert_dir, &run, &tables)?;
-        record("expert".into(), t)?;
+        record("expert".into(), t.elapsed().as_secs_f64())?;
         done("expert", t);
     }
 
@@ -492,97 +518,97 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
     };
     let val_opts = seg_policy::select::validation_options(&cfg.eval.types, sel.episodes_per_cell, jobs);
     check_disjoint(&val_opts.specs(), &ds_seeds)?;
-    let base_sets = |epochs_rl: usize| -> Vec<String> {
+    let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
+    let parallel = cfg.train.parallel_processes();
+    // libtorch threads per training process: `threads`, else the cores shared out.
+    let threads = if cfg.train.threads == 0 { (cores / parallel).max(1) } else { cfg.train.threads };
+    let base_sets = |epochs_rl: usize, threads: usize| -> Vec<String> {
         let mut sets = vec![
             format!("epochs_bc={}", cfg.train.epochs_bc),
             format!("epochs_rl={epochs_rl}"),
-            format!("threads={}", cfg.train.threads),
+            format!("threads={threads}"),
         ];
         sets.extend(cfg.train.sets.iter().cloned());
         sets
     };
-    // 4a. stage 1 once, chosen on validation episodes.
-    let stage1 = if sel.bc_from_epoch > 0 {
-        let chosen = l.stage1().join("selected");
-        if chosen.join("selection.json").is_file() {
-            eprintln!("==> stage 1: done before");
-        } else {
-            let t = stage("train stage 1 (BC, a snapshot per epoch)");
-            let mut sets = base_sets(0);
-            sets.push("checkpoint_every_epoch=true".into());
+    // 4a. stage 1, once (`train/stage1`): every method's stage 2 starts from it; with
+    // `select.bc_from_epoch`, from its snapshot chosen on validation episodes.
+    let stage1_done = l.stage1().join("summary.json").is_file()
+        && (sel.bc_from_epoch == 0 || l.stage1().join("selected/selection.json").is_file());
+    if stage1_done {
+        eprintln!("==> stage 1: done before");
+    } else {
+        if !l.stage1().join("summary.json").is_file() {
+            let t = stage("train stage 1 (BC pretraining of the encoder and action head)");
+            let mut sets = base_sets(0, if cfg.train.threads == 0 { cores } else { cfg.train.threads });
+            if sel.bc_from_epoch > 0 {
+                sets.push("checkpoint_every_epoch=true".into());
+            }
             let tcfg = TrainConfig::resolve(None, &sets)?;
+            let cap = (cfg.train.max_steps > 0).then_some(cfg.train.max_steps);
             let opts = FitOptions {
                 algo: Algo::Bc,
                 data: l.dataset(),
                 out: l.stage1(),
                 cfg: tcfg,
-                max_steps: None,
+                max_steps: cap,
                 pretrained: None,
                 progress: false,
             };
             let s = fit(&opts).context("training stage 1")?;
             eprintln!("    {} steps ({:.1} steps/s)", s.steps_bc, s.steps_per_s_bc);
-            record("train stage 1".into(), t)?;
+            record("train stage 1".into(), t.elapsed().as_secs_f64())?;
             done("train stage 1", t);
+        }
+        if sel.bc_from_epoch > 0 {
             let t = stage("choose stage 1 on validation episodes");
             let ckpts = snapshots(&l.stage1(), "pretrain-epoch-", sel.bc_from_epoch)?;
-            let chosen_sel = choose(&ckpts, &val_opts)?;
-            seg_policy::select::write_selection(&chosen, &chosen_sel)?;
-            record("select stage 1".into(), t)?;
+            let chosen = choose(&ckpts, &val_opts)?;
+            seg_policy::select::write_selection(&l.stage1().join("selected"), &chosen)?;
+            record("select stage 1".into(), t.elapsed().as_secs_f64())?;
             done("select stage 1", t);
         }
-        Some(chosen.join("checkpoint.safetensors"))
+    }
+    let stage1 = if sel.bc_from_epoch > 0 {
+        l.stage1().join("selected/checkpoint.safetensors")
     } else {
-        None
+        l.stage1().join("pretrain.safetensors")
     };
+    // 4b. stage 2 of every method, `parallel` `seg-train fit` processes at a time. With a
+    // step cap, every method gets the same stage 2 steps (`max_steps`); the methods after
+    // the first at most `baseline_steps`.
+    let mut todo = Vec::new();
+    for (i, &algo) in cfg.train.algos.iter().enumerate() {
+        if l.train(algo).join("summary.json").is_file() {
+            eprintln!("==> train {}: done before", algo.name());
+            continue;
+        }
+        let mut sets = base_sets(cfg.train.epochs_rl, threads);
+        if sel.rl_from_epoch > 0 {
+            sets.push("checkpoint_every_epoch=true".into());
+        }
+        // Checked here, so that a bad key fails before any process starts.
+        TrainConfig::resolve(None, &sets).with_context(|| format!("the settings of {}", algo.name()))?;
+        let caps = [cfg.train.max_steps, if i == 0 { 0 } else { cfg.train.baseline_steps }];
+        let max_steps = caps.into_iter().filter(|&c| c > 0).min();
+        todo.push(FitJob { algo, data: l.dataset(), out: l.train(algo), sets, max_steps, pretrained: stage1.clone() });
+    }
+    if !todo.is_empty() {
+        let names: Vec<&str> = todo.iter().map(|j| j.algo.name()).collect();
+        let t = stage(&format!(
+            "train {} ({} at a time, each a `seg-train fit` process on {threads} thread(s); logs in {})",
+            names.join(", "),
+            parallel.min(todo.len()),
+            l.p("train").display()
+        ));
+        for (algo, secs) in run_fits(&binary("seg-train")?, todo, parallel)? {
+            record(format!("fit {}", algo.name()), secs)?;
+        }
+        record("train stage 2".into(), t.elapsed().as_secs_f64())?;
+        done("train", t);
+    }
     for &algo in &cfg.train.algos {
         let dir = l.train(algo);
-        if dir.join("summary.json").is_file() {
-            eprintln!("==> train {}: done before", algo.name());
-        } else {
-            let t = stage(&format!("train {}", algo.name()));
-            let mut sets = base_sets(cfg.train.epochs_rl);
-            if sel.rl_from_epoch > 0 {
-                sets.push("checkpoint_every_epoch=true".into());
-            }
-            let tcfg = TrainConfig::resolve(None, &sets)?;
-            let is_first = algo == first;
-            let pretrained = stage1
-                .clone()
-                .or_else(|| (!is_first).then(|| l.train(first).join("pretrain.safetensors")).filter(|p| p.is_file()));
-            // With a step cap, `fit` splits it between the stages; a method that starts from
-            // a trained stage 1 would get the whole cap for stage 2. Give the methods after
-            // the first the first one's stage 2 steps instead (or `baseline_steps`), so
-            // that every method trains as long.
-            let max_steps = if is_first {
-                (cfg.train.max_steps > 0).then_some(cfg.train.max_steps)
-            } else if pretrained.is_some() && (cfg.train.max_steps > 0 || cfg.train.baseline_steps > 0) {
-                let first_steps = stage2_steps(&l.train(first))?;
-                Some(if cfg.train.baseline_steps == 0 {
-                    first_steps
-                } else {
-                    first_steps.min(cfg.train.baseline_steps)
-                })
-            } else {
-                (cfg.train.max_steps > 0).then_some(cfg.train.max_steps)
-            };
-            let opts = FitOptions {
-                algo,
-                data: l.dataset(),
-                out: dir.clone(),
-                cfg: tcfg,
-                max_steps,
-                pretrained,
-                progress: false,
-            };
-            let s = fit(&opts).with_context(|| format!("training {}", algo.name()))?;
-            eprintln!(
-                "    {} + {} steps ({:.1} / {:.1} steps/s)",
-                s.steps_bc, s.steps_rl, s.steps_per_s_bc, s.steps_per_s_rl
-            );
-            record(format!("train {}", algo.name()), t)?;
-            done("train", t);
-        }
         if sel.rl_from_epoch > 0 && !dir.join("selected").join("selection.json").is_file() {
             let t = stage(&format!("choose {} on validation episodes", algo.name()));
             let mut ckpts = snapshots(&dir, "epoch-", sel.rl_from_epoch)?;
@@ -593,7 +619,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
             anyhow::ensure!(!ckpts.is_empty(), "{}: no stage 2 snapshot to choose from", dir.display());
             let chosen = choose(&ckpts, &val_opts)?;
             seg_policy::select::write_selection(&dir.join("selected"), &chosen)?;
-            record(format!("select {}", algo.name()), t)?;
+            record(format!("select {}", algo.name()), t.elapsed().as_secs_f64())?;
             done("select", t);
         }
     }
@@ -610,7 +636,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         let tables = run.tables(&cfg.eval.types, Split::All);
         seg_policy::cli::write_outputs(&dir, &run, &tables)?;
         eprintln!("    {}", run.times.summary());
-        record(format!("eval {}", algo.name()), t)?;
+        record(format!("eval {}", algo.name()), t.elapsed().as_secs_f64())?;
         done("eval", t);
     }
 
@@ -641,7 +667,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
                 std::fs::rename(&f, &to).with_context(|| format!("renaming {} to {}", f.display(), to.display()))?;
             }
         }
-        record("figures".into(), t)?;
+        record("figures".into(), t.elapsed().as_secs_f64())?;
         done("figures", t);
     }
 
@@ -699,6 +725,94 @@ fn choose(ckpts: &[PathBuf], opts: &EvalOptions) -> anyhow::Result<seg_policy::s
     })?;
     eprintln!("    chose {}", sel.chosen().path.display());
     Ok(sel)
+}
+
+/// One `seg-train fit` of the study's stage 2, run as a child process.
+#[derive(Clone, Debug)]
+struct FitJob {
+    algo: Algo,
+    data: PathBuf,
+    out: PathBuf,
+    sets: Vec<String>,
+    max_steps: Option<u64>,
+    pretrained: PathBuf,
+}
+
+impl FitJob {
+    fn command(&self, exe: &Path) -> std::process::Command {
+        let mut c = std::process::Command::new(exe);
+        c.args(["fit", "--algo", self.algo.name(), "--no-progress"]);
+        c.arg("--data").arg(&self.data).arg("--out").arg(&self.out).arg("--pretrained").arg(&self.pretrained);
+        if let Some(n) = self.max_steps {
+            c.args(["--steps", &n.to_string()]);
+        }
+        for set in &self.sets {
+            c.arg("--set").arg(set);
+        }
+        c
+    }
+
+    /// The process's output: `train/<algo>.log`.
+    fn log(&self) -> PathBuf {
+        self.out.with_extension("log")
+    }
+}
+
+/// Runs `jobs`, at most `parallel` at a time, and returns each one's wall time in the
+/// order they end. After a failure no further job starts; the running ones are waited
+/// for, and the error names every failed method with the end of its log.
+fn run_fits(exe: &Path, jobs: Vec<FitJob>, parallel: usize) -> anyhow::Result<Vec<(Algo, f64)>> {
+    let mut queue: std::collections::VecDeque<FitJob> = jobs.into();
+    let mut running: Vec<(FitJob, std::process::Child, Instant)> = Vec::new();
+    let (mut finished, mut failed) = (Vec::new(), Vec::new());
+    loop {
+        while running.len() < parallel.max(1) && failed.is_empty() {
+            let Some(job) = queue.pop_front() else { break };
+            let log_path = job.log();
+            if let Some(dir) = log_path.parent() {
+                std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            }
+            let log = std::fs::File::create(&log_path).with_context(|| format!("creating {}", log_path.display()))?;
+            let child = job
+                .command(exe)
+                .stdout(log.try_clone()?)
+                .stderr(log)
+                .spawn()
+                .with_context(|| format!("starting {} fit --algo {}", exe.display(), job.algo.name()))?;
+            eprintln!("    {}: started (pid {}, log {})", job.algo.name(), child.id(), log_path.display());
+            running.push((job, child, Instant::now()));
+        }
+        if running.is_empty() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        let mut i = 0;
+        while i < running.len() {
+            let Some(status) = running[i].1.try_wait().context("waiting for a training process")? else {
+                i += 1;
+                continue;
+            };
+            let (job, _, t) = running.swap_remove(i);
+            let secs = t.elapsed().as_secs_f64();
+            if status.success() {
+                let steps = stage2_steps(&job.out).map(|n| format!("{n} stage 2 steps, ")).unwrap_or_default();
+                eprintln!("    {}: done ({steps}{secs:.1} s)", job.algo.name());
+                finished.push((job.algo, secs));
+            } else {
+                let text = std::fs::read_to_string(job.log()).unwrap_or_default();
+                let tail: Vec<&str> = text.lines().rev().take(20).collect();
+                let tail: Vec<&str> = tail.into_iter().rev().collect();
+                failed.push(format!(
+                    "{} ({status}); the end of {}:\n{}",
+                    job.algo.name(),
+                    job.log().display(),
+                    tail.join("\n")
+                ));
+            }
+        }
+    }
+    anyhow::ensure!(failed.is_empty(), "training failed: {}", failed.join("\n"));
+    Ok(finished)
 }
 
 /// The stage 2 steps of a finished training run (its `summary.json`).
@@ -1022,6 +1136,10 @@ pub fn write_report(l: &Layout, cfg: &ReproduceConfig, timings: &[(String, f64)]
         s.push('\n');
     }
     let _ = writeln!(s, "## Training curves\n");
+    let _ = writeln!(
+        s,
+        "### stage 1 (BC pretraining, shared by every method)\n\n![stage 1 curves](train/stage1/curves.png)\n"
+    );
     for &algo in &cfg.train.algos {
         let _ = writeln!(s, "### {}\n\n![{} curves](train/{}/curves.png)\n", algo.name(), algo.name(), algo.name());
     }
@@ -1057,12 +1175,24 @@ pub fn write_report(l: &Layout, cfg: &ReproduceConfig, timings: &[(String, f64)]
         }
     }
     let _ = writeln!(s);
+    // The methods' stage 2 runs in parallel processes: their own times ("fit <algo>")
+    // overlap, and the stage "train stage 2" holds the wall time of them all.
+    let (fits, stages): (Vec<_>, Vec<_>) = timings.iter().partition(|(n, _)| n.starts_with("fit "));
+    let list = |v: &[&(String, f64)]| v.iter().map(|(n, t)| format!("{n} {t:.1}")).collect::<Vec<_>>().join(", ");
     let _ = writeln!(
         s,
         "Stage wall times (seconds, from the run that did each stage): {}; sum {:.0} s.",
-        timings.iter().map(|(n, t)| format!("{n} {t:.1}")).collect::<Vec<_>>().join(", "),
-        timings.iter().map(|(_, t)| t).sum::<f64>()
+        list(&stages),
+        stages.iter().map(|(_, t)| t).sum::<f64>()
     );
+    if !fits.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nStage 2 of the methods ran {} at a time, each a `seg-train fit` process: {}.",
+            cfg.train.parallel_processes(),
+            list(&fits)
+        );
+    }
     let _ = writeln!(
         s,
         "\nEvery method's tables (Markdown, CSV, JSON) and episodes: `eval/<method>/`; training metrics and checkpoints: \
@@ -1158,6 +1288,7 @@ mod tests {
                 max_steps: 0,
                 baseline_steps: 0,
                 threads: 1,
+                parallel: 2,
                 sets: small
                     .iter()
                     .chain(&["net.critic_hidden=[32, 32]", "batch_size=64"])
@@ -1214,8 +1345,9 @@ mod tests {
                 epochs_bc: 1,
                 epochs_rl: 1,
                 max_steps: 4,
-                baseline_steps: 0,
+                baseline_steps: 3,
                 threads: 1,
+                parallel: 2,
                 sets: [
                     "net.d_model=16",
                     "net.scan_hidden=16",
@@ -1273,10 +1405,17 @@ mod tests {
         assert_eq!(expert.len(), 6, "{text}");
         // No paper numbers beside the expert's (the paper has no expert row).
         assert!(expert.iter().all(|r| r.starts_with("| Expert (no noise) |") && r.matches('(').count() == 1), "{text}");
-        // Every method as many stage 2 steps: the cap of 4 is split 2 + 2 for CQL (1 + 1
-        // epochs), which trains stage 1; BC starts from it and gets the same 2, not 4.
+        // The cap of 4 steps holds for stage 1 and for each method's stage 2 (both start
+        // from stage 1's checkpoint); the method after the first at most baseline_steps.
         let steps = |m: &str| stage2_steps(&out.join("train").join(m)).unwrap();
-        assert_eq!((steps("cql"), steps("bc")), (2, 2));
+        assert_eq!((steps("cql"), steps("bc")), (4, 3));
+        let stage1: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("train/stage1/summary.json")).unwrap()).unwrap();
+        assert_eq!(stage1["steps_bc"], 4);
+        for m in ["cql", "bc"] {
+            let log = std::fs::read_to_string(out.join(format!("train/{m}.log"))).unwrap();
+            assert!(log.contains("stage 1 skipped"), "{m} starts from train/stage1: {log}");
+        }
         for m in ["cql", "bc"] {
             assert!(
                 text.contains(&format!("train/{m}/curves.png")) && out.join(format!("train/{m}/curves.png")).is_file()
