@@ -14,7 +14,8 @@ use seg_expert::driver::{DriverInput, ExpertDriver, OtherVehicle};
 use seg_expert::episode::ExpertPair;
 use seg_msgs::topics::suffix;
 use seg_msgs::{ControlCommand, EpisodeEvent, ExpertAction, Header, StepStatus, Time, VehicleState};
-use seg_node::convert::{expert_action_to_msg, expert_command_to_msg, scenario_from_msg, vehicle_state_from_msg};
+use seg_node::convert::{expert_action_to_msg, expert_command_to_msg, vehicle_state_from_msg};
+use seg_node::follow::{self, EpisodeFollower, Next};
 use seg_node::{Node, NodeError, Publisher, Stamped, Subscriber};
 use seg_world::{Agent, Env, EnvConfig};
 use serde::{Deserialize, Serialize};
@@ -63,9 +64,7 @@ pub struct ExpertNodeStats {
 }
 
 struct Io {
-    episodes: Subscriber<EpisodeEvent>,
     status: Subscriber<StepStatus>,
-    own: Subscriber<VehicleState>,
     other: Subscriber<VehicleState>,
     cmd: Publisher<ControlCommand>,
     expert: Publisher<ExpertAction>,
@@ -91,45 +90,23 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
         }
         Agent::Ov => (suffix::OV_STATE, suffix::EGO_STATE, suffix::OV_CMD, suffix::OV_EXPERT, ControlCommand::AGENT_OV),
     };
+    let mut follow = EpisodeFollower::<Episode>::new(node, own_state)?;
     let mut io = Io {
-        episodes: node.subscriber(suffix::EPISODE)?,
         status: node.subscriber(suffix::STATUS)?,
-        own: node.subscriber(own_state)?,
         other: node.subscriber(other_state)?,
         cmd: node.publisher(cmd_topic)?,
         expert: node.publisher(expert_topic)?,
     };
     node.announce()?;
-    let cfg = EnvConfig::default();
-    let dt_nanos = (cfg.dt_s * 1e9).round() as i64;
+    let dt_nanos = (EnvConfig::default().dt_s * 1e9).round() as i64;
     let timeout = Duration::from_secs_f64(params.input_timeout_s.max(0.0));
-    let mut current: Option<Episode> = None;
     let mut stats = ExpertNodeStats::default();
-    while !node.shutdown().is_triggered() {
-        let Some(state) = io.own.recv_timeout(Duration::from_millis(100))? else { continue };
-        while let Some(ev) = io.episodes.try_recv() {
-            if ev.kind != EpisodeEvent::KIND_START {
-                continue;
-            }
-            let built = scenario_from_msg(&ev.scenario)
-                .map_err(NodeError::from)
-                .and_then(|sc| {
-                    Env::with_scenario(cfg.clone(), &sc).map_err(|e| NodeError::Invalid(format!("scenario: {e}")))
-                })
-                .and_then(|env| driver_for(agent, &env, params.epsilon).map(|d| (env, d)));
-            match built {
-                Ok((env, driver)) => current = Some(Episode { number: ev.episode, env, driver, plans_seen: 0 }),
-                Err(e) => {
-                    tracing::error!("episode {}: {e}", ev.episode);
-                    current = None;
-                }
-            }
-        }
-        let Some(ep) = current.as_mut().filter(|c| c.number == state.episode) else {
-            tracing::warn!("state of episode {} tick {} before its START: skipped", state.episode, state.tick);
-            stats.skipped += 1;
-            continue;
-        };
+    let start = |ev: &EpisodeEvent| -> Result<Episode, NodeError> {
+        let env = follow::env_of(ev)?;
+        let driver = driver_for(agent, &env, params.epsilon)?;
+        Ok(Episode { number: ev.episode, env, driver, plans_seen: 0 })
+    };
+    while let Next::State(state, ep) = follow.next(node, &start)? {
         let input = match driver_input(&mut io, ep, &state, dt_nanos, timeout) {
             // SIGINT while waiting on a peer: stop as between ticks.
             Err(NodeError::Shutdown) => break,
@@ -155,6 +132,7 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
         io.cmd.put(&expert_command_to_msg(&out, header, state.episode, state.tick, agent_wire))?;
         stats.commands += 1;
     }
+    stats.skipped += follow.skipped();
     tracing::info!("{agent:?} expert: {} commands published, {} states skipped", stats.commands, stats.skipped);
     Ok(stats)
 }

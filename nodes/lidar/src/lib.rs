@@ -9,10 +9,11 @@
 
 use seg_lidar::{Lidar, LidarConfig};
 use seg_msgs::topics::suffix;
-use seg_msgs::{EpisodeEvent, Header, LaserScan, VehicleState};
-use seg_node::convert::{pose_from_msg, scenario_from_msg};
+use seg_msgs::{Header, LaserScan, VehicleState};
+use seg_node::convert::pose_from_msg;
+use seg_node::follow::{self, EpisodeFollower, Next};
 use seg_node::{Node, NodeError, Stamped};
-use seg_world::{Env, EnvConfig};
+use seg_world::Env;
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
@@ -59,37 +60,14 @@ pub fn run(params: &LidarNodeParams, mut node: Node) -> Result<LidarNodeStats, N
 
 fn run_inner(params: &LidarNodeParams, node: &mut Node) -> Result<LidarNodeStats, NodeError> {
     let lidar = Lidar::new(params.lidar.clone()).map_err(|e| NodeError::Invalid(format!("lidar params: {e}")))?;
-    let cfg = EnvConfig::default();
     let timeout = Duration::from_secs_f64(params.input_timeout_s.max(0.0));
-    let mut episodes = node.subscriber::<EpisodeEvent>(suffix::EPISODE)?;
-    let mut ego = node.subscriber::<VehicleState>(suffix::EGO_STATE)?;
+    let mut follow = EpisodeFollower::<Env>::new(node, suffix::EGO_STATE)?;
     let mut ov = node.subscriber::<VehicleState>(suffix::OV_STATE)?;
     let scans = node.publisher::<LaserScan>(suffix::EGO_SCAN)?;
     node.announce()?;
-    let mut current: Option<(u32, Env)> = None;
     let mut stats = LidarNodeStats::default();
-    while !node.shutdown().is_triggered() {
-        let Some(state) = ego.recv_timeout(Duration::from_millis(100))? else { continue };
-        // Every START published before this state has been queued before it.
-        while let Some(ev) = episodes.try_recv() {
-            if ev.kind != EpisodeEvent::KIND_START {
-                continue;
-            }
-            match scenario_from_msg(&ev.scenario).map_err(NodeError::from).and_then(|sc| {
-                Env::with_scenario(cfg.clone(), &sc).map_err(|e| NodeError::Invalid(format!("scenario: {e}")))
-            }) {
-                Ok(env) => current = Some((ev.episode, env)),
-                Err(e) => {
-                    tracing::error!("episode {}: cannot rebuild the world: {e}", ev.episode);
-                    current = None;
-                }
-            }
-        }
-        let Some((episode, env)) = current.as_ref().filter(|(ep, _)| *ep == state.episode) else {
-            tracing::warn!("ego/state of episode {} tick {} before its START: skipped", state.episode, state.tick);
-            stats.skipped += 1;
-            continue;
-        };
+    while let Next::State(state, env) = follow.next(node, follow::env_of)? {
+        let episode = state.episode;
         let params_v = &env.config().vehicle;
         let mut others = Vec::with_capacity(1);
         if env.ov().is_some() {
@@ -110,6 +88,7 @@ fn run_inner(params: &LidarNodeParams, node: &mut Node) -> Result<LidarNodeStats
         scans.put(&scan.to_msg(Header::new(state.stamp(), params.frame_id.clone()), env.config().dt_s as f32))?;
         stats.scans += 1;
     }
+    stats.skipped += follow.skipped();
     tracing::info!("lidar: {} scans published, {} states skipped", stats.scans, stats.skipped);
     Ok(stats)
 }

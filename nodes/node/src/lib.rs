@@ -11,6 +11,8 @@
 //!   and dropped, never fatal); [`RawSubscriber`] for recording.
 //! - [`Shutdown`]: SIGINT/SIGTERM -> a token long waits poll.
 //! - [`load_params`]: TOML file + `--set` overrides -> the node's serde params.
+//! - [`follow`]: the loop of the reactive nodes ([`follow::EpisodeFollower`]: the next
+//!   state of the node's car with the context of its episode, built from its START).
 //! - [`lockstep`]: tick stamps, the per-tick [`Gather`] with its timeout error, and the
 //!   recorder acknowledgement ([`AckServer`], [`wait_for_ack`]).
 //! - [`convert`]: seg-world <-> seg-msgs, exact (every `f64` unchanged).
@@ -23,6 +25,7 @@ pub mod args;
 /// World <-> message conversions ([`seg_convert`], re-exported for the nodes).
 pub use seg_convert as convert;
 pub mod error;
+pub mod follow;
 pub mod lockstep;
 pub mod logging;
 pub mod node;

@@ -322,3 +322,71 @@ fn raw_subscriber_many_hears_its_keys_only_in_one_queue() {
         b.close();
     });
 }
+
+fn ego_state(episode: u32, tick: u32) -> seg_msgs::VehicleState {
+    seg_msgs::VehicleState {
+        header: Header::new(Time::of_tick(u64::from(tick), 100_000_000), "map"),
+        episode,
+        tick,
+        agent: seg_msgs::VehicleState::AGENT_EGO,
+        pose: seg_msgs::Pose2D { x: 1.0, y: 2.0, theta: 0.5 },
+        speed_mps: 0.0,
+        accel_mps2: 0.0,
+        steer_rad: 0.0,
+        gear: seg_msgs::VehicleState::GEAR_FORWARD,
+    }
+}
+
+/// The reactive nodes' loop: a state before its episode's START is skipped and counted,
+/// a START builds the episode's context once, the states of the started episode come
+/// with it in order, and a triggered shutdown ends the wait.
+#[test]
+fn episode_follower_hands_started_episodes_states_with_their_context() {
+    use seg_msgs::EpisodeEvent;
+    use seg_node::follow::{EpisodeFollower, Next};
+    with_timeout(Duration::from_secs(30), || {
+        let ep = free_tcp_endpoint().unwrap();
+        let a = Node::open(
+            "sim",
+            &CommonArgs::with_endpoints("test/follow", std::slice::from_ref(&ep), &[]),
+            Shutdown::new(),
+        )
+        .unwrap();
+        let stop = Shutdown::new();
+        let mut b = Node::open(
+            "follower",
+            &CommonArgs::with_endpoints("test/follow", &["tcp/127.0.0.1:0".into()], &[ep]),
+            stop.clone(),
+        )
+        .unwrap();
+        let mut follow = EpisodeFollower::<u32>::new(&b, "ego/state").unwrap();
+        b.announce().unwrap();
+        a.wait_for_roles(&["follower".into()], Duration::from_secs(10)).unwrap();
+        let events = a.publisher::<EpisodeEvent>("episode").unwrap();
+        let states = a.publisher::<seg_msgs::VehicleState>("ego/state").unwrap();
+        states.put(&ego_state(0, 0)).unwrap();
+        let start = |episode| EpisodeEvent { kind: EpisodeEvent::KIND_START, episode, ..EpisodeEvent::default() };
+        events.put(&start(1)).unwrap();
+        for tick in 0..3 {
+            states.put(&ego_state(1, tick)).unwrap();
+        }
+        let mut starts = 0;
+        let mut seen = Vec::new();
+        for _ in 0..3 {
+            let build = |ev: &EpisodeEvent| {
+                starts += 1;
+                Ok(10 * ev.episode)
+            };
+            match follow.next(&b, build).unwrap() {
+                Next::State(s, ctx) => seen.push((s.episode, s.tick, *ctx)),
+                Next::Shutdown => panic!("shut down early"),
+            }
+        }
+        assert_eq!(seen, [(1, 0, 10), (1, 1, 10), (1, 2, 10)]);
+        assert_eq!((starts, follow.skipped()), (1, 1));
+        stop.trigger();
+        assert!(matches!(follow.next(&b, |_| Ok(0)).unwrap(), Next::Shutdown));
+        a.close();
+        b.close();
+    });
+}

@@ -12,6 +12,7 @@
 
 use seg_msgs::topics::suffix;
 use seg_msgs::{ControlCommand, EpisodeEvent, Header, LaserScan, VehicleState};
+use seg_node::follow::{EpisodeFollower, Next};
 use seg_node::{Node, NodeError, Stamped};
 use seg_policy::driver::{PolicyDriver, single_threaded_torch};
 use seg_policy::timing::TimeSummary;
@@ -78,37 +79,19 @@ fn run_inner(
     node: &mut Node,
 ) -> Result<PolicyNodeStats, NodeError> {
     single_threaded_torch();
-    let mut episodes = node.subscriber::<EpisodeEvent>(suffix::EPISODE)?;
-    let mut states = node.subscriber::<VehicleState>(suffix::EGO_STATE)?;
+    let mut follow = EpisodeFollower::<()>::new(node, suffix::EGO_STATE)?;
     let mut scans = node.subscriber::<LaserScan>(suffix::EGO_SCAN)?;
     let cmd = node.publisher::<ControlCommand>(suffix::EGO_CMD)?;
     node.announce()?;
     tracing::info!("policy {} ({}) driving the EV", driver.path().display(), driver.algorithm());
     let timeout = Duration::from_secs_f64(params.input_timeout_s.max(0.0));
-    let mut current: Option<u32> = None;
     let mut stats = PolicyNodeStats::default();
-    while !node.shutdown().is_triggered() {
-        let Some(state) = states.recv_timeout(Duration::from_millis(100))? else {
-            continue;
+    loop {
+        let start = |ev: &EpisodeEvent| {
+            driver.start_episode_msg(&ev.scenario).map_err(|e| NodeError::Invalid(format!("{e:#}")))
         };
+        let Next::State(state, ()) = follow.next(node, start)? else { break };
         if state.agent != VehicleState::AGENT_EGO {
-            stats.skipped += 1;
-            continue;
-        }
-        while let Some(ev) = episodes.try_recv() {
-            if ev.kind != EpisodeEvent::KIND_START {
-                continue;
-            }
-            match driver.start_episode_msg(&ev.scenario) {
-                Ok(()) => current = Some(ev.episode),
-                Err(e) => {
-                    tracing::error!("episode {}: {e:#}", ev.episode);
-                    current = None;
-                }
-            }
-        }
-        if current != Some(state.episode) {
-            tracing::warn!("state of episode {} tick {} before its START: skipped", state.episode, state.tick);
             stats.skipped += 1;
             continue;
         }
@@ -145,6 +128,7 @@ fn run_inner(
         })?;
         stats.commands += 1;
     }
+    stats.skipped += follow.skipped();
     stats.inference = driver.times().summary();
     tracing::info!("{} commands published, {} states skipped; {}", stats.commands, stats.skipped, stats.inference);
     Ok(stats)
