@@ -96,7 +96,7 @@ fn strings(sets: &[(&str, &str)]) -> Vec<String> {
 }
 
 /// The main job's settings beyond [`ADAPTATIONS`] (docs/findings/2026-12-22-learning-gap.md,
-/// rows 28-38), each with its reason.
+/// rows 28-40), each with its reason.
 pub const QUICK_ADAPTATIONS: &[(&str, &str)] = &[
     (
         "bc.loss=squared-error",
@@ -114,9 +114,10 @@ pub const QUICK_ADAPTATIONS: &[(&str, &str)] = &[
          8 points of mean validation success in distribution (findings rows 36, 37)",
     ),
     (
-        "cql.bc_alpha=0.03",
-        "a strong BC term in CQL's actor (lambda = 0.03 / mean|Q|): with 2.5 or 0.5 the critics pulled the actor off the \
-         stage 1 policy at S16 and every snapshot lost 5-20 points in distribution (rows 35-38)",
+        "cql.bc_alpha=0.01",
+        "a strong BC term in CQL's actor (lambda = 0.01 / mean|Q|): with 2.5, 0.5 or 0.1 the critics pulled the actor \
+         off the stage 1 policy at S16 and every snapshot lost 5-20 points in distribution (rows 35-40); at this \
+         weight CQL parks as BC fine-tuning does",
     ),
 ];
 
