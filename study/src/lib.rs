@@ -121,6 +121,9 @@ pub const QUICK_ADAPTATIONS: &[(&str, &str)] = &[
     ),
 ];
 
+/// The main job's aim for the first method's TSR in every (type, split) cell (issue 14).
+pub const AIM_TSR: f64 = 0.9;
+
 /// Why a `--set` of a preset is there, if it is one of [`ADAPTATIONS`],
 /// [`QUICK_ADAPTATIONS`] or [`DATASET_ADAPTATIONS`].
 fn why(set: &str) -> Option<&'static str> {
@@ -1059,6 +1062,25 @@ pub fn write_report(l: &Layout, cfg: &ReproduceConfig, timings: &[(String, f64)]
         cfg.train.algos.iter().map(|a| a.name()).collect::<Vec<_>>().join(", "),
         cfg.eval.episodes_per_cell
     );
+    // The main job's aim (issue 14): the first method parks >= 90 % in every cell.
+    let first = cfg.train.algos[0].name();
+    let cells: Vec<(&str, TaskType, f64)> = tables
+        .iter()
+        .flat_map(|t| {
+            t.rows.iter().filter(|r| r.method == first).map(move |r| (t.split.as_str(), r.task_type, r.metrics.tsr))
+        })
+        .collect();
+    if let Some((split, task, tsr)) = cells.iter().min_by(|a, b| a.2.total_cmp(&b.2)) {
+        let _ = writeln!(
+            s,
+            "{}: TSR of at least {:.0} % in every cell of both splits: **{}** (lowest: type {task} on {{{}}}, {:.2} %).\n",
+            method_label(first),
+            100.0 * AIM_TSR,
+            if *tsr >= AIM_TSR { "yes" } else { "no" },
+            split.split(',').map(|x| format!("S{x}")).collect::<Vec<_>>().join(", "),
+            100.0 * tsr
+        );
+    }
     let sets: Vec<&String> = cfg.dataset.sets.iter().chain(&cfg.train.sets).collect();
     if !sets.is_empty() {
         let _ = writeln!(
@@ -1402,6 +1424,8 @@ mod tests {
                 }
             }
         }
+        // The aim line names the first method's lowest cell.
+        assert!(text.contains("Ours (CQL): TSR of at least 90 % in every cell of both splits: **"), "{text}");
         let expert = section_rows(&text, "The expert on the same episodes");
         assert_eq!(expert.len(), 6, "{text}");
         // No paper numbers beside the expert's (the paper has no expert row).
