@@ -44,7 +44,7 @@ impl Default for ExpertNodeParams {
 /// [`ExpertPair::driver_for`] with the node's error.
 pub fn driver_for(agent: Agent, env: &Env, epsilon: f64) -> Result<Option<ExpertDriver>, NodeError> {
     ExpertPair::driver_for(agent, env, epsilon)
-        .map_err(|e| NodeError::Invalid(format!("building the {agent:?} expert: {e}")))
+        .map_err(|e| NodeError::Driver { context: format!("building the {agent:?} expert"), message: e.to_string() })
 }
 
 struct Episode {

@@ -129,6 +129,30 @@ pub enum NodeError {
         /// Key expression.
         topic: String,
     },
+    /// A file the node writes (a run summary) could not be written.
+    #[error("writing {path}: {source}")]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The world of an episode could not be built (its scenario is not usable).
+    #[error("{context}: {source}")]
+    World {
+        /// Which episode, or what was being built.
+        context: String,
+        /// What the world library said.
+        source: seg_world::SimError,
+    },
+    /// A driver (an expert, a learned policy) could not be built or started.
+    #[error("{context}: {message}")]
+    Driver {
+        /// Which driver and what it was doing.
+        context: String,
+        /// What the driver's library said (with its causes).
+        message: String,
+    },
     /// A message or config value that is well-formed but not usable.
     #[error("invalid input: {0}")]
     Invalid(String),

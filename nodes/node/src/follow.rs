@@ -109,5 +109,6 @@ impl<C> EpisodeFollower<C> {
 /// default [`EnvConfig`]).
 pub fn env_of(ev: &EpisodeEvent) -> Result<Env, NodeError> {
     let sc = crate::convert::scenario_from_msg(&ev.scenario)?;
-    Env::with_scenario(EnvConfig::default(), &sc).map_err(|e| NodeError::Invalid(format!("scenario: {e}")))
+    Env::with_scenario(EnvConfig::default(), &sc)
+        .map_err(|source| NodeError::World { context: format!("the world of episode {}", ev.episode), source })
 }

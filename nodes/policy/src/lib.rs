@@ -59,7 +59,10 @@ pub fn load_driver(params: &PolicyNodeParams) -> Result<PolicyDriver, NodeError>
             "policy params: ckpt (the checkpoint file or run folder) is not set".to_owned(),
         ));
     }
-    let mut d = PolicyDriver::load(&params.ckpt).map_err(|e| NodeError::Invalid(format!("{e:#}")))?;
+    let mut d = PolicyDriver::load(&params.ckpt).map_err(|e| NodeError::Driver {
+        context: format!("loading the policy {}", params.ckpt.display()),
+        message: format!("{e:#}"),
+    })?;
     if let Some(e) = params.executor {
         d.set_executor(e);
     }
@@ -88,7 +91,10 @@ fn run_inner(
     let mut stats = PolicyNodeStats::default();
     loop {
         let start = |ev: &EpisodeEvent| {
-            driver.start_episode_msg(&ev.scenario).map_err(|e| NodeError::Invalid(format!("{e:#}")))
+            driver.start_episode_msg(&ev.scenario).map_err(|e| NodeError::Driver {
+                context: format!("starting the policy on episode {}", ev.episode),
+                message: format!("{e:#}"),
+            })
         };
         let Next::State(state, ()) = follow.next(node, start)? else { break };
         if state.agent != VehicleState::AGENT_EGO {

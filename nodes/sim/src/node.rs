@@ -204,15 +204,14 @@ fn run_inner(params: &SimParams, node: &mut Node) -> Result<RunSummary, NodeErro
             return Err(NodeError::Shutdown);
         }
         let e = u32::try_from(e).map_err(|_| NodeError::Invalid("too many episodes".to_owned()))?;
-        let scenario = Scenario::generate(&env_cfg, spec.seed, spec.task_type, spec.slot).map_err(|err| {
-            NodeError::Invalid(format!(
-                "scenario type {} slot S{} seed {}: {err}",
-                spec.task_type, spec.slot, spec.seed
-            ))
-        })?;
+        let scenario =
+            Scenario::generate(&env_cfg, spec.seed, spec.task_type, spec.slot).map_err(|source| NodeError::World {
+                context: format!("scenario type {} slot S{} seed {}", spec.task_type, spec.slot, spec.seed),
+                source,
+            })?;
         // A fresh Env per episode, as the in-process rollout does.
         let mut env = Env::with_scenario(env_cfg.clone(), &scenario)
-            .map_err(|err| NodeError::Invalid(format!("env for episode {e}: {err}")))?;
+            .map_err(|source| NodeError::World { context: format!("the world of episode {e}"), source })?;
         let summary = run_episode(params, node, &mut io, &mut env, &current, spec, e, &mut g, dt_nanos)?;
         tracing::info!(
             "episode {e} type {} S{} seed {}: {} after {} ticks",
@@ -241,8 +240,7 @@ fn run_inner(params: &SimParams, node: &mut Node) -> Result<RunSummary, NodeErro
     );
     if let Some(path) = &params.summary_path {
         let text = serde_json::to_string_pretty(&summary).map_err(|e| NodeError::Invalid(e.to_string()))?;
-        std::fs::write(path, text)
-            .map_err(|e| NodeError::Invalid(format!("writing the summary {}: {e}", path.display())))?;
+        std::fs::write(path, text).map_err(|source| NodeError::Write { path: path.clone(), source })?;
     }
     Ok(summary)
 }

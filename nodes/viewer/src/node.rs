@@ -184,8 +184,7 @@ fn write_summary(path: &Path, stats: &LogStats) -> Result<(), NodeError> {
         "total_lost": stats.total_lost(),
     });
     let text = serde_json::to_string_pretty(&json).unwrap_or_default();
-    std::fs::write(path, text + "\n")
-        .map_err(|e| NodeError::Invalid(format!("writing the viewer summary {}: {e}", path.display())))
+    std::fs::write(path, text + "\n").map_err(|source| NodeError::Write { path: path.to_path_buf(), source })
 }
 
 /// Entry of `seg-viewer node`: tracing, params, rerun stream, session, [`run`].
@@ -206,4 +205,27 @@ pub fn main(args: &NodeArgs) -> anyhow::Result<()> {
     // Dropping the stream finishes the sink (the .rrd file's footer).
     drop(logger);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A summary that cannot be written is an I/O error naming the file, not a string.
+    #[test]
+    fn an_unwritable_summary_names_its_path() {
+        let path = Path::new("/nonexistent-dir/viewer-summary.json");
+        match write_summary(path, &LogStats::default()) {
+            Err(NodeError::Write { path: p, source }) => {
+                assert_eq!(p, path);
+                assert_eq!(source.kind(), std::io::ErrorKind::NotFound);
+            }
+            other => panic!("expected NodeError::Write, got {other:?}"),
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let ok = dir.path().join("s.json");
+        write_summary(&ok, &LogStats::default()).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&ok).unwrap()).unwrap();
+        assert_eq!(v["total_lost"], 0);
+    }
 }
