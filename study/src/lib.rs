@@ -598,6 +598,9 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         todo.push(FitJob { algo, data: l.dataset(), out: l.train(algo), sets, max_steps, pretrained: stage1.clone() });
     }
     if !todo.is_empty() {
+        // Longest first, so that the processes end close together.
+        let per_epoch = steps_per_epoch_of(&l.stage1()).unwrap_or(1);
+        longest_first(&mut todo, per_epoch * cfg.train.epochs_rl as u64);
         let names: Vec<&str> = todo.iter().map(|j| j.algo.name()).collect();
         let t = stage(&format!(
             "train {} ({} at a time, each a `seg-train fit` process on {threads} thread(s); logs in {})",
@@ -817,6 +820,34 @@ fn run_fits(exe: &Path, jobs: Vec<FitJob>, parallel: usize) -> anyhow::Result<Ve
     }
     anyhow::ensure!(failed.is_empty(), "training failed: {}", failed.join("\n"));
     Ok(finished)
+}
+
+/// Seconds per stage 2 gradient step of each method on one libtorch thread, measured on
+/// this project's 2-core machine (main job of 2026-12-22: CQL 27, SAC 48, SAC-N 16, BC 72,
+/// TD3-BC 48 steps/s): only the order of the parallel fits depends on it.
+fn seconds_per_step(algo: Algo) -> f64 {
+    match algo {
+        Algo::SacN => 1.0 / 16.0,
+        Algo::Cql => 1.0 / 27.0,
+        Algo::Sac | Algo::Td3Bc => 1.0 / 48.0,
+        Algo::Bc => 1.0 / 72.0,
+    }
+}
+
+/// Orders `jobs` by their expected time, longest first (each at most `full_steps`
+/// stage 2 steps, or its cap); ties keep the configured order. With a pool of processes
+/// the longest jobs then start first and the pool's last process ends soonest.
+fn longest_first(jobs: &mut [FitJob], full_steps: u64) {
+    let cost = |j: &FitJob| seconds_per_step(j.algo) * j.max_steps.unwrap_or(full_steps).min(full_steps.max(1)) as f64;
+    jobs.sort_by(|a, b| cost(b).total_cmp(&cost(a)));
+}
+
+/// The gradient steps per epoch of a finished run (its `summary.json`).
+fn steps_per_epoch_of(dir: &Path) -> anyhow::Result<u64> {
+    let p = dir.join("summary.json");
+    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
+    v["steps_per_epoch"].as_u64().with_context(|| format!("{}: no steps_per_epoch", p.display()))
 }
 
 /// The stage 2 steps of a finished training run (its `summary.json`).
@@ -1288,6 +1319,32 @@ mod tests {
 
     fn modified(p: &Path) -> std::time::SystemTime {
         std::fs::metadata(p).unwrap().modified().unwrap()
+    }
+
+    #[test]
+    fn parallel_fits_start_longest_first() {
+        let job = |algo, max_steps| FitJob {
+            algo,
+            data: PathBuf::new(),
+            out: PathBuf::new(),
+            sets: Vec::new(),
+            max_steps,
+            pretrained: PathBuf::new(),
+        };
+        // The main job: CQL's 7,490 steps, the baselines capped at 2,000.
+        let mut jobs: Vec<FitJob> = [Algo::Cql, Algo::Sac, Algo::SacN, Algo::Bc, Algo::Td3Bc]
+            .into_iter()
+            .map(|a| job(a, (a != Algo::Cql).then_some(2000)))
+            .collect();
+        longest_first(&mut jobs, 7490);
+        let order: Vec<Algo> = jobs.iter().map(|j| j.algo).collect();
+        assert_eq!(order, [Algo::Cql, Algo::SacN, Algo::Sac, Algo::Td3Bc, Algo::Bc]);
+        // The paper preset: the same steps for every method.
+        let mut jobs: Vec<FitJob> =
+            [Algo::Cql, Algo::Sac, Algo::SacN, Algo::Bc, Algo::Td3Bc].into_iter().map(|a| job(a, None)).collect();
+        longest_first(&mut jobs, 31_280);
+        let order: Vec<Algo> = jobs.iter().map(|j| j.algo).collect();
+        assert_eq!(order, [Algo::SacN, Algo::Cql, Algo::Sac, Algo::Td3Bc, Algo::Bc]);
     }
 
     /// With selection on: stage 1 trains once with a snapshot per epoch, the chosen one
