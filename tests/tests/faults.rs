@@ -1,5 +1,6 @@
-//! A node killed mid-run (issue 15, item 2; the rows of the fault matrix for the peers
-//! the sim waits on): SIGKILL of the lidar, the ego expert or the OV expert while
+//! A node killed mid-run (issue 15, item 2; rows of the fault matrix): SIGKILL of the
+//! sim, the recorder, or a peer the sim waits on (the lidar, the ego expert or the OV
+//! expert) while
 //! `launch/collect.toml` runs. The launcher names the node and the
 //! signal and ends without waiting out its grace period; the sim, which may be waiting for the dead node's
 //! message, stops on the launcher's SIGINT at once (exit status 130, not the grace period's
@@ -50,11 +51,13 @@ fn kill_mid_collection(node: &str) -> (std::path::PathBuf, std::path::PathBuf) {
     let status = status.unwrap_or_else(|| panic!("seg-launch still running 30 s after the kill:\n{log}"));
     assert_eq!(status.code(), Some(1), "a required node failed: exit status 1\n{log}");
     assert!(log.contains(&format!("required node `{node}` failed: killed by SIGKILL")), "{log}");
-    let sim = std::fs::read_to_string(&sim_log).unwrap();
-    assert!(sim.contains("stopped by a signal before the last episode"), "{sim}");
-    // Exit 130: the sim stopped on the launcher's SIGINT by itself, not by the SIGKILL
-    // at the end of the grace period (which would read "killed by SIGKILL").
-    assert!(sim.contains("exited: exit code 130"), "the sim did not stop on SIGINT by itself:\n{sim}");
+    if node != "sim" {
+        let sim = std::fs::read_to_string(&sim_log).unwrap();
+        assert!(sim.contains("stopped by a signal before the last episode"), "{sim}");
+        // Exit 130: the sim stopped on the launcher's SIGINT by itself, not by the SIGKILL
+        // at the end of the grace period (which would read "killed by SIGKILL").
+        assert!(sim.contains("exited: exit code 130"), "the sim did not stop on SIGINT by itself:\n{sim}");
+    }
     (dir, run_dir)
 }
 
@@ -102,6 +105,28 @@ fn a_killed_ego_expert_ends_the_graph_promptly_and_loses_only_the_cut_episode() 
 #[test]
 fn a_killed_ov_expert_ends_the_graph_promptly_and_loses_only_the_cut_episode() {
     kill_peer_mid_collection("ov_expert");
+}
+
+/// SIGKILL of the sim, which every other node waits on: the launcher names it, every
+/// other node stops on the launcher's SIGINT by itself (exit 0, no SIGKILL after the
+/// grace period, although each was waiting for the sim's next state), the recorder
+/// finalises its file, and the data set builder keeps every complete episode.
+#[test]
+fn a_killed_sim_ends_the_graph_and_every_other_node_stops_by_itself() {
+    let (dir, run_dir) = kill_mid_collection("sim");
+    for peer in ["lidar", "ego_expert", "ov_expert", "recorder"] {
+        let text = std::fs::read_to_string(run_dir.join(format!("logs/{peer}.log"))).unwrap();
+        assert!(text.contains("exited: exit code 0"), "{peer} did not stop on SIGINT by itself:\n{text}");
+    }
+    let bag = Bag::open(run_dir.join("collect.mcap")).unwrap();
+    let info = BagInfo::of(&bag).unwrap();
+    assert!(info.files.iter().all(|f| f.finalised), "the recorder did not finalise: {:?}", info.files);
+    let done = info.episodes.iter().filter(|e| e.outcome.is_some()).count() as u64;
+    assert!(done >= 2, "{:?}", info.episodes);
+    let b = &build_data_set(&run_dir.join("collect.mcap"), &dir.join("data.safetensors"));
+    assert_eq!(b["episodes"].as_u64(), Some(done), "{b}");
+    let dropped = b["dropped"].as_array().unwrap();
+    assert!(dropped.len() <= 1, "more than the cut episode lost: {b}");
 }
 
 /// SIGKILL of the recorder: its file ends without a summary; `recover` turns it into a
