@@ -21,22 +21,24 @@ fn pid_of(log: &str, node: &str) -> Option<u32> {
     rest[..rest.find(')')?].parse().ok()
 }
 
-/// SIGKILL of `node` after two episodes of `launch/collect.toml`: the launcher names
-/// it and ends promptly, the sim stops on SIGINT. Returns the test and run folders.
-fn kill_mid_collection(node: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+/// `launch/collect.toml` (4 episodes per cell, `extra` `--set`s) running until two
+/// episodes are done. Returns the launcher, the test folder and the run folder.
+fn collect_until_two_episodes(label: &str, extra: &[&str]) -> (Proc, std::path::PathBuf, std::path::PathBuf) {
     let bins = node_binaries().unwrap();
-    let dir = temp_dir(&format!("faults-{node}")).unwrap();
+    let dir = temp_dir(&format!("faults-{label}")).unwrap();
     let run_dir = dir.join("run");
     let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
-    let args: Vec<String> = vec![
+    let mut args: Vec<String> = vec![
         repo.join("launch/collect.toml").display().to_string(),
         "--set".into(),
         "sim.episodes_per_cell=4".into(),
         "--run-dir".into(),
         run_dir.display().to_string(),
     ];
+    for set in extra {
+        args.extend(["--set".to_owned(), (*set).to_owned()]);
+    }
     let mut launch = Proc::spawn("seg-launch", &bins.launch, &args, &dir).unwrap();
-    // Wait until two episodes are done, then kill the lidar.
     let sim_log = run_dir.join("logs/sim.log");
     let t0 = Instant::now();
     while std::fs::read_to_string(&sim_log).unwrap_or_default().matches(" after ").count() < 2 {
@@ -44,8 +46,23 @@ fn kill_mid_collection(node: &str) -> (std::path::PathBuf, std::path::PathBuf) {
         assert!(matches!(launch.child.try_wait(), Ok(None)), "the graph ended early:\n{}", launch.log_text());
         std::thread::sleep(Duration::from_millis(100));
     }
+    (launch, dir, run_dir)
+}
+
+/// Sends `signal` (`KILL`, `STOP`) to the launcher's node `node`.
+fn signal_node(launch: &Proc, node: &str, signal: &str) {
     let pid = pid_of(&launch.log_text(), node).expect("the launcher logs every node's pid");
-    assert!(std::process::Command::new("kill").args(["-KILL", &pid.to_string()]).status().unwrap().success());
+    assert!(
+        std::process::Command::new("kill").args([&format!("-{signal}"), &pid.to_string()]).status().unwrap().success()
+    );
+}
+
+/// SIGKILL of `node` after two episodes of `launch/collect.toml`: the launcher names
+/// it and ends promptly, the sim stops on SIGINT. Returns the test and run folders.
+fn kill_mid_collection(node: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+    let (mut launch, dir, run_dir) = collect_until_two_episodes(node, &[]);
+    let sim_log = run_dir.join("logs/sim.log");
+    signal_node(&launch, node, "KILL");
     let status = launch.wait_timeout(Duration::from_secs(30)).unwrap();
     let log = launch.log_text();
     let status = status.unwrap_or_else(|| panic!("seg-launch still running 30 s after the kill:\n{log}"));
@@ -127,6 +144,28 @@ fn a_killed_sim_ends_the_graph_and_every_other_node_stops_by_itself() {
     assert_eq!(b["episodes"].as_u64(), Some(done), "{b}");
     let dropped = b["dropped"].as_array().unwrap();
     assert!(dropped.len() <= 1, "more than the cut episode lost: {b}");
+}
+
+/// SIGSTOP of the lidar (alive, holding its connections, silent): the sim's lock-step
+/// timeout (`tick_timeout_s`, 2 s here) names the topic and the node it waited for, the
+/// sim fails, the launcher names the sim and ends the graph (the stopped lidar, deaf to
+/// SIGINT, is killed by SIGKILL after the grace period), and the recording is finalised.
+#[test]
+fn a_stopped_lidar_is_named_by_the_sims_timeout() {
+    let (mut launch, _dir, run_dir) = collect_until_two_episodes("stop-lidar", &["sim.tick_timeout_s=2"]);
+    signal_node(&launch, "lidar", "STOP");
+    let status = launch.wait_timeout(Duration::from_mins(1)).unwrap();
+    let log = launch.log_text();
+    let status = status.unwrap_or_else(|| panic!("seg-launch still running 60 s after the SIGSTOP:\n{log}"));
+    assert_eq!(status.code(), Some(1), "{log}");
+    let sim = std::fs::read_to_string(run_dir.join("logs/sim.log")).unwrap();
+    assert!(sim.contains("lock-step timeout: no message on `seg/w0/ego/scan`"), "{sim}");
+    assert!(sim.contains("(expected from node `lidar`"), "{sim}");
+    assert!(log.contains("required node `sim` failed"), "{log}");
+    let lidar = std::fs::read_to_string(run_dir.join("logs/lidar.log")).unwrap();
+    assert!(lidar.contains("killed by SIGKILL"), "the stopped lidar ends by the grace period's SIGKILL:\n{lidar}");
+    let info = BagInfo::of(&Bag::open(run_dir.join("collect.mcap")).unwrap()).unwrap();
+    assert!(info.files.iter().all(|f| f.finalised), "the recorder did not finalise: {:?}", info.files);
 }
 
 /// SIGKILL of the recorder: its file ends without a summary; `recover` turns it into a
