@@ -199,8 +199,7 @@ pub struct NodeArgs {
 
 /// Entry of `seg-expert node`: tracing, params, session, [`run`].
 pub fn main(args: &NodeArgs) -> anyhow::Result<()> {
-    seg_node::init_tracing(args.common.log_level.as_deref());
-    let params: ExpertNodeParams = seg_node::load_params(args.common.params.as_deref(), &args.common.set)?;
+    let params: ExpertNodeParams = args.common.init()?;
     let (agent, default_role) = match args.agent {
         AgentArg::Ego => (Agent::Ego, "ego_expert"),
         AgentArg::Ov => (Agent::Ov, "ov_expert"),

@@ -93,17 +93,12 @@ fn run_inner(params: &LidarNodeParams, node: &mut Node) -> Result<LidarNodeStats
     Ok(stats)
 }
 
-/// `seg-lidar node` command-line args.
-#[derive(Debug, clap::Args)]
-pub struct NodeArgs {
-    #[command(flatten)]
-    pub common: seg_node::CommonArgs,
-}
+/// The node's command line: the common args only.
+pub use seg_node::NodeArgs;
 
 /// Entry of `seg-lidar node`: tracing, params, session, [`run`].
 pub fn main(args: &NodeArgs) -> anyhow::Result<()> {
-    seg_node::init_tracing(args.common.log_level.as_deref());
-    let params: LidarNodeParams = seg_node::load_params(args.common.params.as_deref(), &args.common.set)?;
+    let params: LidarNodeParams = args.common.init()?;
     let node = Node::open(&params.role, &args.common, seg_node::Shutdown::on_signals())?;
     run(&params, node)?;
     Ok(())

@@ -101,7 +101,23 @@ pub struct CommonArgs {
     pub nice: Option<i32>,
 }
 
+/// The command line of a node that has only the common args (the lidar, the policy and
+/// the sim nodes); the others flatten [`CommonArgs`] beside their own.
+#[derive(Debug, Args)]
+pub struct NodeArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
+}
+
 impl CommonArgs {
+    /// The start of every node's `main`: logging at `--log-level`, then the params of
+    /// type `P` from `--params` and `--set` (errors name the file and line, or the
+    /// `--set`, and the key).
+    pub fn init<P: serde::de::DeserializeOwned>(&self) -> Result<P, NodeError> {
+        crate::init_tracing(self.log_level.as_deref());
+        Ok(crate::load_params(self.params.as_deref(), &self.set)?)
+    }
+
     /// The default of `--announce-timeout-s`.
     pub const DEFAULT_ANNOUNCE_TIMEOUT_S: f64 = 60.0;
 
@@ -202,6 +218,29 @@ mod tests {
     struct Cli {
         #[command(flatten)]
         common: CommonArgs,
+    }
+
+    /// `init` reads the params of the node's type from `--params` and `--set`, the
+    /// `--set` last, and a bad `--set` is the node's typed error naming it.
+    #[test]
+    fn init_reads_the_params_file_then_the_sets() {
+        #[derive(serde::Deserialize, Debug, PartialEq, Default)]
+        #[serde(default, deny_unknown_fields)]
+        struct P {
+            a: i64,
+            b: String,
+        }
+        let dir = std::env::temp_dir().join(format!("seg-node-init-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("p.toml");
+        std::fs::write(&file, "a = 1\nb = \"file\"\n").unwrap();
+        let path = file.display().to_string();
+        let cli = Cli::parse_from(["x", "--params", &path, "--set", "a=7"]);
+        assert_eq!(cli.common.init::<P>().unwrap(), P { a: 7, b: "file".into() });
+        let cli = Cli::parse_from(["x", "--set", "a"]);
+        let e = cli.common.init::<P>().unwrap_err();
+        assert!(matches!(e, NodeError::BadArgument { .. }), "{e:?}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

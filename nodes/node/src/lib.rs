@@ -35,7 +35,7 @@ pub mod pubsub;
 pub mod shutdown;
 pub mod testing;
 
-pub use args::{CommonArgs, DEFAULT_NAMESPACE, Mode, embedded_default};
+pub use args::{CommonArgs, DEFAULT_NAMESPACE, Mode, NodeArgs, embedded_default};
 pub use error::NodeError;
 pub use lockstep::{AckServer, Gather, RECORDER_ACK_TOPIC, query_ack, tick_stamp, wait_for_ack};
 pub use logging::init_tracing;

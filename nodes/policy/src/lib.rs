@@ -140,17 +140,12 @@ fn run_inner(
     Ok(stats)
 }
 
-/// `seg-policy node` command-line args.
-#[derive(Debug, clap::Args)]
-pub struct NodeArgs {
-    #[command(flatten)]
-    pub common: seg_node::CommonArgs,
-}
+/// The node's command line: the common args only.
+pub use seg_node::NodeArgs;
 
 /// Entry of `seg-policy node`: tracing, params, the checkpoint, session, [`run`].
 pub fn main(args: &NodeArgs) -> anyhow::Result<()> {
-    seg_node::init_tracing(args.common.log_level.as_deref());
-    let params: PolicyNodeParams = seg_node::load_params(args.common.params.as_deref(), &args.common.set)?;
+    let params: PolicyNodeParams = args.common.init()?;
     let driver = load_driver(&params)?;
     let node = Node::open(&params.role, &args.common, seg_node::Shutdown::on_signals())?;
     let stats = run(&params, driver, node)?;

@@ -374,17 +374,12 @@ fn latest_of_episode(sub: &mut Subscriber<ControlCommand>, e: u32) -> Option<Con
     last
 }
 
-/// `seg-sim node [args]`: the command-line entry (args: [`seg_node::CommonArgs`]).
-#[derive(Debug, clap::Args)]
-pub struct NodeArgs {
-    #[command(flatten)]
-    pub common: seg_node::CommonArgs,
-}
+/// `seg-sim node [args]`: the common args only.
+pub use seg_node::NodeArgs;
 
 /// Runs `seg-sim node` with parsed args: tracing, params, session, [`run`].
 pub fn main(args: &NodeArgs) -> anyhow::Result<()> {
-    seg_node::init_tracing(args.common.log_level.as_deref());
-    let params: SimParams = seg_node::load_params(args.common.params.as_deref(), &args.common.set)?;
+    let params: SimParams = args.common.init()?;
     let node = Node::open("sim", &args.common, seg_node::Shutdown::on_signals())?;
     match run(&params, node) {
         Ok(_) => Ok(()),

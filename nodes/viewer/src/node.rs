@@ -189,8 +189,7 @@ fn write_summary(path: &Path, stats: &LogStats) -> Result<(), NodeError> {
 
 /// Entry of `seg-viewer node`: tracing, params, rerun stream, session, [`run`].
 pub fn main(args: &NodeArgs) -> anyhow::Result<()> {
-    seg_node::init_tracing(args.common.log_level.as_deref());
-    let params: ViewerNodeParams = seg_node::load_params(args.common.params.as_deref(), &args.common.set)?;
+    let params: ViewerNodeParams = args.common.init()?;
     let sink = match (args.sink.sink(), params.sink()?) {
         (Some(s), _) | (None, Some(s)) => s,
         (None, None) => args.sink.require("seg-viewer node (or param `sink`)")?,
