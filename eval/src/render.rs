@@ -54,6 +54,15 @@ impl TopView {
     }
 
     fn polygon(&self, pts: &[[f64; 2]]) -> Option<tiny_skia::Path> {
+        self.path(pts, true)
+    }
+
+    fn polyline(&self, pts: &[[f64; 2]]) -> Option<tiny_skia::Path> {
+        self.path(pts, false)
+    }
+
+    /// The pixel path through `pts`, closed or open.
+    fn path(&self, pts: &[[f64; 2]], closed: bool) -> Option<tiny_skia::Path> {
         let mut pb = PathBuilder::new();
         let (x, y) = self.to_px(*pts.first()?);
         pb.move_to(x, y);
@@ -61,17 +70,8 @@ impl TopView {
             let (x, y) = self.to_px(*p);
             pb.line_to(x, y);
         }
-        pb.close();
-        pb.finish()
-    }
-
-    fn polyline(&self, pts: &[[f64; 2]]) -> Option<tiny_skia::Path> {
-        let mut pb = PathBuilder::new();
-        let (x, y) = self.to_px(*pts.first()?);
-        pb.move_to(x, y);
-        for p in &pts[1..] {
-            let (x, y) = self.to_px(*p);
-            pb.line_to(x, y);
+        if closed {
+            pb.close();
         }
         pb.finish()
     }
