@@ -17,15 +17,16 @@
 
 use crate::rollout::TickRecord;
 use anyhow::Context;
-use seg_expert::{ExpertDriver, ExpertOutput, ExpertPair, Path};
+use seg_expert::{DriverInput, ExpertDriver, ExpertOutput, ExpertPair, Path};
 use seg_world::{Env, EpisodeResult};
 
 /// What drives the EV through an episode.
 pub trait Driver {
-    /// The EV's output for the tick `env` is at (the state before the step). Its
+    /// The EV's output for the tick `env` is at (the state before the step); `input` is
+    /// that state as the expert reads it (its own car, the other car, the tick). Its
     /// `executed` action is what the world steps; the other fields are what a recording
     /// keeps of the tick (the expert's label, the proposal, the status).
-    fn act(&mut self, env: &Env) -> anyhow::Result<ExpertOutput>;
+    fn act(&mut self, env: &Env, input: &DriverInput) -> anyhow::Result<ExpertOutput>;
 
     /// The planner behind the driver, if it plans: a recorded episode keeps each of its
     /// new plans ([`Driven::ev_paths`]). None by default.
@@ -35,8 +36,8 @@ pub trait Driver {
 }
 
 impl Driver for ExpertDriver {
-    fn act(&mut self, env: &Env) -> anyhow::Result<ExpertOutput> {
-        Ok(ExpertDriver::act(self, &ExpertPair::inputs(env).0))
+    fn act(&mut self, _env: &Env, input: &DriverInput) -> anyhow::Result<ExpertOutput> {
+        Ok(ExpertDriver::act(self, input))
     }
 
     fn planner(&self) -> Option<&ExpertDriver> {
@@ -73,7 +74,7 @@ pub fn drive(
     let (mut ev_plans, mut ov_plans) = (0usize, 0usize);
     while !env.done() {
         let (ev_in, ov_in) = ExpertPair::inputs(env);
-        let ev_out = ev.act(env)?;
+        let ev_out = ev.act(env, &ev_in)?;
         let ov_out = ov.as_deref_mut().zip(ov_in.as_ref()).map(|(d, i)| d.act(i));
         if record {
             if let Some(p) = ev.planner() {
@@ -128,7 +129,7 @@ mod tests {
     /// A driver that stands still: the episode runs to its time limit.
     struct Stand(u32);
     impl Driver for Stand {
-        fn act(&mut self, _env: &Env) -> anyhow::Result<ExpertOutput> {
+        fn act(&mut self, _env: &Env, _input: &DriverInput) -> anyhow::Result<ExpertOutput> {
             self.0 += 1;
             let stand = Action::new(0.0, 0.0, 1.0);
             Ok(ExpertOutput {

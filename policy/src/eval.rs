@@ -20,7 +20,7 @@ use crate::timing::InferenceTimes;
 use anyhow::Context;
 use seg_eval::report::{Table, TableRow};
 use seg_eval::rollout::{EpisodeRecord, EpisodeSpec, episode_specs};
-use seg_expert::{DriverStatus, ExpertOutput, ExpertPair};
+use seg_expert::{DriverInput, DriverStatus, ExpertOutput};
 use seg_lidar::{Lidar, LidarConfig};
 use seg_world::{Agent, Env, EnvConfig, EpisodeResult, MetricsRow, Scenario, TaskType};
 use serde::{Deserialize, Serialize};
@@ -239,14 +239,14 @@ struct EpisodeDriver<'a> {
 }
 
 impl seg_eval::episode::Driver for EpisodeDriver<'_> {
-    fn act(&mut self, env: &Env) -> anyhow::Result<ExpertOutput> {
+    fn act(&mut self, env: &Env, input: &DriverInput) -> anyhow::Result<ExpertOutput> {
         let scan = seg_eval::scene::scan_env(self.lidar, env);
         let a = self.driver.act(&scan, env.ev()).with_context(|| {
             let s = &self.spec;
             format!("tick {} of type {} S{} seed {}", env.tick(), s.task_type, s.slot, s.seed)
         })?;
         if let Some(x) = self.shadow.as_mut() {
-            let p = x.act(&ExpertPair::inputs(env).0).proposal.clamped().to_array();
+            let p = x.act(input).proposal.clamped().to_array();
             let c = a.continuous.to_array();
             self.shadow_rows.push([c[0], c[1], c[2], p[0], p[1], p[2]].map(|v| v as f32));
         }
