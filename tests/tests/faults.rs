@@ -24,19 +24,30 @@ fn pid_of(log: &str, node: &str) -> Option<u32> {
 /// `launch/collect.toml` (4 episodes per cell, `extra` `--set`s) running until two
 /// episodes are done. Returns the launcher, the test folder and the run folder.
 fn collect_until_two_episodes(label: &str, extra: &[&str]) -> (Proc, std::path::PathBuf, std::path::PathBuf) {
+    let extra: Vec<String> = extra.iter().map(|s| (*s).to_owned()).collect();
+    launch_until_two_episodes("collect.toml", label, &|_| extra.clone())
+}
+
+/// `launch/GRAPH` (4 episodes per cell, the `--set`s `extra(test folder)` gives) running
+/// until two episodes are done. Returns the launcher, the test folder and the run folder.
+fn launch_until_two_episodes(
+    graph: &str,
+    label: &str,
+    extra: &dyn Fn(&std::path::Path) -> Vec<String>,
+) -> (Proc, std::path::PathBuf, std::path::PathBuf) {
     let bins = node_binaries().unwrap();
     let dir = temp_dir(&format!("faults-{label}")).unwrap();
     let run_dir = dir.join("run");
     let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
     let mut args: Vec<String> = vec![
-        repo.join("launch/collect.toml").display().to_string(),
+        repo.join("launch").join(graph).display().to_string(),
         "--set".into(),
         "sim.episodes_per_cell=4".into(),
         "--run-dir".into(),
         run_dir.display().to_string(),
     ];
-    for set in extra {
-        args.extend(["--set".to_owned(), (*set).to_owned()]);
+    for set in extra(&dir) {
+        args.extend(["--set".to_owned(), set]);
     }
     let mut launch = Proc::spawn("seg-launch", &bins.launch, &args, &dir).unwrap();
     let sim_log = run_dir.join("logs/sim.log");
@@ -166,6 +177,33 @@ fn a_stopped_lidar_is_named_by_the_sims_timeout() {
     assert!(lidar.contains("killed by SIGKILL"), "the stopped lidar ends by the grace period's SIGKILL:\n{lidar}");
     let info = BagInfo::of(&Bag::open(run_dir.join("collect.mcap")).unwrap()).unwrap();
     assert!(info.files.iter().all(|f| f.finalised), "the recorder did not finalise: {:?}", info.files);
+}
+
+/// SIGKILL of the policy node while `launch/demo-policy.toml` drives (real time at 10x,
+/// the viewer saving to a file): the launcher names it and ends the graph, the sim and
+/// the viewer stop on its SIGINT by themselves.
+#[test]
+fn a_killed_policy_node_ends_the_demo_graph_promptly() {
+    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
+    let ckpt = repo.join("models/best");
+    let extra = |dir: &std::path::Path| {
+        vec![
+            format!("policy.ckpt={}", ckpt.display()),
+            "sim.realtime_rate=10".to_owned(),
+            format!("viewer.sink=save:{}", dir.join("demo.rrd").display()),
+        ]
+    };
+    let (mut launch, _dir, run_dir) = launch_until_two_episodes("demo-policy.toml", "policy", &extra);
+    signal_node(&launch, "policy", "KILL");
+    let status = launch.wait_timeout(Duration::from_secs(30)).unwrap();
+    let log = launch.log_text();
+    let status = status.unwrap_or_else(|| panic!("seg-launch still running 30 s after the kill:\n{log}"));
+    assert_eq!(status.code(), Some(1), "{log}");
+    assert!(log.contains("required node `policy` failed: killed by SIGKILL"), "{log}");
+    for (node, code) in [("sim", 130), ("viewer", 0)] {
+        let text = std::fs::read_to_string(run_dir.join(format!("logs/{node}.log"))).unwrap();
+        assert!(text.contains(&format!("exited: exit code {code}")), "{node} did not stop by itself:\n{text}");
+    }
 }
 
 /// SIGKILL of the recorder: its file ends without a summary; `recover` turns it into a
