@@ -112,10 +112,7 @@ pub fn vehicle_state_to_msg(
         speed_mps: s.speed_mps,
         accel_mps2: s.accel_mps2,
         steer_rad: s.steer_rad,
-        gear: match gear {
-            w::Gear::Forward => m::VehicleState::GEAR_FORWARD,
-            w::Gear::Reverse => m::VehicleState::GEAR_REVERSE,
-        },
+        gear: gear_to_msg(gear),
     }
 }
 
@@ -213,6 +210,15 @@ pub fn episode_result_to_msg(r: &w::EpisodeResult) -> (u8, m::EpisodeMetrics) {
     )
 }
 
+/// A gear as the `gear` field of `seg_msgs/VehicleState` and `seg_msgs/PathPoint` (both
+/// the wire values of `seg_msgs::Gear`).
+fn gear_to_msg(g: w::Gear) -> i8 {
+    match g {
+        w::Gear::Forward => m::Gear::Forward as i8,
+        w::Gear::Reverse => m::Gear::Reverse as i8,
+    }
+}
+
 /// The expert's driver status -> the `status` of `seg_msgs/ExpertAction`.
 pub fn expert_status_to_msg(s: seg_expert::DriverStatus) -> u8 {
     use seg_expert::DriverStatus as D;
@@ -242,10 +248,7 @@ pub fn expert_action_to_msg(
                 .iter()
                 .map(|q| m::PathPoint {
                     pose: pose_to_msg(&q.pose),
-                    gear: match q.gear {
-                        w::Gear::Forward => m::PathPoint::GEAR_FORWARD,
-                        w::Gear::Reverse => m::PathPoint::GEAR_REVERSE,
-                    },
+                    gear: gear_to_msg(q.gear),
                     curvature_1pm: q.curvature_1pm,
                 })
                 .collect()
