@@ -410,7 +410,7 @@ fn bc_ema_averages_stage_1_weights_and_adopt_installs_the_average() {
     assert!(!online.allclose(&after, 1e-5, 1e-6, false), "the average drives like the online weights");
     // A snapshot with averaging off is the online learner itself.
     cfg.bc.ema = 0.0;
-    let mut plain = Learner::pretrain(&cfg, normaliser(&ds)).unwrap();
+    let plain = Learner::pretrain(&cfg, normaliser(&ds)).unwrap();
     plain.save_averaged(&path, None, 0).unwrap();
     let p = Policy::load(&path, Device::Cpu).unwrap().act(&obs).unwrap();
     assert!(p.allclose(&act(&plain), 1e-6, 1e-7, false));
@@ -420,6 +420,7 @@ fn bc_ema_averages_stage_1_weights_and_adopt_installs_the_average() {
     let a0 = snapshot(&c.actor.vs);
     c.update(&ds.sample_batch(&mut rng, 16)).unwrap();
     let a1 = snapshot(&c.actor.vs);
+    assert!(a0.iter().zip(&a1).any(|(x, y)| !x.1.equal(&y.1)), "the actor did not move: the average would be trivial");
     let critic1 = snapshot(&c.critic.as_ref().unwrap().vs);
     c.adopt_average().unwrap();
     for i in 0..a0.len() {
