@@ -261,29 +261,14 @@ pub struct SelectArgs {
     pub jobs: usize,
 }
 
-/// The epoch of a snapshot file name (`pretrain-epoch-012.safetensors`, `epoch-003.safetensors`).
-fn snapshot_epoch(name: &str) -> Option<usize> {
-    let stem = name.strip_suffix(".safetensors")?;
-    let n = stem.strip_prefix("pretrain-epoch-").or_else(|| stem.strip_prefix("epoch-"))?;
-    n.parse().ok()
-}
-
 /// The candidate files of `args`: files as given, run folders as their snapshots (stage 1
 /// first, then stage 2, each by epoch) from `from_epoch` on.
 pub fn select_candidates(args: &SelectArgs) -> anyhow::Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     for p in &args.ckpts {
         if p.is_dir() {
-            let mut snaps: Vec<(bool, usize, PathBuf)> = std::fs::read_dir(p)
-                .with_context(|| format!("reading {}", p.display()))?
-                .filter_map(Result::ok)
-                .filter_map(|e| {
-                    let name = e.file_name().to_string_lossy().into_owned();
-                    let epoch = snapshot_epoch(&name)?;
-                    Some((!name.starts_with("pretrain-"), epoch, e.path()))
-                })
-                .filter(|(_, epoch, _)| *epoch >= args.from_epoch)
-                .collect();
+            use crate::select::SnapshotStage::{Pretrain, Rl};
+            let snaps = crate::select::snapshots(p, &[Pretrain, Rl], args.from_epoch)?;
             anyhow::ensure!(
                 !snaps.is_empty(),
                 "{}: no per-epoch snapshot (pretrain-epoch-NNN / epoch-NNN.safetensors) from epoch {}; train with \
@@ -291,8 +276,7 @@ pub fn select_candidates(args: &SelectArgs) -> anyhow::Result<Vec<PathBuf>> {
                 p.display(),
                 args.from_epoch
             );
-            snaps.sort();
-            out.extend(snaps.into_iter().map(|(_, _, p)| p));
+            out.extend(snaps);
         } else {
             anyhow::ensure!(p.is_file(), "{}: no such checkpoint file or run folder", p.display());
             out.push(p.clone());
@@ -330,18 +314,4 @@ pub fn run_select(args: &SelectArgs) -> anyhow::Result<crate::select::Selection>
     print!("{}", sel.to_markdown());
     eprintln!("chose {} -> {}", sel.chosen().path.display(), dst.display());
     Ok(sel)
-}
-
-#[cfg(test)]
-mod select_tests {
-    use super::snapshot_epoch;
-
-    #[test]
-    fn snapshot_names_give_their_epoch() {
-        assert_eq!(snapshot_epoch("pretrain-epoch-012.safetensors"), Some(12));
-        assert_eq!(snapshot_epoch("epoch-003.safetensors"), Some(3));
-        assert_eq!(snapshot_epoch("checkpoint.safetensors"), None);
-        assert_eq!(snapshot_epoch("epoch-003.json"), None);
-        assert_eq!(snapshot_epoch("pretrain.safetensors"), None);
-    }
 }

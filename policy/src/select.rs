@@ -23,6 +23,54 @@ pub const VALIDATION_SEED: u64 = 777;
 /// task type and split.
 pub const VALIDATION_EPISODES_PER_CELL: u32 = 24;
 
+/// The stage of a run's per-epoch snapshot (`seg-train fit` with
+/// `checkpoint_every_epoch`), which its file name's prefix tells.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum SnapshotStage {
+    /// Stage 1 (BC pretraining): `pretrain-epoch-NNN.safetensors`.
+    Pretrain,
+    /// Stage 2 (the algorithm): `epoch-NNN.safetensors`.
+    Rl,
+}
+
+impl SnapshotStage {
+    fn prefix(self) -> &'static str {
+        match self {
+            Self::Pretrain => "pretrain-epoch-",
+            Self::Rl => "epoch-",
+        }
+    }
+}
+
+/// The file name of the snapshot of `stage` after `epoch` (from 1), as `fit` writes it.
+pub fn snapshot_name(stage: SnapshotStage, epoch: usize) -> String {
+    format!("{}{epoch:03}.safetensors", stage.prefix())
+}
+
+/// The stage and epoch of a snapshot file name; `None` for any other file.
+pub fn parse_snapshot(name: &str) -> Option<(SnapshotStage, usize)> {
+    let stem = name.strip_suffix(".safetensors")?;
+    // "pretrain-epoch-" first: it ends with the stage 2 prefix.
+    [SnapshotStage::Pretrain, SnapshotStage::Rl]
+        .into_iter()
+        .find_map(|s| stem.strip_prefix(s.prefix()).and_then(|n| n.parse().ok()).map(|n| (s, n)))
+}
+
+/// The snapshots of the run folder `dir` of the given stages from epoch `from_epoch` on:
+/// stage 1 first, then stage 2, each by epoch.
+pub fn snapshots(dir: &Path, stages: &[SnapshotStage], from_epoch: usize) -> anyhow::Result<Vec<PathBuf>> {
+    let mut found: Vec<(SnapshotStage, usize, PathBuf)> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(Result::ok)
+        .filter_map(|e| {
+            let (stage, epoch) = parse_snapshot(&e.file_name().to_string_lossy())?;
+            (stages.contains(&stage) && epoch >= from_epoch).then(|| (stage, epoch, e.path()))
+        })
+        .collect();
+    found.sort();
+    Ok(found.into_iter().map(|(_, _, p)| p).collect())
+}
+
 /// One candidate's validation figures.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Scored {
@@ -180,6 +228,20 @@ mod tests {
 
     fn s(mean_tsr: f64, mean_cr: f64) -> Scored {
         Scored { path: PathBuf::from("x"), tsr: vec![mean_tsr], cr: vec![mean_cr], mean_tsr, mean_cr }
+    }
+
+    #[test]
+    fn snapshot_names_round_trip_and_other_files_are_none() {
+        for stage in [SnapshotStage::Pretrain, SnapshotStage::Rl] {
+            for epoch in [1, 12, 120] {
+                assert_eq!(parse_snapshot(&snapshot_name(stage, epoch)), Some((stage, epoch)));
+            }
+        }
+        assert_eq!(snapshot_name(SnapshotStage::Pretrain, 12), "pretrain-epoch-012.safetensors");
+        assert_eq!(snapshot_name(SnapshotStage::Rl, 3), "epoch-003.safetensors");
+        for other in ["checkpoint.safetensors", "epoch-003.json", "pretrain.safetensors", "epoch-x.safetensors"] {
+            assert_eq!(parse_snapshot(other), None, "{other}");
+        }
     }
 
     #[test]

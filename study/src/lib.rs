@@ -24,9 +24,10 @@
 use anyhow::Context;
 use seg_eval::report::Table;
 use seg_policy::eval::{EVAL_SEED, EvalOptions, EvalRun, OOD_SLOTS, Split, check_disjoint, render_episodes};
+use seg_policy::select::{SnapshotStage, snapshots};
 use seg_train::Algo;
 use seg_train::config::TrainConfig;
-use seg_train::fit::{FitOptions, fit};
+use seg_train::fit::{FitOptions, FitSummary, fit};
 use seg_world::{SLOT_COUNT, TaskType};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -183,12 +184,16 @@ fn one() -> usize {
     1
 }
 
+/// The machine's cores (1 if unknown).
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
+}
+
 impl TrainSettings {
     /// The training processes at once: `parallel`, 0 meaning one per core, at most one
     /// per method.
     pub fn parallel_processes(&self) -> usize {
-        let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
-        if self.parallel == 0 { cores } else { self.parallel }.min(self.algos.len()).max(1)
+        if self.parallel == 0 { cores() } else { self.parallel }.min(self.algos.len()).max(1)
     }
 }
 
@@ -336,15 +341,15 @@ impl Layout {
     pub fn train(&self, algo: Algo) -> PathBuf {
         self.out.join("train").join(algo.name())
     }
-    /// The shared stage 1 run when stage 1 is selected on validation episodes.
+    /// The shared stage 1 run every method's stage 2 starts from.
     pub fn stage1(&self) -> PathBuf {
         self.out.join("train").join("stage1")
     }
-    /// The checkpoint a method is evaluated with: its selected snapshot if it has one,
-    /// else its run folder (the last epoch).
-    pub fn policy(&self, algo: Algo) -> PathBuf {
-        let selected = self.train(algo).join("selected");
-        if selected.join("checkpoint.safetensors").is_file() { selected } else { self.train(algo) }
+    /// The checkpoint a method is evaluated with: its snapshot chosen on validation
+    /// episodes when `select` chooses stage 2 snapshots, else its run folder (the last
+    /// epoch).
+    pub fn policy(&self, algo: Algo, select: &SelectSettings) -> PathBuf {
+        if select.rl_from_epoch > 0 { self.train(algo).join("selected") } else { self.train(algo) }
     }
     /// A method's (or `expert`'s) evaluation folder.
     pub fn eval(&self, method: &str) -> PathBuf {
@@ -453,8 +458,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
             .status()
             .context("running seg-launch")?;
         let text = std::fs::read_to_string(&log_path).unwrap_or_default();
-        let tail: Vec<&str> = text.lines().rev().take(if status.success() { 7 } else { 40 }).collect();
-        for line in tail.iter().rev() {
+        for line in last_lines(&text, if status.success() { 7 } else { 40 }) {
             eprintln!("    {line}");
         }
         anyhow::ensure!(
@@ -480,16 +484,14 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         record("dataset".into(), t.elapsed().as_secs_f64())?;
         done("dataset", t);
     }
+    // Evaluation (and validation) worker threads.
+    let jobs = if cfg.eval.jobs == 0 { cores() } else { cfg.eval.jobs };
     let eval_opts = |method: Option<String>, record: bool| EvalOptions {
         types: cfg.eval.types.clone(),
         split: Split::All,
         episodes_per_cell: cfg.eval.episodes_per_cell,
         seed: EVAL_SEED,
-        jobs: if cfg.eval.jobs == 0 {
-            std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
-        } else {
-            cfg.eval.jobs
-        },
+        jobs,
         record,
         method,
         executor: None,
@@ -515,17 +517,11 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
     // 4. train.
     let first = cfg.train.algos[0];
     let sel = &cfg.train.select;
-    let jobs = if cfg.eval.jobs == 0 {
-        std::thread::available_parallelism().map_or(1, std::num::NonZero::get)
-    } else {
-        cfg.eval.jobs
-    };
     let val_opts = seg_policy::select::validation_options(&cfg.eval.types, sel.episodes_per_cell, jobs);
     check_disjoint(&val_opts.specs(), &ds_seeds)?;
-    let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
     let parallel = cfg.train.parallel_processes();
     // libtorch threads per training process: `threads`, else the cores shared out.
-    let threads = if cfg.train.threads == 0 { (cores / parallel).max(1) } else { cfg.train.threads };
+    let threads = if cfg.train.threads == 0 { (cores() / parallel).max(1) } else { cfg.train.threads };
     let base_sets = |epochs_rl: usize, threads: usize| -> Vec<String> {
         let mut sets = vec![
             format!("epochs_bc={}", cfg.train.epochs_bc),
@@ -544,7 +540,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
     } else {
         if !l.stage1().join("summary.json").is_file() {
             let t = stage("train stage 1 (BC pretraining of the encoder and action head)");
-            let mut sets = base_sets(0, if cfg.train.threads == 0 { cores } else { cfg.train.threads });
+            let mut sets = base_sets(0, if cfg.train.threads == 0 { cores() } else { cfg.train.threads });
             if sel.bc_from_epoch > 0 {
                 sets.push("checkpoint_every_epoch=true".into());
             }
@@ -566,7 +562,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         }
         if sel.bc_from_epoch > 0 {
             let t = stage("choose stage 1 on validation episodes");
-            let ckpts = snapshots(&l.stage1(), "pretrain-epoch-", sel.bc_from_epoch)?;
+            let ckpts = snapshots(&l.stage1(), &[SnapshotStage::Pretrain], sel.bc_from_epoch)?;
             let chosen = choose(&ckpts, &val_opts)?;
             seg_policy::select::write_selection(&l.stage1().join("selected"), &chosen)?;
             record("select stage 1".into(), t.elapsed().as_secs_f64())?;
@@ -599,7 +595,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
     }
     if !todo.is_empty() {
         // Longest first, so that the processes end close together.
-        let per_epoch = steps_per_epoch_of(&l.stage1()).unwrap_or(1);
+        let per_epoch = FitSummary::read(&l.stage1()).map_or(1, |s| s.steps_per_epoch);
         longest_first(&mut todo, per_epoch * cfg.train.epochs_rl as u64);
         let names: Vec<&str> = todo.iter().map(|j| j.algo.name()).collect();
         let t = stage(&format!(
@@ -618,10 +614,10 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         let dir = l.train(algo);
         if sel.rl_from_epoch > 0 && !dir.join("selected").join("selection.json").is_file() {
             let t = stage(&format!("choose {} on validation episodes", algo.name()));
-            let mut ckpts = snapshots(&dir, "epoch-", sel.rl_from_epoch)?;
+            let mut ckpts = snapshots(&dir, &[SnapshotStage::Rl], sel.rl_from_epoch)?;
             if ckpts.is_empty() {
                 // Fewer epochs than `rl_from_epoch`: the last one.
-                ckpts = snapshots(&dir, "epoch-", 1)?.last().cloned().into_iter().collect();
+                ckpts = snapshots(&dir, &[SnapshotStage::Rl], 1)?.last().cloned().into_iter().collect();
             }
             anyhow::ensure!(!ckpts.is_empty(), "{}: no stage 2 snapshot to choose from", dir.display());
             let chosen = choose(&ckpts, &val_opts)?;
@@ -639,7 +635,8 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
             continue;
         }
         let t = stage(&format!("eval {}", algo.name()));
-        let run = seg_policy::evaluate(&l.policy(algo), &eval_opts(Some(algo.name().to_owned()), false), &|_, _| {})?;
+        let run =
+            seg_policy::evaluate(&l.policy(algo, sel), &eval_opts(Some(algo.name().to_owned()), false), &|_, _| {})?;
         let tables = run.tables(&cfg.eval.types, Split::All);
         seg_policy::cli::write_outputs(&dir, &run, &tables)?;
         eprintln!("    {}", run.times.summary());
@@ -657,7 +654,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         eprintln!("==> figures: done before");
     } else {
         let t = stage("figures");
-        let mut driver = seg_policy::PolicyDriver::load(&l.policy(first))?;
+        let mut driver = seg_policy::PolicyDriver::load(&l.policy(first, sel))?;
         let lidar = seg_lidar::Lidar::new(seg_lidar::LidarConfig::default())?;
         for (task, slot) in todo {
             // Episode 0 of the cell: the same scenario as the evaluation's.
@@ -706,25 +703,14 @@ fn slot_list(slots: &[u8]) -> String {
         .join(", ")
 }
 
-/// The per-epoch snapshots `{prefix}NNN.safetensors` of a run folder from epoch `from`
-/// on, by epoch.
-fn snapshots(dir: &Path, prefix: &str, from: usize) -> anyhow::Result<Vec<PathBuf>> {
-    let mut out: Vec<(usize, PathBuf)> = std::fs::read_dir(dir)
-        .with_context(|| format!("reading {}", dir.display()))?
-        .filter_map(Result::ok)
-        .filter_map(|e| {
-            let name = e.file_name().to_string_lossy().into_owned();
-            let epoch: usize = name.strip_prefix(prefix)?.strip_suffix(".safetensors")?.parse().ok()?;
-            (epoch >= from).then(|| (epoch, e.path()))
-        })
-        .collect();
-    out.sort();
-    Ok(out.into_iter().map(|(_, p)| p).collect())
+/// The last `n` lines of `text`, in order.
+fn last_lines(text: &str, n: usize) -> Vec<&str> {
+    let lines: Vec<&str> = text.lines().collect();
+    lines[lines.len().saturating_sub(n)..].to_vec()
 }
 
 /// [`seg_policy::select::select`] with a progress line per candidate.
 fn choose(ckpts: &[PathBuf], opts: &EvalOptions) -> anyhow::Result<seg_policy::select::Selection> {
-    anyhow::ensure!(!ckpts.is_empty(), "no snapshot to choose from");
     let sel = seg_policy::select::select(ckpts, opts, &|s| {
         let tsr: Vec<String> = s.tsr.iter().map(|x| format!("{:.1}", 100.0 * x)).collect();
         let name = s.path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
@@ -802,18 +788,17 @@ fn run_fits(exe: &Path, jobs: Vec<FitJob>, parallel: usize) -> anyhow::Result<Ve
             let (job, _, t) = running.swap_remove(i);
             let secs = t.elapsed().as_secs_f64();
             if status.success() {
-                let steps = stage2_steps(&job.out).map(|n| format!("{n} stage 2 steps, ")).unwrap_or_default();
+                let steps =
+                    FitSummary::read(&job.out).map(|s| format!("{} stage 2 steps, ", s.steps_rl)).unwrap_or_default();
                 eprintln!("    {}: done ({steps}{secs:.1} s)", job.algo.name());
                 finished.push((job.algo, secs));
             } else {
                 let text = std::fs::read_to_string(job.log()).unwrap_or_default();
-                let tail: Vec<&str> = text.lines().rev().take(20).collect();
-                let tail: Vec<&str> = tail.into_iter().rev().collect();
                 failed.push(format!(
                     "{} ({status}); the end of {}:\n{}",
                     job.algo.name(),
                     job.log().display(),
-                    tail.join("\n")
+                    last_lines(&text, 20).join("\n")
                 ));
             }
         }
@@ -840,22 +825,6 @@ fn seconds_per_step(algo: Algo) -> f64 {
 fn longest_first(jobs: &mut [FitJob], full_steps: u64) {
     let cost = |j: &FitJob| seconds_per_step(j.algo) * j.max_steps.unwrap_or(full_steps).min(full_steps.max(1)) as f64;
     jobs.sort_by(|a, b| cost(b).total_cmp(&cost(a)));
-}
-
-/// The gradient steps per epoch of a finished run (its `summary.json`).
-fn steps_per_epoch_of(dir: &Path) -> anyhow::Result<u64> {
-    let p = dir.join("summary.json");
-    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-    let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
-    v["steps_per_epoch"].as_u64().with_context(|| format!("{}: no steps_per_epoch", p.display()))
-}
-
-/// The stage 2 steps of a finished training run (its `summary.json`).
-fn stage2_steps(dir: &Path) -> anyhow::Result<u64> {
-    let p = dir.join("summary.json");
-    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-    let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
-    v["steps_rl"].as_u64().with_context(|| format!("{}: no steps_rl", p.display()))
 }
 
 /// The paper's two qualitative episodes: type ii on S15, type iii on S11.
@@ -1393,11 +1362,18 @@ mod tests {
         for algo in [Algo::Cql, Algo::Bc] {
             let s = read(&l.train(algo).join("selected"));
             assert_eq!(names(&s), ["epoch-002.safetensors", "epoch-003.safetensors"], "{algo:?}");
-            assert_eq!(l.policy(algo), l.train(algo).join("selected"));
-            assert_eq!(bytes(&l.policy(algo).join("checkpoint.safetensors")), bytes(&s.chosen().path));
+            assert_eq!(l.policy(algo, &cfg.train.select), l.train(algo).join("selected"));
+            assert_eq!(
+                bytes(&l.policy(algo, &cfg.train.select).join("checkpoint.safetensors")),
+                bytes(&s.chosen().path)
+            );
             // Stage 2 started from the chosen stage 1 (no stage 1 of its own).
             assert!(!l.train(algo).join("pretrain.safetensors").exists(), "{algo:?} trained its own stage 1");
-            assert_eq!(stage2_steps(&l.train(algo)).unwrap(), 3 * 5, "{algo:?}: 3 epochs of 320 / 64 steps");
+            assert_eq!(
+                FitSummary::read(&l.train(algo)).unwrap().steps_rl,
+                3 * 5,
+                "{algo:?}: 3 epochs of 320 / 64 steps"
+            );
         }
         assert!(report.contains("Checkpoints chosen on validation episodes"), "{report}");
         assert!(report.contains("- stage 1 (shared): `pretrain-epoch-00"), "{report}");
@@ -1481,15 +1457,34 @@ mod tests {
                 }
             }
         }
-        // The aim line names the first method's lowest cell.
-        assert!(text.contains("Ours (CQL): TSR of at least 90 % in every cell of both splits: **"), "{text}");
+        // The aim line names the first method's lowest cell, from the evaluation's tables.
+        let mut lowest: Option<(f64, TaskType, String)> = None;
+        for stem in ["id", "ood"] {
+            let t: Table =
+                serde_json::from_str(&std::fs::read_to_string(out.join(format!("eval/cql/eval-{stem}.json"))).unwrap())
+                    .unwrap();
+            for r in &t.rows {
+                if lowest.as_ref().is_none_or(|(v, _, _)| r.metrics.tsr < *v) {
+                    lowest = Some((r.metrics.tsr, r.task_type, t.split.clone()));
+                }
+            }
+        }
+        let (tsr, task, split) = lowest.unwrap();
+        let slots: Vec<String> = split.split(',').map(|x| format!("S{x}")).collect();
+        let line = format!(
+            "Ours (CQL): TSR of at least 90 % in every cell of both splits: **{}** (lowest: type {task} on {{{}}}, {:.2} %).",
+            if tsr >= AIM_TSR { "yes" } else { "no" },
+            slots.join(", "),
+            100.0 * tsr
+        );
+        assert!(text.contains(&line), "{line}\n{text}");
         let expert = section_rows(&text, "The expert on the same episodes");
         assert_eq!(expert.len(), 6, "{text}");
         // No paper numbers beside the expert's (the paper has no expert row).
         assert!(expert.iter().all(|r| r.starts_with("| Expert (no noise) |") && r.matches('(').count() == 1), "{text}");
         // The cap of 4 steps holds for stage 1 and for each method's stage 2 (both start
         // from stage 1's checkpoint); the method after the first at most baseline_steps.
-        let steps = |m: &str| stage2_steps(&out.join("train").join(m)).unwrap();
+        let steps = |m: &str| FitSummary::read(&out.join("train").join(m)).unwrap().steps_rl;
         assert_eq!((steps("cql"), steps("bc")), (4, 3));
         let stage1: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(out.join("train/stage1/summary.json")).unwrap()).unwrap();

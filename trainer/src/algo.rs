@@ -679,18 +679,11 @@ impl Learner {
 
     /// Writes a checkpoint of the weights that [`Self::adopt_average`] would leave (the
     /// moving average where there is one); the learner is as before afterwards.
-    pub fn save_averaged(
-        &mut self,
-        path: &Path,
-        dataset: Option<DatasetRef>,
-        total_steps: u64,
-    ) -> Result<(), TrainError> {
+    pub fn save_averaged(&self, path: &Path, dataset: Option<DatasetRef>, total_steps: u64) -> Result<(), TrainError> {
         let Some(avg) = &self.average else { return self.save(path, dataset, total_steps) };
         avg.swap();
         let saved = self.save(path, dataset, total_steps);
-        if let Some(avg) = &self.average {
-            avg.swap();
-        }
+        avg.swap();
         saved
     }
 

@@ -24,7 +24,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use seg_nets::{Checkpoint, DatasetRef, Normaliser};
-use serde::Serialize;
+use seg_policy::select::{SnapshotStage, snapshot_name};
+use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -66,8 +67,8 @@ pub struct EpochRow {
     pub values: Vec<Option<f64>>,
 }
 
-/// What a run did.
-#[derive(Clone, Debug, Serialize)]
+/// What a run did (`summary.json` of its folder).
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct FitSummary {
     /// Algorithm name.
     pub algo: String,
@@ -93,6 +94,15 @@ pub struct FitSummary {
     pub final_metrics: std::collections::BTreeMap<String, f64>,
     /// The final checkpoint.
     pub checkpoint: PathBuf,
+}
+
+impl FitSummary {
+    /// The `summary.json` of the run folder `dir` (a finished `fit`).
+    pub fn read(dir: &Path) -> Result<Self, TrainError> {
+        let p = dir.join("summary.json");
+        let text = std::fs::read_to_string(&p).map_err(io_err(&p))?;
+        serde_json::from_str(&text).map_err(|e| TrainError::Other(format!("{}: {e}", p.display())))
+    }
 }
 
 #[derive(Default)]
@@ -179,7 +189,7 @@ impl Run<'_> {
         learner: &mut Learner,
         name: &str,
         steps: u64,
-        mut on_epoch: impl FnMut(&mut Learner, usize) -> Result<(), TrainError>,
+        mut on_epoch: impl FnMut(&Learner, usize) -> Result<(), TrainError>,
     ) -> Result<f64, TrainError> {
         let t0 = Instant::now();
         let pb = if self.progress { ProgressBar::new(steps) } else { ProgressBar::hidden() };
@@ -329,11 +339,7 @@ pub fn fit(opts: &FitOptions) -> Result<FitSummary, TrainError> {
         let dref = dataset_ref.clone();
         let w = run.stage(&mut pre, "bc", steps_bc, |l, epoch| {
             if every {
-                l.save_averaged(
-                    &out.join(format!("pretrain-epoch-{epoch:03}.safetensors")),
-                    Some(dref.clone()),
-                    l.steps,
-                )?;
+                l.save_averaged(&out.join(snapshot_name(SnapshotStage::Pretrain, epoch)), Some(dref.clone()), l.steps)?;
             }
             Ok(())
         })?;
@@ -353,7 +359,7 @@ pub fn fit(opts: &FitOptions) -> Result<FitSummary, TrainError> {
     let wall_rl_s = run.stage(&mut learner, name, steps_rl, |l, epoch| {
         if every {
             let steps = steps_before + l.steps;
-            l.save_averaged(&out.join(format!("epoch-{epoch:03}.safetensors")), Some(dref.clone()), steps)?;
+            l.save_averaged(&out.join(snapshot_name(SnapshotStage::Rl, epoch)), Some(dref.clone()), steps)?;
         }
         Ok(())
     })?;
