@@ -145,7 +145,8 @@ impl BagInfo {
             if let Some((a, b)) = f.time_range() {
                 start = Some(start.map_or(a, |s| s.min(a)));
                 end = Some(end.map_or(b, |e| e.max(b)));
-                duration_s += secs(b - a);
+                // A summary may say the last message came before the first.
+                duration_s += secs(b.saturating_sub(a));
             }
             files.push(FileRow {
                 path: f.path().display().to_string(),
@@ -169,7 +170,11 @@ impl BagInfo {
                 count: t.count,
             })
             .collect();
-        let malformed = topics.iter().filter(|t| t.topic.starts_with(MALFORMED_PREFIX)).map(|t| t.count).sum();
+        let malformed = topics
+            .iter()
+            .filter(|t| t.topic.starts_with(MALFORMED_PREFIX))
+            .map(|t| t.count)
+            .fold(0, u64::saturating_add);
 
         let mut episodes: Vec<EpisodeRow> = Vec::new();
         let mut bad_episode_events = 0;

@@ -21,6 +21,7 @@
 
 pub mod error;
 pub mod info;
+mod lengths;
 pub mod reader;
 pub mod recover;
 pub mod scan;

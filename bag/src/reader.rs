@@ -85,6 +85,9 @@ impl BagFile {
         if magic[..head] != mcap::MAGIC[..head] {
             return Err(BagError::NotMcap { path: path.to_owned() });
         }
+        if let Err(e) = check_summary_lengths(&mut file, len) {
+            return Self::from_walk(path, &format!("its summary cannot be read ({e})"));
+        }
         match read_summary(&mut file, len) {
             Ok(Some(summary)) if usable(&summary) => Ok(Self::from_summary(path, file, summary)),
             Ok(_) => Self::from_walk(path, "it has no summary (an unfinalised recording?)"),
@@ -215,9 +218,9 @@ impl BagFile {
         &self.counts
     }
 
-    /// Number of messages.
+    /// Number of messages (saturating: a summary's counts are whatever the file says).
     pub fn message_count(&self) -> u64 {
-        self.counts.values().sum()
+        self.counts.values().fold(0, |a, b| a.saturating_add(*b))
     }
 
     /// Log time of the first and last message (ns).
@@ -283,6 +286,55 @@ fn read_summary(file: &mut File, len: u64) -> Result<Option<mcap::Summary>, mcap
     Ok(reader.finish())
 }
 
+/// Checks the lengths of every record of the summary section (see [`crate::lengths`])
+/// before the mcap crate's summary reader parses them: the records from the footer's
+/// `summary_start` on, as that reader walks them, up to the footer. A summary section
+/// with a chunk in it (the reader would unpack it) or with a record that crosses the end
+/// of the file is refused too. A file without a valid footer passes: the summary reader
+/// rejects it.
+fn check_summary_lengths(file: &mut File, len: u64) -> Result<(), String> {
+    use mcap::records::op;
+    // Footer record (opcode, length, 20 bytes) and the end magic.
+    const TAIL: u64 = 1 + 8 + 20 + 8;
+    if len < TAIL + 8 {
+        return Ok(());
+    }
+    let mut tail = [0u8; TAIL as usize];
+    file.seek(SeekFrom::Start(len - TAIL)).map_err(|e| e.to_string())?;
+    file.read_exact(&mut tail).map_err(|e| e.to_string())?;
+    if tail[0] != op::FOOTER || tail[29..] != mcap::MAGIC[..] {
+        return Ok(());
+    }
+    let summary_start = u64::from_le_bytes(tail[9..17].try_into().unwrap_or_default());
+    if summary_start == 0 || summary_start >= len {
+        return Ok(());
+    }
+    let mut section = vec![0u8; usize::try_from(len - summary_start).map_err(|e| e.to_string())?];
+    file.seek(SeekFrom::Start(summary_start)).map_err(|e| e.to_string())?;
+    file.read_exact(&mut section).map_err(|e| e.to_string())?;
+    let mut at = 0usize;
+    while let Some(head) = section.get(at..at + 9) {
+        let opcode = head[0];
+        if opcode == op::FOOTER {
+            break;
+        }
+        let n = u64::from_le_bytes(head[1..9].try_into().unwrap_or_default());
+        let Some(body) = usize::try_from(n).ok().and_then(|n| section.get(at + 9..(at + 9).checked_add(n)?)) else {
+            return Err(format!(
+                "the {} record at byte {} of the summary section ({n} bytes) crosses the end of the file",
+                crate::recover::opcode_name(opcode),
+                summary_start + at as u64
+            ));
+        };
+        if opcode == op::CHUNK {
+            return Err(format!("the summary section holds a chunk at byte {}", summary_start + at as u64));
+        }
+        crate::lengths::check(opcode, body).map_err(|e| e.to_string())?;
+        at += 9 + body.len();
+    }
+    Ok(())
+}
+
 /// The profile of the header record (right after the magic).
 fn read_profile(file: &mut File) -> Option<String> {
     let mut head = [0u8; 9];
@@ -294,7 +346,7 @@ fn read_profile(file: &mut File) -> Option<String> {
     let len = u64::from_le_bytes(head[1..9].try_into().ok()?);
     let mut body = vec![0u8; usize::try_from(len.min(1 << 16)).ok()?];
     file.read_exact(&mut body).ok()?;
-    match mcap::parse_record(head[0], &body).ok()? {
+    match crate::lengths::parse_record(head[0], &body).ok()? {
         Record::Header(h) => Some(h.profile),
         _ => None,
     }
@@ -302,11 +354,17 @@ fn read_profile(file: &mut File) -> Option<String> {
 
 /// The metadata record at `offset` (`length` bytes, opcode and length included).
 fn read_record(file: &mut File, offset: u64, length: u64) -> Result<Option<mcap::records::Metadata>, mcap::McapError> {
+    if offset.checked_add(length).is_none_or(|end| end > file.metadata().map_or(0, |m| m.len())) {
+        return Err(mcap::McapError::BadIndex);
+    }
     file.seek(SeekFrom::Start(offset))?;
     let mut buf = vec![0u8; usize::try_from(length).unwrap_or(usize::MAX).min(64 << 20)];
     file.read_exact(&mut buf)?;
     if buf.len() < 9 {
         return Ok(None);
+    }
+    if crate::lengths::check(buf[0], &buf[9..]).is_err() {
+        return Err(mcap::McapError::BadIndex);
     }
     match mcap::parse_record(buf[0], &buf[9..])? {
         Record::Metadata(m) => Ok(Some(m)),
@@ -441,7 +499,7 @@ impl Bag {
                     t.type_names.push(ty.to_owned());
                 }
                 t.has_schema &= c.type_name.is_some();
-                t.count += file.counts.get(&c.id).copied().unwrap_or(0);
+                t.count = t.count.saturating_add(file.counts.get(&c.id).copied().unwrap_or(0));
             }
         }
         out.into_values().collect()
@@ -449,7 +507,7 @@ impl Bag {
 
     /// Number of messages.
     pub fn message_count(&self) -> u64 {
-        self.files.iter().map(BagFile::message_count).sum()
+        self.files.iter().map(BagFile::message_count).fold(0, u64::saturating_add)
     }
 
     /// Metadata records of every file, in order.
@@ -532,6 +590,8 @@ impl std::fmt::Debug for Messages<'_> {
 struct Cursor<'a> {
     file: &'a BagFile,
     handle: File,
+    /// Size of the file (a chunk index may point past its end).
+    len: u64,
     reader: IndexedReader,
     channel_ids: Option<BTreeSet<u16>>,
     buf: Vec<u8>,
@@ -548,7 +608,10 @@ impl<'a> Messages<'a> {
     fn open_cursor(&self, file: &'a BagFile) -> Result<Cursor<'a>, BagError> {
         let handle =
             File::open(&*file.path).map_err(|source| BagError::Open { path: file.path.to_path_buf(), source })?;
-        let mut options = IndexedReaderOptions::new().with_order(ReadOrder::LogTime);
+        let len = handle.metadata().map_err(|e| BagError::io(&*file.path, e))?.len();
+        let mut options = IndexedReaderOptions::new()
+            .with_order(ReadOrder::LogTime)
+            .with_record_length_limit(crate::scan::MAX_RECORD_BYTES);
         let channel_ids = self.topics.as_ref().map(|topics| {
             file.channels.values().filter(|c| topics.contains(&c.topic)).map(|c| c.id).collect::<BTreeSet<u16>>()
         });
@@ -560,6 +623,7 @@ impl<'a> Messages<'a> {
         Ok(Cursor {
             file,
             handle,
+            len,
             reader,
             channel_ids,
             buf: Vec::new(),
@@ -593,6 +657,9 @@ impl Cursor<'_> {
         while let Some(event) = self.reader.next_event() {
             match event.map_err(|e| BagError::mcap(&**path, e))? {
                 IndexedReadEvent::ReadChunkRequest { offset, length } => {
+                    if offset.checked_add(length as u64).is_none_or(|end| end > self.len) {
+                        return Err(BagError::mcap(&**path, mcap::McapError::BadChunkStartOffset(offset)));
+                    }
                     self.buf.resize(length, 0);
                     self.handle.seek(SeekFrom::Start(offset)).map_err(|e| BagError::io(&**path, e))?;
                     self.handle.read_exact(&mut self.buf).map_err(|e| BagError::io(&**path, e))?;

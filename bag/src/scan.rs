@@ -157,10 +157,10 @@ pub fn walk(path: &Path, mut visit: impl FnMut(Item<'_>) -> Result<(), BagError>
             report.end = WalkEnd::Complete;
             break;
         }
-        let record = match mcap::parse_record(opcode, &body) {
+        let record = match crate::lengths::parse_record(opcode, &body) {
             Ok(record) => record,
-            Err(e) => {
-                report.end = WalkEnd::BadRecord { opcode, error: e.to_string() };
+            Err(error) => {
+                report.end = WalkEnd::BadRecord { opcode, error };
                 break;
             }
         };
@@ -177,7 +177,7 @@ pub fn walk(path: &Path, mut visit: impl FnMut(Item<'_>) -> Result<(), BagError>
                     compressed_size: header.compressed_size,
                     uncompressed_size: header.uncompressed_size,
                 };
-                match chunk_records(header, &data) {
+                match chunk_records(&body, &header, &data) {
                     Ok(records) => {
                         for record in records {
                             links.visit(record, true, &mut report, &mut visit)?;
@@ -187,7 +187,7 @@ pub fn walk(path: &Path, mut visit: impl FnMut(Item<'_>) -> Result<(), BagError>
                     }
                     Err(e) => {
                         tracing::warn!("{}: dropping the chunk at byte {offset}: {e}", path.display());
-                        report.bad_chunks.push((offset, e.to_string()));
+                        report.bad_chunks.push((offset, e));
                     }
                 }
             }
@@ -198,13 +198,65 @@ pub fn walk(path: &Path, mut visit: impl FnMut(Item<'_>) -> Result<(), BagError>
     Ok(report)
 }
 
-/// Decompresses a chunk and parses all its records, checking its CRC; all or nothing.
-fn chunk_records(header: records::ChunkHeader, data: &[u8]) -> Result<Vec<Record<'static>>, mcap::McapError> {
+/// Largest chunk (uncompressed) and record this crate reads: far above what any writer
+/// makes (the recorder's chunks are about 512 KiB), far below what a corrupt length field
+/// could make a reader reserve.
+pub const MAX_RECORD_BYTES: usize = 256 << 20;
+
+/// Decompresses a chunk (its record `body`) and parses all its records, checking its CRC
+/// and every record's lengths ([`crate::lengths`]); all or nothing.
+///
+/// The mcap crate's linear reader does the decompression and yields the raw records (a
+/// `ChunkReader` would parse them unchecked); it is fed the chunk record alone, and never
+/// more bytes than there are, with records limited to the chunk's uncompressed size. The
+/// records of an uncompressed chunk must end inside it (the linear reader's count of
+/// what is left underflows otherwise).
+fn chunk_records(body: &[u8], header: &records::ChunkHeader, data: &[u8]) -> Result<Vec<Record<'static>>, String> {
+    use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    if header.compression.is_empty() {
+        crate::lengths::check_framing(data)?;
+    }
+    let limit = usize::try_from(header.uncompressed_size).unwrap_or(usize::MAX).min(MAX_RECORD_BYTES);
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_start_magic(true)
+            .with_skip_end_magic(true)
+            .with_emit_chunks(false)
+            .with_validate_chunk_crcs(true)
+            .with_record_length_limit(limit.max(MAX_CHUNK_HEADER)),
+    );
+    let mut head = vec![op::CHUNK];
+    head.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    let mut input = head.chain(body);
     let mut out = Vec::new();
-    for record in mcap::read::ChunkReader::new(header, data)? {
-        out.push(record?.into_owned());
+    while let Some(event) = reader.next_event() {
+        match event.map_err(|e| e.to_string())? {
+            LinearReadEvent::ReadRequest(n) => {
+                let buf = reader.insert(n.min(RECORD_HEADER as usize + body.len()));
+                let got = read_all(&mut input, buf).map_err(|e| e.to_string())?;
+                reader.notify_read(got);
+            }
+            LinearReadEvent::Record { opcode, data } => {
+                out.push(crate::lengths::parse_record(opcode, data)?.into_owned());
+            }
+        }
     }
     Ok(out)
+}
+
+/// Room for a chunk header with a short compression name, whatever the chunk's size.
+const MAX_CHUNK_HEADER: usize = 4096;
+
+/// Reads as much of `buf` as `r` holds.
+fn read_all(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut got = 0;
+    while got < buf.len() {
+        match r.read(&mut buf[got..])? {
+            0 => break,
+            n => got += n,
+        }
+    }
+    Ok(got)
 }
 
 /// Schemas and channels seen so far, to link messages to their channel.
