@@ -156,9 +156,11 @@ pub fn assemble<S: BuildHasher>(
         .map_err(|e| reject(DropReason::BadScenario, format!("START scenario: {e}")))?;
     let has_ov = scenario.ov_start.is_some();
 
-    // Every per-tick message, exactly once.
-    let mut ticks: Vec<TickMsgs> = Vec::with_capacity(k_ticks as usize);
-    let mut tick_scans: Vec<RecordedScan> = Vec::with_capacity(k_ticks as usize + 1);
+    // Every per-tick message, exactly once. END's count is the file's word: reserve no
+    // more than the ticks recorded (a corrupt count of 4e9 reserved terabytes).
+    let reserve = (k_ticks as usize).min(msgs.ticks.len());
+    let mut ticks: Vec<TickMsgs> = Vec::with_capacity(reserve);
+    let mut tick_scans: Vec<RecordedScan> = Vec::with_capacity(reserve + 1);
     let mut by_tick = msgs.ticks;
     for k in 0..k_ticks {
         let t = by_tick.remove(&k).ok_or_else(|| missing(k, EGO_STATE))?;

@@ -558,3 +558,24 @@ fn builds_the_committed_sample_recording() {
     let ds = Dataset::load(&file).unwrap();
     assert_eq!(ds.len(), out.meta.transitions);
 }
+
+/// Found by seg-fuzz (target `dataset-build`): an END event with a corrupt tick count
+/// (4e9) made `assemble` reserve room for that many ticks, terabytes, before it found
+/// the first missing one; the allocation failed and aborted the builder.
+#[test]
+fn regression_dataset_end_event_with_huge_tick_count() {
+    use super::episode::assemble;
+    use super::read::EpisodeMsgs;
+    let scenario = seg_msgs::Scenario { task_type: seg_msgs::Scenario::TASK_TYPE_I, ..Default::default() };
+    let start = EpisodeEvent { kind: EpisodeEvent::KIND_START, scenario, ..Default::default() };
+    let end = EpisodeEvent {
+        kind: EpisodeEvent::KIND_END,
+        outcome: EpisodeEvent::OUTCOME_SUCCESS,
+        ticks: u32::MAX,
+        ..start.clone()
+    };
+    let msgs = EpisodeMsgs { starts: vec![start], ends: vec![end], ticks: std::collections::BTreeMap::new() };
+    let r = assemble(0, msgs, &mut std::collections::HashMap::new(), &DatasetConfig::default()).unwrap_err();
+    assert_eq!(r.reason, DropReason::MissingMessage);
+    assert!(r.detail.contains("tick 0"), "{}", r.detail);
+}
