@@ -74,31 +74,11 @@ pub const ADAPTATIONS: &[(&str, &str)] = &[
          stage 1 head",
     ),
     (
-        "cql.bc_alpha=2.5",
-        "CQL's actor keeps a BC term (TD3-BC's form, lambda = 2.5 / mean|Q|): without it the actor drifts from the \
-         expert's actions where the critics are unsure",
-    ),
-    (
         "sampling.near_target_m=8",
         "transitions within 8 m of the target are drawn more often (with the next key): the manoeuvre into the slot is a \
          small share of the ticks and the one that needs precision",
     ),
     ("sampling.near_target_weight=4", "the weight of those transitions"),
-];
-
-/// The reward constants the presets choose (the paper leaves them open).
-pub const DATASET_ADAPTATIONS: &[(&str, &str)] = &[
-    ("reward.eps_action=0.15", "the unsafe-action penalty applies from 0.15 away from a* (a deviation of one atom)"),
-    ("reward.c_unsafe=5", "the unsafe-action penalty's weight"),
-];
-
-fn strings(sets: &[(&str, &str)]) -> Vec<String> {
-    sets.iter().map(|(s, _)| (*s).to_owned()).collect()
-}
-
-/// The main job's settings beyond [`ADAPTATIONS`] (docs/findings/2026-12-22-learning-gap.md,
-/// rows 28-40), each with its reason.
-pub const QUICK_ADAPTATIONS: &[(&str, &str)] = &[
     (
         "bc.loss=squared-error",
         "stage 1 regresses the squared error, so the rare large corrections (a stop, a gear change) weigh more",
@@ -122,13 +102,32 @@ pub const QUICK_ADAPTATIONS: &[(&str, &str)] = &[
     ),
 ];
 
+/// The reward constants the presets choose (the paper leaves them open).
+pub const DATASET_ADAPTATIONS: &[(&str, &str)] = &[
+    ("reward.eps_action=0.15", "the unsafe-action penalty applies from 0.15 away from a* (a deviation of one atom)"),
+    ("reward.c_unsafe=5", "the unsafe-action penalty's weight"),
+];
+
+/// The paper preset's settings beyond [`ADAPTATIONS`]: its data covers S15/S16 only.
+pub const PAPER_ADAPTATIONS: &[(&str, &str)] = &[(
+    "net.pose_scales_m=[1.0,4.0]",
+    "the heads also see the target pose near the car (tanh of the offsets at 1 m and 4 m scales): trained on S15/S16 \
+     only, the policy otherwise times its turn-in on what the lidar sees of the row's east end and turns in too late \
+     at S11/S12 (stage 1 alone, 48 episodes per cell: 44-77 % out of distribution without, 79-100 % with; findings \
+     rows 42-49)",
+)];
+
+fn strings(sets: &[(&str, &str)]) -> Vec<String> {
+    sets.iter().map(|(s, _)| (*s).to_owned()).collect()
+}
+
 /// The main job's aim for the first method's TSR in every (type, split) cell (issue 14).
 pub const AIM_TSR: f64 = 0.9;
 
 /// Why a `--set` of a preset is there, if it is one of [`ADAPTATIONS`],
-/// [`QUICK_ADAPTATIONS`] or [`DATASET_ADAPTATIONS`].
+/// [`PAPER_ADAPTATIONS`] or [`DATASET_ADAPTATIONS`].
 fn why(set: &str) -> Option<&'static str> {
-    ADAPTATIONS.iter().chain(QUICK_ADAPTATIONS).chain(DATASET_ADAPTATIONS).find(|(s, _)| *s == set).map(|(_, w)| *w)
+    ADAPTATIONS.iter().chain(PAPER_ADAPTATIONS).chain(DATASET_ADAPTATIONS).find(|(s, _)| *s == set).map(|(_, w)| *w)
 }
 
 /// Every slot of the lot but the out-of-distribution pair S11/S12: the wide collection
@@ -244,8 +243,11 @@ pub struct ReproduceConfig {
 
 impl ReproduceConfig {
     /// The paper's protocol: 100 episodes per task type on S15/S16 (epsilon 0.2), 20 + 80
-    /// epochs, five methods, with the adaptations of [`ADAPTATIONS`] (each named in the
-    /// report), evaluated on 120 episodes per (type, slot) cell.
+    /// epochs, five methods, with the adaptations of [`ADAPTATIONS`] and
+    /// [`PAPER_ADAPTATIONS`] (each named in the report); stage 1 trains once and its
+    /// snapshot of epochs 10..20 with the best validation success starts every method's
+    /// stage 2, which is evaluated at its last epoch; 120 evaluation episodes per (type,
+    /// slot) cell.
     pub fn paper() -> Self {
         Self {
             collect: CollectSettings { episodes_per_cell: 50, seed: 1, slots: paper_slots() },
@@ -258,8 +260,8 @@ impl ReproduceConfig {
                 baseline_steps: 0,
                 threads: 0,
                 parallel: 0,
-                sets: strings(ADAPTATIONS),
-                select: SelectSettings::default(),
+                sets: strings(ADAPTATIONS).into_iter().chain(strings(PAPER_ADAPTATIONS)).collect(),
+                select: SelectSettings { bc_from_epoch: 10, ..SelectSettings::default() },
             },
             eval: EvalSettings {
                 episodes_per_cell: seg_policy::eval::DEFAULT_EPISODES_PER_CELL,
@@ -276,7 +278,7 @@ impl ReproduceConfig {
     /// slot) cell (900 episodes, seed 7: `models/best`'s data). Stage 1 trains 16 epochs
     /// once, with a moving average of its weights, and the snapshot of epochs 8..16 with
     /// the best validation success starts every method's stage 2; CQL trains 10 epochs
-    /// ([`QUICK_ADAPTATIONS`]), the other methods at most 2,000 stage 2 gradient steps;
+    /// ([`ADAPTATIONS`]), the other methods at most 2,000 stage 2 gradient steps;
     /// each method is evaluated with its best stage 2 snapshot from epoch 3 on (after the
     /// actor's warm-up) on validation episodes (48 per task type, another base seed than
     /// the evaluation's); 40 evaluation episodes per cell (80 per task type and split);
@@ -289,7 +291,7 @@ impl ReproduceConfig {
         c.train.baseline_steps = 2000;
         c.train.threads = 0;
         c.train.parallel = 2;
-        c.train.sets.extend(strings(QUICK_ADAPTATIONS));
+        c.train.sets = strings(ADAPTATIONS);
         c.train.select = SelectSettings { bc_from_epoch: 8, rl_from_epoch: 3, ..SelectSettings::default() };
         c.eval.episodes_per_cell = 40;
         c
