@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Re-trains the committed checkpoints from scratch into runs/models/ (the same commands
 # that made models/best and models/paper/cql; see models/README.md). After
-# scripts/setup.sh. About 35 min on a 2-core machine (best: the main job, 13 min, and
-# its certification, 1 min; paper: collection 1 min, training 19 min, evaluation 1 min).
+# scripts/setup.sh. About 80 min on a 2-core machine (best: the main job, 13 min, and
+# its certification, 1 min; paper: the paper-size study of all five methods, 64 min,
+# and its CQL's certification, 1 min).
 #
 #   models/reproduce.sh            # both
 #   models/reproduce.sh best       # one of: best, paper
@@ -12,14 +13,6 @@ BIN=${CARGO_TARGET_DIR:-target}/debug
 OUT=runs/models
 mkdir -p "$OUT"
 which=${1:-all}
-# The reward's constants every model uses (the paper leaves them open).
-REWARD=(--set reward.eps_action=0.15 --set reward.c_unsafe=5)
-# The adaptations of the paper's method (study/src/lib.rs, ADAPTATIONS).
-ADAPT=(--set bc.target=proposal --set bc.lr=1e-3 --set executor=error-diffusion
-       --set sampling.near_target_m=8 --set sampling.near_target_weight=4
-       --set rl.actor_init=bc-head)
-RL_ADAPT=(--set rl.actor_warmup_steps=1000 --set cql.bc_alpha=2.5)
-
 if [ "$which" = all ] || [ "$which" = best ]; then
   # The main job (the study's --quick preset, study/README.md): 900 episodes, 10 per (type,
   # slot) on every slot but the held-out S11/S12, seed 7; stage 1 once, chosen on
@@ -43,11 +36,12 @@ PY
   "$BIN/seg-train" eval --ckpt "$OUT/best" --out "$OUT/best/eval"
 fi
 if [ "$which" = all ] || [ "$which" = paper ]; then
-  # The paper's data: 50 per (type, slot) on S15/S16, seed 1 (launch/collect.toml as shipped).
-  [ -f "$OUT/c300/collect.mcap" ] || "$BIN/seg-launch" launch/collect.toml --run-dir "$OUT/c300"
-  [ -f "$OUT/c300.safetensors" ] || "$BIN/seg-train" dataset "$OUT/c300/collect.mcap" --out "$OUT/c300.safetensors" "${REWARD[@]}"
-  # (Trained before the critic warm-up and CQL's BC term existed: without RL_ADAPT.)
-  "$BIN/seg-train" fit --algo cql --data "$OUT/c300.safetensors" --out "$OUT/paper-cql" \
-    --epochs-bc 20 --epochs-rl 80 --threads 2 "${ADAPT[@]}"
+  # The paper's protocol: the study's default preset (study/README.md): 300 episodes on
+  # S15/S16 (the noisy expert, epsilon 0.2, seed 1: launch/collect.toml as shipped),
+  # stage 1 20 epochs (its best snapshot of epochs 10..20 on validation episodes), every
+  # method's stage 2 80 epochs, evaluated at its last epoch. Its CQL is models/paper/cql.
+  "$BIN/seg-study" --out "$OUT/paper"
+  rm -rf "$OUT/paper-cql" && mkdir -p "$OUT/paper-cql"
+  cp "$OUT/paper/train/cql/"{checkpoint.safetensors,checkpoint.json,config.toml,metrics.csv,curves.png,summary.json} "$OUT/paper-cql/"
   "$BIN/seg-train" eval --ckpt "$OUT/paper-cql" --out "$OUT/paper-cql/eval"
 fi
