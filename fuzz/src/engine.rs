@@ -180,6 +180,14 @@ fn normalise_line(text: &str, out: &mut String) {
                 out.push_str("/_");
                 prev_alnum = false;
             }
+            c if c.is_ascii_alphanumeric() && !prev_alnum && hex_word(c, chars.clone()) => {
+                // A hex number (a CRC, a hash): `FEA31245`.
+                while chars.peek().is_some_and(char::is_ascii_alphanumeric) {
+                    chars.next();
+                }
+                out.push('#');
+                prev_alnum = true;
+            }
             c if c.is_ascii_digit() && !prev_alnum => {
                 while chars.peek().is_some_and(|d| d.is_ascii_alphanumeric() || *d == '.' || *d == '_') {
                     chars.next();
@@ -193,6 +201,23 @@ fn normalise_line(text: &str, out: &mut String) {
             }
         }
     }
+}
+
+/// Whether the word starting with `first` (then `rest`) is a hex number of 4 or more
+/// digits with at least one decimal digit.
+fn hex_word(first: char, rest: impl Iterator<Item = char>) -> bool {
+    if !first.is_ascii_hexdigit() {
+        return false;
+    }
+    let (mut len, mut digit) = (1, first.is_ascii_digit());
+    for c in rest.take_while(char::is_ascii_alphanumeric) {
+        if !c.is_ascii_hexdigit() {
+            return false;
+        }
+        digit |= c.is_ascii_digit();
+        len += 1;
+    }
+    len >= 4 && digit
 }
 
 /// Interesting byte values.
@@ -719,6 +744,10 @@ mod tests {
         );
         assert_eq!(normalise("unknown key `abc` in /tmp/x.toml: 3"), "unknown key `_` in /_: #");
         assert_eq!(normalise("no node `a`b` (nodes: x; or `graph`)"), "no node `_`)");
+        assert_eq!(
+            normalise("CRC failed (expected FFFF0000, got a72589a4), f64 u32 face"),
+            "CRC failed (expected #, got #), f64 u32 face"
+        );
         assert_eq!(normalise("\"quoted\" u32 [00, a3]"), "\"_\" u32 [_]");
         assert_eq!(
             normalise("TOML parse error at line 1, column 5\n  |\n1 | v = [1,\n  |     ^\ninvalid array"),
