@@ -245,6 +245,7 @@ fn fatal_with(current: Option<&Current>, what: &str, code: i32, context: &str) -
         }
     }
     let _ = err.flush();
+    crate::targets::remove_scratch_dir();
     std::process::exit(code);
 }
 

@@ -99,24 +99,28 @@ pub fn find(pattern: &str) -> Vec<&'static Target> {
 /// The folder for the files of the targets whose code under test reads paths: in
 /// `/dev/shm` where it exists (no disk writes), else the temp folder; one per process.
 pub fn scratch_dir() -> Result<&'static Path, String> {
-    static DIR: OnceLock<Result<PathBuf, String>> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let base = if Path::new("/dev/shm").is_dir() { PathBuf::from("/dev/shm") } else { std::env::temp_dir() };
-        let dir = base.join(format!("seg-fuzz-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).map_err(|e| format!("scratch folder {}: {e}", dir.display()))?;
-        Ok(dir)
-    })
-    .as_ref()
-    .map(PathBuf::as_path)
-    .map_err(Clone::clone)
+    SCRATCH
+        .get_or_init(|| {
+            let base = if Path::new("/dev/shm").is_dir() { PathBuf::from("/dev/shm") } else { std::env::temp_dir() };
+            let dir = base.join(format!("seg-fuzz-{}", std::process::id()));
+            std::fs::create_dir_all(&dir).map_err(|e| format!("scratch folder {}: {e}", dir.display()))?;
+            Ok(dir)
+        })
+        .as_ref()
+        .map(PathBuf::as_path)
+        .map_err(Clone::clone)
 }
 
-/// Removes the scratch folder (at the end of a run; the next write makes it again).
+/// Removes the scratch folder, if there is one (at the end of a run; the next write
+/// makes it again).
 pub fn remove_scratch_dir() {
-    if let Ok(dir) = scratch_dir() {
+    if let Some(Ok(dir)) = SCRATCH.get() {
         let _ = std::fs::remove_dir_all(dir);
     }
 }
+
+/// The scratch folder, once made.
+static SCRATCH: OnceLock<Result<PathBuf, String>> = OnceLock::new();
 
 /// `name` in the scratch folder, per thread (tests run targets on several threads).
 pub fn scratch_path(name: &str) -> Result<PathBuf, String> {
