@@ -546,8 +546,6 @@ fn find_cycle(deps: &[Vec<usize>], placed: &[bool], start: usize) -> Vec<usize> 
     }
 }
 
-/// Replaces `{var}` placeholders; an unknown `{word}` is an error (typo protection).
-/// Braces around anything that is not a lowercase word are left alone.
 /// [`substitute`] in every string of a node's params (nested tables and arrays too);
 /// `(key, message)` of each that fails goes to `errors`.
 fn substitute_params(table: &mut toml::Table, vars: &[(&str, &str)], key: &str, errors: &mut Vec<(String, String)>) {
@@ -571,28 +569,47 @@ fn substitute_params(table: &mut toml::Table, vars: &[(&str, &str)], key: &str, 
     }
 }
 
+/// Replaces `{var}` placeholders; an unknown `{word}` is an error (typo protection), and
+/// so is a result that still holds a placeholder. Braces around anything that is not a
+/// lowercase word are left alone.
 pub fn substitute(template: &str, vars: &[(&str, &str)]) -> Result<String, String> {
     let mut out = String::with_capacity(template.len());
     let mut rest = template;
-    while let Some(open) = rest.find('{') {
-        out.push_str(&rest[..open]);
-        let after = &rest[open + 1..];
-        let word_len = after.find(|c: char| !(c.is_ascii_lowercase() || c == '_')).unwrap_or(after.len());
-        if word_len > 0 && after[word_len..].starts_with('}') {
-            let word = &after[..word_len];
-            let Some((_, v)) = vars.iter().find(|(k, _)| *k == word) else {
-                let known: Vec<String> = vars.iter().map(|(k, _)| format!("{{{k}}}")).collect();
-                return Err(format!("unknown placeholder `{{{word}}}` (known here: {})", known.join(", ")));
-            };
-            out.push_str(v);
-            rest = &after[word_len + 1..];
-        } else {
-            out.push('{');
-            rest = after;
-        }
+    while let Some((start, word, end)) = next_placeholder(rest) {
+        let Some((_, v)) = vars.iter().find(|(k, _)| *k == word) else {
+            let known: Vec<String> = vars.iter().map(|(k, _)| format!("{{{k}}}")).collect();
+            return Err(format!("unknown placeholder `{{{word}}}` (known here: {})", known.join(", ")));
+        };
+        out.push_str(&rest[..start]);
+        out.push_str(v);
+        rest = &rest[end..];
     }
     out.push_str(rest);
+    // `{run_dir}/graph.toml` must load again as the same graph: a value that still holds
+    // a placeholder after substitution (`{{node}}` becomes `{sim}`) would be substituted
+    // again. Placeholders have no escape, so such a value is refused.
+    if let Some((start, word, end)) = next_placeholder(&out) {
+        return Err(format!(
+            "`{template}` becomes `{out}`, which holds `{{{word}}}` (bytes {start}..{end}) and would be substituted again \
+             when the graph loads from graph.toml; placeholders have no escape"
+        ));
+    }
     Ok(out)
+}
+
+/// The first `{word}` of `s` (a lowercase word, `_` allowed): its start, the word and
+/// the end after its `}`.
+fn next_placeholder(s: &str) -> Option<(usize, &str, usize)> {
+    let mut from = 0;
+    while let Some(open) = s[from..].find('{').map(|i| from + i) {
+        let after = &s[open + 1..];
+        let n = after.find(|c: char| !(c.is_ascii_lowercase() || c == '_')).unwrap_or(after.len());
+        if n > 0 && after[n..].starts_with('}') {
+            return Some((open, &after[..n], open + n + 2));
+        }
+        from = open + 1;
+    }
+    None
 }
 
 fn check_name(name: &str, what: &str) -> Result<(), String> {
@@ -729,6 +746,13 @@ mod tests {
         assert_eq!(substitute("{run_dir}/{node}.mcap", &vars).unwrap(), "/r/sim.mcap");
         assert_eq!(substitute("{\"a\": 1} {} {X}", &vars).unwrap(), "{\"a\": 1} {} {X}");
         assert!(substitute("{rundir}", &vars).unwrap_err().contains("{rundir}"));
+        // A value that is a placeholder after substitution would be substituted again
+        // when graph.toml loads: refused.
+        let e = substitute("a{{node}}", &vars).unwrap_err();
+        assert!(e.contains("`a{sim}`") && e.contains("`{sim}`") && e.contains("no escape"), "{e}");
+        let e = substitute("{run_dir}", &[("run_dir", "/r/{x}")]).unwrap_err();
+        assert!(e.contains("`{x}`"), "{e}");
+        assert_eq!(substitute("{{\"a\": {{}}}} {n_}", &[("n_", "v")]).unwrap(), "{{\"a\": {{}}}} v");
     }
 
     #[test]

@@ -8,10 +8,6 @@
 //! text must load again to the same `to_toml` text; every node's params file text
 //! (`toml::to_string` of its params, what the node reads) must parse back to the same
 //! table; and every node's zenoh config must be a comment line and JSON.
-//!
-//! One exception is known and not checked: a value that is a placeholder after
-//! substitution (`{{node}}` becomes `{sim}`) would be substituted again by a second load;
-//! the placeholder syntax has no escape (see the README).
 
 use super::{Env, Target};
 use crate::engine::{InputKind, Outcome, TEXT_TOKENS, identifiers};
@@ -92,52 +88,15 @@ pub fn diagnostics(out: &mut Outcome, e: &ConfigError) {
     }
 }
 
-/// Whether `s` holds a `{word}` that a load would substitute (or reject).
-fn has_placeholder(s: &str) -> bool {
-    let mut rest = s;
-    while let Some(open) = rest.find('{') {
-        let after = &rest[open + 1..];
-        let n = after.find(|c: char| !(c.is_ascii_lowercase() || c == '_')).unwrap_or(after.len());
-        if n > 0 && after[n..].starts_with('}') {
-            return true;
-        }
-        rest = after;
-    }
-    false
-}
-
-fn value_has_placeholder(v: &toml::Value) -> bool {
-    match v {
-        toml::Value::String(s) => has_placeholder(s),
-        toml::Value::Array(a) => a.iter().any(value_has_placeholder),
-        toml::Value::Table(t) => t.values().any(value_has_placeholder),
-        _ => false,
-    }
-}
-
-/// Whether a second load of the graph's text would substitute again.
-fn resubstitutes(g: &Graph) -> bool {
-    has_placeholder(&g.graph.run_dir.display().to_string())
-        || g.nodes.iter().any(|n| {
-            n.args.iter().any(|a| has_placeholder(a))
-                || n.env.values().any(|v| has_placeholder(v))
-                || n.params.values().any(value_has_placeholder)
-        })
-}
-
 /// The oracle on a graph that loaded (see the module docs).
 pub fn check_graph(g: &Graph, out: &mut Outcome) -> Result<(), String> {
     out.count("nodes", g.nodes.len());
     let text = g.to_toml().map_err(|e| format!("graph.toml cannot be written: {e}"))?;
-    if resubstitutes(g) {
-        out.add("placeholder after substitution");
-    } else {
-        let again = load_str(&SourceFile::new("graph.toml", text.clone()), &[], &options())
-            .map_err(|e| format!("graph.toml does not load again:\n{e}\n--- graph.toml:\n{text}"))?;
-        let text2 = again.to_toml().map_err(|e| format!("graph.toml of graph.toml cannot be written: {e}"))?;
-        if text2 != text {
-            return Err(format!("graph.toml loads as another graph:\n--- first:\n{text}\n--- second:\n{text2}"));
-        }
+    let again = load_str(&SourceFile::new("graph.toml", text.clone()), &[], &options())
+        .map_err(|e| format!("graph.toml does not load again:\n{e}\n--- graph.toml:\n{text}"))?;
+    let text2 = again.to_toml().map_err(|e| format!("graph.toml of graph.toml cannot be written: {e}"))?;
+    if text2 != text {
+        return Err(format!("graph.toml loads as another graph:\n--- first:\n{text}\n--- second:\n{text2}"));
     }
     let ports: Vec<Option<u16>> = (0..g.nodes.len()).map(|i| Some(20_000 + i as u16)).collect();
     for (i, n) in g.nodes.iter().enumerate() {
@@ -188,15 +147,3 @@ pub static TARGETS: [Target; 1] = [Target {
     run,
     mutate: None,
 }];
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn placeholders_are_found() {
-        assert!(has_placeholder("{sim}"));
-        assert!(has_placeholder("a{{node}}"));
-        assert!(!has_placeholder("{X} {} {1} {a"));
-    }
-}
