@@ -725,11 +725,7 @@ impl Corpus {
 
 /// The first 16 hex digits of the SHA-256 of `bytes` (crash and corpus file names).
 pub fn short_hash(bytes: &[u8]) -> String {
-    Sha256::digest(bytes).iter().take(8).fold(String::with_capacity(16), |mut s, b| {
-        use std::fmt::Write as _;
-        let _ = write!(s, "{b:02x}");
-        s
-    })
+    seg_train::dataset::read::hex(&Sha256::digest(bytes)[..8])
 }
 
 #[cfg(test)]

@@ -33,6 +33,27 @@ struct Cli {
     command: Command,
 }
 
+/// What one input may use (`run` and `repro`).
+#[derive(Debug, clap::Args)]
+struct Limits {
+    /// Most CPU time one input may use, milliseconds (waiting 10 times as long is a hang too).
+    #[arg(long, default_value_t = 1000)]
+    timeout_ms: u64,
+    /// Most memory one input may have allocated at once, MiB.
+    #[arg(long, default_value_t = 1024)]
+    max_alloc_mb: usize,
+}
+
+impl Limits {
+    fn timeout(&self) -> Duration {
+        Duration::from_millis(self.timeout_ms)
+    }
+
+    fn max_alloc(&self) -> usize {
+        self.max_alloc_mb << 20
+    }
+}
+
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Lists the targets.
@@ -54,12 +75,8 @@ enum Command {
         /// Where failing inputs are saved (DIR/<target>/<short hash>).
         #[arg(long, default_value_os_t = seg_fuzz::workspace_root().join("fuzz/crashes"))]
         crash_dir: PathBuf,
-        /// Most CPU time one input may use, milliseconds (waiting 10 times as long is a hang too).
-        #[arg(long, default_value_t = 1000)]
-        timeout_ms: u64,
-        /// Most memory one input may have allocated at once, MiB.
-        #[arg(long, default_value_t = 1024)]
-        max_alloc_mb: usize,
+        #[command(flatten)]
+        limits: Limits,
         /// Largest working corpus per target.
         #[arg(long, default_value_t = 2000)]
         max_corpus: usize,
@@ -83,12 +100,8 @@ enum Command {
         /// Input files.
         #[arg(required = true)]
         files: Vec<PathBuf>,
-        /// Most CPU time one input may use, milliseconds (waiting 10 times as long is a hang too).
-        #[arg(long, default_value_t = 1000)]
-        timeout_ms: u64,
-        /// Most memory one input may have allocated at once, MiB.
-        #[arg(long, default_value_t = 1024)]
-        max_alloc_mb: usize,
+        #[command(flatten)]
+        limits: Limits,
         /// Print each input's outcome features (normalised texts).
         #[arg(long)]
         show: bool,
@@ -132,8 +145,7 @@ fn main() -> ExitCode {
             inputs,
             seed,
             crash_dir,
-            timeout_ms,
-            max_alloc_mb,
+            limits,
             max_corpus,
             corpus_dir,
             max_secs,
@@ -144,8 +156,8 @@ fn main() -> ExitCode {
                 inputs,
                 seed,
                 crash_dir,
-                timeout: Duration::from_millis(timeout_ms),
-                max_alloc: max_alloc_mb << 20,
+                timeout: limits.timeout(),
+                max_alloc: limits.max_alloc(),
                 max_corpus,
                 corpus_dir,
                 max_time: max_secs.map(Duration::from_secs_f64),
@@ -154,9 +166,7 @@ fn main() -> ExitCode {
             };
             run(&names, &Env { root }, &opts)
         }
-        Command::Repro { target, files, timeout_ms, max_alloc_mb, show } => {
-            repro(&target, &files, Duration::from_millis(timeout_ms), max_alloc_mb << 20, show)
-        }
+        Command::Repro { target, files, limits, show } => repro(&target, &files, &limits, show),
     };
     targets::remove_scratch_dir();
     ExitCode::from(u8::try_from(code).unwrap_or(1))
@@ -191,10 +201,16 @@ fn run(names: &[String], env: &Env, opts: &RunOptions) -> i32 {
     }
 }
 
-fn repro(name: &str, files: &[PathBuf], timeout: Duration, max_alloc: usize, show: bool) -> i32 {
+fn repro(name: &str, files: &[PathBuf], limits: &Limits, show: bool) -> i32 {
     let Some(target) = targets::find(name).into_iter().find(|t| t.name == name) else {
         eprintln!("seg-fuzz: no target {name:?} (see `seg-fuzz list --all`)");
         return 2;
+    };
+    let opts = RunOptions {
+        timeout: limits.timeout(),
+        max_alloc: limits.max_alloc(),
+        crash_dir: std::env::temp_dir().join("seg-fuzz-repro"),
+        ..RunOptions::default()
     };
     let mut failed = false;
     for f in files {
@@ -204,12 +220,6 @@ fn repro(name: &str, files: &[PathBuf], timeout: Duration, max_alloc: usize, sho
                 eprintln!("seg-fuzz: {}: {e}", f.display());
                 return 2;
             }
-        };
-        let opts = RunOptions {
-            timeout,
-            max_alloc,
-            crash_dir: std::env::temp_dir().join("seg-fuzz-repro"),
-            ..RunOptions::default()
         };
         let outcome = if show { Outcome::showing() } else { Outcome::default() };
         match runner::run_one(target, &input, &opts, outcome) {

@@ -428,9 +428,9 @@ fn guarded(
     (result, (end - start) as f64 * 1e-9, peak)
 }
 
-/// Runs `targets` one after the other; the reports in the same order. Hangs and
-/// allocations over the limit end the process (see the module docs).
-pub fn run_targets(targets: &[&'static Target], env: &Env, opts: &RunOptions) -> Result<Vec<TargetReport>, String> {
+/// Runs `f` as the process's one fuzz session: the allocation limit configured, the
+/// watchdog running; afterwards no input is current and the scratch folder is gone.
+fn session<T>(opts: &RunOptions, f: impl FnOnce() -> T) -> T {
     let _one_run = RUN_LOCK.lock().unwrap_or_else(PoisonError::into_inner);
     epoch();
     if alloc::is_installed() {
@@ -438,21 +438,18 @@ pub fn run_targets(targets: &[&'static Target], env: &Env, opts: &RunOptions) ->
     } else if opts.verbose {
         eprintln!("[fuzz] note: the counting allocator is not installed; no allocation limit");
     }
-    let _watchdog = Watchdog::start(opts.timeout);
-    let mut reports = Vec::new();
-    let mut result = Ok(());
-    for target in targets {
-        match run_target(target, env, opts) {
-            Ok(r) => reports.push(r),
-            Err(e) => {
-                result = Err(e);
-                break;
-            }
-        }
-    }
+    let watchdog = Watchdog::start(opts.timeout);
+    let result = f();
+    drop(watchdog);
     *CURRENT.lock().unwrap_or_else(PoisonError::into_inner) = None;
     crate::targets::remove_scratch_dir();
-    result.map(|()| reports)
+    result
+}
+
+/// Runs `targets` one after the other; the reports in the same order. Hangs and
+/// allocations over the limit end the process (see the module docs).
+pub fn run_targets(targets: &[&'static Target], env: &Env, opts: &RunOptions) -> Result<Vec<TargetReport>, String> {
+    session(opts, || targets.iter().map(|t| run_target(t, env, opts)).collect())
 }
 
 /// Runs one input under the watchdog and the allocation limit (for `seg-fuzz repro` and
@@ -464,16 +461,7 @@ pub fn run_one(
     opts: &RunOptions,
     mut outcome: Outcome,
 ) -> Result<Outcome, (FailureKind, String)> {
-    let _one_run = RUN_LOCK.lock().unwrap_or_else(PoisonError::into_inner);
-    epoch();
-    if alloc::is_installed() {
-        alloc::configure(opts.max_alloc, on_alloc_limit);
-    }
-    let _watchdog = Watchdog::start(opts.timeout);
-    let (result, _, _) = guarded(target, input, &mut outcome, opts);
-    *CURRENT.lock().unwrap_or_else(PoisonError::into_inner) = None;
-    crate::targets::remove_scratch_dir();
-    result.map(|()| outcome)
+    session(opts, || guarded(target, input, &mut outcome, opts).0).map(|()| outcome)
 }
 
 /// Failing inputs saved per distinct failure message.
@@ -482,8 +470,7 @@ const SAVED_PER_FAILURE: u64 = 3;
 const MAX_DISTINCT_FAILURES: usize = 50;
 
 fn run_target(target: &'static Target, env: &Env, opts: &RunOptions) -> Result<TargetReport, String> {
-    let seeds = (target.seeds)(env).map_err(|e| format!("{}: seeds: {e}", target.name))?;
-    let mut seeds = seeds;
+    let mut seeds = (target.seeds)(env).map_err(|e| format!("{}: seeds: {e}", target.name))?;
     if let Some(dir) = &opts.corpus_dir {
         seeds.extend(read_dir_inputs(&dir.join(target.name))?);
     }

@@ -291,13 +291,7 @@ pub struct Dataset {
 
 fn sha256_hex(bytes: &[u8]) -> String {
     use sha2::Digest;
-    let d = sha2::Sha256::digest(bytes);
-    let hex = d.iter().fold(String::with_capacity(64), |mut acc, b| {
-        use std::fmt::Write;
-        let _ = write!(acc, "{b:02x}");
-        acc
-    });
-    format!("sha256:{hex}")
+    format!("sha256:{}", crate::dataset::read::hex(&sha2::Sha256::digest(bytes)))
 }
 
 fn tensor_of(path: &Path, st: &SafeTensors<'_>, name: &str, shape: &[usize]) -> Result<Tensor, DataError> {

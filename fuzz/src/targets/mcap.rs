@@ -19,7 +19,6 @@ use seg_bag::{Bag, BagInfo, BagWriter, FileState, WriterOptions};
 use seg_msgs::{Outcome as EpOutcome, TaskType};
 use std::collections::BTreeMap;
 use std::io::Cursor;
-use std::sync::Arc;
 use std::time::Duration;
 
 /// Most messages a target iterates (a file of a few KiB holds far fewer).
@@ -303,8 +302,8 @@ fn bag_recover(data: &[u8], out: &mut Outcome) -> Result<(), String> {
 /// The data set builder on the input, as `seg-train dataset FILE` runs it.
 fn dataset_build(data: &[u8], out: &mut Outcome) -> Result<(), String> {
     use seg_train::dataset::{BuildOptions, DatasetConfig, build};
-    static CONFIG: std::sync::OnceLock<Arc<DatasetConfig>> = std::sync::OnceLock::new();
-    let cfg = CONFIG.get_or_init(|| Arc::new(DatasetConfig::default()));
+    static CONFIG: std::sync::OnceLock<DatasetConfig> = std::sync::OnceLock::new();
+    let cfg = CONFIG.get_or_init(DatasetConfig::default);
     let path = scratch_file("dataset-build.mcap", data)?;
     match build(&[path], cfg, &BuildOptions { strict: false, progress: false }) {
         Ok(b) => {
