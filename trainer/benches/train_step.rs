@@ -1,6 +1,7 @@
 //! Gradient steps per second of CQL, TD3-BC and SAC-N: ours (tch) and the `PyTorch`
 //! reference `benches/torch_ref.py` (same networks, batch, update step), run one after
-//! the other with the same thread count, printed side by side.
+//! the other with the same thread count, printed side by side; and ours with the
+//! presets' frozen encoder (`rl.encoder_lr = 0`, states from a `StateCache`).
 //!
 //!     cargo bench -p seg-train --bench train_step
 //!
@@ -58,6 +59,27 @@ fn main() {
         let sps = steps as f64 / t0.elapsed().as_secs_f64();
         println!("ours (tch)        {name:7} {sps:8.2} steps/s  ({steps} steps)");
         ours.insert(name.to_owned(), sps);
+        // The presets' frozen encoder (`rl.encoder_lr = 0`): states from a `StateCache`.
+        let frozen =
+            TrainConfig { rl: seg_train::config::RlConfig { encoder_lr: 0.0, ..cfg.rl.clone() }, ..cfg.clone() };
+        let mut l = Learner::rl(algo, &frozen, norm.clone(), None).expect("learner");
+        let tc = Instant::now();
+        let cache = l.state_cache(&ds).expect("a frozen encoder has a cache");
+        let build_s = tc.elapsed().as_secs_f64();
+        let sampler = seg_train::data::Sampler::uniform();
+        let t0 = Instant::now();
+        let mut steps = 0u64;
+        while t0.elapsed().as_secs_f64() < seconds {
+            let idx = ds.sample_indices(&sampler, &mut rng, cfg.batch_size);
+            l.update(&cache.batch(&ds, &idx)).expect("step");
+            steps += 1;
+        }
+        let fsps = steps as f64 / t0.elapsed().as_secs_f64();
+        println!(
+            "ours, frozen enc. {name:7} {fsps:8.2} steps/s  ({steps} steps; x{:.2}; cache of {} rows in {build_s:.2} s)",
+            fsps / sps,
+            ds.len()
+        );
     }
 
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");

@@ -5,7 +5,7 @@
 //!
 //! | group | optimiser | gradient from |
 //! |---|---|---|
-//! | encoder | Adam, `rl.encoder_lr` | the critic loss (RL methods); the BC loss (BC) |
+//! | encoder | Adam, `rl.encoder_lr` | the critic loss (RL methods); the BC loss (BC); none at `rl.encoder_lr = 0` ([`StateCache`]) |
 //! | actor | Adam, `rl.actor_lr` | the actor loss only (it sees `z` detached, the critics frozen) |
 //! | critic | Adam, `rl.critic_lr` | the critic loss only |
 //! | `log_alpha` | Adam, `rl.alpha_lr` | the temperature loss (SAC, SAC-N) |
@@ -18,7 +18,7 @@
 
 use crate::TrainError;
 use crate::config::{ActorInit, BcTarget, TrainConfig};
-use crate::data::Batch;
+use crate::data::{Batch, Dataset, States};
 use seg_nets::checkpoint::{self, CHECKPOINT_FORMAT, CheckpointMeta, DatasetRef};
 use seg_nets::{
     Actor, Checkpoint, CriticEnsemble, Encoder, GridProjector, NetConfig, NormTensors, Normaliser, Part, PolicyHead,
@@ -267,6 +267,48 @@ struct Opt {
     opt: nn::Optimizer,
 }
 
+/// The heads' inputs of every transition of a data set under a frozen encoder
+/// ([`Learner::encoder_frozen`]), computed once so that stage 2's updates skip the
+/// encoder (its forward pass on both observations, the scan gathering); the same
+/// function as the per-update encoding, evaluated in chunks.
+#[derive(Debug)]
+pub struct StateCache {
+    /// `[N, S]`: of each transition's `s_t`.
+    pub s: Tensor,
+    /// `[N, S]`: of each transition's `s_t+1`.
+    pub s2: Tensor,
+}
+
+impl StateCache {
+    /// Rows per encoder pass while building.
+    pub const CHUNK: i64 = 4096;
+
+    fn build(l: &Learner, ds: &Dataset) -> Self {
+        let n = ds.len() as i64;
+        let dev = ds.frames.device();
+        let (mut s, mut s2) = (Vec::new(), Vec::new());
+        let mut start = 0;
+        while start < n {
+            let len = Self::CHUNK.min(n - start);
+            let b = ds.batch(&Tensor::arange_start(start, start + len, (Kind::Int64, dev)));
+            s.push(l.encode(&b.obs));
+            s2.push(l.encode(&b.next_obs));
+            start += len;
+        }
+        Self { s: Tensor::cat(&s, 0), s2: Tensor::cat(&s2, 0) }
+    }
+
+    /// The states of rows `idx` (`[B]` i64).
+    pub fn select(&self, idx: &Tensor) -> States {
+        States { s: self.s.index_select(0, idx), s2: self.s2.index_select(0, idx) }
+    }
+
+    /// `ds.batch(idx)` with its states from the cache.
+    pub fn batch(&self, ds: &Dataset, idx: &Tensor) -> Batch {
+        Batch { states: Some(self.select(idx)), ..ds.batch(idx) }
+    }
+}
+
 /// A learner: networks, targets, optimisers and the update rule of one algorithm.
 #[derive(Debug)]
 pub struct Learner {
@@ -439,11 +481,41 @@ impl Learner {
         self.algo != Algo::Td3Bc || self.steps.is_multiple_of(self.cfg.td3bc.policy_delay as u64)
     }
 
+    /// Whether this learner's encoder never changes: stage 2 with `rl.encoder_lr = 0`
+    /// (its Adam steps are then exactly zero, its target and average stay equal to it).
+    /// The heads' inputs are then a function of the observation alone: the updates
+    /// compute them without gradient, or take them from a [`StateCache`].
+    pub fn encoder_frozen(&self) -> bool {
+        self.stage == Stage::Rl && self.cfg.rl.encoder_lr == 0.0
+    }
+
+    /// The heads' input `s = [z, m, near-field pose]` of `obs`, without gradient.
+    pub fn encode(&self, obs: &seg_nets::Obs) -> Tensor {
+        tch::no_grad(|| {
+            let f = self.norm.apply(obs);
+            let z = self.encoder.net.forward(&f);
+            f.state(&z, &self.cfg.net.pose_scales_m)
+        })
+    }
+
+    /// The states of every transition of `ds`, when the encoder is frozen
+    /// ([`Learner::encoder_frozen`]); `None` otherwise.
+    pub fn state_cache(&self, ds: &Dataset) -> Option<StateCache> {
+        self.encoder_frozen().then(|| StateCache::build(self, ds))
+    }
+
     /// The losses of `b` for the next update (no backward pass, nothing changes).
     pub fn losses(&self, b: &Batch) -> Losses {
-        let f = self.norm.apply(&b.obs);
-        let z = self.encoder.net.forward(&f);
-        let s = f.state(&z, &self.cfg.net.pose_scales_m);
+        let frozen = self.encoder_frozen();
+        let s = match &b.states {
+            Some(st) if frozen => st.s.shallow_clone(),
+            _ if frozen => self.encode(&b.obs),
+            _ => {
+                let f = self.norm.apply(&b.obs);
+                let z = self.encoder.net.forward(&f);
+                f.state(&z, &self.cfg.net.pose_scales_m)
+            }
+        };
         let mut scalars = Vec::new();
         if self.stage == Stage::Pretrain || self.algo == Algo::Bc {
             let target = self.bc_target(b);
@@ -502,9 +574,15 @@ impl Learner {
     fn td_target(&self, b: &Batch) -> Tensor {
         tch::no_grad(|| {
             let Some(t) = &self.targets else { return b.reward.zeros_like() };
-            let nf = self.norm.apply(&b.next_obs);
-            let z2 = t.encoder.net.forward(&nf);
-            let s2 = nf.state(&z2, &self.cfg.net.pose_scales_m);
+            let s2 = match &b.states {
+                // A frozen encoder's target is the encoder itself.
+                Some(st) if self.encoder_frozen() => st.s2.shallow_clone(),
+                _ => {
+                    let nf = self.norm.apply(&b.next_obs);
+                    let z2 = t.encoder.net.forward(&nf);
+                    nf.state(&z2, &self.cfg.net.pose_scales_m)
+                }
+            };
             let (a2, log_prob) = match self.algo {
                 Algo::Td3Bc => {
                     let a = t.actor.net.act(&s2);

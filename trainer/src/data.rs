@@ -246,6 +246,18 @@ pub struct Batch {
     pub reward: Tensor,
     /// `[B]`, 1 on terminal transitions.
     pub done: Tensor,
+    /// The heads' inputs of `obs` and `next_obs`, computed in advance by a frozen
+    /// encoder ([`crate::StateCache`]); `None` encodes the observations at each update.
+    pub states: Option<States>,
+}
+
+/// The heads' inputs `s = [z, m, near-field pose]` of a batch's two observations.
+#[derive(Debug)]
+pub struct States {
+    /// Of `obs`, `[B, S]`.
+    pub s: Tensor,
+    /// Of `next_obs`, `[B, S]`.
+    pub s2: Tensor,
 }
 
 /// A data set in memory, as tensors on one device.
@@ -511,6 +523,7 @@ impl Dataset {
             expert_proposal: sel(&self.expert_proposal),
             reward: sel(&self.reward),
             done: sel(&self.done),
+            states: None,
         }
     }
 
@@ -521,8 +534,14 @@ impl Dataset {
 
     /// `batch` transitions drawn with replacement by `sampler`.
     pub fn sample_with<R: Rng>(&self, sampler: &Sampler, rng: &mut R, batch: usize) -> Batch {
+        self.batch(&self.sample_indices(sampler, rng, batch))
+    }
+
+    /// The rows `sample_with` draws (the same random numbers), `[batch]` i64 on the
+    /// data set's device.
+    pub fn sample_indices<R: Rng>(&self, sampler: &Sampler, rng: &mut R, batch: usize) -> Tensor {
         let idx = sampler.indices(rng, self.len(), batch);
-        self.batch(&Tensor::from_slice(&idx).to_device(self.frames.device()))
+        Tensor::from_slice(&idx).to_device(self.frames.device())
     }
 
     /// The sampler of `cfg` for this data set.

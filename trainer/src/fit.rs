@@ -199,6 +199,13 @@ impl Run<'_> {
                 .progress_chars("=> "),
         );
         pb.set_prefix(name.to_owned());
+        let cache = if steps > 0 { learner.state_cache(self.ds) } else { None };
+        if cache.is_some() {
+            tracing::info!(
+                "{name}: encoder frozen (rl.encoder_lr = 0), states of {} transitions cached",
+                self.ds.len()
+            );
+        }
         let mut done = 0u64;
         let mut epoch = 0usize;
         while done < steps {
@@ -207,7 +214,11 @@ impl Run<'_> {
             let mut acc = Acc::default();
             let te = Instant::now();
             for i in 0..n {
-                let b = self.ds.sample_with(&self.sampler, &mut self.rng, self.batch);
+                let idx = self.ds.sample_indices(&self.sampler, &mut self.rng, self.batch);
+                let b = match &cache {
+                    Some(c) => c.batch(self.ds, &idx),
+                    None => self.ds.batch(&idx),
+                };
                 let s = learner.update(&b)?;
                 for m in [Metric::BcLoss, Metric::CriticLoss, Metric::ActorLoss] {
                     if let Some(v) = s.get(m).filter(|v| !v.is_finite()) {

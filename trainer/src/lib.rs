@@ -21,9 +21,9 @@ pub mod fit;
 pub mod plot;
 pub mod synthetic;
 
-pub use algo::{Algo, Learner, Metric, Stage, StepStats};
+pub use algo::{Algo, Learner, Metric, Stage, StateCache, StepStats};
 pub use config::TrainConfig;
-pub use data::{Batch, Dataset, DatasetArrays, DatasetMeta};
+pub use data::{Batch, Dataset, DatasetArrays, DatasetMeta, States};
 
 /// Errors of the trainer library.
 #[derive(Debug, thiserror::Error)]

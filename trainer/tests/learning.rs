@@ -430,3 +430,71 @@ fn bc_ema_averages_stage_1_weights_and_adopt_installs_the_average() {
     assert!(snapshot(&c.critic.as_ref().unwrap().vs).iter().zip(&critic1).all(|(a, b)| a.1.equal(&b.1)));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `rl.encoder_lr = 0` freezes the encoder exactly (weights, target and average stay
+/// bit-equal to it), which is what lets stage 2 take its states from a `StateCache`;
+/// the cached states equal the per-update encoding, and the updates on them follow
+/// the uncached updates within float rounding, for every stage 2 method.
+#[test]
+fn frozen_encoder_states_are_cached_and_updates_match_the_uncached_ones() {
+    let ds = synth(&small_data());
+    let mut cfg = tiny_cfg(3, 16);
+    cfg.rl.ema = 0.5;
+    cfg.rl.actor_warmup_steps = 0;
+    let snapshot = |vs: &nn::VarStore| -> Vec<(String, tch::Tensor)> {
+        let mut v: Vec<_> = vs.variables().into_iter().map(|(n, t)| (n, t.detach().copy())).collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v
+    };
+    let same = |a: &[(String, tch::Tensor)], b: &[(String, tch::Tensor)]| a.iter().zip(b).all(|(x, y)| x.1.equal(&y.1));
+    // The default (the paper's 1e-5) trains the encoder: no cache.
+    {
+        let _rng = seeded(30);
+        let l = learner(Algo::Cql, &cfg, &ds);
+        assert!(!l.encoder_frozen() && l.state_cache(&ds).is_none());
+        assert!(!Learner::pretrain(&cfg, normaliser(&ds)).unwrap().encoder_frozen(), "stage 1 always trains it");
+    }
+    cfg.rl.encoder_lr = 0.0;
+    for algo in [Algo::Cql, Algo::Sac, Algo::SacN, Algo::Td3Bc, Algo::Bc] {
+        let _rng = seeded(31);
+        let mut plain = learner(algo, &cfg, &ds);
+        tch::manual_seed(31);
+        let mut cached = learner(algo, &cfg, &ds);
+        assert!(cached.encoder_frozen(), "{algo:?}");
+        let enc0 = snapshot(&cached.encoder.vs);
+        let actor0 = snapshot(&cached.actor.vs);
+        let cache = cached.state_cache(&ds).expect("a frozen encoder has a cache");
+        assert_eq!(cache.s.size()[0], ds.len() as i64);
+        let idx = tch::Tensor::arange(ds.len() as i64, (Kind::Int64, Device::Cpu));
+        let all = ds.batch(&idx);
+        assert!(cache.s.allclose(&cached.encode(&all.obs), 1e-5, 1e-6, false), "{algo:?}: cached s_t");
+        assert!(cache.s2.allclose(&cached.encode(&all.next_obs), 1e-5, 1e-6, false), "{algo:?}: cached s_t+1");
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        for step in 0..6 {
+            let sampler = seg_train::data::Sampler::uniform();
+            let idx = ds.sample_indices(&sampler, &mut rng, 16);
+            // The same libtorch random numbers (SAC's samples, CQL's candidates) for both.
+            tch::manual_seed(100 + step);
+            let a = plain.update(&ds.batch(&idx)).unwrap();
+            tch::manual_seed(100 + step);
+            let b = cached.update(&cache.batch(&ds, &idx)).unwrap();
+            for m in [Metric::CriticLoss, Metric::ActorLoss, Metric::BcLoss] {
+                if let (Some(x), Some(y)) = (a.get(m), b.get(m)) {
+                    assert!((x - y).abs() <= 1e-4 * (1.0 + x.abs()), "{algo:?} step {step} {m:?}: {x} vs {y}");
+                } else {
+                    assert_eq!(a.get(m).is_some(), b.get(m).is_some(), "{algo:?} {m:?}");
+                }
+            }
+        }
+        assert!(same(&enc0, &snapshot(&cached.encoder.vs)), "{algo:?}: the frozen encoder changed");
+        assert!(same(&enc0, &snapshot(&plain.encoder.vs)), "{algo:?}: the frozen encoder changed (uncached)");
+        if let Some(t) = &plain.targets {
+            assert!(same(&enc0, &snapshot(&t.encoder.vs)), "{algo:?}: the target encoder left the encoder");
+        }
+        let (pa, ca) = (snapshot(&plain.actor.vs), snapshot(&cached.actor.vs));
+        for (x, y) in pa.iter().zip(&ca) {
+            assert!(x.1.allclose(&y.1, 1e-4, 1e-5, false), "{algo:?}: actor {} differs", x.0);
+        }
+        assert!(!same(&actor0, &ca), "{algo:?}: the actor did not learn");
+    }
+}
