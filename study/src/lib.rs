@@ -30,6 +30,7 @@ use seg_train::config::TrainConfig;
 use seg_train::fit::{FitOptions, FitSummary, fit};
 use seg_world::{SLOT_COUNT, TaskType};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -117,6 +118,28 @@ pub const PAPER_ADAPTATIONS: &[(&str, &str)] = &[(
      rows 42-49)",
 )];
 
+/// The paper preset's settings of one baseline's stage 2 only (`train.method_sets`).
+pub const PAPER_METHOD_ADAPTATIONS: &[(&str, &[(&str, &str)])] = &[
+    (
+        "bc",
+        &[(
+            "bc.target=executed",
+            "the BC baseline imitates the data set's executed actions, as the paper's BC does (\"it blindly mimics all \
+             behaviors\"), not the expert's labels that stage 1 and the BC terms use: on those labels BC parks as \
+             CQL does (99.6 / 87.1 / 97.5 % in distribution, findings row 50)",
+        )],
+    ),
+    (
+        "td3-bc",
+        &[(
+            "td3bc.alpha=0.1",
+            "TD3-BC's BC weight (lambda = alpha / mean|Q|; its authors' 2.5): at 2.5 the critics pull the actor off the \
+             labels (BC error 0.18, 46-56 % in distribution after 20 epochs, findings row 55; 0 % after 80, row 50), \
+             at 0.1 it stays near them (83-94 %, row 56)",
+        )],
+    ),
+];
+
 fn strings(sets: &[(&str, &str)]) -> Vec<String> {
     sets.iter().map(|(s, _)| (*s).to_owned()).collect()
 }
@@ -127,7 +150,14 @@ pub const AIM_TSR: f64 = 0.9;
 /// Why a `--set` of a preset is there, if it is one of [`ADAPTATIONS`],
 /// [`PAPER_ADAPTATIONS`] or [`DATASET_ADAPTATIONS`].
 fn why(set: &str) -> Option<&'static str> {
-    ADAPTATIONS.iter().chain(PAPER_ADAPTATIONS).chain(DATASET_ADAPTATIONS).find(|(s, _)| *s == set).map(|(_, w)| *w)
+    let methods = PAPER_METHOD_ADAPTATIONS.iter().flat_map(|(_, sets)| sets.iter());
+    ADAPTATIONS
+        .iter()
+        .chain(PAPER_ADAPTATIONS)
+        .chain(DATASET_ADAPTATIONS)
+        .chain(methods)
+        .find(|(s, _)| *s == set)
+        .map(|(_, w)| *w)
 }
 
 /// Every slot of the lot but the out-of-distribution pair S11/S12: the wide collection
@@ -170,6 +200,10 @@ pub struct TrainSettings {
     pub parallel: usize,
     /// Further `seg-train fit --set` overrides.
     pub sets: Vec<String>,
+    /// Overrides of one method's stage 2 only, after `sets`, keyed by its name
+    /// (`[train.method_sets] bc = ["bc.target=executed"]`).
+    #[serde(default)]
+    pub method_sets: BTreeMap<String, Vec<String>>,
     /// Choose checkpoints on validation episodes (`seg_policy::select`, another base seed
     /// than the evaluation's): with `select.bc_from_epoch > 0` stage 1 trains once
     /// (`train/stage1`) and the method's stage 2 starts from its best snapshot; with
@@ -261,6 +295,10 @@ impl ReproduceConfig {
                 threads: 0,
                 parallel: 0,
                 sets: strings(ADAPTATIONS).into_iter().chain(strings(PAPER_ADAPTATIONS)).collect(),
+                method_sets: PAPER_METHOD_ADAPTATIONS
+                    .iter()
+                    .map(|(m, sets)| ((*m).to_owned(), strings(sets)))
+                    .collect(),
                 select: SelectSettings { bc_from_epoch: 10, ..SelectSettings::default() },
             },
             eval: EvalSettings {
@@ -401,6 +439,10 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
     anyhow::ensure!(!cfg.train.algos.is_empty(), "train.algos is empty");
     anyhow::ensure!(!cfg.eval.types.is_empty(), "eval.types is empty");
     anyhow::ensure!(!cfg.collect.slots.is_empty(), "collect.slots is empty");
+    let names: Vec<&str> = cfg.train.algos.iter().map(|a| a.name()).collect();
+    if let Some(m) = cfg.train.method_sets.keys().find(|m| !names.contains(&m.as_str())) {
+        anyhow::bail!("train.method_sets: `{m}` is not one of the study's methods ({})", names.join(", "));
+    }
     anyhow::ensure!(
         cfg.collect.slots.iter().all(|s| (1..=SLOT_COUNT).contains(s) && !OOD_SLOTS.contains(s)),
         "collect.slots {:?}: slots are 1..=32 and never 11 or 12 (the out-of-distribution split)",
@@ -586,6 +628,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
             continue;
         }
         let mut sets = base_sets(cfg.train.epochs_rl, threads);
+        sets.extend(cfg.train.method_sets.get(algo.name()).into_iter().flatten().cloned());
         if sel.rl_from_epoch > 0 {
             sets.push("checkpoint_every_epoch=true".into());
         }
@@ -1092,6 +1135,12 @@ pub fn write_report(l: &Layout, cfg: &ReproduceConfig, timings: &[(String, f64)]
         for set in sets {
             let _ = writeln!(s, "- `{set}`{}", why(set).map(|w| format!(": {w}")).unwrap_or_default());
         }
+        for (method, sets) in &cfg.train.method_sets {
+            for set in sets {
+                let w = why(set).map(|w| format!(": {w}")).unwrap_or_default();
+                let _ = writeln!(s, "- {} only: `{set}`{w}", method_label(method));
+            }
+        }
         let _ = writeln!(s);
     }
     let sel = &cfg.train.select;
@@ -1251,6 +1300,9 @@ mod tests {
         // Every preset's adaptation is explained in the report.
         for p in [ReproduceConfig::paper(), ReproduceConfig::quick()] {
             assert!(p.dataset.sets.iter().chain(&p.train.sets).all(|s| why(s).is_some()));
+            assert!(p.train.method_sets.values().flatten().all(|s| why(s).is_some()));
+            let names: Vec<&str> = p.train.algos.iter().map(|a| a.name()).collect();
+            assert!(p.train.method_sets.keys().all(|m| names.contains(&m.as_str())), "{:?}", p.train.method_sets);
             assert!(!p.collect.slots.contains(&11) && !p.collect.slots.contains(&12));
         }
     }
@@ -1345,6 +1397,7 @@ mod tests {
                     .chain(&["net.critic_hidden=[32, 32]", "batch_size=64"])
                     .map(|s| (*s).to_owned())
                     .collect(),
+                method_sets: BTreeMap::new(),
                 select: SelectSettings { bc_from_epoch: 1, rl_from_epoch: 2, episodes_per_cell: 1 },
             },
             eval: EvalSettings { episodes_per_cell: 1, types: vec![TaskType::I], jobs: 2 },
@@ -1413,17 +1466,36 @@ mod tests {
                     "net.actor_hidden=[32, 32]",
                     "net.critic_hidden=[32, 32]",
                     "batch_size=32",
+                    "bc.target=proposal",
                 ]
                 .iter()
                 .map(|s| (*s).to_owned())
                 .collect(),
+                method_sets: BTreeMap::from([("bc".to_owned(), vec!["bc.target=executed".to_owned()])]),
                 select: SelectSettings::default(),
             },
             eval: EvalSettings { episodes_per_cell: 1, types: TaskType::ALL.to_vec(), jobs: 2 },
         };
+        // A method that is not in the study is refused before anything runs.
+        let mut bad = cfg.clone();
+        bad.train.method_sets.insert("sac".into(), vec!["sac.init_alpha=0.5".into()]);
+        let e = run_with(&bad, &out).unwrap_err();
+        assert!(format!("{e:#}").contains("train.method_sets: `sac` is not one of the study's methods"), "{e:#}");
+        assert!(!out.join("reproduce.toml").exists());
         let report = run_with(&cfg, &out).unwrap();
         assert_eq!(report, out.join("report.md"));
         let text = std::fs::read_to_string(&report).unwrap();
+        // The method's own settings reach its stage 2 only, and the report names them.
+        let target = |algo: Algo| {
+            let c: TrainConfig = toml::from_str(
+                &std::fs::read_to_string(Layout { out: out.clone() }.train(algo).join("config.toml")).unwrap(),
+            )
+            .unwrap();
+            c.bc.target
+        };
+        assert_eq!(target(Algo::Bc), seg_train::config::BcTarget::Executed);
+        assert_eq!(target(Algo::Cql), seg_train::config::BcTarget::Proposal);
+        assert!(text.contains("- BC only: `bc.target=executed`"), "{text}");
         for (title, stem, paper) in [
             ("In-distribution, target slots {S15, S16}", "id", &PAPER_ID),
             ("Out-of-distribution, target slots {S11, S12}", "ood", &PAPER_OOD),
