@@ -149,6 +149,31 @@ impl Checkpoint {
         Ok(Self { path: path.to_path_buf(), meta, tensors })
     }
 
+    /// Values stored in the tensors of `part` (`part.*`).
+    pub fn part_values(&self, part: &str) -> u128 {
+        let prefix = format!("{part}.");
+        self.tensors.iter().filter(|(k, _)| k.starts_with(&prefix)).map(|(_, t)| t.numel() as u128).sum()
+    }
+
+    /// Fails with [`NetError::BadCheckpoint`] unless the encoder and actor tensors hold
+    /// at least [`crate::NetConfig::min_policy_weights`] values: metadata that claims
+    /// a larger architecture than the file holds is refused before any network is
+    /// built (libtorch would allocate it in full first).
+    pub fn check_policy_size(&self) -> Result<(), NetError> {
+        let need = self.meta.net.min_policy_weights();
+        let have = self.part_values("encoder") + self.part_values("actor");
+        if have < need {
+            return Err(bad(
+                &self.path,
+                format!(
+                    "its metadata describes networks of at least {need} weights, but its encoder and actor \
+                     tensors hold {have} values"
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     /// Whether the checkpoint stores `part`.
     pub fn has_part(&self, part: &str) -> bool {
         self.meta.parts.iter().any(|p| p == part)

@@ -112,4 +112,23 @@ impl NetConfig {
     pub fn state_dim(&self) -> usize {
         self.d_model + MOTION_DIM + POSE_DIM * self.pose_scales_m.len()
     }
+
+    /// A lower bound on the weights of the encoder and a policy head of this
+    /// architecture (the weight matrices only: no biases, no norm, the smallest head),
+    /// in `u128` so that no configuration overflows. A checkpoint whose encoder and
+    /// actor tensors hold fewer values than this does not describe its own tensors,
+    /// and building its networks first could allocate without bound.
+    pub fn min_policy_weights(&self) -> u128 {
+        let w = |a: usize, b: usize| a as u128 * b as u128;
+        let (l, sh, d) = (self.l, self.scan_hidden, self.d_model);
+        // temp and spat: L -> scan_hidden -> d_model; the LSTM's input and hidden
+        // matrices (4 d x d each); the goal projection; the attention's q, k, v, o.
+        let encoder = 2 * (w(l, sh) + w(sh, d)) + 8 * w(d, d) + w(POSE_DIM, d) + 4 * w(d, d);
+        let state = d as u128 + (MOTION_DIM + POSE_DIM * self.pose_scales_m.len()) as u128;
+        let mut widths = vec![state];
+        widths.extend(self.actor_hidden.iter().map(|&h| h as u128));
+        widths.push(crate::ACTION_DIM as u128);
+        let actor: u128 = widths.windows(2).map(|p| p[0].saturating_mul(p[1])).fold(0, u128::saturating_add);
+        encoder.saturating_add(actor)
+    }
 }

@@ -68,6 +68,7 @@ impl Policy {
         let meta = ck.meta.clone();
         meta.net.validate().map_err(|e| NetError::BadCheckpoint { path: ck.path.clone(), reason: e.to_string() })?;
         expect_shape(&meta, &ck.path, meta.net.k, meta.net.l)?;
+        ck.check_policy_size()?;
         let mut encoder = Part::build(device, |p| Encoder::new(p, &meta.net))?;
         let mut actor = Part::build(device, |p| Ok(Actor::new(p, &meta.net, meta.policy)))?;
         ck.load_part("encoder", &mut encoder.vs)?;

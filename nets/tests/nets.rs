@@ -318,3 +318,41 @@ fn config_validation_catches_bad_sizes() {
     let e = Part::build(Device::Cpu, |p| Encoder::new(p, &NetConfig { k: 1, ..NetConfig::default() })).unwrap_err();
     assert!(e.to_string().contains("k = 1"), "{e}");
 }
+
+/// `NetConfig::min_policy_weights` stays below the weights of real architectures and
+/// near them (so it bounds what building costs), and a checkpoint whose metadata
+/// claims bigger networks than its tensors hold is refused, naming the file, before
+/// any network is built (`d_model` = 2^20 here: building it would need ~50 TB).
+#[test]
+fn metadata_claiming_bigger_networks_than_the_file_holds_is_refused_before_building() {
+    tch::manual_seed(6);
+    let count = |vs: &tch::nn::VarStore| -> u128 { vs.variables().values().map(|t| t.numel() as u128).sum() };
+    let tiny = NetConfig::tiny(3, 20);
+    let wide = NetConfig { pose_scales_m: vec![1.0, 4.0], actor_hidden: vec![64, 32, 16], ..NetConfig::tiny(4, 360) };
+    for (cfg, head) in [
+        (tiny.clone(), PolicyHead::Deterministic),
+        (wide, PolicyHead::Gaussian),
+        (NetConfig { k: 4, l: 360, ..NetConfig::default() }, PolicyHead::Deterministic),
+    ] {
+        let enc = Part::build(Device::Cpu, |p| Encoder::new(p, &cfg)).unwrap();
+        let actor = Part::build(Device::Cpu, |p| Ok(Actor::new(p, &cfg, head))).unwrap();
+        let (have, need) = (count(&enc.vs) + count(&actor.vs), cfg.min_policy_weights());
+        assert!(need <= have && have < 2 * need, "{cfg:?}: bound {need}, weights {have}");
+    }
+    let dir = temp_dir("oversized");
+    let (path, _, _) = save_policy(&dir, &tiny, PolicyHead::Deterministic);
+    assert!(Checkpoint::read(&path).unwrap().check_policy_size().is_ok());
+    // The same tensors under metadata that claims a huge encoder.
+    let enc = Part::build(Device::Cpu, |p| Encoder::new(p, &tiny)).unwrap();
+    let actor = Part::build(Device::Cpu, |p| Ok(Actor::new(p, &tiny, PolicyHead::Deterministic))).unwrap();
+    let ck = Checkpoint::read(&path).unwrap();
+    let mut meta = ck.meta.clone();
+    meta.net.d_model = 1 << 20;
+    let big = dir.join("big.safetensors");
+    checkpoint::save(&big, &meta, &[("encoder", &enc.vs), ("actor", &actor.vs)]).unwrap();
+    let e = Policy::load(&big, Device::Cpu).unwrap_err();
+    assert!(matches!(e, NetError::BadCheckpoint { .. }), "{e}");
+    let text = e.to_string();
+    assert!(text.contains("big.safetensors") && text.contains("at least"), "{text}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -13,8 +13,9 @@
 //! `__metadata__`), or a tensor's `dtype`/`shape`/`data_offsets`, and re-pack the file
 //! with a correct header length.
 //!
-//! Networks are built only for architectures of bounded size (libtorch allocates
-//! outside the Rust allocator, so the allocation limit would not see a huge one).
+//! libtorch allocates outside the Rust allocator, so the allocation limit would not
+//! see a huge network: the library's size check (`Checkpoint::check_policy_size`)
+//! must refuse one first, and only the harness's own observation is bounded here.
 
 use super::{Env, Target, scratch_file, scratch_path};
 use crate::engine::{InputKind, Mutator, Outcome, TEXT_TOKENS, identifiers};
@@ -199,18 +200,12 @@ fn mutate(m: &mut Mutator<'_>, parent: &[u8], other: &[u8], out: &mut Vec<u8>) {
     out.truncate(m.max_len);
 }
 
-/// Whether building the networks of `net` costs little (see the module docs).
+/// Whether the harness's zero observation (`[1, K, L]`) is cheap. The networks' size
+/// needs no bound here: `Policy::from_checkpoint` refuses metadata that claims more
+/// weights than the file holds (`Checkpoint::check_policy_size`) before building, so
+/// mutants with huge widths exercise that check.
 fn small(net: &NetConfig) -> bool {
-    net.k <= 8
-        && net.l <= 1024
-        && net.scan_hidden <= 256
-        && net.d_model <= 256
-        && net.heads <= 16
-        && net.actor_hidden.len() <= 4
-        && net.actor_hidden.iter().all(|&h| h <= 512)
-        && net.critic_hidden.len() <= 4
-        && net.critic_hidden.iter().all(|&h| h <= 512)
-        && net.pose_scales_m.len() <= 8
+    net.k <= 64 && net.k.saturating_mul(net.l) <= 1 << 20
 }
 
 fn run(data: &[u8], out: &mut Outcome) -> Result<(), String> {
@@ -236,7 +231,7 @@ fn run(data: &[u8], out: &mut Outcome) -> Result<(), String> {
         out.error("shape", &e);
     }
     if !small(&meta.net) {
-        out.add("architecture too large to build");
+        out.add("observation too large for the harness");
         return Ok(());
     }
     let policy = match Policy::from_checkpoint(&ck, Device::Cpu) {
