@@ -260,11 +260,13 @@ impl Average {
     }
 }
 
-/// One named optimiser over one part.
+/// One named optimiser over one part, with its configured learning rate.
 #[derive(Debug)]
-struct Opt {
+struct ParamGroup {
     name: &'static str,
     opt: nn::Optimizer,
+    /// The configured learning rate ([`Learner::scale_lr`] multiplies it).
+    lr: f64,
 }
 
 /// The heads' inputs of every transition of a data set under a frozen encoder
@@ -332,7 +334,7 @@ pub struct Learner {
     pub targets: Option<Targets>,
     /// `log alpha` (SAC, SAC-N).
     pub log_alpha: Option<Part<Tensor>>,
-    opts: Vec<Opt>,
+    opts: Vec<ParamGroup>,
     average: Option<Average>,
     /// Gradient steps taken by this learner.
     pub steps: u64,
@@ -366,8 +368,8 @@ impl Learner {
         let encoder = Part::build(device, |p| Encoder::new(p, net))?;
         let actor = Part::build(device, |p| Ok(Actor::new(p, net, PolicyHead::Deterministic)))?;
         let opts = vec![
-            Opt { name: "encoder", opt: adam(&encoder.vs, cfg.bc.lr, cfg.bc.weight_decay)? },
-            Opt { name: "actor", opt: adam(&actor.vs, cfg.bc.lr, cfg.bc.weight_decay)? },
+            ParamGroup { name: "encoder", opt: adam(&encoder.vs, cfg.bc.lr, cfg.bc.weight_decay)?, lr: cfg.bc.lr },
+            ParamGroup { name: "actor", opt: adam(&actor.vs, cfg.bc.lr, cfg.bc.weight_decay)?, lr: cfg.bc.lr },
         ];
         let average = Average::of(cfg.bc.ema, &encoder, &actor, net, PolicyHead::Deterministic)?;
         Ok(Self {
@@ -433,14 +435,14 @@ impl Learner {
         };
         let rl = &cfg.rl;
         let mut opts = vec![
-            Opt { name: "encoder", opt: adam(&encoder.vs, rl.encoder_lr, 0.0)? },
-            Opt { name: "actor", opt: adam(&actor.vs, rl.actor_lr, 0.0)? },
+            ParamGroup { name: "encoder", opt: adam(&encoder.vs, rl.encoder_lr, 0.0)?, lr: rl.encoder_lr },
+            ParamGroup { name: "actor", opt: adam(&actor.vs, rl.actor_lr, 0.0)?, lr: rl.actor_lr },
         ];
         if let Some(c) = &critic {
-            opts.push(Opt { name: "critic", opt: adam(&c.vs, rl.critic_lr, 0.0)? });
+            opts.push(ParamGroup { name: "critic", opt: adam(&c.vs, rl.critic_lr, 0.0)?, lr: rl.critic_lr });
         }
         if let Some(a) = &log_alpha {
-            opts.push(Opt { name: "log_alpha", opt: adam(&a.vs, rl.alpha_lr, 0.0)? });
+            opts.push(ParamGroup { name: "log_alpha", opt: adam(&a.vs, rl.alpha_lr, 0.0)?, lr: rl.alpha_lr });
         }
         Ok(Self {
             algo,
@@ -700,6 +702,14 @@ impl Learner {
                 out.push((Metric::ActorLoss, loss.detach()));
                 (Some(loss), None)
             }
+        }
+    }
+
+    /// Sets every optimiser's learning rate to `factor` times its configured one (a
+    /// schedule's step; 1 restores the configured rates).
+    pub fn scale_lr(&mut self, factor: f64) {
+        for o in &mut self.opts {
+            o.opt.set_lr(o.lr * factor);
         }
     }
 

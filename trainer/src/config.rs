@@ -62,6 +62,31 @@ pub struct BcConfig {
     /// (`w_avg <- ema w_avg + (1 - ema) w`; 0: off). When on, stage 1's result (the
     /// `pretrain` checkpoint, its snapshots, and the start of stage 2) is the average.
     pub ema: f64,
+    /// How the learning rate moves over stage 1 (the paper names none: constant).
+    pub schedule: LrSchedule,
+}
+
+/// A learning-rate schedule over a stage's gradient steps.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LrSchedule {
+    /// The configured rate throughout.
+    #[default]
+    Constant,
+    /// Cosine decay from the configured rate at the first step to 0 after the last:
+    /// `lr_t = lr (1 + cos(pi t / T)) / 2`.
+    Cosine,
+}
+
+impl LrSchedule {
+    /// The factor on the configured rate at step `t` of `total` (0-based).
+    pub fn factor(self, t: u64, total: u64) -> f64 {
+        match self {
+            Self::Constant => 1.0,
+            Self::Cosine if total == 0 => 1.0,
+            Self::Cosine => 0.5 * (1.0 + (std::f64::consts::PI * t as f64 / total as f64).cos()),
+        }
+    }
 }
 
 /// The BC loss of one transition.
@@ -78,7 +103,14 @@ pub enum BcLoss {
 
 impl Default for BcConfig {
     fn default() -> Self {
-        Self { lr: 1e-4, weight_decay: 1e-5, target: BcTarget::Executed, loss: BcLoss::L2Norm, ema: 0.0 }
+        Self {
+            lr: 1e-4,
+            weight_decay: 1e-5,
+            target: BcTarget::Executed,
+            loss: BcLoss::L2Norm,
+            ema: 0.0,
+            schedule: LrSchedule::Constant,
+        }
     }
 }
 
@@ -416,6 +448,19 @@ pub fn merge(dst: &mut toml::Value, src: toml::Value) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cosine_schedule_decays_from_the_rate_to_zero() {
+        let c = LrSchedule::Cosine;
+        assert_eq!(c.factor(0, 100), 1.0);
+        assert!((c.factor(50, 100) - 0.5).abs() < 1e-12);
+        assert!(c.factor(99, 100) < 1e-3 && c.factor(99, 100) > 0.0);
+        assert!((1..100).all(|t| c.factor(t, 100) < c.factor(t - 1, 100)), "not decreasing");
+        assert!((0..100).all(|t| LrSchedule::Constant.factor(t, 100) == 1.0));
+        assert_eq!(c.factor(0, 0), 1.0);
+        let cfg = TrainConfig::resolve(None, &["bc.schedule=cosine".to_owned()]).unwrap();
+        assert_eq!((cfg.bc.schedule, TrainConfig::default().bc.schedule), (LrSchedule::Cosine, LrSchedule::Constant));
+    }
 
     #[test]
     fn defaults_are_the_papers() {

@@ -17,7 +17,7 @@
 
 use crate::TrainError;
 use crate::algo::{Algo, Learner, Metric, StepStats, check_net, device_of};
-use crate::config::TrainConfig;
+use crate::config::{LrSchedule, TrainConfig};
 use crate::data::{Dataset, Sampler};
 use crate::plot::{self, Curve};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -189,6 +189,7 @@ impl Run<'_> {
         learner: &mut Learner,
         name: &str,
         steps: u64,
+        schedule: LrSchedule,
         mut on_epoch: impl FnMut(&Learner, usize) -> Result<(), TrainError>,
     ) -> Result<f64, TrainError> {
         let t0 = Instant::now();
@@ -214,6 +215,9 @@ impl Run<'_> {
             let mut acc = Acc::default();
             let te = Instant::now();
             for i in 0..n {
+                if schedule != LrSchedule::Constant {
+                    learner.scale_lr(schedule.factor(done + i, steps));
+                }
                 let idx = self.ds.sample_indices(&self.sampler, &mut self.rng, self.batch);
                 let b = match &cache {
                     Some(c) => c.batch(self.ds, &idx),
@@ -348,7 +352,7 @@ pub fn fit(opts: &FitOptions) -> Result<FitSummary, TrainError> {
         let every = cfg.checkpoint_every_epoch;
         let out = opts.out.clone();
         let dref = dataset_ref.clone();
-        let w = run.stage(&mut pre, "bc", steps_bc, |l, epoch| {
+        let w = run.stage(&mut pre, "bc", steps_bc, cfg.bc.schedule, |l, epoch| {
             if every {
                 l.save_averaged(&out.join(snapshot_name(SnapshotStage::Pretrain, epoch)), Some(dref.clone()), l.steps)?;
             }
@@ -367,7 +371,7 @@ pub fn fit(opts: &FitOptions) -> Result<FitSummary, TrainError> {
     let out = opts.out.clone();
     let dref = dataset_ref.clone();
     let steps_before = run.total_steps;
-    let wall_rl_s = run.stage(&mut learner, name, steps_rl, |l, epoch| {
+    let wall_rl_s = run.stage(&mut learner, name, steps_rl, LrSchedule::Constant, |l, epoch| {
         if every {
             let steps = steps_before + l.steps;
             l.save_averaged(&out.join(snapshot_name(SnapshotStage::Rl, epoch)), Some(dref.clone()), steps)?;

@@ -498,3 +498,33 @@ fn frozen_encoder_states_are_cached_and_updates_match_the_uncached_ones() {
         assert!(!same(&actor0, &ca), "{algo:?}: the actor did not learn");
     }
 }
+
+/// `Learner::scale_lr` scales every optimiser's rate (the schedule's step): at 0 an
+/// update leaves the weights exactly as they were, at 1 (the configured rate) it moves
+/// them, and an update at half the rate moves them less than one at the full rate.
+#[test]
+fn scaled_learning_rates_scale_the_steps() {
+    let _rng = seeded(40);
+    let ds = synth(&small_data());
+    let cfg = tiny_cfg(3, 16);
+    let snapshot = |vs: &nn::VarStore| -> Vec<tch::Tensor> {
+        let mut v: Vec<_> = vs.variables().into_iter().collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v.into_iter().map(|(_, t)| t.detach().copy()).collect()
+    };
+    let moved = |a: &[tch::Tensor], b: &[tch::Tensor]| -> f64 {
+        a.iter().zip(b).map(|(x, y)| f64::try_from((x - y).abs().sum(Kind::Float)).unwrap()).sum()
+    };
+    let mut steps = Vec::new();
+    for factor in [0.0, 0.5, 1.0] {
+        tch::manual_seed(41);
+        let mut l = Learner::pretrain(&cfg, normaliser(&ds)).unwrap();
+        let b = ds.batch(&tch::Tensor::arange(16, (Kind::Int64, Device::Cpu)));
+        let w0 = snapshot(&l.actor.vs);
+        l.scale_lr(factor);
+        l.update(&b).unwrap();
+        steps.push(moved(&w0, &snapshot(&l.actor.vs)));
+    }
+    assert_eq!(steps[0], 0.0, "a zero rate moved the weights");
+    assert!(steps[1] > 0.0 && steps[1] < steps[2], "steps at 0.5 / 1.0 of the rate: {steps:?}");
+}
