@@ -4,7 +4,7 @@
 //! assembles episodes). They read paths, so each input is written to a scratch file
 //! (in `/dev/shm`).
 //!
-//! Seeds (small, so that inputs/s stay useful; `recordings/sample.mcap` is 2.7 MB):
+//! Seeds (small, so that inputs/s stay useful; `recordings/sample.mcap` is 2.6 MB):
 //! synthetic runs written by seg-bag's writer (compressed and not, with and without
 //! message indexes, several chunks), the same cut in the middle (unfinalised), a file
 //! written with the mcap crate without CRCs and with uncompressed chunks (so that

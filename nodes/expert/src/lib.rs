@@ -47,11 +47,66 @@ pub fn driver_for(agent: Agent, env: &Env, epsilon: f64) -> Result<Option<Expert
         .map_err(|e| NodeError::Driver { context: format!("building the {agent:?} expert"), message: e.to_string() })
 }
 
-struct Episode {
+/// One episode of the node's logic, without its transport: the world and the driver
+/// built from the START event, and the answer to each state of the node's car. [`run`]
+/// wraps it in the lock-step loop; tests feed it recorded inputs.
+#[derive(Debug)]
+pub struct ExpertEpisode {
+    agent: Agent,
     number: u32,
     env: Env,
     driver: Option<ExpertDriver>,
     plans_seen: usize,
+}
+
+impl ExpertEpisode {
+    /// The episode of the START event `ev`, for the expert of `agent` with behaviour
+    /// noise `epsilon` (its seed from the episode's scenario, as in the rollout).
+    pub fn start(agent: Agent, ev: &EpisodeEvent, epsilon: f64) -> Result<Self, NodeError> {
+        let env = follow::env_of(ev)?;
+        let driver = driver_for(agent, &env, epsilon)?;
+        Ok(Self { agent, number: ev.episode, env, driver, plans_seen: 0 })
+    }
+
+    /// Whether the episode has another car (whose state each tick needs).
+    pub fn has_other(&self) -> bool {
+        self.env.ov().is_some()
+    }
+
+    /// The driver input of `state`'s tick: the other car's state of the same tick
+    /// (`None` without one) and its parked flag from the previous tick's status.
+    pub fn input(&self, state: &VehicleState, other: Option<&VehicleState>, other_parked: bool) -> DriverInput {
+        let other = other.map(|o| {
+            let s = vehicle_state_from_msg(o);
+            OtherVehicle { state: s, footprint: self.env.config().vehicle.footprint(&s.pose), parked: other_parked }
+        });
+        DriverInput {
+            tick: state.tick,
+            time_s: f64::from(state.tick) * self.env.config().dt_s,
+            own: vehicle_state_from_msg(state),
+            other,
+        }
+    }
+
+    /// The answer to `state`: `{agent}/expert` (with the path when it changed) and
+    /// `{agent}/cmd`, stamped with the state's stamp; `None` when the episode has no car
+    /// for this expert to drive.
+    pub fn answer(&mut self, state: &VehicleState, input: &DriverInput) -> Option<(ExpertAction, ControlCommand)> {
+        let driver = self.driver.as_mut()?;
+        let wire = match self.agent {
+            Agent::Ego => ControlCommand::AGENT_EGO,
+            Agent::Ov => ControlCommand::AGENT_OV,
+        };
+        let out = driver.act(input);
+        let plans = driver.replans() as usize + usize::from(driver.path().is_some());
+        let new_plan = plans > self.plans_seen;
+        self.plans_seen = plans;
+        let header = Header::new(state.stamp(), "map");
+        // The path travels only when it changes (the last one sent is being tracked).
+        let path = driver.path().filter(|_| new_plan);
+        let expert = expert_action_to_msg(&out, path, header.clone(), state.episode, state.tick, wire);
+        Some((expert, expert_command_to_msg(&out, header, state.episode, state.tick, wire)))
+    }
 }
 
 /// What the node did.
@@ -84,13 +139,11 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
             params.epsilon
         )));
     }
-    let (own_state, other_state, cmd_topic, expert_topic, agent_wire) = match agent {
-        Agent::Ego => {
-            (suffix::EGO_STATE, suffix::OV_STATE, suffix::EGO_CMD, suffix::EGO_EXPERT, ControlCommand::AGENT_EGO)
-        }
-        Agent::Ov => (suffix::OV_STATE, suffix::EGO_STATE, suffix::OV_CMD, suffix::OV_EXPERT, ControlCommand::AGENT_OV),
+    let (own_state, other_state, cmd_topic, expert_topic) = match agent {
+        Agent::Ego => (suffix::EGO_STATE, suffix::OV_STATE, suffix::EGO_CMD, suffix::EGO_EXPERT),
+        Agent::Ov => (suffix::OV_STATE, suffix::EGO_STATE, suffix::OV_CMD, suffix::OV_EXPERT),
     };
-    let mut follow = EpisodeFollower::<Episode>::new(node, own_state)?;
+    let mut follow = EpisodeFollower::<ExpertEpisode>::new(node, own_state)?;
     let mut io = Io {
         status: node.subscriber(suffix::STATUS)?,
         other: node.subscriber(other_state)?,
@@ -101,11 +154,7 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
     let dt_nanos = (EnvConfig::default().dt_s * 1e9).round() as i64;
     let timeout = Duration::from_secs_f64(params.input_timeout_s.max(0.0));
     let mut stats = ExpertNodeStats::default();
-    let start = |ev: &EpisodeEvent| -> Result<Episode, NodeError> {
-        let env = follow::env_of(ev)?;
-        let driver = driver_for(agent, &env, params.epsilon)?;
-        Ok(Episode { number: ev.episode, env, driver, plans_seen: 0 })
-    };
+    let start = |ev: &EpisodeEvent| ExpertEpisode::start(agent, ev, params.epsilon);
     while let Next::State(state, ep) = follow.next(node, &start)? {
         let input = match driver_input(&mut io, ep, &state, dt_nanos, timeout) {
             // SIGINT while waiting on a peer: stop as between ticks.
@@ -116,20 +165,13 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
             stats.skipped += 1;
             continue;
         };
-        let Some(driver) = ep.driver.as_mut() else {
+        let Some((expert, cmd)) = ep.answer(&state, &input) else {
             tracing::warn!("episode {} has no {agent:?} to drive: state skipped", ep.number);
             stats.skipped += 1;
             continue;
         };
-        let out = driver.act(&input);
-        let plans = driver.replans() as usize + usize::from(driver.path().is_some());
-        let new_plan = plans > ep.plans_seen;
-        ep.plans_seen = plans;
-        let header = Header::new(state.stamp(), "map");
-        // The path travels only when it changes (the last one sent is being tracked).
-        let path = driver.path().filter(|_| new_plan);
-        io.expert.put(&expert_action_to_msg(&out, path, header.clone(), state.episode, state.tick, agent_wire))?;
-        io.cmd.put(&expert_command_to_msg(&out, header, state.episode, state.tick, agent_wire))?;
+        io.expert.put(&expert)?;
+        io.cmd.put(&cmd)?;
         stats.commands += 1;
     }
     stats.skipped += follow.skipped();
@@ -142,14 +184,13 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
 /// come in time.
 fn driver_input(
     io: &mut Io,
-    ep: &Episode,
+    ep: &ExpertEpisode,
     state: &VehicleState,
     dt_nanos: i64,
     timeout: Duration,
 ) -> Result<Option<DriverInput>, NodeError> {
     let deadline = Instant::now() + timeout;
     let stamp = state.stamp();
-    let has_other = ep.env.ov().is_some();
     let other_parked = if state.tick == 0 {
         false
     } else {
@@ -160,22 +201,16 @@ fn driver_input(
         };
         if state.agent == VehicleState::AGENT_EGO { s.ov_parked } else { s.ev_parked }
     };
-    let other = if has_other {
+    let other = if ep.has_other() {
         let Some(o) = io.other.recv_stamped(stamp, deadline)? else {
             tracing::warn!("episode {} tick {}: no state of the other car: skipped", ep.number, state.tick);
             return Ok(None);
         };
-        let s = vehicle_state_from_msg(&o);
-        Some(OtherVehicle { state: s, footprint: ep.env.config().vehicle.footprint(&s.pose), parked: other_parked })
+        Some(o)
     } else {
         None
     };
-    Ok(Some(DriverInput {
-        tick: state.tick,
-        time_s: f64::from(state.tick) * ep.env.config().dt_s,
-        own: vehicle_state_from_msg(state),
-        other,
-    }))
+    Ok(Some(ep.input(state, other.as_ref(), other_parked)))
 }
 
 /// Which car an expert node drives.

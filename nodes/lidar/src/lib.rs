@@ -51,6 +51,34 @@ pub struct LidarNodeStats {
     pub skipped: u64,
 }
 
+/// The node's logic without its transport: the scan that answers one `ego/state`,
+/// given the episode's world and the OV's state of the same tick (`None` in an
+/// episode without an OV). [`run`] wraps it in the lock-step loop; tests feed it
+/// recorded inputs.
+#[derive(Debug)]
+pub struct LidarLogic {
+    lidar: Lidar,
+    frame_id: String,
+}
+
+impl LidarLogic {
+    /// The logic of `params`.
+    pub fn new(params: &LidarNodeParams) -> Result<Self, NodeError> {
+        let lidar = Lidar::new(params.lidar.clone()).map_err(|e| NodeError::Invalid(format!("lidar params: {e}")))?;
+        Ok(Self { lidar, frame_id: params.frame_id.clone() })
+    }
+
+    /// The scan of `state` (the EV's) in `env`, with the OV's footprint at `ov`, stamped
+    /// with the state's stamp.
+    pub fn scan(&self, env: &Env, state: &VehicleState, ov: Option<&VehicleState>) -> LaserScan {
+        let v = &env.config().vehicle;
+        let others: Vec<_> = ov.map(|o| v.footprint(&pose_from_msg(&o.pose))).into_iter().collect();
+        let center = v.center_from_rear_axle(&pose_from_msg(&state.pose));
+        let scan = self.lidar.scan(env.world(), &center, &others);
+        scan.to_msg(Header::new(state.stamp(), self.frame_id.clone()), env.config().dt_s as f32)
+    }
+}
+
 /// Runs the lidar node until shutdown; closes `node` at the end.
 pub fn run(params: &LidarNodeParams, mut node: Node) -> Result<LidarNodeStats, NodeError> {
     let r = run_inner(params, &mut node);
@@ -59,7 +87,7 @@ pub fn run(params: &LidarNodeParams, mut node: Node) -> Result<LidarNodeStats, N
 }
 
 fn run_inner(params: &LidarNodeParams, node: &mut Node) -> Result<LidarNodeStats, NodeError> {
-    let lidar = Lidar::new(params.lidar.clone()).map_err(|e| NodeError::Invalid(format!("lidar params: {e}")))?;
+    let logic = LidarLogic::new(params)?;
     let timeout = Duration::from_secs_f64(params.input_timeout_s.max(0.0));
     let mut follow = EpisodeFollower::<Env>::new(node, suffix::EGO_STATE)?;
     let mut ov = node.subscriber::<VehicleState>(suffix::OV_STATE)?;
@@ -67,25 +95,26 @@ fn run_inner(params: &LidarNodeParams, node: &mut Node) -> Result<LidarNodeStats
     node.announce()?;
     let mut stats = LidarNodeStats::default();
     while let Next::State(state, env) = follow.next(node, follow::env_of)? {
-        let episode = state.episode;
-        let params_v = &env.config().vehicle;
-        let mut others = Vec::with_capacity(1);
-        if env.ov().is_some() {
+        let ov_state = if env.ov().is_some() {
             let got = match ov.recv_stamped(state.stamp(), Instant::now() + timeout) {
                 // SIGINT while waiting on the sim: stop as between ticks.
                 Err(NodeError::Shutdown) => break,
                 r => r?,
             };
             let Some(o) = got else {
-                tracing::warn!("episode {episode} tick {}: no ov/state for it within {timeout:?}: skipped", state.tick);
+                tracing::warn!(
+                    "episode {} tick {}: no ov/state for it within {timeout:?}: skipped",
+                    state.episode,
+                    state.tick
+                );
                 stats.skipped += 1;
                 continue;
             };
-            others.push(params_v.footprint(&pose_from_msg(&o.pose)));
-        }
-        let center = params_v.center_from_rear_axle(&pose_from_msg(&state.pose));
-        let scan = lidar.scan(env.world(), &center, &others);
-        scans.put(&scan.to_msg(Header::new(state.stamp(), params.frame_id.clone()), env.config().dt_s as f32))?;
+            Some(o)
+        } else {
+            None
+        };
+        scans.put(&logic.scan(env, &state, ov_state.as_ref()))?;
         stats.scans += 1;
     }
     stats.skipped += follow.skipped();

@@ -234,9 +234,9 @@ fn committed_sample_recording_converts() {
     let scans = topic_count(&info, "ego/scan");
     let statuses = topic_count(&info, "status");
     let cmds = topic_count(&info, "ego/cmd");
-    // recordings/README.md: 6 episodes (2 of each type i, ii, iii), 1 870 ticks.
+    // recordings/README.md: 6 episodes (2 of each type i, ii, iii), 1 626 ticks.
     assert_eq!(episodes, 6, "sample episodes\n{info}");
-    assert_eq!(states, 1870, "sample ego states\n{info}");
+    assert_eq!(states, 1626, "sample ego states\n{info}");
     assert!(ov_states > 0, "the sample has episodes with an OV");
 
     let s = summary(&py, &rrd);
