@@ -1,7 +1,7 @@
-//! A node killed mid-run (issue 15, item 2; rows of the fault matrix): SIGKILL of the
-//! sim, the recorder, or a peer the sim waits on (the lidar, the ego expert or the OV
-//! expert) while
-//! `launch/collect.toml` runs. The launcher names the node and the
+//! A node killed or stopped mid-run (issue 15, item 2; rows of the fault matrix):
+//! SIGKILL of the sim, the recorder, or a peer the sim waits on (the lidar, the ego
+//! expert or the OV expert) while `launch/collect.toml` runs, SIGSTOP of each peer, and
+//! SIGKILL of the policy node or the viewer in `launch/demo-policy.toml`. The launcher names the node and the
 //! signal and ends without waiting out its grace period; the sim, which may be waiting for the dead node's
 //! message, stops on the launcher's SIGINT at once (exit status 130, not the grace period's
 //! SIGKILL); the recorder finalises its file; the data set builder uses every complete
@@ -163,18 +163,39 @@ fn a_killed_sim_ends_the_graph_and_every_other_node_stops_by_itself() {
 /// SIGINT, is killed by SIGKILL after the grace period), and the recording is finalised.
 #[test]
 fn a_stopped_lidar_is_named_by_the_sims_timeout() {
-    let (mut launch, _dir, run_dir) = collect_until_two_episodes("stop-lidar", &["sim.tick_timeout_s=2"]);
-    signal_node(&launch, "lidar", "STOP");
-    let status = launch.wait_timeout(Duration::from_mins(1)).unwrap();
+    stopped_peer_is_named_by_the_sims_timeout("lidar", "ego/scan");
+}
+
+/// The same for the ego expert, which answers `ego/expert` (then `ego/cmd`) every tick:
+/// the sim's wait for `ego/expert` times out first.
+#[test]
+fn a_stopped_ego_expert_is_named_by_the_sims_timeout() {
+    stopped_peer_is_named_by_the_sims_timeout("ego_expert", "ego/expert");
+}
+
+/// The same for the OV expert, which answers `ov/cmd` in the episodes with an OV (types
+/// ii and iii: the sim names it once the first such episode waits for it).
+#[test]
+fn a_stopped_ov_expert_is_named_by_the_sims_timeout() {
+    stopped_peer_is_named_by_the_sims_timeout("ov_expert", "ov/cmd");
+}
+
+/// SIGSTOP of `node` after two episodes: the sim fails after `tick_timeout_s` naming
+/// `seg/w0/TOPIC` and the node, the launcher names the sim, the stopped node ends by the
+/// grace period's SIGKILL, and the recording is finalised.
+fn stopped_peer_is_named_by_the_sims_timeout(node: &str, topic: &str) {
+    let (mut launch, _dir, run_dir) = collect_until_two_episodes(&format!("stop-{node}"), &["sim.tick_timeout_s=2"]);
+    signal_node(&launch, node, "STOP");
+    let status = launch.wait_timeout(Duration::from_mins(2)).unwrap();
     let log = launch.log_text();
-    let status = status.unwrap_or_else(|| panic!("seg-launch still running 60 s after the SIGSTOP:\n{log}"));
+    let status = status.unwrap_or_else(|| panic!("seg-launch still running 120 s after the SIGSTOP:\n{log}"));
     assert_eq!(status.code(), Some(1), "{log}");
     let sim = std::fs::read_to_string(run_dir.join("logs/sim.log")).unwrap();
-    assert!(sim.contains("lock-step timeout: no message on `seg/w0/ego/scan`"), "{sim}");
-    assert!(sim.contains("(expected from node `lidar`"), "{sim}");
+    assert!(sim.contains(&format!("lock-step timeout: no message on `seg/w0/{topic}`")), "{sim}");
+    assert!(sim.contains(&format!("(expected from node `{node}`")), "{sim}");
     assert!(log.contains("required node `sim` failed"), "{log}");
-    let lidar = std::fs::read_to_string(run_dir.join("logs/lidar.log")).unwrap();
-    assert!(lidar.contains("killed by SIGKILL"), "the stopped lidar ends by the grace period's SIGKILL:\n{lidar}");
+    let text = std::fs::read_to_string(run_dir.join(format!("logs/{node}.log"))).unwrap();
+    assert!(text.contains("killed by SIGKILL"), "the stopped {node} ends by the grace period's SIGKILL:\n{text}");
     let info = BagInfo::of(&Bag::open(run_dir.join("collect.mcap")).unwrap()).unwrap();
     assert!(info.files.iter().all(|f| f.finalised), "the recorder did not finalise: {:?}", info.files);
 }
@@ -184,6 +205,51 @@ fn a_stopped_lidar_is_named_by_the_sims_timeout() {
 /// the viewer stop on its SIGINT by themselves.
 #[test]
 fn a_killed_policy_node_ends_the_demo_graph_promptly() {
+    kill_in_demo("policy", &[("sim", 130), ("viewer", 0)]);
+}
+
+/// SIGKILL of the viewer in the same graph. The viewer is required there (closing its
+/// window ends the demo), so the launcher names it and ends the graph; the sim and the
+/// policy node stop on its SIGINT by themselves, the sim even while it waits for the
+/// policy's command.
+#[test]
+fn a_killed_viewer_ends_the_demo_graph_promptly() {
+    kill_in_demo("viewer", &[("sim", 130), ("policy", 0)]);
+}
+
+/// SIGSTOP of the viewer in the demo graph (S15 only, 12 episodes): an observer cannot
+/// stall the graph. The sim waits for the viewer only before episode 0, so it drives
+/// every episode to the end at its real-time rate; then the launcher stops the graph,
+/// the stopped viewer (deaf to SIGINT) is killed after the grace period, and the
+/// launcher fails naming it.
+#[test]
+fn a_stopped_viewer_does_not_stall_the_demo_graph() {
+    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
+    let ckpt = repo.join("models/best");
+    let extra = |dir: &std::path::Path| {
+        vec![
+            format!("policy.ckpt={}", ckpt.display()),
+            "sim.realtime_rate=10".to_owned(),
+            "sim.slots=[15]".to_owned(),
+            format!("viewer.sink=save:{}", dir.join("demo.rrd").display()),
+        ]
+    };
+    let (mut launch, _dir, run_dir) = launch_until_two_episodes("demo-policy.toml", "stop-viewer", &extra);
+    signal_node(&launch, "viewer", "STOP");
+    let status = launch.wait_timeout(Duration::from_mins(2)).unwrap();
+    let log = launch.log_text();
+    let status = status.unwrap_or_else(|| panic!("seg-launch still running 120 s after the SIGSTOP:\n{log}"));
+    assert_eq!(status.code(), Some(1), "{log}");
+    let sim = std::fs::read_to_string(run_dir.join("logs/sim.log")).unwrap();
+    assert!(sim.contains("12 episodes, "), "the sim did not finish its 12 episodes:\n{sim}");
+    assert!(sim.contains("exited: exit code 0"), "{sim}");
+    assert!(log.contains("required node `viewer` did not shut down cleanly: killed by SIGKILL"), "{log}");
+}
+
+/// `launch/demo-policy.toml` (real time at 10x, the viewer saving to a file) until two
+/// episodes are done, then SIGKILL of `node`: the launcher names it and exits 1 within
+/// 30 s, and each of `others` ends by itself with its exit code.
+fn kill_in_demo(node: &str, others: &[(&str, i32)]) {
     let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
     let ckpt = repo.join("models/best");
     let extra = |dir: &std::path::Path| {
@@ -193,16 +259,16 @@ fn a_killed_policy_node_ends_the_demo_graph_promptly() {
             format!("viewer.sink=save:{}", dir.join("demo.rrd").display()),
         ]
     };
-    let (mut launch, _dir, run_dir) = launch_until_two_episodes("demo-policy.toml", "policy", &extra);
-    signal_node(&launch, "policy", "KILL");
+    let (mut launch, _dir, run_dir) = launch_until_two_episodes("demo-policy.toml", node, &extra);
+    signal_node(&launch, node, "KILL");
     let status = launch.wait_timeout(Duration::from_secs(30)).unwrap();
     let log = launch.log_text();
     let status = status.unwrap_or_else(|| panic!("seg-launch still running 30 s after the kill:\n{log}"));
     assert_eq!(status.code(), Some(1), "{log}");
-    assert!(log.contains("required node `policy` failed: killed by SIGKILL"), "{log}");
-    for (node, code) in [("sim", 130), ("viewer", 0)] {
-        let text = std::fs::read_to_string(run_dir.join(format!("logs/{node}.log"))).unwrap();
-        assert!(text.contains(&format!("exited: exit code {code}")), "{node} did not stop by itself:\n{text}");
+    assert!(log.contains(&format!("required node `{node}` failed: killed by SIGKILL")), "{log}");
+    for (other, code) in others {
+        let text = std::fs::read_to_string(run_dir.join(format!("logs/{other}.log"))).unwrap();
+        assert!(text.contains(&format!("exited: exit code {code}")), "{other} did not stop by itself:\n{text}");
     }
 }
 
