@@ -35,6 +35,17 @@ fn launch_until_two_episodes(
     label: &str,
     extra: &dyn Fn(&std::path::Path) -> Vec<String>,
 ) -> (Proc, std::path::PathBuf, std::path::PathBuf) {
+    launch_per_cell_until_two_episodes(graph, label, 4, extra)
+}
+
+/// [`launch_until_two_episodes`] with `per_cell` episodes per cell. `graph` may also be
+/// an absolute path.
+fn launch_per_cell_until_two_episodes(
+    graph: &str,
+    label: &str,
+    per_cell: u32,
+    extra: &dyn Fn(&std::path::Path) -> Vec<String>,
+) -> (Proc, std::path::PathBuf, std::path::PathBuf) {
     let bins = node_binaries().unwrap();
     let dir = temp_dir(&format!("faults-{label}")).unwrap();
     let run_dir = dir.join("run");
@@ -42,7 +53,7 @@ fn launch_until_two_episodes(
     let mut args: Vec<String> = vec![
         repo.join("launch").join(graph).display().to_string(),
         "--set".into(),
-        "sim.episodes_per_cell=4".into(),
+        format!("sim.episodes_per_cell={per_cell}"),
         "--run-dir".into(),
         run_dir.display().to_string(),
     ];
@@ -155,6 +166,82 @@ fn a_killed_sim_ends_the_graph_and_every_other_node_stops_by_itself() {
     assert_eq!(b["episodes"].as_u64(), Some(done), "{b}");
     let dropped = b["dropped"].as_array().unwrap();
     assert!(dropped.len() <= 1, "more than the cut episode lost: {b}");
+}
+
+/// SIGKILL of the lidar when its launch entry respawns it and the sim may restart an
+/// episode (`sim.episode_restarts = 1`): the launcher starts a new lidar, the sim ends
+/// the cut episode's attempt as ABORTED after its tick timeout and runs the episode
+/// again from its START once the new lidar is alive; the graph completes (exit 0) and
+/// loses nothing. The graph and seeds are those of `recordings/sample.mcap` (2 episodes
+/// per type at S15), and every episode's ego states and commands, the restarted one's
+/// too, equal the sample's tick for tick; the data set builder uses all 6 episodes.
+#[test]
+fn a_respawned_lidar_gets_its_episode_restarted_and_the_run_equals_the_undisturbed_one() {
+    use seg_msgs::{ControlCommand, EpisodeEvent, Header, VehicleState};
+    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
+    let text = std::fs::read_to_string(repo.join("launch/collect.toml")).unwrap();
+    let entry = "[[node]]\nname = \"lidar\"\n";
+    let patched = text.replacen(entry, &format!("{entry}respawn = {{ max_retries = 1, delay_s = 0.2 }}\n"), 1);
+    assert_ne!(patched, text, "launch/collect.toml has no lidar entry to patch");
+    let graph_dir = temp_dir("faults-respawn-graph").unwrap();
+    let graph = graph_dir.join("collect-respawn.toml");
+    std::fs::write(&graph, patched).unwrap();
+    let extra = |_: &std::path::Path| {
+        ["sim.slots=[15]", "sim.tick_timeout_s=2", "sim.episode_restarts=1"].map(str::to_owned).to_vec()
+    };
+    let (mut launch, dir, run_dir) =
+        launch_per_cell_until_two_episodes(&graph.display().to_string(), "respawn-lidar", 2, &extra);
+    signal_node(&launch, "lidar", "KILL");
+    let status = launch.wait_timeout(Duration::from_mins(2)).unwrap();
+    let log = launch.log_text();
+    let status = status.unwrap_or_else(|| panic!("seg-launch still running 120 s after the kill:\n{log}"));
+    assert_eq!(status.code(), Some(0), "the graph did not complete:\n{log}");
+    let sim = std::fs::read_to_string(run_dir.join("logs/sim.log")).unwrap();
+    assert!(sim.contains("restarting the episode (restart 1 of 1) once `lidar` is alive"), "{sim}");
+    let run = Bag::open(run_dir.join("collect.mcap")).unwrap();
+    let events: Vec<EpisodeEvent> =
+        run.read_all::<EpisodeEvent>("/episode").unwrap().into_iter().map(|m| m.msg).collect();
+    let aborts: Vec<&EpisodeEvent> = events
+        .iter()
+        .filter(|e| e.kind == EpisodeEvent::KIND_END && e.outcome == EpisodeEvent::OUTCOME_ABORTED)
+        .collect();
+    assert_eq!(aborts.len(), 1, "{events:?}");
+    let abort_ns = aborts[0].header.stamp.as_nanos();
+    let cut = aborts[0].episode;
+    // Each topic's messages without the aborted attempt's and without stamps (the restart
+    // shifts them), in (episode, tick) order.
+    let sample = Bag::open(repo.join("recordings/sample.mcap")).unwrap();
+    let states = |bag: &Bag| -> Vec<VehicleState> {
+        let mut v: Vec<VehicleState> = bag
+            .read_all::<VehicleState>("/ego/state")
+            .unwrap()
+            .into_iter()
+            .map(|m| m.msg)
+            .filter(|m| m.episode != cut || bag.path() != run.path() || m.header.stamp.as_nanos() > abort_ns)
+            .map(|m| VehicleState { header: Header::default(), ..m })
+            .collect();
+        v.sort_by_key(|m| (m.episode, m.tick));
+        v
+    };
+    let cmds = |bag: &Bag| -> Vec<ControlCommand> {
+        let mut v: Vec<ControlCommand> = bag
+            .read_all::<ControlCommand>("/ego/cmd")
+            .unwrap()
+            .into_iter()
+            .map(|m| m.msg)
+            .filter(|m| m.episode != cut || bag.path() != run.path() || m.header.stamp.as_nanos() > abort_ns)
+            .map(|m| ControlCommand { header: Header::default(), ..m })
+            .collect();
+        v.sort_by_key(|m| (m.episode, m.tick));
+        v
+    };
+    let (ours, theirs) = (states(&run), states(&sample));
+    assert_eq!(ours.len(), theirs.len(), "ego states");
+    assert!(ours == theirs, "ego states differ from the sample's");
+    assert!(cmds(&run) == cmds(&sample), "commands differ from the sample's");
+    let b = &build_data_set(&run_dir.join("collect.mcap"), &dir.join("data.safetensors"));
+    assert_eq!(b["episodes"].as_u64(), Some(6), "{b}");
+    assert_eq!(b["transitions"].as_u64(), Some(theirs.len() as u64), "{b}");
 }
 
 /// SIGSTOP of the lidar (alive, holding its connections, silent): the sim's lock-step

@@ -67,6 +67,14 @@ pub struct SimParams {
     pub participants: Vec<String>,
     /// Write a JSON summary of every episode (outcome, ticks, final poses) here.
     pub summary_path: Option<PathBuf>,
+    /// Lock-step: how many times one episode may restart after a tick timeout (0: the
+    /// timeout ends the sim). On a timeout the sim ends the attempt with an END event of
+    /// outcome `ABORTED`, waits (up to `ready_timeout_s`) until the node it waited for
+    /// is alive again (respawned by the launcher), and runs the episode again from its
+    /// START: the same scenario and seeds, so the same ticks as an undisturbed run; the
+    /// aborted attempt's messages carry earlier stamps, and the data set builder drops
+    /// them.
+    pub episode_restarts: u32,
 }
 
 impl Default for SimParams {
@@ -88,6 +96,7 @@ impl Default for SimParams {
             wait_for_expert: true,
             participants: Vec::new(),
             summary_path: None,
+            episode_restarts: 0,
         }
     }
 }
@@ -209,10 +218,27 @@ fn run_inner(params: &SimParams, node: &mut Node) -> Result<RunSummary, NodeErro
                 context: format!("scenario type {} slot S{} seed {}", spec.task_type, spec.slot, spec.seed),
                 source,
             })?;
-        // A fresh Env per episode, as the in-process rollout does.
-        let mut env = Env::with_scenario(env_cfg.clone(), &scenario)
-            .map_err(|source| NodeError::World { context: format!("the world of episode {e}"), source })?;
-        let summary = run_episode(params, node, &mut io, &mut env, &current, spec, e, &mut g, dt_nanos)?;
+        let mut attempt = 0;
+        let summary = loop {
+            // A fresh Env per episode (and per attempt), as the in-process rollout does.
+            let mut env = Env::with_scenario(env_cfg.clone(), &scenario)
+                .map_err(|source| NodeError::World { context: format!("the world of episode {e}"), source })?;
+            match run_episode(params, node, &mut io, &mut env, &current, spec, e, &mut g, dt_nanos) {
+                Ok(summary) => break summary,
+                Err(err) => {
+                    let producer = match &err {
+                        NodeError::Timeout { producer, .. } if attempt < params.episode_restarts => producer.clone(),
+                        _ => return Err(err),
+                    };
+                    attempt += 1;
+                    tracing::warn!(
+                        "episode {e}: {err}; restarting the episode (restart {attempt} of {}) once `{producer}` is alive",
+                        params.episode_restarts
+                    );
+                    restart_episode(params, node, &mut io, &env, e, &mut g, dt_nanos, &producer)?;
+                }
+            }
+        };
         tracing::info!(
             "episode {e} type {} S{} seed {}: {} after {} ticks",
             spec.task_type,
@@ -361,6 +387,40 @@ fn run_episode(
         ov_final: env.ov().map(|s| s.pose),
         ev_actions,
     })
+}
+
+/// Ends the attempt of episode `e` that `env` holds after a tick timeout: an END event
+/// with outcome `ABORTED` stamped with the unfinished tick, whose stamp no later message
+/// reuses (`g` moves past it, so a late answer of the aborted attempt can never be taken
+/// for one of the next); then waits until `producer` is alive and drops every queued
+/// answer.
+#[allow(clippy::too_many_arguments)]
+fn restart_episode(
+    params: &SimParams,
+    node: &Node,
+    io: &mut Io,
+    env: &Env,
+    e: u32,
+    g: &mut u64,
+    dt_nanos: u64,
+    producer: &str,
+) -> Result<(), NodeError> {
+    io.episode.put(&EpisodeEvent {
+        header: header(tick_stamp(*g, dt_nanos)),
+        episode: e,
+        kind: EpisodeEvent::KIND_END,
+        scenario: scenario_to_msg(env.scenario()),
+        outcome: EpisodeEvent::OUTCOME_ABORTED,
+        ticks: u32::try_from(env.tick()).unwrap_or(u32::MAX),
+        ..EpisodeEvent::default()
+    })?;
+    *g += 1;
+    node.wait_for_roles(&[producer.to_owned()], Duration::from_secs_f64(params.ready_timeout_s))?;
+    while io.ego_cmd.try_recv().is_some() {}
+    while io.ov_cmd.try_recv().is_some() {}
+    while io.ego_expert.try_recv().is_some() {}
+    while io.scan.try_recv().is_some() {}
+    Ok(())
 }
 
 /// The newest queued command of episode `e` (older episodes' commands are dropped).

@@ -263,6 +263,13 @@ pub fn build(paths: &[PathBuf], cfg: &DatasetConfig, opts: &BuildOptions) -> Res
         let found = episodes.len();
         let mut used = 0usize;
         for (number, msgs) in episodes {
+            if msgs.aborted > 0 {
+                tracing::info!(
+                    "{} episode {number}: {} aborted attempt(s) the sim restarted, their messages dropped",
+                    path.display(),
+                    msgs.aborted
+                );
+            }
             match assemble(number, msgs, &mut fr.scans, cfg) {
                 Ok(ep) => {
                     append(&mut arrays, &mut acc, &ep, source, path, cfg, grid)?;

@@ -141,6 +141,12 @@ pub struct EpisodeMsgs {
     pub ends: Vec<EpisodeEvent>,
     /// Per tick.
     pub ticks: BTreeMap<u32, TickMsgs>,
+    /// Attempts the sim aborted and restarted (END events of outcome `ABORTED`, sim
+    /// param `episode_restarts`): their messages are dropped.
+    pub aborted: u32,
+    /// Log time of the last abort: a message of this episode at or before it belongs to
+    /// an aborted attempt.
+    pub aborted_until_ns: Option<u64>,
 }
 
 /// A recorded scan, kept by stamp until its tick claims it.
@@ -293,9 +299,16 @@ fn decode<T: Message>(m: &BagMessage) -> Result<T, BagError> {
 }
 
 fn dispatch(out: &mut FileRead, topic: &'static str, m: &BagMessage) -> Result<(), BagError> {
+    // A message of an aborted attempt (stamped at or before its abort) is dropped.
+    let stale = |out: &FileRead, episode: u32| {
+        out.episodes.get(&episode).and_then(|e| e.aborted_until_ns).is_some_and(|t| m.log_time_ns <= t)
+    };
     match topic {
         EGO_STATE | OV_STATE => {
             let s: VehicleState = decode(m)?;
+            if stale(out, s.episode) {
+                return Ok(());
+            }
             let t = tick_slot(out, s.episode, s.tick);
             if topic == EGO_STATE {
                 t.stamp_ns.get_or_insert(m.log_time_ns);
@@ -306,6 +319,9 @@ fn dispatch(out: &mut FileRead, topic: &'static str, m: &BagMessage) -> Result<(
         }
         EGO_CMD | OV_CMD => {
             let c: ControlCommand = decode(m)?;
+            if stale(out, c.episode) {
+                return Ok(());
+            }
             let t = tick_slot(out, c.episode, c.tick);
             if topic == EGO_CMD {
                 put(&mut t.cmd, c, &mut t.duplicate, EGO_CMD);
@@ -316,11 +332,17 @@ fn dispatch(out: &mut FileRead, topic: &'static str, m: &BagMessage) -> Result<(
         EGO_EXPERT => {
             let mut x: ExpertAction = decode(m)?;
             x.path = Vec::new();
+            if stale(out, x.episode) {
+                return Ok(());
+            }
             let t = tick_slot(out, x.episode, x.tick);
             put(&mut t.expert, x, &mut t.duplicate, EGO_EXPERT);
         }
         STATUS => {
             let s: StepStatus = decode(m)?;
+            if stale(out, s.episode) {
+                return Ok(());
+            }
             let t = tick_slot(out, s.episode, s.tick);
             put(&mut t.status, s, &mut t.duplicate, STATUS);
         }
@@ -335,8 +357,18 @@ fn dispatch(out: &mut FileRead, topic: &'static str, m: &BagMessage) -> Result<(
         }
         EPISODE => {
             let e: EpisodeEvent = decode(m)?;
+            if stale(out, e.episode) {
+                return Ok(());
+            }
             let ep = out.episodes.entry(e.episode).or_default();
-            if e.kind == EpisodeEvent::KIND_START {
+            if e.kind == EpisodeEvent::KIND_END && e.outcome == EpisodeEvent::OUTCOME_ABORTED {
+                // The sim restarts the episode: forget the attempt so far.
+                ep.starts.clear();
+                ep.ends.clear();
+                ep.ticks.clear();
+                ep.aborted += 1;
+                ep.aborted_until_ns = Some(m.log_time_ns);
+            } else if e.kind == EpisodeEvent::KIND_START {
                 ep.starts.push(e);
             } else if e.kind == EpisodeEvent::KIND_END {
                 ep.ends.push(e);

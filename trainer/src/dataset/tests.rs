@@ -135,6 +135,10 @@ struct Faults {
     /// Stop after this many ticks of the last episode, flushing what came before (the
     /// returned offset is where the file then ended).
     cut_last_after: Option<u32>,
+    /// (episode, ticks): record a first attempt of that episode which the sim aborts
+    /// after that many ticks (its commands wrong, so that using them would show), then
+    /// the episode again, as the sim's `episode_restarts` does.
+    abort: Option<(u32, u32)>,
 }
 
 /// Writes `eps` as one recording (the sim's global tick runs on over episodes).
@@ -151,6 +155,41 @@ fn record(path: &Path, eps: &[Ep], faults: Faults) -> Option<u64> {
         let header = |g: u64| Header::new(seg_msgs::Time::of_tick(g, DT_NS), "map");
         let ns = |g: u64| g * DT_NS;
         let sc = scenario_to_msg(&rec.scenario);
+        if let Some((_, n)) = faults.abort.filter(|(a, _)| *a == e) {
+            let start = EpisodeEvent {
+                header: header(g),
+                episode: e,
+                kind: EpisodeEvent::KIND_START,
+                scenario: sc.clone(),
+                ..EpisodeEvent::default()
+            };
+            w.write_message("/episode", &start, ns(g)).unwrap();
+            for (k, t) in rec.ticks.iter().take(n as usize).enumerate() {
+                let (k, h) = (k as u32, header(g));
+                let state = vehicle_state_to_msg(&t.ev, Agent::Ego, h.clone(), e, k, Gear::Forward);
+                w.write_message("/ego/state", &state, ns(g)).unwrap();
+                let mut cmd = expert_command_to_msg(&t.ev_out, h.clone(), e, k, ControlCommand::AGENT_EGO);
+                cmd.accel = -cmd.accel - 0.5;
+                w.write_message("/ego/cmd", &cmd, ns(g)).unwrap();
+                g += 1;
+            }
+            // The unfinished tick's ego state, then the abort stamped with it.
+            let t = &rec.ticks[n as usize];
+            let h = header(g);
+            let state = vehicle_state_to_msg(&t.ev, Agent::Ego, h.clone(), e, n, Gear::Forward);
+            w.write_message("/ego/state", &state, ns(g)).unwrap();
+            let abort = EpisodeEvent {
+                header: h,
+                episode: e,
+                kind: EpisodeEvent::KIND_END,
+                scenario: sc.clone(),
+                outcome: EpisodeEvent::OUTCOME_ABORTED,
+                ticks: n,
+                ..EpisodeEvent::default()
+            };
+            w.write_message("/episode", &abort, ns(g)).unwrap();
+            g += 1;
+        }
         let start = EpisodeEvent {
             header: header(g),
             episode: e,
@@ -352,6 +391,26 @@ fn transitions_states_rewards_and_done_flags_match_the_rollouts() {
     let text = render(&file, size, &out.meta, build.as_ref());
     assert!(text.contains("task type") && text.contains("progress") && text.contains("run.mcap"), "{text}");
     assert!(!dir.path().join("ds.safetensors.partial").exists());
+}
+
+/// An attempt the sim aborted and restarted (sim param `episode_restarts`: an END of
+/// outcome ABORTED, then the episode again from its START) is dropped with all its
+/// messages: the data set equals the one of the same episodes recorded without it.
+#[test]
+fn an_aborted_attempt_is_dropped_and_the_restart_is_used() {
+    let dir = tempfile::tempdir().unwrap();
+    let (plain, restarted) = (dir.path().join("plain.mcap"), dir.path().join("restarted.mcap"));
+    record(&plain, &episodes()[..3], Faults::default());
+    record(&restarted, &episodes()[..3], Faults { abort: Some((1, 40)), ..Faults::default() });
+    let a = build_from(&[plain], &[]).unwrap();
+    let b = build_from(&[restarted], &[]).unwrap();
+    assert!(b.summary.dropped.is_empty(), "{:?}", b.summary.dropped);
+    assert_eq!((a.meta.episodes, b.meta.episodes), (3, 3));
+    assert_eq!(a.meta.transitions, b.meta.transitions);
+    assert_eq!(a.arrays.action, b.arrays.action, "the aborted attempt's commands leaked in");
+    assert_eq!(a.arrays.reward, b.arrays.reward);
+    assert_eq!(a.arrays.pose, b.arrays.pose);
+    assert_eq!(a.arrays.frames, b.arrays.frames);
 }
 
 #[test]
@@ -574,7 +633,7 @@ fn regression_dataset_end_event_with_huge_tick_count() {
         ticks: u32::MAX,
         ..start.clone()
     };
-    let msgs = EpisodeMsgs { starts: vec![start], ends: vec![end], ticks: std::collections::BTreeMap::new() };
+    let msgs = EpisodeMsgs { starts: vec![start], ends: vec![end], ..EpisodeMsgs::default() };
     let r = assemble(0, msgs, &mut std::collections::HashMap::new(), &DatasetConfig::default()).unwrap_err();
     assert_eq!(r.reason, DropReason::MissingMessage);
     assert!(r.detail.contains("tick 0"), "{}", r.detail);
