@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Re-trains the committed checkpoints from scratch into runs/models/ (the same commands
 # that made models/best and models/paper/cql; see models/README.md). After
-# scripts/setup.sh. About 80 min on a 2-core machine (best: the main job, 13 min, and
-# its certification, 1 min; paper: the paper-size study of all five methods, 64 min,
+# scripts/setup.sh. About 50 min on a 2-core machine (best: the main job, 13 min, and
+# its certification, 1 min; paper: the paper-size study of all five methods, 35 min,
 # and its CQL's certification, 1 min).
 #
 #   models/reproduce.sh            # both

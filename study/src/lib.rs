@@ -852,15 +852,18 @@ fn run_fits(exe: &Path, jobs: Vec<FitJob>, parallel: usize) -> anyhow::Result<Ve
     Ok(finished)
 }
 
-/// Seconds per stage 2 gradient step of each method on one libtorch thread, measured on
-/// this project's 2-core machine (main job of 2026-12-22: CQL 27, SAC 48, SAC-N 16, BC 72,
-/// TD3-BC 48 steps/s): only the order of the parallel fits depends on it.
+/// Seconds per stage 2 gradient step of each method on one libtorch thread, two fits
+/// at once, with the presets' frozen encoder (its states cached), measured on this
+/// project's 2-core machine (the paper study of 2026-12-22, docs/runs/
+/// 2026-12-22-paper-study-2: CQL 41, SAC 92, SAC-N 22, BC 272, TD3-BC 138 steps/s):
+/// only the order of the parallel fits depends on it.
 fn seconds_per_step(algo: Algo) -> f64 {
     match algo {
-        Algo::SacN => 1.0 / 16.0,
-        Algo::Cql => 1.0 / 27.0,
-        Algo::Sac | Algo::Td3Bc => 1.0 / 48.0,
-        Algo::Bc => 1.0 / 72.0,
+        Algo::SacN => 1.0 / 22.0,
+        Algo::Cql => 1.0 / 41.0,
+        Algo::Sac => 1.0 / 92.0,
+        Algo::Td3Bc => 1.0 / 138.0,
+        Algo::Bc => 1.0 / 272.0,
     }
 }
 
