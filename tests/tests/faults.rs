@@ -71,6 +71,17 @@ fn launch_per_cell_until_two_episodes(
     (launch, dir, run_dir)
 }
 
+/// Sends `signal` to `node`, waits at most `within` for the launcher to end, checks its
+/// exit code and returns its log.
+fn signal_and_wait(launch: &mut Proc, node: &str, signal: &str, within: Duration, code: i32) -> String {
+    signal_node(launch, node, signal);
+    let status = launch.wait_timeout(within).unwrap();
+    let log = launch.log_text();
+    let status = status.unwrap_or_else(|| panic!("seg-launch still running {within:?} after SIG{signal}:\n{log}"));
+    assert_eq!(status.code(), Some(code), "seg-launch's exit status after SIG{signal} of {node}:\n{log}");
+    log
+}
+
 /// Sends `signal` (`KILL`, `STOP`) to the launcher's node `node`.
 fn signal_node(launch: &Proc, node: &str, signal: &str) {
     let pid = pid_of(&launch.log_text(), node).expect("the launcher logs every node's pid");
@@ -84,11 +95,7 @@ fn signal_node(launch: &Proc, node: &str, signal: &str) {
 fn kill_mid_collection(node: &str) -> (std::path::PathBuf, std::path::PathBuf) {
     let (mut launch, dir, run_dir) = collect_until_two_episodes(node, &[]);
     let sim_log = run_dir.join("logs/sim.log");
-    signal_node(&launch, node, "KILL");
-    let status = launch.wait_timeout(Duration::from_secs(30)).unwrap();
-    let log = launch.log_text();
-    let status = status.unwrap_or_else(|| panic!("seg-launch still running 30 s after the kill:\n{log}"));
-    assert_eq!(status.code(), Some(1), "a required node failed: exit status 1\n{log}");
+    let log = signal_and_wait(&mut launch, node, "KILL", Duration::from_secs(30), 1);
     assert!(log.contains(&format!("required node `{node}` failed: killed by SIGKILL")), "{log}");
     if node != "sim" {
         let sim = std::fs::read_to_string(&sim_log).unwrap();
@@ -191,11 +198,7 @@ fn a_respawned_lidar_gets_its_episode_restarted_and_the_run_equals_the_undisturb
     };
     let (mut launch, dir, run_dir) =
         launch_per_cell_until_two_episodes(&graph.display().to_string(), "respawn-lidar", 2, &extra);
-    signal_node(&launch, "lidar", "KILL");
-    let status = launch.wait_timeout(Duration::from_mins(2)).unwrap();
-    let log = launch.log_text();
-    let status = status.unwrap_or_else(|| panic!("seg-launch still running 120 s after the kill:\n{log}"));
-    assert_eq!(status.code(), Some(0), "the graph did not complete:\n{log}");
+    signal_and_wait(&mut launch, "lidar", "KILL", Duration::from_mins(2), 0);
     let sim = std::fs::read_to_string(run_dir.join("logs/sim.log")).unwrap();
     assert!(sim.contains("restarting the episode (restart 1 of 1) once `lidar` is alive"), "{sim}");
     let run = Bag::open(run_dir.join("collect.mcap")).unwrap();
@@ -211,29 +214,24 @@ fn a_respawned_lidar_gets_its_episode_restarted_and_the_run_equals_the_undisturb
     // Each topic's messages without the aborted attempt's and without stamps (the restart
     // shifts them), in (episode, tick) order.
     let sample = Bag::open(repo.join("recordings/sample.mcap")).unwrap();
-    let states = |bag: &Bag| -> Vec<VehicleState> {
-        let mut v: Vec<VehicleState> = bag
-            .read_all::<VehicleState>("/ego/state")
-            .unwrap()
-            .into_iter()
-            .map(|m| m.msg)
-            .filter(|m| m.episode != cut || bag.path() != run.path() || m.header.stamp.as_nanos() > abort_ns)
-            .map(|m| VehicleState { header: Header::default(), ..m })
-            .collect();
-        v.sort_by_key(|m| (m.episode, m.tick));
-        v
+    let skip = |bag: &Bag| (bag.path() == run.path()).then_some((cut, abort_ns));
+    let states = |bag: &Bag| {
+        final_ticks(
+            bag,
+            "/ego/state",
+            skip(bag),
+            |m: &VehicleState| (m.episode, m.tick, m.header.stamp.as_nanos()),
+            |m| VehicleState { header: Header::default(), ..m },
+        )
     };
-    let cmds = |bag: &Bag| -> Vec<ControlCommand> {
-        let mut v: Vec<ControlCommand> = bag
-            .read_all::<ControlCommand>("/ego/cmd")
-            .unwrap()
-            .into_iter()
-            .map(|m| m.msg)
-            .filter(|m| m.episode != cut || bag.path() != run.path() || m.header.stamp.as_nanos() > abort_ns)
-            .map(|m| ControlCommand { header: Header::default(), ..m })
-            .collect();
-        v.sort_by_key(|m| (m.episode, m.tick));
-        v
+    let cmds = |bag: &Bag| {
+        final_ticks(
+            bag,
+            "/ego/cmd",
+            skip(bag),
+            |m: &ControlCommand| (m.episode, m.tick, m.header.stamp.as_nanos()),
+            |m| ControlCommand { header: Header::default(), ..m },
+        )
     };
     let (ours, theirs) = (states(&run), states(&sample));
     assert_eq!(ours.len(), theirs.len(), "ego states");
@@ -242,6 +240,34 @@ fn a_respawned_lidar_gets_its_episode_restarted_and_the_run_equals_the_undisturb
     let b = &build_data_set(&run_dir.join("collect.mcap"), &dir.join("data.safetensors"));
     assert_eq!(b["episodes"].as_u64(), Some(6), "{b}");
     assert_eq!(b["transitions"].as_u64(), Some(theirs.len() as u64), "{b}");
+}
+
+/// The messages of `topic` in (episode, tick) order (`at` gives a message's episode,
+/// tick and stamp), each passed through `strip`, without those of episode `e` stamped
+/// at or before `t` for `skip = Some((e, t))` (an aborted attempt).
+fn final_ticks<T: seg_msgs::Message>(
+    bag: &Bag,
+    topic: &str,
+    skip: Option<(u32, i64)>,
+    at: impl Fn(&T) -> (u32, u32, i64),
+    strip: impl Fn(T) -> T,
+) -> Vec<T> {
+    let mut v: Vec<((u32, u32), T)> = bag
+        .read_all::<T>(topic)
+        .unwrap()
+        .into_iter()
+        .map(|m| m.msg)
+        .filter(|m| {
+            let (e, _, t) = at(m);
+            skip.is_none_or(|(cut, until)| e != cut || t > until)
+        })
+        .map(|m| {
+            let (e, k, _) = at(&m);
+            ((e, k), strip(m))
+        })
+        .collect();
+    v.sort_by_key(|x| x.0);
+    v.into_iter().map(|x| x.1).collect()
 }
 
 /// SIGSTOP of the lidar (alive, holding its connections, silent): the sim's lock-step
@@ -272,11 +298,7 @@ fn a_stopped_ov_expert_is_named_by_the_sims_timeout() {
 /// grace period's SIGKILL, and the recording is finalised.
 fn stopped_peer_is_named_by_the_sims_timeout(node: &str, topic: &str) {
     let (mut launch, _dir, run_dir) = collect_until_two_episodes(&format!("stop-{node}"), &["sim.tick_timeout_s=2"]);
-    signal_node(&launch, node, "STOP");
-    let status = launch.wait_timeout(Duration::from_mins(2)).unwrap();
-    let log = launch.log_text();
-    let status = status.unwrap_or_else(|| panic!("seg-launch still running 120 s after the SIGSTOP:\n{log}"));
-    assert_eq!(status.code(), Some(1), "{log}");
+    let log = signal_and_wait(&mut launch, node, "STOP", Duration::from_mins(2), 1);
     let sim = std::fs::read_to_string(run_dir.join("logs/sim.log")).unwrap();
     assert!(sim.contains(&format!("lock-step timeout: no message on `seg/w0/{topic}`")), "{sim}");
     assert!(sim.contains(&format!("(expected from node `{node}`")), "{sim}");
@@ -322,11 +344,7 @@ fn a_stopped_viewer_does_not_stall_the_demo_graph() {
         ]
     };
     let (mut launch, _dir, run_dir) = launch_until_two_episodes("demo-policy.toml", "stop-viewer", &extra);
-    signal_node(&launch, "viewer", "STOP");
-    let status = launch.wait_timeout(Duration::from_mins(2)).unwrap();
-    let log = launch.log_text();
-    let status = status.unwrap_or_else(|| panic!("seg-launch still running 120 s after the SIGSTOP:\n{log}"));
-    assert_eq!(status.code(), Some(1), "{log}");
+    let log = signal_and_wait(&mut launch, "viewer", "STOP", Duration::from_mins(2), 1);
     let sim = std::fs::read_to_string(run_dir.join("logs/sim.log")).unwrap();
     assert!(sim.contains("12 episodes, "), "the sim did not finish its 12 episodes:\n{sim}");
     assert!(sim.contains("exited: exit code 0"), "{sim}");
@@ -347,11 +365,7 @@ fn kill_in_demo(node: &str, others: &[(&str, i32)]) {
         ]
     };
     let (mut launch, _dir, run_dir) = launch_until_two_episodes("demo-policy.toml", node, &extra);
-    signal_node(&launch, node, "KILL");
-    let status = launch.wait_timeout(Duration::from_secs(30)).unwrap();
-    let log = launch.log_text();
-    let status = status.unwrap_or_else(|| panic!("seg-launch still running 30 s after the kill:\n{log}"));
-    assert_eq!(status.code(), Some(1), "{log}");
+    let log = signal_and_wait(&mut launch, node, "KILL", Duration::from_secs(30), 1);
     assert!(log.contains(&format!("required node `{node}` failed: killed by SIGKILL")), "{log}");
     for (other, code) in others {
         let text = std::fs::read_to_string(run_dir.join(format!("logs/{other}.log"))).unwrap();

@@ -155,15 +155,15 @@ fn record(path: &Path, eps: &[Ep], faults: Faults) -> Option<u64> {
         let header = |g: u64| Header::new(seg_msgs::Time::of_tick(g, DT_NS), "map");
         let ns = |g: u64| g * DT_NS;
         let sc = scenario_to_msg(&rec.scenario);
+        let start_at = |g: u64| EpisodeEvent {
+            header: header(g),
+            episode: e,
+            kind: EpisodeEvent::KIND_START,
+            scenario: sc.clone(),
+            ..EpisodeEvent::default()
+        };
         if let Some((_, n)) = faults.abort.filter(|(a, _)| *a == e) {
-            let start = EpisodeEvent {
-                header: header(g),
-                episode: e,
-                kind: EpisodeEvent::KIND_START,
-                scenario: sc.clone(),
-                ..EpisodeEvent::default()
-            };
-            w.write_message("/episode", &start, ns(g)).unwrap();
+            w.write_message("/episode", &start_at(g), ns(g)).unwrap();
             for (k, t) in rec.ticks.iter().take(n as usize).enumerate() {
                 let (k, h) = (k as u32, header(g));
                 let state = vehicle_state_to_msg(&t.ev, Agent::Ego, h.clone(), e, k, Gear::Forward);
@@ -190,14 +190,7 @@ fn record(path: &Path, eps: &[Ep], faults: Faults) -> Option<u64> {
             w.write_message("/episode", &abort, ns(g)).unwrap();
             g += 1;
         }
-        let start = EpisodeEvent {
-            header: header(g),
-            episode: e,
-            kind: EpisodeEvent::KIND_START,
-            scenario: sc.clone(),
-            ..EpisodeEvent::default()
-        };
-        w.write_message("/episode", &start, ns(g)).unwrap();
+        w.write_message("/episode", &start_at(g), ns(g)).unwrap();
         let (mut ev_gear, mut ov_gear) = (Gear::Forward, Gear::Forward);
         let last_episode = e as usize + 1 == eps.len();
         for (k, t) in rec.ticks.iter().enumerate() {
