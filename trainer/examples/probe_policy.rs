@@ -5,7 +5,7 @@
 //! `cargo run --profile dev -p seg-train --example probe_policy -- CKPT DATA OUT.f32`
 
 use anyhow::Context;
-use seg_nets::{Obs, Policy};
+use seg_nets::Policy;
 use seg_train::data::Dataset;
 use std::io::Write;
 use std::path::PathBuf;
@@ -25,8 +25,7 @@ fn main() -> anyhow::Result<()> {
     while start < n {
         let len = chunk.min(n - start);
         let idx = Tensor::arange_start(start, start + len, (Kind::Int64, Device::Cpu));
-        let b = ds.batch(&idx);
-        let obs = Obs { scans_m: b.obs.scans_m, pose: b.obs.pose, motion: b.obs.motion };
+        let (obs, _) = ds.observations(&idx);
         let a = tch::no_grad(|| policy.act(&obs))?;
         let v: Vec<f32> = Vec::<f32>::try_from(a.reshape([-1]))?;
         for x in v {

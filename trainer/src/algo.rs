@@ -18,7 +18,7 @@
 
 use crate::TrainError;
 use crate::config::{ActorInit, BcTarget, TrainConfig};
-use crate::data::{Batch, Dataset, States};
+use crate::data::{Batch, Dataset, Inputs, States};
 use seg_nets::checkpoint::{self, CHECKPOINT_FORMAT, CheckpointMeta, DatasetRef};
 use seg_nets::{
     Actor, Checkpoint, CriticEnsemble, Encoder, GridProjector, NetConfig, NormTensors, Normaliser, Part, PolicyHead,
@@ -271,7 +271,7 @@ struct ParamGroup {
 
 /// The heads' inputs of every transition of a data set under a frozen encoder
 /// ([`Learner::encoder_frozen`]), computed once so that stage 2's updates skip the
-/// encoder (its forward pass on both observations, the scan gathering); the same
+/// encoder (its forward pass on both observations) and the scan gathering; the same
 /// function as the per-update encoding, evaluated in chunks.
 #[derive(Debug)]
 pub struct StateCache {
@@ -292,9 +292,9 @@ impl StateCache {
         let mut start = 0;
         while start < n {
             let len = Self::CHUNK.min(n - start);
-            let b = ds.batch(&Tensor::arange_start(start, start + len, (Kind::Int64, dev)));
-            s.push(l.encode(&b.obs));
-            s2.push(l.encode(&b.next_obs));
+            let (obs, next_obs) = ds.observations(&Tensor::arange_start(start, start + len, (Kind::Int64, dev)));
+            s.push(l.encode(&obs));
+            s2.push(l.encode(&next_obs));
             start += len;
         }
         Self { s: Tensor::cat(&s, 0), s2: Tensor::cat(&s2, 0) }
@@ -305,9 +305,10 @@ impl StateCache {
         States { s: self.s.index_select(0, idx), s2: self.s2.index_select(0, idx) }
     }
 
-    /// `ds.batch(idx)` with its states from the cache.
+    /// The transitions of rows `idx` of `ds` with their states from the cache (no scans
+    /// gathered).
     pub fn batch(&self, ds: &Dataset, idx: &Tensor) -> Batch {
-        Batch { states: Some(self.select(idx)), ..ds.batch(idx) }
+        ds.batch_of(idx, Inputs::States(self.select(idx)))
     }
 }
 
@@ -491,13 +492,17 @@ impl Learner {
         self.stage == Stage::Rl && self.cfg.rl.encoder_lr == 0.0
     }
 
+    /// The heads' input `s = [z, m, near-field pose]` of `obs` through `encoder` (with
+    /// gradient unless the caller turned it off).
+    fn state(&self, encoder: &Encoder, obs: &seg_nets::Obs) -> Tensor {
+        let f = self.norm.apply(obs);
+        let z = encoder.forward(&f);
+        f.state(&z, &self.cfg.net.pose_scales_m)
+    }
+
     /// The heads' input `s = [z, m, near-field pose]` of `obs`, without gradient.
     pub fn encode(&self, obs: &seg_nets::Obs) -> Tensor {
-        tch::no_grad(|| {
-            let f = self.norm.apply(obs);
-            let z = self.encoder.net.forward(&f);
-            f.state(&z, &self.cfg.net.pose_scales_m)
-        })
+        tch::no_grad(|| self.state(&self.encoder.net, obs))
     }
 
     /// The states of every transition of `ds`, when the encoder is frozen
@@ -506,17 +511,18 @@ impl Learner {
         self.encoder_frozen().then(|| StateCache::build(self, ds))
     }
 
-    /// The losses of `b` for the next update (no backward pass, nothing changes).
-    pub fn losses(&self, b: &Batch) -> Losses {
-        let frozen = self.encoder_frozen();
-        let s = match &b.states {
-            Some(st) if frozen => st.s.shallow_clone(),
-            _ if frozen => self.encode(&b.obs),
-            _ => {
-                let f = self.norm.apply(&b.obs);
-                let z = self.encoder.net.forward(&f);
-                f.state(&z, &self.cfg.net.pose_scales_m)
+    /// The losses of `b` for the next update (no backward pass, nothing changes). A
+    /// batch of cached states needs a frozen encoder (its gradient would be lost).
+    pub fn losses(&self, b: &Batch) -> Result<Losses, TrainError> {
+        let s = match &b.inputs {
+            Inputs::States(st) if self.encoder_frozen() => st.s.shallow_clone(),
+            Inputs::States(_) => {
+                return Err(TrainError::Other(
+                    "a batch of cached states for a learner whose encoder trains (rl.encoder_lr > 0 or stage 1)".into(),
+                ));
             }
+            Inputs::Observations { obs, .. } if self.encoder_frozen() => self.encode(obs),
+            Inputs::Observations { obs, .. } => self.state(&self.encoder.net, obs),
         };
         let mut scalars = Vec::new();
         if self.stage == Stage::Pretrain || self.algo == Algo::Bc {
@@ -531,7 +537,7 @@ impl Learner {
             };
             scalars.push((Metric::BcLoss, loss.detach()));
             scalars.push((Metric::BcErr, err.detach()));
-            return Losses { critic: None, actor: Some(loss), alpha: None, scalars };
+            return Ok(Losses { critic: None, actor: Some(loss), alpha: None, scalars });
         }
         let s_d = s.detach();
         let y = self.td_target(b);
@@ -542,7 +548,7 @@ impl Learner {
         if self.steps.is_multiple_of(METRIC_EVERY) {
             self.diagnostics(b, &s_d, &mut scalars);
         }
-        Losses { critic: critic_loss, actor, alpha, scalars }
+        Ok(Losses { critic: critic_loss, actor, alpha, scalars })
     }
 
     /// The labels of the BC loss (stage 1, BC, and TD3-BC's BC term): `bc.target`.
@@ -576,14 +582,10 @@ impl Learner {
     fn td_target(&self, b: &Batch) -> Tensor {
         tch::no_grad(|| {
             let Some(t) = &self.targets else { return b.reward.zeros_like() };
-            let s2 = match &b.states {
-                // A frozen encoder's target is the encoder itself.
-                Some(st) if self.encoder_frozen() => st.s2.shallow_clone(),
-                _ => {
-                    let nf = self.norm.apply(&b.next_obs);
-                    let z2 = t.encoder.net.forward(&nf);
-                    nf.state(&z2, &self.cfg.net.pose_scales_m)
-                }
+            let s2 = match &b.inputs {
+                // Only a frozen encoder's states are cached, and its target is itself.
+                Inputs::States(st) => st.s2.shallow_clone(),
+                Inputs::Observations { next_obs, .. } => self.state(&t.encoder.net, next_obs),
             };
             let (a2, log_prob) = match self.algo {
                 Algo::Td3Bc => {
@@ -724,7 +726,7 @@ impl Learner {
     /// (parameters without a gradient are skipped), then the targets move.
     pub fn update(&mut self, b: &Batch) -> Result<StepStats, TrainError> {
         let actor_step = self.actor_step();
-        let losses = self.losses(b);
+        let losses = self.losses(b)?;
         self.zero_grad();
         if let Some(total) = losses.total() {
             total.backward();

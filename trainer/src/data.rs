@@ -227,13 +227,12 @@ pub fn write(path: &Path, meta: &DatasetMeta, a: &DatasetArrays) -> Result<(), D
         .map_err(|e| fmt_err(path, format!("writing: {e}")))
 }
 
-/// A batch of transitions, with the scan stacks gathered from the frames.
+/// A batch of transitions: its observations (the scan stacks gathered from the frames)
+/// or a frozen encoder's states of them, and the rest of each transition.
 #[derive(Debug)]
 pub struct Batch {
-    /// `s_t`.
-    pub obs: Obs,
-    /// `s_t+1`.
-    pub next_obs: Obs,
+    /// `s_t` and `s_t+1`.
+    pub inputs: Inputs,
     /// Executed grid action, `[B, 3]`.
     pub action: Tensor,
     /// Its grid index, `[B]` i64.
@@ -246,17 +245,47 @@ pub struct Batch {
     pub reward: Tensor,
     /// `[B]`, 1 on terminal transitions.
     pub done: Tensor,
-    /// The heads' inputs of `obs` and `next_obs`, computed in advance by a frozen
-    /// encoder ([`crate::StateCache`]); `None` encodes the observations at each update.
-    pub states: Option<States>,
+}
+
+/// A batch's `s_t` and `s_t+1`, in one of two forms.
+#[derive(Debug)]
+pub enum Inputs {
+    /// As recorded: scan stacks, target poses, motions ([`Dataset::batch`]).
+    Observations {
+        /// `s_t`.
+        obs: Obs,
+        /// `s_t+1`.
+        next_obs: Obs,
+    },
+    /// As a frozen encoder's heads' inputs, computed in advance ([`crate::StateCache`]):
+    /// no scans are gathered for such a batch.
+    States(States),
+}
+
+impl Batch {
+    /// `s_t` as an observation (`None` for a batch of cached states).
+    pub fn obs(&self) -> Option<&Obs> {
+        match &self.inputs {
+            Inputs::Observations { obs, .. } => Some(obs),
+            Inputs::States(_) => None,
+        }
+    }
+
+    /// `s_t+1` as an observation (`None` for a batch of cached states).
+    pub fn next_obs(&self) -> Option<&Obs> {
+        match &self.inputs {
+            Inputs::Observations { next_obs, .. } => Some(next_obs),
+            Inputs::States(_) => None,
+        }
+    }
 }
 
 /// The heads' inputs `s = [z, m, near-field pose]` of a batch's two observations.
 #[derive(Debug)]
 pub struct States {
-    /// Of `obs`, `[B, S]`.
+    /// Of `s_t`, `[B, S]`.
     pub s: Tensor,
-    /// Of `next_obs`, `[B, S]`.
+    /// Of `s_t+1`, `[B, S]`.
     pub s2: Tensor,
 }
 
@@ -509,21 +538,34 @@ impl Dataset {
 
     /// The transitions of rows `idx` (`[B]` i64 on the data set's device).
     pub fn batch(&self, idx: &Tensor) -> Batch {
+        let (obs, next_obs) = self.observations(idx);
+        self.batch_of(idx, Inputs::Observations { obs, next_obs })
+    }
+
+    /// `s_t` and `s_t+1` of rows `idx`.
+    pub fn observations(&self, idx: &Tensor) -> (Obs, Obs) {
         let sel = |t: &Tensor| t.index_select(0, idx);
-        Batch {
-            obs: Obs { scans_m: self.stacks(&sel(&self.obs_idx)), pose: sel(&self.pose), motion: sel(&self.motion) },
-            next_obs: Obs {
+        (
+            Obs { scans_m: self.stacks(&sel(&self.obs_idx)), pose: sel(&self.pose), motion: sel(&self.motion) },
+            Obs {
                 scans_m: self.stacks(&sel(&self.next_obs_idx)),
                 pose: sel(&self.next_pose),
                 motion: sel(&self.next_motion),
             },
+        )
+    }
+
+    /// The transitions of rows `idx` with `inputs` as their `s_t`, `s_t+1`.
+    pub fn batch_of(&self, idx: &Tensor, inputs: Inputs) -> Batch {
+        let sel = |t: &Tensor| t.index_select(0, idx);
+        Batch {
+            inputs,
             action: sel(&self.action),
             action_index: sel(&self.action_index),
             expert_action: sel(&self.expert_action),
             expert_proposal: sel(&self.expert_proposal),
             reward: sel(&self.reward),
             done: sel(&self.done),
-            states: None,
         }
     }
 

@@ -36,13 +36,13 @@ fn write_then_load_round_trips_and_batches_gather_the_stacks() {
     // A batch's stacks are the frames at the indices.
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let b = ds.sample_batch(&mut rng, 7);
-    assert_eq!(b.obs.scans_m.size(), vec![7, 4, 12]);
+    assert_eq!(b.obs().unwrap().scans_m.size(), vec![7, 4, 12]);
     let idx = tch::Tensor::from_slice(&[5i64, 17]);
     let b = ds.batch(&idx);
     let want = ds.frames.index_select(0, &ds.obs_idx.get(17).reshape([-1]));
-    assert!(b.obs.scans_m.get(1).equal(&want));
+    assert!(b.obs().unwrap().scans_m.get(1).equal(&want));
     assert!(b.reward.equal(&ds.reward.index_select(0, &idx)));
-    assert_eq!(b.next_obs.scans_m.size(), vec![2, 4, 12]);
+    assert_eq!(b.next_obs().unwrap().scans_m.size(), vec![2, 4, 12]);
     // Terminal flags are 0/1 and only at episode ends.
     assert!(f64::try_from(ds.done.sum(Kind::Float)).unwrap() >= 1.0);
     std::fs::remove_dir_all(&dir).ok();

@@ -80,7 +80,7 @@ fn actor_loss_leaves_critic_gradients_zero_and_critic_loss_leaves_actor_gradient
         let mut l = learner(algo, &cfg, &ds);
         let b = ds.sample_batch(&mut rng, 16);
         // Actor loss alone: gradients on the actor only.
-        let losses = l.losses(&b);
+        let losses = l.losses(&b).unwrap();
         l.zero_grad();
         losses.actor.as_ref().unwrap().backward();
         all_nonzero(&l.actor.vs, &format!("{algo:?} actor loss -> actor"));
@@ -90,7 +90,7 @@ fn actor_loss_leaves_critic_gradients_zero_and_critic_loss_leaves_actor_gradient
             assert!(all_zero(&a.vs), "{algo:?}: the actor loss reached log_alpha");
         }
         // Critic loss alone: gradients on the critics and the encoder, none on the actor.
-        let losses = l.losses(&b);
+        let losses = l.losses(&b).unwrap();
         l.zero_grad();
         losses.critic.as_ref().unwrap().backward();
         all_nonzero(cvs(&l), &format!("{algo:?} critic loss -> critic"));
@@ -98,7 +98,7 @@ fn actor_loss_leaves_critic_gradients_zero_and_critic_loss_leaves_actor_gradient
         assert!(all_zero(&l.actor.vs), "{algo:?}: the critic loss reached the actor: {:?}", grads(&l.actor.vs));
         // Temperature loss alone: log_alpha only.
         if l.log_alpha.is_some() {
-            let losses = l.losses(&b);
+            let losses = l.losses(&b).unwrap();
             l.zero_grad();
             losses.alpha.as_ref().unwrap().backward();
             all_nonzero(&l.log_alpha.as_ref().unwrap().vs, "alpha loss -> log_alpha");
@@ -120,7 +120,7 @@ fn every_trainable_parameter_gets_a_gradient_and_targets_none() {
     }
     for (name, mut l) in cases {
         let b = ds.sample_batch(&mut rng, 16);
-        let losses = l.losses(&b);
+        let losses = l.losses(&b).unwrap();
         l.zero_grad();
         losses.total().unwrap().backward();
         all_nonzero(&l.encoder.vs, &format!("{name} encoder"));
@@ -251,7 +251,7 @@ fn bc_drives_the_error_on_a_tiny_dataset_near_zero() {
     let mut l = Learner::pretrain(&cfg, normaliser(&ds)).unwrap();
     let all = tch::Tensor::arange(ds.len() as i64, (Kind::Int64, Device::Cpu));
     let b = ds.batch(&all);
-    let first = l.losses(&b).stats().unwrap().get(Metric::BcErr).unwrap();
+    let first = l.losses(&b).unwrap().stats().unwrap().get(Metric::BcErr).unwrap();
     // Full-batch steps until the error is near zero, at most 5000 (2,184 with this seed,
     // in every run: see `TORCH_RNG`).
     let mut last = first;
@@ -330,11 +330,11 @@ fn save_then_load_gives_identical_actions() {
         assert_eq!(p.meta.algorithm, algo.name());
         let b = ds.sample_batch(&mut rng, 20);
         let ours = tch::no_grad(|| {
-            let f = l.normaliser.tensors(Device::Cpu).apply(&b.obs);
+            let f = l.normaliser.tensors(Device::Cpu).apply(b.obs().unwrap());
             let z = l.encoder.net.forward(&f);
             l.actor.net.act(&f.state(&z, &cfg.net.pose_scales_m))
         });
-        assert!(p.act(&b.obs).unwrap().equal(&ours), "{algo:?}: actions differ after save -> load");
+        assert!(p.act(b.obs().unwrap()).unwrap().equal(&ours), "{algo:?}: actions differ after save -> load");
         // The learner reloads its own checkpoint too (the --pretrained path).
         let ck = seg_nets::Checkpoint::read(&path).unwrap();
         let mut fresh = learner(algo, &cfg, &ds);
@@ -386,7 +386,7 @@ fn bc_ema_averages_stage_1_weights_and_adopt_installs_the_average() {
     l.save_averaged(&path, None, l.steps).unwrap();
     let unchanged = snapshot(&l.actor.vs);
     assert!(unchanged.iter().zip(&w2).all(|(a, b)| a.1.equal(&b.1)), "saving the average changed the online weights");
-    let obs = ds.batch(&tch::Tensor::arange(8, (Kind::Int64, Device::Cpu))).obs;
+    let obs = ds.observations(&tch::Tensor::arange(8, (Kind::Int64, Device::Cpu))).0;
     let act = |l: &Learner| {
         tch::no_grad(|| {
             let f = l.normaliser.tensors(Device::Cpu).apply(&obs);
@@ -467,8 +467,11 @@ fn frozen_encoder_states_are_cached_and_updates_match_the_uncached_ones() {
         assert_eq!(cache.s.size()[0], ds.len() as i64);
         let idx = tch::Tensor::arange(ds.len() as i64, (Kind::Int64, Device::Cpu));
         let all = ds.batch(&idx);
-        assert!(cache.s.allclose(&cached.encode(&all.obs), 1e-5, 1e-6, false), "{algo:?}: cached s_t");
-        assert!(cache.s2.allclose(&cached.encode(&all.next_obs), 1e-5, 1e-6, false), "{algo:?}: cached s_t+1");
+        assert!(cache.s.allclose(&cached.encode(all.obs().unwrap()), 1e-5, 1e-6, false), "{algo:?}: cached s_t");
+        assert!(
+            cache.s2.allclose(&cached.encode(all.next_obs().unwrap()), 1e-5, 1e-6, false),
+            "{algo:?}: cached s_t+1"
+        );
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         for step in 0..6 {
             let sampler = seg_train::data::Sampler::uniform();
@@ -496,6 +499,13 @@ fn frozen_encoder_states_are_cached_and_updates_match_the_uncached_ones() {
             assert!(x.1.allclose(&y.1, 1e-4, 1e-5, false), "{algo:?}: actor {} differs", x.0);
         }
         assert!(!same(&actor0, &ca), "{algo:?}: the actor did not learn");
+        // A cached batch carries no scans, and a learner whose encoder trains refuses it.
+        let idx = tch::Tensor::arange(8, (Kind::Int64, Device::Cpu));
+        assert!(cache.batch(&ds, &idx).obs().is_none());
+        let training =
+            TrainConfig { rl: seg_train::config::RlConfig { encoder_lr: 1e-5, ..cfg.rl.clone() }, ..cfg.clone() };
+        let e = learner(algo, &training, &ds).update(&cache.batch(&ds, &idx)).unwrap_err().to_string();
+        assert!(e.contains("cached states"), "{algo:?}: {e}");
     }
 }
 

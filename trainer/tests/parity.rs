@@ -93,12 +93,12 @@ fn the_driver_sees_and_does_what_the_trainer_feeds_the_network() {
             let i = (row.first_transition + t) as i64;
             let b = ds.batch(&Tensor::from_slice(&[i]));
             let at = format!("episode {} tick {t} (row {i})", row.recorded_episode);
-            assert_eq!(bits(&o.scans), floats(&b.obs.scans_m), "{at}: scan stack");
-            assert_eq!(bits(&o.target_pose), floats(&b.obs.pose), "{at}: target pose");
-            assert_eq!(bits(&o.ego_motion), floats(&b.obs.motion), "{at}: ego motion");
+            assert_eq!(bits(&o.scans), floats(&b.obs().unwrap().scans_m), "{at}: scan stack");
+            assert_eq!(bits(&o.target_pose), floats(&b.obs().unwrap().pose), "{at}: target pose");
+            assert_eq!(bits(&o.ego_motion), floats(&b.obs().unwrap().motion), "{at}: ego motion");
             let policy = driver.policy();
             let run_time = policy.features(&seg_policy::driver::obs_tensors(&o)).unwrap();
-            let train = policy.features(&b.obs).unwrap();
+            let train = policy.features(b.obs().unwrap()).unwrap();
             for (name, x, y) in [
                 ("differences", &run_time.diffs, &train.diffs),
                 ("current scan", &run_time.scan, &train.scan),
@@ -107,12 +107,12 @@ fn the_driver_sees_and_does_what_the_trainer_feeds_the_network() {
             ] {
                 assert_eq!(floats(x), floats(y), "{at}: normalised {name}");
             }
-            let net = Vec::<f32>::try_from(policy.act(&b.obs).unwrap().reshape([-1])).unwrap();
+            let net = Vec::<f32>::try_from(policy.act(b.obs().unwrap()).unwrap().reshape([-1])).unwrap();
             let c = a.continuous.to_array();
             for d in 0..3 {
                 assert_eq!(c[d].to_bits(), f64::from(net[d]).to_bits(), "{at}: action dimension {d}");
             }
-            let (index, _) = policy.act_grid(&b.obs).unwrap();
+            let (index, _) = policy.act_grid(b.obs().unwrap()).unwrap();
             assert_eq!(i64::from(a.index), index.int64_value(&[0]), "{at}: grid index");
             ticks += 1;
         }

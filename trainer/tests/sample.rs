@@ -123,11 +123,11 @@ fn sample_recording_to_data_set_to_cql_smoke_run() {
     assert_eq!(p.meta.dataset.as_ref().unwrap().hash, ds.file_hash);
     let idx = tch::Tensor::arange(ds.len().min(64) as i64, (tch::Kind::Int64, tch::Device::Cpu));
     let b = ds.batch(&idx);
-    let a = p.act(&b.obs).unwrap();
+    let a = p.act(b.obs().unwrap()).unwrap();
     assert_eq!(a.size(), [idx.size()[0], 3]);
     let (amin, amax) = (a.min().double_value(&[]), a.max().double_value(&[]));
     assert!(amin >= -1.0 && amax <= 1.0, "actions in [{amin}, {amax}]");
-    let (index, grid_action) = p.act_grid(&b.obs).unwrap();
+    let (index, grid_action) = p.act_grid(b.obs().unwrap()).unwrap();
     assert_eq!(grid_action.size(), [idx.size()[0], 3]);
     assert!(index.min().int64_value(&[]) >= 0 && index.max().int64_value(&[]) < 242);
     std::fs::remove_dir_all(&dir).ok();
