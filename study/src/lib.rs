@@ -118,8 +118,9 @@ pub const PAPER_ADAPTATIONS: &[(&str, &str)] = &[(
      rows 42-49)",
 )];
 
-/// The paper preset's settings of one baseline's stage 2 only (`train.method_sets`).
-pub const PAPER_METHOD_ADAPTATIONS: &[(&str, &[(&str, &str)])] = &[
+/// Both presets' settings of one baseline's stage 2 only (`train.method_sets`): the
+/// paper's baselines.
+pub const METHOD_ADAPTATIONS: &[(&str, &[(&str, &str)])] = &[
     (
         "bc",
         &[(
@@ -148,9 +149,9 @@ fn strings(sets: &[(&str, &str)]) -> Vec<String> {
 pub const AIM_TSR: f64 = 0.9;
 
 /// Why a `--set` of a preset is there, if it is one of [`ADAPTATIONS`],
-/// [`PAPER_ADAPTATIONS`] or [`DATASET_ADAPTATIONS`].
+/// [`PAPER_ADAPTATIONS`], [`DATASET_ADAPTATIONS`] or [`METHOD_ADAPTATIONS`].
 fn why(set: &str) -> Option<&'static str> {
-    let methods = PAPER_METHOD_ADAPTATIONS.iter().flat_map(|(_, sets)| sets.iter());
+    let methods = METHOD_ADAPTATIONS.iter().flat_map(|(_, sets)| sets.iter());
     ADAPTATIONS
         .iter()
         .chain(PAPER_ADAPTATIONS)
@@ -295,10 +296,7 @@ impl ReproduceConfig {
                 threads: 0,
                 parallel: 0,
                 sets: strings(ADAPTATIONS).into_iter().chain(strings(PAPER_ADAPTATIONS)).collect(),
-                method_sets: PAPER_METHOD_ADAPTATIONS
-                    .iter()
-                    .map(|(m, sets)| ((*m).to_owned(), strings(sets)))
-                    .collect(),
+                method_sets: METHOD_ADAPTATIONS.iter().map(|(m, sets)| ((*m).to_owned(), strings(sets))).collect(),
                 select: SelectSettings { bc_from_epoch: 10, ..SelectSettings::default() },
             },
             eval: EvalSettings {
@@ -1130,18 +1128,18 @@ pub fn write_report(l: &Layout, cfg: &ReproduceConfig, timings: &[(String, f64)]
         );
     }
     let sets: Vec<&String> = cfg.dataset.sets.iter().chain(&cfg.train.sets).collect();
-    if !sets.is_empty() {
+    if !sets.is_empty() || !cfg.train.method_sets.is_empty() {
         let _ = writeln!(
             s,
             "Adaptations (`dataset.sets`, `train.sets`: where we differ from, or choose what is open in, the paper's text):\n"
         );
+        let reason = |set: &str| why(set).map(|w| format!(": {w}")).unwrap_or_default();
         for set in sets {
-            let _ = writeln!(s, "- `{set}`{}", why(set).map(|w| format!(": {w}")).unwrap_or_default());
+            let _ = writeln!(s, "- `{set}`{}", reason(set));
         }
         for (method, sets) in &cfg.train.method_sets {
             for set in sets {
-                let w = why(set).map(|w| format!(": {w}")).unwrap_or_default();
-                let _ = writeln!(s, "- {} only: `{set}`{w}", method_label(method));
+                let _ = writeln!(s, "- {} only: `{set}`{}", method_label(method), reason(set));
             }
         }
         let _ = writeln!(s);
