@@ -96,6 +96,12 @@ impl Outcome {
         self.add(&format!("{what}: {e}"));
     }
 
+    /// The value of `r`, or `None` with its error recorded as a feature (`what: error`):
+    /// a target stops at the first step that refuses its input.
+    pub fn ok<T, E: std::fmt::Display>(&mut self, what: &str, r: Result<T, E>) -> Option<T> {
+        r.map_err(|e| self.error(what, &e)).ok()
+    }
+
     /// Records `what` with a small count, bucketed (0, 1, 2, 3-4, 5-8, ...).
     pub fn count(&mut self, what: &str, n: usize) {
         let bucket = if n < 3 { n } else { usize::BITS as usize - (n - 1).leading_zeros() as usize + 1 };

@@ -89,9 +89,8 @@ trait Probe: Message {
 }
 
 fn res<T, E: std::fmt::Display>(out: &mut Outcome, what: &str, r: Result<T, E>) {
-    match r {
-        Ok(_) => out.add(&format!("{what} ok")),
-        Err(e) => out.error(what, &e),
+    if out.ok(what, r).is_some() {
+        out.add(&format!("{what} ok"));
     }
 }
 
@@ -212,13 +211,7 @@ impl Probe for StepStatus {
 
 /// Decodes `data` as `T`; checks the round trip of what decodes.
 fn run<T: Probe>(data: &[u8], out: &mut Outcome) -> Result<(), String> {
-    let value = match seg_msgs::decode::<T>(data) {
-        Ok(v) => v,
-        Err(e) => {
-            out.error("decode", &e);
-            return Ok(());
-        }
-    };
+    let Some(value) = out.ok("decode", seg_msgs::decode::<T>(data)) else { return Ok(()) };
     out.add("decoded");
     value.probe(out);
     if let Some(info) = seg_bag::types::type_info(T::TYPE_NAME) {

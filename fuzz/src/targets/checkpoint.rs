@@ -210,13 +210,7 @@ fn small(net: &NetConfig) -> bool {
 
 fn run(data: &[u8], out: &mut Outcome) -> Result<(), String> {
     let path = scratch_file("checkpoint.safetensors", data)?;
-    let ck = match Checkpoint::read(&path) {
-        Ok(ck) => ck,
-        Err(e) => {
-            out.error("read", &e);
-            return Ok(());
-        }
-    };
+    let Some(ck) = out.ok("read", Checkpoint::read(&path)) else { return Ok(()) };
     out.add("read");
     let meta = &ck.meta;
     for p in &meta.parts {
@@ -234,13 +228,7 @@ fn run(data: &[u8], out: &mut Outcome) -> Result<(), String> {
         out.add("observation too large for the harness");
         return Ok(());
     }
-    let policy = match Policy::from_checkpoint(&ck, Device::Cpu) {
-        Ok(p) => p,
-        Err(e) => {
-            out.error("policy", &e);
-            return Ok(());
-        }
-    };
+    let Some(policy) = out.ok("policy", Policy::from_checkpoint(&ck, Device::Cpu)) else { return Ok(()) };
     out.add("policy");
     let (k, l) = (policy.k() as i64, policy.l() as i64);
     let obs = Obs {

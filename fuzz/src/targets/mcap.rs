@@ -212,13 +212,7 @@ fn state_name(s: &FileState) -> &'static str {
 /// builds `seg-bag info`'s report.
 fn bag_reader(data: &[u8], out: &mut Outcome) -> Result<(), String> {
     let path = scratch_file("bag-reader.mcap", data)?;
-    let bag = match Bag::open(&path) {
-        Ok(b) => b,
-        Err(e) => {
-            out.error("open", &e);
-            return Ok(());
-        }
-    };
+    let Some(bag) = out.ok("open", Bag::open(&path)) else { return Ok(()) };
     for f in bag.files() {
         out.add(state_name(f.state()));
         if let FileState::Unfinalised { reason, .. } = f.state() {
@@ -271,13 +265,7 @@ fn bag_reader(data: &[u8], out: &mut Outcome) -> Result<(), String> {
 fn bag_recover(data: &[u8], out: &mut Outcome) -> Result<(), String> {
     let input = scratch_file("bag-recover-in.mcap", data)?;
     let output = scratch_path("bag-recover-out.mcap")?;
-    let report = match seg_bag::recover(&input, &output) {
-        Ok(r) => r,
-        Err(e) => {
-            out.error("recover", &e);
-            return Ok(());
-        }
-    };
+    let Some(report) = out.ok("recover", seg_bag::recover(&input, &output)) else { return Ok(()) };
     out.add(&report.end);
     out.count("recovered messages", usize::try_from(report.messages).unwrap_or(usize::MAX));
     out.count("bad chunks", report.bad_chunks.len());

@@ -299,19 +299,13 @@ fn decode<T: Message>(m: &BagMessage) -> Result<T, BagError> {
 }
 
 fn dispatch(out: &mut FileRead, topic: &'static str, m: &BagMessage) -> Result<(), BagError> {
-    // A message of an aborted attempt (stamped at or before its abort) is dropped.
-    let stale = |out: &FileRead, episode: u32| {
-        out.episodes.get(&episode).and_then(|e| e.aborted_until_ns).is_some_and(|t| m.log_time_ns <= t)
-    };
+    let at = m.log_time_ns;
     match topic {
         EGO_STATE | OV_STATE => {
             let s: VehicleState = decode(m)?;
-            if stale(out, s.episode) {
-                return Ok(());
-            }
-            let t = tick_slot(out, s.episode, s.tick);
+            let Some(t) = tick_slot(out, s.episode, s.tick, at) else { return Ok(()) };
             if topic == EGO_STATE {
-                t.stamp_ns.get_or_insert(m.log_time_ns);
+                t.stamp_ns.get_or_insert(at);
                 put(&mut t.ego, s, &mut t.duplicate, EGO_STATE);
             } else {
                 put(&mut t.ov, s, &mut t.duplicate, OV_STATE);
@@ -319,10 +313,7 @@ fn dispatch(out: &mut FileRead, topic: &'static str, m: &BagMessage) -> Result<(
         }
         EGO_CMD | OV_CMD => {
             let c: ControlCommand = decode(m)?;
-            if stale(out, c.episode) {
-                return Ok(());
-            }
-            let t = tick_slot(out, c.episode, c.tick);
+            let Some(t) = tick_slot(out, c.episode, c.tick, at) else { return Ok(()) };
             if topic == EGO_CMD {
                 put(&mut t.cmd, c, &mut t.duplicate, EGO_CMD);
             } else {
@@ -332,23 +323,17 @@ fn dispatch(out: &mut FileRead, topic: &'static str, m: &BagMessage) -> Result<(
         EGO_EXPERT => {
             let mut x: ExpertAction = decode(m)?;
             x.path = Vec::new();
-            if stale(out, x.episode) {
-                return Ok(());
-            }
-            let t = tick_slot(out, x.episode, x.tick);
+            let Some(t) = tick_slot(out, x.episode, x.tick, at) else { return Ok(()) };
             put(&mut t.expert, x, &mut t.duplicate, EGO_EXPERT);
         }
         STATUS => {
             let s: StepStatus = decode(m)?;
-            if stale(out, s.episode) {
-                return Ok(());
-            }
-            let t = tick_slot(out, s.episode, s.tick);
+            let Some(t) = tick_slot(out, s.episode, s.tick, at) else { return Ok(()) };
             put(&mut t.status, s, &mut t.duplicate, STATUS);
         }
         EGO_SCAN => {
             let s: LaserScan = decode(m)?;
-            out.scans.entry(m.log_time_ns).and_modify(|r| r.count += 1).or_insert(RecordedScan {
+            out.scans.entry(at).and_modify(|r| r.count += 1).or_insert(RecordedScan {
                 ranges: s.ranges,
                 range_min: s.range_min,
                 range_max: s.range_max,
@@ -357,7 +342,7 @@ fn dispatch(out: &mut FileRead, topic: &'static str, m: &BagMessage) -> Result<(
         }
         EPISODE => {
             let e: EpisodeEvent = decode(m)?;
-            if stale(out, e.episode) {
+            if stale(out, e.episode, at) {
                 return Ok(());
             }
             let ep = out.episodes.entry(e.episode).or_default();
@@ -367,7 +352,7 @@ fn dispatch(out: &mut FileRead, topic: &'static str, m: &BagMessage) -> Result<(
                 ep.ends.clear();
                 ep.ticks.clear();
                 ep.aborted += 1;
-                ep.aborted_until_ns = Some(m.log_time_ns);
+                ep.aborted_until_ns = Some(at);
             } else if e.kind == EpisodeEvent::KIND_START {
                 ep.starts.push(e);
             } else if e.kind == EpisodeEvent::KIND_END {
@@ -379,6 +364,16 @@ fn dispatch(out: &mut FileRead, topic: &'static str, m: &BagMessage) -> Result<(
     Ok(())
 }
 
-fn tick_slot(out: &mut FileRead, episode: u32, tick: u32) -> &mut TickMsgs {
-    out.episodes.entry(episode).or_default().ticks.entry(tick).or_default()
+/// Whether a message of `episode` logged at `at` belongs to an aborted attempt (stamped at
+/// or before the attempt's abort): such a message is dropped.
+fn stale(out: &FileRead, episode: u32, at: u64) -> bool {
+    out.episodes.get(&episode).and_then(|e| e.aborted_until_ns).is_some_and(|t| at <= t)
+}
+
+/// The messages of one tick, or `None` for a message of an aborted attempt ([`stale`]).
+fn tick_slot(out: &mut FileRead, episode: u32, tick: u32, at: u64) -> Option<&mut TickMsgs> {
+    if stale(out, episode, at) {
+        return None;
+    }
+    Some(out.episodes.entry(episode).or_default().ticks.entry(tick).or_default())
 }
