@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Re-trains the committed checkpoints from scratch into runs/models/ (the same commands
 # that made models/best and models/paper/cql; see models/README.md). After
-# scripts/setup.sh. About 50 min on a 2-core machine (best: the main job, 13 min, and
-# its certification, 1 min; paper: the paper-size study of all five methods, 35 min,
-# and its CQL's certification, 1 min).
+# scripts/setup.sh. About 32 min on a 2-core machine (best: the main job, 13 min, and
+# its certification, 1 min; paper: the paper preset's CQL chosen for generalisation,
+# 16 min, and its certification, 1 min).
 #
 #   models/reproduce.sh            # both
 #   models/reproduce.sh best       # one of: best, paper
@@ -36,12 +36,15 @@ PY
   "$BIN/seg-train" eval --ckpt "$OUT/best" --out "$OUT/best/eval"
 fi
 if [ "$which" = all ] || [ "$which" = paper ]; then
-  # The paper's protocol: the study's default preset (study/README.md): 300 episodes on
-  # S15/S16 (the noisy expert, epsilon 0.2, seed 1: launch/collect.toml as shipped),
-  # stage 1 20 epochs (its best snapshot of epochs 10..20 on validation episodes), every
-  # method's stage 2 80 epochs, evaluated at its last epoch. Its CQL is models/paper/cql.
-  "$BIN/seg-study" --out "$OUT/paper"
+  # The paper's protocol (study/configs/paper-generalise.toml over the study's default
+  # preset, study/README.md): 300 episodes on S15/S16 (the noisy expert, epsilon 0.2,
+  # seed 1: launch/collect.toml as shipped), stage 1 20 epochs, CQL 80 epochs, each
+  # snapshot chosen on validation episodes of S13-S16 (stage 1 of epochs 10..20, CQL of
+  # 60..80). Its CQL is models/paper/cql. The five-method study (the paper's ordering)
+  # is `seg-study --out DIR` (35 min, docs/runs/2026-12-22-paper-study-2).
+  "$BIN/seg-study" --config study/configs/paper-generalise.toml --out "$OUT/paper-generalise"
   rm -rf "$OUT/paper-cql" && mkdir -p "$OUT/paper-cql"
-  cp "$OUT/paper/train/cql/"{checkpoint.safetensors,checkpoint.json,config.toml,metrics.csv,curves.png,summary.json} "$OUT/paper-cql/"
+  cp "$OUT/paper-generalise/train/cql/selected/"* "$OUT/paper-cql/"
+  cp "$OUT/paper-generalise/train/cql/"{config.toml,metrics.csv,curves.png,summary.json} "$OUT/paper-cql/"
   "$BIN/seg-train" eval --ckpt "$OUT/paper-cql" --out "$OUT/paper-cql/eval"
 fi

@@ -76,6 +76,7 @@ impl EvalArgs {
         EvalOptions {
             types: self.types.clone(),
             split: self.split,
+            slots: None,
             episodes_per_cell: self.episodes_per_cell,
             seed: self.seed,
             jobs: self.jobs,
@@ -244,9 +245,14 @@ pub struct SelectArgs {
     /// `checkpoint.safetensors`.
     #[arg(long)]
     pub out: PathBuf,
-    /// Validation episodes per (task type, slot) cell of the in-distribution split.
+    /// Validation episodes per (task type, slot) cell.
     #[arg(long, default_value_t = crate::select::VALIDATION_EPISODES_PER_CELL)]
     pub episodes_per_cell: u32,
+    /// Target slots of the validation episodes, comma separated: the in-distribution
+    /// pair by default; add slots the data set lacks (e.g. 13,14 for data on 15,16) to
+    /// choose for generalisation too. Never 11 or 12 (held out for the evaluation).
+    #[arg(long, value_delimiter = ',', default_value = "15,16")]
+    pub slots: Vec<u8>,
     /// Task types, comma separated.
     #[arg(long, value_delimiter = ',', default_value = "i,ii,iii")]
     pub types: Vec<TaskType>,
@@ -291,7 +297,7 @@ pub fn run_select(args: &SelectArgs) -> anyhow::Result<crate::select::Selection>
     anyhow::ensure!(!args.types.is_empty(), "--types is empty");
     anyhow::ensure!(args.episodes_per_cell > 0, "--episodes-per-cell must be > 0");
     let ckpts = select_candidates(args)?;
-    let mut opts = crate::select::validation_options(&args.types, args.episodes_per_cell, args.jobs);
+    let mut opts = crate::select::validation_options(&args.types, &args.slots, args.episodes_per_cell, args.jobs)?;
     opts.seed = args.seed;
     eprintln!(
         "validating {} checkpoints on {} episodes each (base seed {})",

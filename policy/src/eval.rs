@@ -76,6 +76,9 @@ pub struct EvalOptions {
     pub types: Vec<TaskType>,
     /// Target slots.
     pub split: Split,
+    /// Target slots instead of the split's, as one group (validation on slots beyond the
+    /// in-distribution pair: [`crate::select`]); `None`: the split's.
+    pub slots: Option<Vec<u8>>,
     /// Episodes per (type, slot) cell.
     pub episodes_per_cell: u32,
     /// Base seed of the episodes.
@@ -99,6 +102,7 @@ impl Default for EvalOptions {
         Self {
             types: TaskType::ALL.to_vec(),
             split: Split::All,
+            slots: None,
             episodes_per_cell: DEFAULT_EPISODES_PER_CELL,
             seed: EVAL_SEED,
             jobs: 1,
@@ -111,9 +115,14 @@ impl Default for EvalOptions {
 }
 
 impl EvalOptions {
+    /// The target slots: [`Self::slots`] if given, else the split's.
+    pub fn target_slots(&self) -> Vec<u8> {
+        self.slots.clone().unwrap_or_else(|| self.split.slots())
+    }
+
     /// The episodes, in the sim node's order (types, then slots, then index).
     pub fn specs(&self) -> Vec<EpisodeSpec> {
-        episode_specs(&self.types, &self.split.slots(), self.episodes_per_cell, self.seed)
+        episode_specs(&self.types, &self.target_slots(), self.episodes_per_cell, self.seed)
     }
 }
 
@@ -535,7 +544,7 @@ pub fn evaluate_graph(ckpt: &Path, opts: &EvalOptions, graph: &GraphOptions) -> 
     let _ = std::fs::remove_file(&summary_path);
     let toml_list = |v: Vec<String>| format!("[{}]", v.join(", "));
     let types = toml_list(opts.types.iter().map(|t| format!("\"{t}\"")).collect());
-    let slots = toml_list(opts.split.slots().iter().map(u8::to_string).collect());
+    let slots = toml_list(opts.target_slots().iter().map(u8::to_string).collect());
     let sets = [
         format!("policy.ckpt={:?}", ckpt.display().to_string()),
         format!("sim.task_types={types}"),

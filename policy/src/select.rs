@@ -163,7 +163,7 @@ pub fn select(ckpts: &[PathBuf], opts: &EvalOptions, progress: &dyn Fn(&Scored))
         "validation episodes must not be the certification's (base seed {})",
         crate::eval::EVAL_SEED
     );
-    let slots = opts.split.slots();
+    let slots = opts.target_slots();
     let mut candidates = Vec::with_capacity(ckpts.len());
     for ck in ckpts {
         let run = evaluate(ck, opts, &|_, _| {}).with_context(|| format!("validating {}", ck.display()))?;
@@ -209,17 +209,36 @@ pub fn write_selection(dir: &Path, sel: &Selection) -> anyhow::Result<PathBuf> {
     Ok(dst)
 }
 
-/// The validation options: `types`, the in-distribution split, `episodes_per_cell`
-/// episodes per cell from [`VALIDATION_SEED`].
-pub fn validation_options(types: &[TaskType], episodes_per_cell: u32, jobs: usize) -> EvalOptions {
-    EvalOptions {
+/// The validation options: `types`, target `slots` (the in-distribution pair
+/// [`crate::eval::ID_SLOTS`], or more: slots of the lot the data set lacks tell how a
+/// checkpoint generalises), `episodes_per_cell` episodes per cell from
+/// [`VALIDATION_SEED`]. The out-of-distribution slots are refused: they are held out for
+/// the certification.
+pub fn validation_options(
+    types: &[TaskType],
+    slots: &[u8],
+    episodes_per_cell: u32,
+    jobs: usize,
+) -> anyhow::Result<EvalOptions> {
+    anyhow::ensure!(!slots.is_empty(), "no validation slot");
+    if let Some(s) = slots.iter().find(|s| !(1..=seg_world::SLOT_COUNT).contains(*s)) {
+        anyhow::bail!("validation slot {s} is not a slot of the lot (1..={})", seg_world::SLOT_COUNT);
+    }
+    if let Some(s) = slots.iter().find(|s| crate::eval::OOD_SLOTS.contains(s)) {
+        anyhow::bail!("validation slot {s} is held out for the out-of-distribution evaluation");
+    }
+    let mut slots = slots.to_vec();
+    slots.sort_unstable();
+    slots.dedup();
+    Ok(EvalOptions {
         types: types.to_vec(),
         split: Split::Id,
+        slots: Some(slots),
         episodes_per_cell,
         seed: VALIDATION_SEED,
         jobs,
         ..EvalOptions::default()
-    }
+    })
 }
 
 #[cfg(test)]

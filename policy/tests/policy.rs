@@ -164,8 +164,15 @@ fn select_chooses_by_validation_figures_and_copies_the_choice() {
     std::fs::create_dir_all(&run).unwrap();
     let cands: Vec<PathBuf> =
         (1..=3).map(|i| tiny_checkpoint(&run, &format!("pretrain-epoch-{i:03}"), 4, 360, 10 + i)).collect();
-    let opts = validation_options(&[TaskType::I, TaskType::Ii], 2, 2);
-    assert_eq!((opts.seed, opts.split), (VALIDATION_SEED, Split::Id));
+    let opts = validation_options(&[TaskType::I, TaskType::Ii], &[16, 15], 2, 2).unwrap();
+    assert_eq!((opts.seed, opts.split, opts.target_slots()), (VALIDATION_SEED, Split::Id, vec![15, 16]));
+    // The held-out slots never choose a checkpoint; other slots of the lot may.
+    let e = validation_options(&[TaskType::I], &[15, 11], 2, 2).unwrap_err();
+    assert!(e.to_string().contains("validation slot 11 is held out"), "{e}");
+    assert!(validation_options(&[TaskType::I], &[33], 2, 2).unwrap_err().to_string().contains("slot 33"));
+    let wide = validation_options(&[TaskType::I], &[13, 14, 15, 16], 1, 1).unwrap();
+    let slots: Vec<u8> = wide.specs().iter().map(|s| s.slot).collect();
+    assert_eq!(slots, [13, 14, 15, 16]);
     let sel = select(&cands, &opts, &|_| {}).unwrap();
     assert_eq!(sel.candidates.len(), 3);
     // Independent figures, candidate by candidate.
@@ -194,6 +201,7 @@ fn select_chooses_by_validation_figures_and_copies_the_choice() {
         out: out.clone(),
         episodes_per_cell: 1,
         types: vec![TaskType::I],
+        slots: vec![15, 16],
         seed: VALIDATION_SEED,
         from_epoch,
         jobs: 1,

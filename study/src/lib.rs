@@ -239,13 +239,26 @@ pub struct SelectSettings {
     pub bc_from_epoch: usize,
     /// The first stage 2 epoch to choose from (0: no stage 2 selection: the last epoch).
     pub rl_from_epoch: usize,
-    /// Validation episodes per (type, slot) cell of S15/S16.
+    /// Validation episodes per (type, slot) cell.
     pub episodes_per_cell: u32,
+    /// Target slots of the validation episodes (default S15/S16; never S11/S12). Slots the
+    /// data set lacks make the choice one for generalisation too.
+    #[serde(default = "id_slots")]
+    pub slots: Vec<u8>,
+}
+
+fn id_slots() -> Vec<u8> {
+    seg_policy::eval::ID_SLOTS.to_vec()
 }
 
 impl Default for SelectSettings {
     fn default() -> Self {
-        Self { bc_from_epoch: 0, rl_from_epoch: 0, episodes_per_cell: seg_policy::select::VALIDATION_EPISODES_PER_CELL }
+        Self {
+            bc_from_epoch: 0,
+            rl_from_epoch: 0,
+            episodes_per_cell: seg_policy::select::VALIDATION_EPISODES_PER_CELL,
+            slots: id_slots(),
+        }
     }
 }
 
@@ -333,12 +346,23 @@ impl ReproduceConfig {
         c
     }
 
-    /// `base` with the keys of the TOML `text` (from `name`) replaced.
+    /// `base` with the keys of the TOML `text` (from `name`) replaced. The preset's
+    /// `train.method_sets` of a method that `text` drops from `train.algos` go with it;
+    /// those `text` gives itself must name one of the study's methods ([`run_with`]).
     pub fn with_overrides(base: &Self, name: &str, text: &str) -> anyhow::Result<Self> {
         let mut tree = toml::Value::try_from(base).context("serialising the preset")?;
         let over: toml::Value = toml::from_str(text).with_context(|| format!("{name}: not valid TOML"))?;
+        let own: Vec<String> = over
+            .get("train")
+            .and_then(|t| t.get("method_sets"))
+            .and_then(toml::Value::as_table)
+            .map(|t| t.keys().cloned().collect())
+            .unwrap_or_default();
         seg_train::config::merge(&mut tree, over);
-        tree.try_into().with_context(|| format!("{name}: not a valid reproduce configuration"))
+        let mut cfg: Self = tree.try_into().with_context(|| format!("{name}: not a valid reproduce configuration"))?;
+        let algos = cfg.train.algos.clone();
+        cfg.train.method_sets.retain(|m, _| own.contains(m) || algos.iter().any(|a| a.name() == m));
+        Ok(cfg)
     }
 }
 
@@ -531,6 +555,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
     let eval_opts = |method: Option<String>, record: bool| EvalOptions {
         types: cfg.eval.types.clone(),
         split: Split::All,
+        slots: None,
         episodes_per_cell: cfg.eval.episodes_per_cell,
         seed: EVAL_SEED,
         jobs,
@@ -559,7 +584,8 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
     // 4. train.
     let first = cfg.train.algos[0];
     let sel = &cfg.train.select;
-    let val_opts = seg_policy::select::validation_options(&cfg.eval.types, sel.episodes_per_cell, jobs);
+    let val_opts = seg_policy::select::validation_options(&cfg.eval.types, &sel.slots, sel.episodes_per_cell, jobs)
+        .context("train.select.slots")?;
     check_disjoint(&val_opts.specs(), &ds_seeds)?;
     let parallel = cfg.train.parallel_processes();
     // libtorch threads per training process: `threads`, else the cores shared out.
@@ -1148,10 +1174,11 @@ pub fn write_report(l: &Layout, cfg: &ReproduceConfig, timings: &[(String, f64)]
     if sel.bc_from_epoch > 0 || sel.rl_from_epoch > 0 {
         let _ = writeln!(
             s,
-            "Checkpoints chosen on validation episodes (`seg_policy::select`: {} per (type, slot) cell of S15/S16 from \
+            "Checkpoints chosen on validation episodes (`seg_policy::select`: {} per (type, slot) cell of {} from \
              base seed {}, disjoint from the data set's and the evaluation's; closed-loop episodes used for model \
              selection only, never as training data):\n",
             sel.episodes_per_cell,
+            slot_list(&sel.slots),
             seg_policy::select::VALIDATION_SEED
         );
         let mut chosen = Vec::new();
@@ -1298,6 +1325,15 @@ mod tests {
         let old = "[collect]\nepisodes_per_cell = 3\nseed = 2\n";
         let c = ReproduceConfig::with_overrides(&ReproduceConfig::quick(), "old.toml", old).unwrap();
         assert_eq!((c.collect.episodes_per_cell, c.collect.slots.len()), (3, 30));
+        // Narrowing the methods drops the preset's settings of the others, not a file's own.
+        let quick = ReproduceConfig::quick();
+        assert!(quick.train.method_sets.contains_key("bc") && quick.train.method_sets.contains_key("td3-bc"));
+        let c =
+            ReproduceConfig::with_overrides(&quick, "cql.toml", "[train]\nalgos = [\"cql\", \"td3-bc\"]\n").unwrap();
+        assert_eq!(c.train.method_sets.keys().collect::<Vec<_>>(), ["td3-bc"]);
+        let own = "[train]\nalgos = [\"cql\"]\n[train.method_sets]\nsac = [\"sac.init_alpha=0.5\"]\n";
+        let c = ReproduceConfig::with_overrides(&quick, "own.toml", own).unwrap();
+        assert_eq!(c.train.method_sets.keys().collect::<Vec<_>>(), ["sac"], "refused later by run_with");
         // Every preset's adaptation is explained in the report.
         for p in [ReproduceConfig::paper(), ReproduceConfig::quick()] {
             assert!(p.dataset.sets.iter().chain(&p.train.sets).all(|s| why(s).is_some()));
@@ -1399,7 +1435,7 @@ mod tests {
                     .map(|s| (*s).to_owned())
                     .collect(),
                 method_sets: BTreeMap::new(),
-                select: SelectSettings { bc_from_epoch: 1, rl_from_epoch: 2, episodes_per_cell: 1 },
+                select: SelectSettings { bc_from_epoch: 1, rl_from_epoch: 2, episodes_per_cell: 1, slots: id_slots() },
             },
             eval: EvalSettings { episodes_per_cell: 1, types: vec![TaskType::I], jobs: 2 },
         };
