@@ -13,6 +13,8 @@
 //! it. After editing a node, `cargo test -p seg-e2e-tests` alone runs the binaries of
 //! the last workspace build: run `cargo test --workspace` (or build first).
 
+pub mod recorded;
+
 use anyhow::{Context, bail};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
