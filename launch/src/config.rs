@@ -45,7 +45,14 @@ pub struct RawGraph {
     pub namespace: Option<Spanned<String>>,
     /// Seconds between SIGINT and SIGKILL at shutdown. Default [`DEFAULT_GRACE_PERIOD_S`].
     pub grace_period_s: Option<Spanned<f64>>,
+    /// Parallel worlds: the graph's nodes run this many times, world `k` under the
+    /// namespace `seg/w{k}` (the graph namespace's last segment `w0` replaced, or
+    /// `/w{k}` appended) with the run directory `{run_dir}/w{k}`. Default 1.
+    pub worlds: Option<Spanned<u32>>,
 }
+
+/// The most parallel worlds one graph may run.
+pub const MAX_WORLDS: u32 = 64;
 
 /// Zenoh session mode of the nodes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
@@ -115,6 +122,11 @@ pub struct RawNode {
     /// Default `true`; `false` for executables that do not take the node CLI.
     #[serde(default = "yes")]
     pub pass_common_args: bool,
+    /// The world this node belongs to, as `{run_dir}/graph.toml` of a graph of several
+    /// worlds records it (peers are wired within their world). Default 0; `[graph]
+    /// worlds` sets it for the nodes it makes.
+    #[serde(default)]
+    pub world: u32,
 }
 
 /// The `respawn` table of a node.

@@ -71,6 +71,10 @@ pub struct Node {
     pub required: bool,
     /// Whether this node exiting 0 ends the graph.
     pub ends_graph: bool,
+    /// The world it belongs to (`[graph] worlds`); the launcher wires peers of one world
+    /// only to each other. `graph.toml` holds the expanded nodes, each with its world.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub world: u32,
     /// Whether the common node flags are passed.
     pub pass_common_args: bool,
     /// Arguments after substitution (the common flags come after these).
@@ -180,8 +184,103 @@ pub fn load_str(source: &SourceFile, sets: &[String], options: &LoadOptions) -> 
     if !errors.is_empty() {
         return Err(ConfigError { diagnostics: errors });
     }
-    let ctx = Ctx { source, sets: &parsed, errors: Vec::new() };
-    ctx.resolve(&raw, options)
+    let worlds = match &raw.graph.worlds {
+        Some(w) if !(1..=config::MAX_WORLDS).contains(w.get_ref()) => {
+            let ctx = Ctx { source, sets: &parsed, errors: Vec::new() };
+            return Err(ctx.fail(w.span(), "graph.worlds", format!("must be in 1..={}", config::MAX_WORLDS)));
+        }
+        Some(w) => *w.get_ref(),
+        None => 1,
+    };
+    let base = Ctx { source, sets: &parsed, errors: Vec::new() }.resolve(&raw, options)?;
+    if worlds == 1 {
+        return Ok(base);
+    }
+    expand_worlds(source, &parsed, &raw, options, base, worlds)
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref)] // serde's skip_serializing_if passes a reference
+fn is_zero(v: &u32) -> bool {
+    *v == 0
+}
+
+/// The name of node `name` in world `k` of a graph of several worlds.
+pub fn world_node_name(name: &str, k: u32) -> String {
+    format!("{name}_w{k}")
+}
+
+/// The namespace of world `k`: `namespace` with its last segment `w0` replaced by `w{k}`
+/// (`seg/w0` -> `seg/w3`), else `namespace/w{k}`.
+pub fn world_namespace(namespace: &str, k: u32) -> String {
+    match namespace.rsplit_once('/') {
+        Some((prefix, "w0")) => format!("{prefix}/w{k}"),
+        _ if namespace == "w0" => format!("w{k}"),
+        _ => format!("{namespace}/w{k}"),
+    }
+}
+
+/// `base` (the graph resolved once, as one world) run `worlds` times: world `k`
+/// resolved with its own namespace and run directory `{run_dir}/w{k}` (so every
+/// placeholder, such as the recorder's output file, is the world's), its nodes renamed
+/// `{name}_w{k}` (and `start_after` with them), each node that ends the graph (the
+/// episode source) given the params `world = k` and `worlds = N`. The graph is done
+/// when every world's `ends_graph` node has exited 0. Start order: the base order, each
+/// node in every world before the next node.
+fn expand_worlds(
+    source: &SourceFile,
+    sets: &[SetOverride],
+    raw: &RawGraphFile,
+    options: &LoadOptions,
+    base: Graph,
+    worlds: u32,
+) -> Result<Graph, ConfigError> {
+    let span = raw.graph.worlds.as_ref().map(Spanned::span).unwrap_or_default();
+    let ctx = || Ctx { source, sets, errors: Vec::new() };
+    if let Some(n) = raw.node.iter().map(Spanned::get_ref).find(|n| n.namespace.is_some()) {
+        let name = n.name.get_ref();
+        return Err(ctx().fail(
+            n.name.span(),
+            format!("node.{name}.namespace"),
+            "a node of a graph with `worlds` > 1 takes its world's namespace: remove its own",
+        ));
+    }
+    let per_world = base.nodes.len();
+    let mut nodes = Vec::with_capacity(per_world * worlds as usize);
+    for k in 0..worlds {
+        let mut raw_k = raw.clone();
+        raw_k.graph.namespace = Some(Spanned::new(span.clone(), world_namespace(&base.graph.namespace, k)));
+        let options_k = LoadOptions { run_dir: Some(base.graph.run_dir.join(format!("w{k}"))), ..options.clone() };
+        let world = ctx().resolve(&raw_k, &options_k)?;
+        for mut n in world.nodes {
+            if n.ends_graph {
+                for (key, v) in [("world", k), ("worlds", worlds)] {
+                    if n.params.contains_key(key) {
+                        return Err(ctx().fail(
+                            span.clone(),
+                            format!("node.{}.params.{key}", n.name),
+                            "set by the launcher for each world of a graph with `worlds` > 1: remove it",
+                        ));
+                    }
+                    n.params.insert(key.to_owned(), toml::Value::Integer(i64::from(v)));
+                }
+            }
+            n.name = world_node_name(&n.name, k);
+            n.start_after = n.start_after.iter().map(|s| world_node_name(s, k)).collect();
+            n.world = k;
+            nodes.push(n);
+        }
+    }
+    let names: HashSet<&str> = nodes.iter().map(|n| n.name.as_str()).collect();
+    if names.len() != nodes.len() {
+        return Err(ctx().fail(
+            span,
+            "graph.worlds",
+            "the worlds' node names `{name}_w{k}` collide with a node's name",
+        ));
+    }
+    let start_order =
+        base.start_order.iter().flat_map(|&i| (0..worlds as usize).map(move |k| k * per_world + i)).collect();
+    Ok(Graph { nodes, start_order, ..base })
 }
 
 struct Ctx<'a> {
@@ -191,6 +290,12 @@ struct Ctx<'a> {
 }
 
 impl Ctx<'_> {
+    /// One error as the whole result.
+    fn fail(mut self, span: Range<usize>, key: impl Into<String>, message: impl Into<String>) -> ConfigError {
+        self.error(span, key, message);
+        ConfigError { diagnostics: self.errors }
+    }
+
     fn error(&mut self, span: Range<usize>, key: impl Into<String>, message: impl Into<String>) {
         let key = key.into();
         let d = if span.start >= SET_SPAN_BASE {
@@ -447,6 +552,7 @@ impl Ctx<'_> {
             remaps,
             env,
             params,
+            world: n.world,
         }
     }
 

@@ -123,12 +123,21 @@ fn want_strings(set: &SetOverride, span: &Range<usize>) -> Result<Vec<Spanned<St
 }
 
 fn apply_graph(raw: &mut RawGraphFile, set: &SetOverride, span: Range<usize>) -> Result<(), Diagnostic> {
-    let key = single_key(set, &["name", "run_dir", "namespace", "grace_period_s"])?;
+    let key = single_key(set, &["name", "run_dir", "namespace", "grace_period_s", "worlds"])?;
     let g = &mut raw.graph;
     match key {
         "name" => g.name = want_string(set, span)?,
         "run_dir" => g.run_dir = Some(want_string(set, span)?),
         "namespace" => g.namespace = Some(want_string(set, span)?),
+        "worlds" => {
+            let n = match &set.value {
+                Value::Integer(i) => {
+                    u32::try_from(*i).map_err(|_| set.diagnostic(format!("expected a number of worlds, got {i}")))?
+                }
+                other => return Err(set.diagnostic(format!("expected an integer, got {}", other.type_str()))),
+            };
+            g.worlds = Some(Spanned::new(span, n));
+        }
         _ => {
             let secs = match &set.value {
                 Value::Float(f) => *f,

@@ -1,7 +1,7 @@
 //! Running a graph: the run directory, the node processes, their logs, respawns and
 //! shutdown.
 //!
-//! Stopping: when the graph is done (an `ends_graph` node exited 0) or failed (a
+//! Stopping: when the graph is done (every `ends_graph` node exited 0) or failed (a
 //! required node failed for good), the nodes are stopped one at a time in reverse start
 //! order, each with SIGINT and, if it is still there `grace_period_s` later, SIGKILL;
 //! the next one is signalled once the previous one is gone. The nodes started first
@@ -149,7 +149,10 @@ impl LaunchPlan {
                 run_dir.display()
             );
         }
-        for sub in ["logs", "params", "zenoh"] {
+        // Several worlds: `{run_dir}` of world k's nodes is `w{k}` in the run directory.
+        let worlds = self.graph.nodes.iter().map(|n| n.world + 1).max().unwrap_or(1);
+        let world_dirs = if worlds > 1 { (0..worlds).map(|k| format!("w{k}")).collect() } else { Vec::new() };
+        for sub in ["logs", "params", "zenoh"].into_iter().map(str::to_owned).chain(world_dirs) {
             let dir = run_dir.join(sub);
             std::fs::create_dir_all(&dir).map_err(|source| SetupError::Io { what: "create", path: dir, source })?;
         }
@@ -704,7 +707,20 @@ impl Supervisor {
             tracing::info!("`{}` exited: {status}", node.name);
             if node.ends_graph {
                 let name = node.name.clone();
-                self.begin_stop(Outcome::Completed { ended_by: Some(name) }, StopMode::Ordered);
+                // Several worlds: done when every world's episode source has finished.
+                let all_done = self
+                    .plan
+                    .graph
+                    .nodes
+                    .iter()
+                    .zip(&self.slots)
+                    .filter(|(n, _)| n.ends_graph)
+                    .all(|(_, s)| s.pid.is_none() && s.last.as_ref().is_some_and(ExitKind::success));
+                if all_done {
+                    self.begin_stop(Outcome::Completed { ended_by: Some(name) }, StopMode::Ordered);
+                } else {
+                    tracing::info!("`{name}` is done; waiting for the other `ends_graph` nodes");
+                }
             }
             return;
         }

@@ -10,6 +10,9 @@
 //! Multicast scouting stays off unless the graph turns it on; gossip stays on so that
 //! peers learned through an extra endpoint (a router, a remote peer) are connected too.
 //!
+//! With `[graph] worlds` > 1 each world is its own mesh: a node connects to the nodes of
+//! its world only.
+//!
 //! In `client` mode nodes only connect to the graph's `connect` endpoints (a zenohd
 //! router), waiting for it indefinitely.
 //!
@@ -53,8 +56,14 @@ pub fn node_config(graph: &Graph, index: usize, ports: &[Option<u16>]) -> Value 
         "period_max_ms": RETRY_MAX_MS,
         "period_increase_factor": 2,
     });
-    let mut connect: Vec<String> =
-        ports.iter().enumerate().filter(|(i, _)| *i != index).filter_map(|(_, p)| p.map(loopback_endpoint)).collect();
+    // Peers of the node's own world only: worlds share no link (gossip cannot join them).
+    let world = |i: usize| graph.nodes.get(i).map(|n| n.world);
+    let mut connect: Vec<String> = ports
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i != index && world(*i) == world(index))
+        .filter_map(|(_, p)| p.map(loopback_endpoint))
+        .collect();
     connect.extend(z.connect.iter().cloned());
     let mode = match z.mode {
         ZenohMode::Peer => "peer",

@@ -387,3 +387,77 @@ fn relative_executable_paths_resolve_from_the_working_directory() {
     let expected = Path::new(dir.path()).join("bin/node");
     assert!(run.stdout.contains(&expected.display().to_string()), "{}", run.stdout);
 }
+
+/// `graph.worlds = N`: every node N times, world k's named `{name}_w{k}` under
+/// `seg/w{k}` with the run directory `{run_dir}/w{k}` in its placeholders; the episode
+/// source (the `ends_graph` sim) gets `world` and `worlds`; start order by node, then
+/// world; peers wired within their world only.
+#[test]
+fn parallel_worlds_expand_the_graph_per_world() {
+    let file = launch_dir().join("collect.toml");
+    let run = std::env::temp_dir().join("seg-launch-worlds-test");
+    let opts = LoadOptions { run_dir: Some(run.clone()), ..skip_executables() };
+    let graph = g::load(&file, &["graph.worlds=3".into(), "sim.seed=5".into()], &opts).unwrap();
+    let one = g::load(&file, &[], &opts).unwrap();
+    assert_eq!(graph.nodes.len(), 3 * one.nodes.len());
+    for k in 0..3u32 {
+        let sim = graph.node(&format!("sim_w{k}")).unwrap();
+        assert_eq!(sim.namespace, format!("seg/w{k}"));
+        assert_eq!(sim.world, k);
+        assert_eq!(sim.params.get("world").and_then(toml::Value::as_integer), Some(i64::from(k)));
+        assert_eq!(sim.params.get("worlds").and_then(toml::Value::as_integer), Some(3));
+        assert_eq!(sim.params.get("seed").and_then(toml::Value::as_integer), Some(5), "--set reaches every world");
+        let summary = run.join(format!("w{k}/summary.json")).display().to_string();
+        assert_eq!(sim.params.get("summary_path").and_then(toml::Value::as_str), Some(summary.as_str()));
+        assert_eq!(sim.start_after, ["recorder", "lidar", "ego_expert", "ov_expert"].map(|n| format!("{n}_w{k}")));
+        let rec = graph.node(&format!("recorder_w{k}")).unwrap();
+        assert!(rec.args.contains(&run.join(format!("w{k}/collect.mcap")).display().to_string()), "{:?}", rec.args);
+        assert!(!rec.params.contains_key("world"), "only the episode source is told its world");
+    }
+    let names: Vec<&str> = graph.start_order.iter().map(|&i| graph.nodes[i].name.as_str()).collect();
+    assert_eq!(&names[..3], ["recorder_w0", "recorder_w1", "recorder_w2"]);
+    assert_eq!(&names[names.len() - 3..], ["sim_w0", "sim_w1", "sim_w2"]);
+    // Peer wiring: each node connects to the 4 others of its world and to no other world.
+    let ports: Vec<Option<u16>> = (0..graph.nodes.len()).map(|i| Some(20_000 + i as u16)).collect();
+    for (i, n) in graph.nodes.iter().enumerate() {
+        let cfg = seg_launch::zenoh::node_config(&graph, i, &ports);
+        let connect: Vec<&str> =
+            cfg["connect"]["endpoints"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+        let want: Vec<String> = (0..graph.nodes.len())
+            .filter(|&j| j != i && graph.nodes[j].world == n.world)
+            .map(|j| format!("tcp/127.0.0.1:{}", 20_000 + j))
+            .collect();
+        assert_eq!(connect, want, "{}", n.name);
+        assert_eq!(connect.len(), 4);
+    }
+    // The effective graph file holds the expanded nodes and loads as one graph again.
+    let again =
+        g::load_str(&seg_launch::error::SourceFile::new("graph.toml", graph.to_toml().unwrap()), &[], &opts).unwrap();
+    assert_eq!(again.nodes.len(), graph.nodes.len());
+    let worlds =
+        |g: &g::Graph| g.nodes.iter().map(|n| (n.name.clone(), n.world, n.namespace.clone())).collect::<Vec<_>>();
+    assert_eq!(worlds(&again), worlds(&graph), "graph.toml keeps each node's world and namespace");
+    // Refused: no world, too many, a node with its own namespace, a world param of one's own.
+    for (sets, want) in [(vec!["graph.worlds=0"], "must be in 1..=64"), (vec!["graph.worlds=65"], "must be in 1..=64")]
+    {
+        let sets: Vec<String> = sets.into_iter().map(str::to_owned).collect();
+        let e = g::load(&file, &sets, &opts).unwrap_err().to_string();
+        assert!(e.contains(want), "{sets:?}: {e}");
+    }
+    let text = std::fs::read_to_string(&file).unwrap().replacen(
+        "name = \"lidar\"\n",
+        "name = \"lidar\"\nnamespace = \"seg/other\"\n",
+        1,
+    );
+    let e = g::load_str(&seg_launch::error::SourceFile::new("c.toml", text), &["graph.worlds=2".into()], &opts)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("node.lidar.namespace") && e.contains("takes its world's namespace"), "{e}");
+    let text = std::fs::read_to_string(&file).unwrap().replacen("seed = 1\n", "seed = 1\nworld = 1\n", 1);
+    let e = g::load_str(&seg_launch::error::SourceFile::new("c.toml", text), &["graph.worlds=2".into()], &opts)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("node.sim.params.world") && e.contains("set by the launcher for each world"), "{e}");
+    assert_eq!(g::world_namespace("seg/w0", 4), "seg/w4");
+    assert_eq!(g::world_namespace("lab", 1), "lab/w1");
+}

@@ -75,6 +75,13 @@ pub struct SimParams {
     /// aborted attempt's messages carry earlier stamps, and the data set builder drops
     /// them.
     pub episode_restarts: u32,
+    /// Parallel worlds: this sim runs the episodes `e` of the list with `e % worlds ==
+    /// world`, each numbered as in the whole list, so `worlds` sims with `world = 0 ..
+    /// worlds - 1` share the list out, disjoint and deterministic. The launcher's
+    /// `[graph] worlds` sets both. Default 0 of 1: the whole list.
+    pub world: u32,
+    /// See [`Self::world`].
+    pub worlds: u32,
 }
 
 impl Default for SimParams {
@@ -97,6 +104,8 @@ impl Default for SimParams {
             participants: Vec::new(),
             summary_path: None,
             episode_restarts: 0,
+            world: 0,
+            worlds: 1,
         }
     }
 }
@@ -125,6 +134,9 @@ impl SimParams {
         }
         if self.ego_driver.is_empty() {
             return bad("ego_driver must name a role".to_owned());
+        }
+        if self.worlds == 0 || self.world >= self.worlds {
+            return bad(format!("world must be in 0..worlds, got world {} of {}", self.world, self.worlds));
         }
         for (name, v) in [
             ("tick_timeout_s", self.tick_timeout_s),
@@ -207,8 +219,10 @@ fn run_inner(params: &SimParams, node: &mut Node) -> Result<RunSummary, NodeErro
     let specs = episode_specs(&params.task_types, &params.slots, params.episodes_per_cell, params.seed);
     let started = Instant::now();
     let mut g: u64 = 0;
-    let mut episodes = Vec::with_capacity(specs.len());
-    for (e, spec) in specs.iter().enumerate() {
+    let mut episodes = Vec::with_capacity(specs.len().div_ceil(params.worlds as usize));
+    // This world's share of the list (every episode for one world).
+    let mine = specs.iter().enumerate().filter(|(e, _)| *e % params.worlds as usize == params.world as usize);
+    for (e, spec) in mine {
         if node.shutdown().is_triggered() {
             return Err(NodeError::Shutdown);
         }

@@ -1,0 +1,89 @@
+//! Parallel worlds (issue 15, item 4): `seg-launch launch/collect.toml --set
+//! graph.worlds=2` runs two worlds at once under `seg/w0` and `seg/w1`, each a disjoint
+//! deterministic slice of the episode list (episode `e` in world `e % 2`), one MCAP per
+//! world; with the seeds of `recordings/sample.mcap` the union of the two recordings is
+//! the one-world recording tick for tick, and the data set builder takes both files as
+//! they are.
+
+// Test helpers outside #[test] fns unwrap too: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used)]
+
+use seg_bag::Bag;
+use seg_e2e_tests::{Proc, node_binaries, recorded::final_ticks, temp_dir, workspace_binary};
+use seg_msgs::{ControlCommand, EpisodeEvent, VehicleState};
+use std::time::Duration;
+
+#[test]
+fn two_worlds_share_the_episode_list_and_their_union_is_the_one_world_run() {
+    let bins = node_binaries().unwrap();
+    let dir = temp_dir("worlds").unwrap();
+    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
+    let run_dir = dir.join("run");
+    let args: Vec<String> = [
+        repo.join("launch/collect.toml").display().to_string(),
+        "--set".into(),
+        "graph.worlds=2".into(),
+        "--set".into(),
+        "sim.episodes_per_cell=2".into(),
+        "--set".into(),
+        "sim.slots=[15]".into(),
+        "--run-dir".into(),
+        run_dir.display().to_string(),
+    ]
+    .to_vec();
+    let mut launch = Proc::spawn("seg-launch", &bins.launch, &args, &dir).unwrap();
+    let status = launch.wait_timeout(Duration::from_mins(3)).unwrap();
+    let log = launch.log_text();
+    assert_eq!(status.and_then(|s| s.code()), Some(0), "{log}");
+    assert!(log.contains("`sim_w0`") && log.contains("`sim_w1`"), "{log}");
+
+    let bags: Vec<Bag> = (0..2).map(|k| Bag::open(run_dir.join(format!("w{k}/collect.mcap"))).unwrap()).collect();
+    // Each world ran its slice: episodes 0, 2, 4 in world 0 and 1, 3, 5 in world 1.
+    for (k, bag) in bags.iter().enumerate() {
+        let mut episodes: Vec<u32> = bag
+            .read_all::<EpisodeEvent>("/episode")
+            .unwrap()
+            .into_iter()
+            .map(|m| m.msg)
+            .filter(|e| e.kind == EpisodeEvent::KIND_END)
+            .map(|e| e.episode)
+            .collect();
+        episodes.sort_unstable();
+        assert_eq!(episodes, (0..6).filter(|e| e % 2 == k as u32).collect::<Vec<_>>(), "world {k}");
+    }
+    // The union, in (episode, tick) order, is the one-world recording.
+    let sample = Bag::open(repo.join("recordings/sample.mcap")).unwrap();
+    let mut states: Vec<VehicleState> =
+        bags.iter().flat_map(|b| final_ticks::<VehicleState>(b, "/ego/state", None).unwrap()).collect();
+    states.sort_by_key(|s| (s.episode, s.tick));
+    let theirs = final_ticks::<VehicleState>(&sample, "/ego/state", None).unwrap();
+    assert_eq!(states.len(), theirs.len(), "ego states");
+    assert!(states == theirs, "ego states differ from the one-world recording's");
+    let mut cmds: Vec<ControlCommand> =
+        bags.iter().flat_map(|b| final_ticks::<ControlCommand>(b, "/ego/cmd", None).unwrap()).collect();
+    cmds.sort_by_key(|c| (c.episode, c.tick));
+    assert!(cmds == final_ticks::<ControlCommand>(&sample, "/ego/cmd", None).unwrap(), "commands differ");
+
+    // The data set builder takes both files as they are: 6 episodes, every tick.
+    let out = dir.join("data.safetensors");
+    let train = workspace_binary("seg-train").unwrap();
+    let files: Vec<String> = (0..2).map(|k| run_dir.join(format!("w{k}/collect.mcap")).display().to_string()).collect();
+    let o = std::process::Command::new(&train)
+        .args([
+            "dataset",
+            &files[0],
+            &files[1],
+            "--out",
+            &out.display().to_string(),
+            "--strict",
+            "--json",
+            "--no-progress",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let b = &v["seg_dataset_build"];
+    assert_eq!(b["episodes"].as_u64(), Some(6), "{b}");
+    assert_eq!(b["transitions"].as_u64(), Some(theirs.len() as u64), "{b}");
+}
