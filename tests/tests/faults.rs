@@ -11,7 +11,7 @@
 #![allow(clippy::unwrap_used)]
 
 use seg_bag::{Bag, BagInfo};
-use seg_e2e_tests::{Proc, node_binaries, temp_dir, workspace_binary};
+use seg_e2e_tests::{Proc, node_binaries, recorded::final_ticks, temp_dir, workspace_binary};
 use std::time::{Duration, Instant};
 
 /// The pid the launcher logged for `node` (`started `node` (pid N)`).
@@ -175,32 +175,32 @@ fn a_killed_sim_ends_the_graph_and_every_other_node_stops_by_itself() {
     assert!(dropped.len() <= 1, "more than the cut episode lost: {b}");
 }
 
-/// SIGKILL of the lidar when its launch entry respawns it and the sim may restart an
-/// episode (`sim.episode_restarts = 1`): the launcher starts a new lidar, the sim ends
-/// the cut episode's attempt as ABORTED after its tick timeout and runs the episode
-/// again from its START once the new lidar is alive; the graph completes (exit 0) and
-/// loses nothing. The graph and seeds are those of `recordings/sample.mcap` (2 episodes
-/// per type at S15), and every episode's ego states and commands, the restarted one's
-/// too, equal the sample's tick for tick; the data set builder uses all 6 episodes.
-#[test]
-fn a_respawned_lidar_gets_its_episode_restarted_and_the_run_equals_the_undisturbed_one() {
-    use seg_msgs::{ControlCommand, EpisodeEvent, Header, VehicleState};
+/// SIGKILL of `node` (a peer the sim waits on) when its launch entry respawns it and the
+/// sim may restart an episode (`sim.episode_restarts = 1`): the launcher starts a new
+/// one, the sim ends the cut episode's attempt as ABORTED after its tick timeout and runs
+/// the episode again from its START once the new node is alive; the graph completes
+/// (exit 0) and loses nothing. The graph and seeds are those of `recordings/sample.mcap`
+/// (2 episodes per type at S15; the kill comes in episode 2, type ii, with an OV), and
+/// every episode's ego states and commands, the restarted one's too, equal the sample's
+/// tick for tick; the data set builder uses all 6 episodes.
+fn respawned_peer_gets_its_episode_restarted(node: &str) {
+    use seg_msgs::{ControlCommand, EpisodeEvent, VehicleState};
     let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
     let text = std::fs::read_to_string(repo.join("launch/collect.toml")).unwrap();
-    let entry = "[[node]]\nname = \"lidar\"\n";
-    let patched = text.replacen(entry, &format!("{entry}respawn = {{ max_retries = 1, delay_s = 0.2 }}\n"), 1);
-    assert_ne!(patched, text, "launch/collect.toml has no lidar entry to patch");
-    let graph_dir = temp_dir("faults-respawn-graph").unwrap();
+    let entry = format!("[[node]]\nname = \"{node}\"\n");
+    let patched = text.replacen(&entry, &format!("{entry}respawn = {{ max_retries = 1, delay_s = 0.2 }}\n"), 1);
+    assert_ne!(patched, text, "launch/collect.toml has no {node} entry to patch");
+    let graph_dir = temp_dir(&format!("faults-respawn-graph-{node}")).unwrap();
     let graph = graph_dir.join("collect-respawn.toml");
     std::fs::write(&graph, patched).unwrap();
     let extra = |_: &std::path::Path| {
         ["sim.slots=[15]", "sim.tick_timeout_s=2", "sim.episode_restarts=1"].map(str::to_owned).to_vec()
     };
     let (mut launch, dir, run_dir) =
-        launch_per_cell_until_two_episodes(&graph.display().to_string(), "respawn-lidar", 2, &extra);
-    signal_and_wait(&mut launch, "lidar", "KILL", Duration::from_mins(2), 0);
+        launch_per_cell_until_two_episodes(&graph.display().to_string(), &format!("respawn-{node}"), 2, &extra);
+    signal_and_wait(&mut launch, node, "KILL", Duration::from_mins(2), 0);
     let sim = std::fs::read_to_string(run_dir.join("logs/sim.log")).unwrap();
-    assert!(sim.contains("restarting the episode (restart 1 of 1) once `lidar` is alive"), "{sim}");
+    assert!(sim.contains(&format!("restarting the episode (restart 1 of 1) once `{node}` is alive")), "{sim}");
     let run = Bag::open(run_dir.join("collect.mcap")).unwrap();
     let events: Vec<EpisodeEvent> =
         run.read_all::<EpisodeEvent>("/episode").unwrap().into_iter().map(|m| m.msg).collect();
@@ -215,24 +215,8 @@ fn a_respawned_lidar_gets_its_episode_restarted_and_the_run_equals_the_undisturb
     // shifts them), in (episode, tick) order.
     let sample = Bag::open(repo.join("recordings/sample.mcap")).unwrap();
     let skip = |bag: &Bag| (bag.path() == run.path()).then_some((cut, abort_ns));
-    let states = |bag: &Bag| {
-        final_ticks(
-            bag,
-            "/ego/state",
-            skip(bag),
-            |m: &VehicleState| (m.episode, m.tick, m.header.stamp.as_nanos()),
-            |m| VehicleState { header: Header::default(), ..m },
-        )
-    };
-    let cmds = |bag: &Bag| {
-        final_ticks(
-            bag,
-            "/ego/cmd",
-            skip(bag),
-            |m: &ControlCommand| (m.episode, m.tick, m.header.stamp.as_nanos()),
-            |m| ControlCommand { header: Header::default(), ..m },
-        )
-    };
+    let states = |bag: &Bag| final_ticks::<VehicleState>(bag, "/ego/state", skip(bag)).unwrap();
+    let cmds = |bag: &Bag| final_ticks::<ControlCommand>(bag, "/ego/cmd", skip(bag)).unwrap();
     let (ours, theirs) = (states(&run), states(&sample));
     assert_eq!(ours.len(), theirs.len(), "ego states");
     assert!(ours == theirs, "ego states differ from the sample's");
@@ -242,32 +226,19 @@ fn a_respawned_lidar_gets_its_episode_restarted_and_the_run_equals_the_undisturb
     assert_eq!(b["transitions"].as_u64(), Some(theirs.len() as u64), "{b}");
 }
 
-/// The messages of `topic` in (episode, tick) order (`at` gives a message's episode,
-/// tick and stamp), each passed through `strip`, without those of episode `e` stamped
-/// at or before `t` for `skip = Some((e, t))` (an aborted attempt).
-fn final_ticks<T: seg_msgs::Message>(
-    bag: &Bag,
-    topic: &str,
-    skip: Option<(u32, i64)>,
-    at: impl Fn(&T) -> (u32, u32, i64),
-    strip: impl Fn(T) -> T,
-) -> Vec<T> {
-    let mut v: Vec<((u32, u32), T)> = bag
-        .read_all::<T>(topic)
-        .unwrap()
-        .into_iter()
-        .map(|m| m.msg)
-        .filter(|m| {
-            let (e, _, t) = at(m);
-            skip.is_none_or(|(cut, until)| e != cut || t > until)
-        })
-        .map(|m| {
-            let (e, k, _) = at(&m);
-            ((e, k), strip(m))
-        })
-        .collect();
-    v.sort_by_key(|x| x.0);
-    v.into_iter().map(|x| x.1).collect()
+#[test]
+fn a_respawned_lidar_gets_its_episode_restarted_and_the_run_equals_the_undisturbed_one() {
+    respawned_peer_gets_its_episode_restarted("lidar");
+}
+
+#[test]
+fn a_respawned_ego_expert_gets_its_episode_restarted_and_the_run_equals_the_undisturbed_one() {
+    respawned_peer_gets_its_episode_restarted("ego_expert");
+}
+
+#[test]
+fn a_respawned_ov_expert_gets_its_episode_restarted_and_the_run_equals_the_undisturbed_one() {
+    respawned_peer_gets_its_episode_restarted("ov_expert");
 }
 
 /// SIGSTOP of the lidar (alive, holding its connections, silent): the sim's lock-step

@@ -154,8 +154,17 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
     let dt_nanos = (EnvConfig::default().dt_s * 1e9).round() as i64;
     let timeout = Duration::from_secs_f64(params.input_timeout_s.max(0.0));
     let mut stats = ExpertNodeStats::default();
-    let start = |ev: &EpisodeEvent| ExpertEpisode::start(agent, ev, params.epsilon);
-    while let Next::State(state, ep) = follow.next(node, &start)? {
+    loop {
+        // At each START, what the other subscriptions queued before it goes: through the
+        // episodes without an OV the OV's expert reads none of it, and its queues would
+        // grow by every tick (the soak run's ov_expert: 19 -> 100 MiB in 1,000 type i
+        // episodes before this).
+        let start = |ev: &EpisodeEvent| {
+            io.status.discard_before(ev.header.stamp);
+            io.other.discard_before(ev.header.stamp);
+            ExpertEpisode::start(agent, ev, params.epsilon)
+        };
+        let Next::State(state, ep) = follow.next(node, start)? else { break };
         let input = match driver_input(&mut io, ep, &state, dt_nanos, timeout) {
             // SIGINT while waiting on a peer: stop as between ticks.
             Err(NodeError::Shutdown) => break,

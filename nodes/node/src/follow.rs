@@ -69,7 +69,9 @@ impl<C> EpisodeFollower<C> {
             if node.shutdown().is_triggered() {
                 return Ok(Next::Shutdown);
             }
-            let Some(state) = self.states.recv_timeout(STATE_POLL)? else { continue };
+            let next = self.states.recv_timeout(STATE_POLL)?;
+            // Episodes start also while no state comes (the OV's expert through the
+            // episodes without an OV): `start` sees every START as it arrives.
             while let Some(ev) = self.episodes.try_recv() {
                 if ev.kind != EpisodeEvent::KIND_START {
                     continue;
@@ -82,6 +84,7 @@ impl<C> EpisodeFollower<C> {
                     }
                 };
             }
+            let Some(state) = next else { continue };
             if self.current.as_ref().is_some_and(|(episode, _)| *episode == state.episode) {
                 break state;
             }

@@ -261,6 +261,21 @@ impl<T: Message> Subscriber<T> {
 }
 
 impl<T: Message + Stamped> Subscriber<T> {
+    /// Drops every queued message stamped before `stamp` (counted as stale) and keeps
+    /// the rest; returns how many it dropped. A node that waits for nothing on this topic
+    /// for a while (the OV's expert through the episodes without an OV) calls it at each
+    /// episode's START, so its queue holds at most one episode.
+    pub fn discard_before(&mut self, stamp: Time) -> usize {
+        while let Ok(m) = self.rx.try_recv() {
+            self.pending.push_back(m);
+        }
+        let before = self.pending.len();
+        self.pending.retain(|m| m.stamp() >= stamp);
+        let dropped = before - self.pending.len();
+        self.stats.stale.fetch_add(dropped as u64, Ordering::Relaxed);
+        dropped
+    }
+
     /// Lock-step receive: the message stamped `stamp`, waiting until `deadline`.
     /// Messages with an older stamp are dropped (counted as stale); a newer one is kept
     /// for later and the wait goes on. `Ok(None)` when the deadline passes;

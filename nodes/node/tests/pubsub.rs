@@ -337,6 +337,24 @@ fn ego_state(episode: u32, tick: u32) -> seg_msgs::VehicleState {
     }
 }
 
+/// A "sim" node and a "follower" node (whose shutdown token is `stop`) connected on
+/// loopback in namespace `ns`.
+fn sim_and_follower(ns: &str, stop: &Shutdown) -> (Node, Node) {
+    let ep = free_tcp_endpoint().unwrap();
+    let a =
+        Node::open("sim", &CommonArgs::with_endpoints(ns, std::slice::from_ref(&ep), &[]), Shutdown::new()).unwrap();
+    let b = Node::open("follower", &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], &[ep]), stop.clone())
+        .unwrap();
+    (a, b)
+}
+
+/// `b` announced (after its subscribers are declared), once `a` sees it.
+fn announced(a: &Node, mut b: Node) -> Node {
+    b.announce().unwrap();
+    a.wait_for_roles(&["follower".into()], Duration::from_secs(10)).unwrap();
+    b
+}
+
 /// The reactive nodes' loop: a state before its episode's START is skipped and counted,
 /// a START builds the episode's context once, the states of the started episode come
 /// with it in order, and a triggered shutdown ends the wait.
@@ -345,23 +363,10 @@ fn episode_follower_hands_started_episodes_states_with_their_context() {
     use seg_msgs::EpisodeEvent;
     use seg_node::follow::{EpisodeFollower, Next};
     with_timeout(Duration::from_secs(30), || {
-        let ep = free_tcp_endpoint().unwrap();
-        let a = Node::open(
-            "sim",
-            &CommonArgs::with_endpoints("test/follow", std::slice::from_ref(&ep), &[]),
-            Shutdown::new(),
-        )
-        .unwrap();
         let stop = Shutdown::new();
-        let mut b = Node::open(
-            "follower",
-            &CommonArgs::with_endpoints("test/follow", &["tcp/127.0.0.1:0".into()], &[ep]),
-            stop.clone(),
-        )
-        .unwrap();
+        let (a, b) = sim_and_follower("test/follow", &stop);
         let mut follow = EpisodeFollower::<u32>::new(&b, "ego/state").unwrap();
-        b.announce().unwrap();
-        a.wait_for_roles(&["follower".into()], Duration::from_secs(10)).unwrap();
+        let b = announced(&a, b);
         let events = a.publisher::<EpisodeEvent>("episode").unwrap();
         let states = a.publisher::<seg_msgs::VehicleState>("ego/state").unwrap();
         states.put(&ego_state(0, 0)).unwrap();
@@ -386,6 +391,55 @@ fn episode_follower_hands_started_episodes_states_with_their_context() {
         assert_eq!((starts, follow.skipped()), (1, 1));
         stop.trigger();
         assert!(matches!(follow.next(&b, |_| Ok(0)).unwrap(), Next::Shutdown));
+        a.close();
+        b.close();
+    });
+}
+
+/// `discard_before` drops the queued messages stamped before a stamp (counted stale) and
+/// keeps the others in order: how an idle follower bounds its queues at each START.
+#[test]
+fn discard_before_drops_older_queued_messages_and_keeps_the_rest() {
+    with_timeout(Duration::from_secs(30), || {
+        let (a, b, publ, mut sub) = cmd_link("test/discard");
+        for tick in 0..6 {
+            publ.put(&cmd(tick, 0.0)).unwrap();
+        }
+        let t0 = Instant::now();
+        while sub.stats().ok() < 6 {
+            assert!(t0.elapsed() < Duration::from_secs(10), "only {} of 6 arrived", sub.stats().ok());
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert_eq!(sub.discard_before(Time::of_tick(3, 100_000_000)), 3);
+        assert_eq!(sub.stats().stale(), 3);
+        let rest: Vec<u32> = std::iter::from_fn(|| sub.try_recv()).map(|c| c.tick).collect();
+        assert_eq!(rest, [3, 4, 5]);
+        a.close();
+        b.close();
+    });
+}
+
+/// A START reaches the follower's `start` while no state comes (the OV's expert through
+/// the episodes without an OV), not only with the next state.
+#[test]
+fn episode_follower_starts_episodes_while_no_state_comes() {
+    use seg_msgs::EpisodeEvent;
+    use seg_node::follow::{EpisodeFollower, Next};
+    with_timeout(Duration::from_secs(30), || {
+        let stop = Shutdown::new();
+        let (a, b) = sim_and_follower("test/idle", &stop);
+        let mut follow = EpisodeFollower::<u32>::new(&b, "ov/state").unwrap();
+        let b = announced(&a, b);
+        let events = a.publisher::<EpisodeEvent>("episode").unwrap();
+        events.put(&EpisodeEvent { kind: EpisodeEvent::KIND_START, episode: 4, ..EpisodeEvent::default() }).unwrap();
+        let mut started = Vec::new();
+        let next = follow.next(&b, |ev: &EpisodeEvent| {
+            started.push(ev.episode);
+            stop.trigger();
+            Ok(0)
+        });
+        assert!(matches!(next.unwrap(), Next::Shutdown));
+        assert_eq!(started, [4]);
         a.close();
         b.close();
     });

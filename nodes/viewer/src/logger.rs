@@ -544,10 +544,13 @@ impl SceneLogger {
         self.trail.clear();
         self.trail_pieces = 0;
         self.plans = [None, None];
-        // Live, a scan of this episode's first tick can come (from the lidar) before this
-        // event (from the sim): keep what is stamped at or after the start.
+        // Live, the lidar's scans and the sim's events come over different links, so a
+        // scan of this episode's first tick can come before this event, and scans of the
+        // previous episode's last ticks after it: keep the scans stamped at or after the
+        // start (an older one's state came before this event, on the sim's link, or
+        // never comes), and every recent ego state (each knows its episode; the list is
+        // bounded), so that late scans still find theirs.
         let start_ns = stamp_ns(m.header.stamp);
-        self.ego_states.retain(|(s, _, _)| *s >= start_ns);
         self.tally.start(m.episode, sc.has_ov, &mut self.stats.lost);
         self.pending_scans.retain(|(s, _)| *s >= start_ns);
         let parked: Vec<_> = env

@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{enc, scan, start_event, state};
+use common::{enc, header, scan, start_event, state};
 use rerun::RecordingStreamBuilder;
 use rerun::log::{Chunk, LogMsg};
 use seg_msgs::VehicleState;
@@ -61,6 +61,49 @@ fn logs_known_topics_counts_malformed_and_ignores_unknown() {
 }
 
 /// (temporal rows, static rows) per entity path of what `storage` holds.
+/// Live, the lidar's scans and the sim's events come over different links: the last
+/// scans of an episode can come after the next episode's START. They still find their
+/// ego states and are drawn; nothing is counted lost (the soak run's 34 of 4,097 before).
+#[test]
+fn scans_that_come_after_the_next_episodes_start_are_drawn_not_lost() {
+    let (rec, storage) = RecordingStreamBuilder::new("test").memory().unwrap();
+    let mut logger = SceneLogger::new(rec, ViewerOptions::default()).unwrap();
+    logger.log_static().unwrap();
+    let end = |episode: u32, ticks: u32, at: i64| seg_msgs::EpisodeEvent {
+        header: header(at),
+        episode,
+        kind: seg_msgs::EpisodeEvent::KIND_END,
+        ticks,
+        ..start_event(TaskType::I, 15)
+    };
+    let ego = |tick: u32, episode: u32| VehicleState { episode, ..state(tick, 2.0, VehicleState::AGENT_EGO) };
+    logger.handle("/episode", &enc(&start_event(TaskType::I, 15))).unwrap();
+    for tick in 0..4 {
+        logger.handle("ego/state", &enc(&ego(tick, 0))).unwrap();
+    }
+    for tick in 0..2 {
+        logger.handle("ego/scan", &enc(&scan(tick))).unwrap();
+    }
+    logger.handle("/episode", &enc(&end(0, 4, 3))).unwrap();
+    let second = seg_msgs::EpisodeEvent { header: header(4), episode: 1, ..start_event(TaskType::I, 16) };
+    logger.handle("/episode", &enc(&second)).unwrap();
+    // Episode 0's last two scans, late.
+    for tick in 2..4 {
+        logger.handle("ego/scan", &enc(&scan(tick))).unwrap();
+    }
+    for tick in 4..8 {
+        logger.handle("ego/state", &enc(&ego(tick, 1))).unwrap();
+        logger.handle("ego/scan", &enc(&scan(tick))).unwrap();
+    }
+    logger.handle("/episode", &enc(&end(1, 4, 7))).unwrap();
+    logger.flush(std::time::Duration::from_secs(10)).unwrap();
+    let stats = logger.stats().clone();
+    assert_eq!(stats.logged.get("ego/scan"), Some(&8));
+    assert!(stats.lost.is_empty(), "{}", stats.summary());
+    let rows = rows_per_entity(&storage);
+    assert_eq!(rows.get(ent::LIDAR_HITS).copied().unwrap_or_default().0, 8, "every scan drawn");
+}
+
 fn rows_per_entity(storage: &rerun::sink::MemorySinkStorage) -> BTreeMap<String, (usize, usize)> {
     let mut out: BTreeMap<String, (usize, usize)> = BTreeMap::new();
     for msg in storage.take() {
