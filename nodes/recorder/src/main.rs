@@ -5,7 +5,7 @@
 //! seg-bag info FILE|DIR [--json]
 //! seg-bag recover IN OUT [--force] [--json]
 //! seg-bag play FILE|DIR [--rate X] [--topics T...] [--loop] [node args]
-//! seg-bag play FILE|DIR --rerun (--spawn | --connect-rerun URL | --save FILE.rrd) [--rays]
+//! seg-bag play FILE|DIR --rerun (--spawn | --connect-rerun URL | --save FILE.rrd | --save-unindexed FILE.rrd) [--rays]
 //! ```
 //!
 //! `play --rerun` runs `seg-viewer replay` (the `seg-viewer` binary beside this one, or
@@ -92,7 +92,8 @@ struct PlayArgs {
     #[arg(long = "loop")]
     repeat: bool,
     /// Convert into rerun instead of publishing into zenoh, as fast as possible, with a
-    /// sink: --spawn, --connect-rerun URL or --save FILE.rrd. Runs `seg-viewer replay`.
+    /// sink: --spawn, --connect-rerun URL, --save FILE.rrd or --save-unindexed FILE.rrd.
+    /// Runs `seg-viewer replay`.
     #[arg(long, conflicts_with_all = ["rate", "topics", "repeat"])]
     rerun: bool,
     /// With --rerun: start a rerun viewer (`rerun` from PATH, or --rerun-exe).
@@ -104,6 +105,10 @@ struct PlayArgs {
     /// With --rerun: write an .rrd file (open it with `rerun FILE.rrd`).
     #[arg(long, value_name = "FILE.rrd", requires = "rerun", group = "sink")]
     save: Option<PathBuf>,
+    /// With --rerun: write an .rrd file without its footer's chunk index (flat memory on
+    /// long recordings; `rerun rrd optimize` adds the index afterwards).
+    #[arg(long, value_name = "FILE.rrd", requires = "rerun", group = "sink")]
+    save_unindexed: Option<PathBuf>,
     /// With --spawn: the viewer executable (default: `rerun` on PATH).
     #[arg(long, value_name = "PATH", requires = "spawn")]
     rerun_exe: Option<String>,
@@ -270,8 +275,10 @@ fn play_cmd(a: &PlayArgs) -> Result<()> {
 
 /// `play --rerun`: runs `seg-viewer replay` with the same file and sink flags.
 fn play_rerun(a: &PlayArgs) -> Result<()> {
-    if !(a.spawn || a.connect_rerun.is_some() || a.save.is_some()) {
-        bail!("seg-bag play --rerun needs a rerun sink: one of --spawn, --connect-rerun URL, --save FILE.rrd");
+    if !(a.spawn || a.connect_rerun.is_some() || a.save.is_some() || a.save_unindexed.is_some()) {
+        bail!(
+            "seg-bag play --rerun needs a rerun sink: one of --spawn, --connect-rerun URL, --save FILE.rrd, --save-unindexed FILE.rrd"
+        );
     }
     let viewer = viewer_exe();
     let mut cmd = std::process::Command::new(&viewer);
@@ -284,6 +291,9 @@ fn play_rerun(a: &PlayArgs) -> Result<()> {
     }
     if let Some(p) = &a.save {
         cmd.arg("--save").arg(p);
+    }
+    if let Some(p) = &a.save_unindexed {
+        cmd.arg("--save-unindexed").arg(p);
     }
     if let Some(exe) = &a.rerun_exe {
         cmd.args(["--rerun-exe", exe]);

@@ -30,7 +30,8 @@ pub struct ViewerNodeParams {
     /// leave the CPU to the lock-step loop.
     pub coalesce_ms: f64,
     /// The sink when no sink flag is given (so that a graph file can `--set` it):
-    /// `"spawn"`, `"save:FILE.rrd"` or `"connect:URL"`; `""`: a flag is required.
+    /// `"spawn"`, `"save:FILE.rrd"`, `"save-unindexed:FILE.rrd"` (no footer index: flat
+    /// memory on long runs) or `"connect:URL"`; `""`: a flag is required.
     pub sink: String,
     /// Write the closing counters (logged, malformed, not shown and lost messages per
     /// topic) here as JSON at shutdown; `""`: no file.
@@ -45,12 +46,16 @@ impl ViewerNodeParams {
             None
         } else if s == "spawn" {
             Some(Sink::Spawn { executable: None })
+        } else if let Some(p) = s.strip_prefix("save-unindexed:") {
+            Some(Sink::SaveUnindexed(p.into()))
         } else if let Some(p) = s.strip_prefix("save:") {
             Some(Sink::Save(p.into()))
         } else if let Some(u) = s.strip_prefix("connect:") {
             Some(Sink::Connect(u.to_owned()))
         } else {
-            anyhow::bail!("param `sink`: expected \"spawn\", \"save:FILE.rrd\" or \"connect:URL\", got {s:?}")
+            anyhow::bail!(
+                "param `sink`: expected \"spawn\", \"save:FILE.rrd\", \"save-unindexed:FILE.rrd\" or \"connect:URL\", got {s:?}"
+            )
         })
     }
 }

@@ -5,6 +5,7 @@ use anyhow::Context;
 use rerun::blueprint::{
     Blueprint, BlueprintActivation, Horizontal, Spatial2DView, TextLogView, TimeSeriesView, Vertical,
 };
+use rerun::sink::{FileSink, FileSinkOptions};
 use rerun::{RecordingStream, RecordingStreamBuilder};
 use std::path::PathBuf;
 
@@ -21,13 +22,19 @@ pub enum Sink {
     },
     /// Stream to a running viewer, e.g. `rerun+http://127.0.0.1:9876/proxy`.
     Connect(String),
-    /// Write an `.rrd` file.
+    /// Write an `.rrd` file, with the footer's index of every chunk (rerun's default:
+    /// random access in the viewer). The SDK keeps that index in memory until the file is
+    /// closed, ~4 kB per chunk: about 0.45 MiB per 1,000 ticks of the graph.
     Save(PathBuf),
+    /// Write an `.rrd` file without the footer's chunk index, for long runs: memory stays
+    /// flat. The file is a valid recording (`rerun FILE.rrd` opens it);
+    /// `rerun rrd optimize` adds the index afterwards.
+    SaveUnindexed(PathBuf),
 }
 
 /// The sink flags (flatten into a clap command): at most one of `--spawn`,
-/// `--connect-rerun URL`, `--save FILE.rrd` (`--connect` is zenoh's, from seg-node's
-/// `CommonArgs`).
+/// `--connect-rerun URL`, `--save FILE.rrd`, `--save-unindexed FILE.rrd` (`--connect` is
+/// zenoh's, from seg-node's `CommonArgs`).
 #[derive(Clone, Debug, Default, clap::Args)]
 #[group(id = "sink", required = false, multiple = false)]
 pub struct SinkArgs {
@@ -40,6 +47,11 @@ pub struct SinkArgs {
     /// Write the recording to an .rrd file (open it with `rerun FILE.rrd`).
     #[arg(long, value_name = "FILE.rrd", group = "sink")]
     pub save: Option<PathBuf>,
+    /// Write an .rrd file without its footer's chunk index: memory stays flat on long
+    /// runs (--save keeps ~4 kB per chunk until the file closes); `rerun rrd optimize
+    /// FILE.rrd` adds the index afterwards.
+    #[arg(long, value_name = "FILE.rrd", group = "sink")]
+    pub save_unindexed: Option<PathBuf>,
     /// The viewer executable for --spawn (default: `rerun` on PATH).
     #[arg(long, value_name = "PATH", requires = "spawn")]
     pub rerun_exe: Option<String>,
@@ -52,6 +64,8 @@ impl SinkArgs {
             Some(Sink::Connect(url.clone()))
         } else if let Some(p) = &self.save {
             Some(Sink::Save(p.clone()))
+        } else if let Some(p) = &self.save_unindexed {
+            Some(Sink::SaveUnindexed(p.clone()))
         } else if self.spawn {
             Some(Sink::Spawn { executable: self.rerun_exe.clone() })
         } else {
@@ -62,7 +76,9 @@ impl SinkArgs {
     /// The chosen sink, or an error naming the flags (`what`: the command).
     pub fn require(&self, what: &str) -> anyhow::Result<Sink> {
         self.sink().ok_or_else(|| {
-            anyhow::anyhow!("{what} needs a rerun sink: one of --spawn, --connect-rerun URL, --save FILE.rrd")
+            anyhow::anyhow!(
+                "{what} needs a rerun sink: one of --spawn, --connect-rerun URL, --save FILE.rrd, --save-unindexed FILE.rrd"
+            )
         })
     }
 }
@@ -105,11 +121,21 @@ pub fn open_stream(sink: &Sink, recording_name: &str) -> anyhow::Result<Recordin
         Sink::Connect(url) => builder
             .connect_grpc_opts(url.clone())
             .with_context(|| format!("connecting to the rerun viewer at {url}"))?,
-        Sink::Save(path) => {
+        Sink::Save(path) | Sink::SaveUnindexed(path) => {
             if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
                 std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
             }
-            builder.save(path).with_context(|| format!("creating {}", path.display()))?
+            let created = || format!("creating {}", path.display());
+            if matches!(sink, Sink::Save(_)) {
+                builder.save(path).with_context(created)?
+            } else {
+                // What `save` does, with the footer off (rerun-io/rerun#12623).
+                let file =
+                    FileSink::with_options(path, FileSinkOptions { write_footer: false }).with_context(created)?;
+                let rec = builder.buffered().with_context(created)?;
+                rec.set_sink(Box::new(file));
+                rec
+            }
         }
     };
     blueprint()

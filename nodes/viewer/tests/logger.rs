@@ -152,6 +152,7 @@ fn sink_param_parses_and_rejects() {
     assert_eq!(p("").unwrap(), None);
     assert_eq!(p("spawn").unwrap(), Some(Sink::Spawn { executable: None }));
     assert_eq!(p("save:/tmp/a.rrd").unwrap(), Some(Sink::Save("/tmp/a.rrd".into())));
+    assert_eq!(p("save-unindexed:/tmp/a.rrd").unwrap(), Some(Sink::SaveUnindexed("/tmp/a.rrd".into())));
     assert_eq!(
         p("connect:rerun+http://127.0.0.1:9876/proxy").unwrap(),
         Some(Sink::Connect("rerun+http://127.0.0.1:9876/proxy".into()))

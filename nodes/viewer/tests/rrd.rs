@@ -8,7 +8,7 @@
 
 mod common;
 
-use seg_e2e_tests::{Graph, GraphSpec, Proc, node_binaries, read_run_summary, temp_dir};
+use seg_e2e_tests::{Graph, GraphSpec, Proc, node_binaries, read_run_summary, temp_dir, workspace_binary};
 use seg_viewer::entities as ent;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -265,6 +265,49 @@ fn committed_sample_recording_converts() {
     let pieces =
         s["entities"].as_object().unwrap().keys().filter(|k| k.starts_with(&format!("{}/", ent::EV_TRAIL))).count();
     assert!(pieces >= 2, "sample: trail pieces {pieces}");
+}
+
+/// `rerun rrd stats FILE` (the venv's rerun CLI): its "Footers" section.
+fn footer_stats(rrd: &Path) -> String {
+    let rerun = workspace_root().join(".venv/bin/rerun");
+    let out = Command::new(&rerun).args(["rrd", "stats"]).arg(rrd).output().unwrap();
+    assert!(out.status.success(), "rerun rrd stats {} failed: {}", rrd.display(), String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    text.split_once("Footers").map_or_else(|| panic!("no Footers section in:\n{text}"), |(_, f)| f.to_owned())
+}
+
+/// `--save-unindexed` (long runs: no chunk index kept in memory) writes the same rows as
+/// `--save`, without the footer; `--save` writes the footer's index. Through `seg-viewer
+/// replay` and `seg-bag play --rerun`.
+#[test]
+fn an_unindexed_rrd_holds_the_same_rows_without_the_footer() {
+    let sample = workspace_root().join("recordings/sample.mcap");
+    let py = rerun_python();
+    let viewer = workspace_binary("seg-viewer").unwrap();
+    let bag = node_binaries().unwrap().bag;
+    let dir = temp_dir("viewer-unindexed").unwrap();
+    let mut summaries = Vec::new();
+    for flag in ["--save", "--save-unindexed"] {
+        let rrd = dir.join(format!("sample{flag}.rrd"));
+        // `seg-viewer replay --save`, and `seg-bag play --rerun --save-unindexed` (which
+        // hands its sink flag on to seg-viewer replay).
+        let mut cmd = Command::new(if flag == "--save" { &viewer } else { &bag });
+        if flag == "--save" {
+            cmd.args(["replay", sample.to_str().unwrap()]);
+        } else {
+            cmd.args(["play", sample.to_str().unwrap(), "--rerun"]);
+        }
+        let out = cmd.args([flag, rrd.to_str().unwrap()]).env("NO_COLOR", "1").output().unwrap();
+        assert!(out.status.success(), "replay {flag} failed: {}", String::from_utf8_lossy(&out.stderr));
+        let footers = footer_stats(&rrd);
+        let indexed = footers.contains("num_chunks_indexed");
+        assert_eq!(indexed, flag == "--save", "{flag}: footer index present: {indexed}\n{footers}");
+        summaries.push(summary(&py, &rrd));
+    }
+    let (indexed, unindexed) = (&summaries[0], &summaries[1]);
+    check_common(unindexed, "unindexed sample", 6);
+    assert_eq!(indexed["entities"], unindexed["entities"], "the same entities and rows");
+    assert!(rows(unindexed, ent::EV) > 0);
 }
 
 /// Live, the lidar's scan of an episode's first tick can reach the viewer before the
