@@ -1,6 +1,7 @@
 //! A node killed or stopped mid-run (issue 15, item 2; rows of the fault matrix):
 //! SIGKILL of the sim, the recorder, or a peer the sim waits on (the lidar, the ego
-//! expert or the OV expert) while `launch/collect.toml` runs, SIGSTOP of each peer, and
+//! expert or the OV expert) while `launch/collect.toml` runs, SIGSTOP of each peer, a
+//! pause (SIGSTOP, then SIGCONT) of the recorder and of the sim, and
 //! SIGKILL of the policy node or the viewer in `launch/demo-policy.toml`. The launcher names the node and the
 //! signal and ends without waiting out its grace period; the sim, which may be waiting for the dead node's
 //! message, stops on the launcher's SIGINT at once (exit status 130, not the grace period's
@@ -278,6 +279,57 @@ fn stopped_peer_is_named_by_the_sims_timeout(node: &str, topic: &str) {
     assert!(text.contains("killed by SIGKILL"), "the stopped {node} ends by the grace period's SIGKILL:\n{text}");
     let info = BagInfo::of(&Bag::open(run_dir.join("collect.mcap")).unwrap()).unwrap();
     assert!(info.files.iter().all(|f| f.finalised), "the recorder did not finalise: {:?}", info.files);
+}
+
+/// SIGSTOP of `node` for 3 s, then SIGCONT, in the graph and seeds of
+/// `recordings/sample.mcap` (2 episodes per type at S15; the pause comes after two
+/// episodes): a node that freezes and comes back (a laptop's suspend, a debugger, a
+/// swapping host) costs time, nothing else. The graph completes (exit 0), every
+/// episode's ego states and commands equal the sample's tick for tick, and the data set
+/// builder uses all 6 episodes. The sim's lock-step timeout (30 s) and the peers' input
+/// timeout (10 s) are longer than the pause.
+fn paused_node_resumes_and_the_run_equals_the_undisturbed_one(node: &str) {
+    use seg_msgs::{ControlCommand, VehicleState};
+    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
+    let extra = |_: &std::path::Path| vec!["sim.slots=[15]".to_owned()];
+    let (mut launch, dir, run_dir) =
+        launch_per_cell_until_two_episodes("collect.toml", &format!("pause-{node}"), 2, &extra);
+    let sim_log = || std::fs::read_to_string(run_dir.join("logs/sim.log")).unwrap();
+    signal_node(&launch, node, "STOP");
+    // The pause comes mid-run: the sim had not finished its 6 episodes.
+    assert!(!sim_log().contains("6 episodes, "), "the run ended before the pause:\n{}", sim_log());
+    std::thread::sleep(Duration::from_secs(3));
+    signal_node(&launch, node, "CONT");
+    let status = launch.wait_timeout(Duration::from_mins(2)).unwrap();
+    let log = launch.log_text();
+    let status = status.unwrap_or_else(|| panic!("seg-launch still running 2 min after SIGCONT of {node}:\n{log}"));
+    assert_eq!(status.code(), Some(0), "seg-launch's exit status after pausing {node}:\n{log}");
+    let run = Bag::open(run_dir.join("collect.mcap")).unwrap();
+    let sample = Bag::open(repo.join("recordings/sample.mcap")).unwrap();
+    let states = |bag: &Bag| final_ticks::<VehicleState>(bag, "/ego/state", None).unwrap();
+    let cmds = |bag: &Bag| final_ticks::<ControlCommand>(bag, "/ego/cmd", None).unwrap();
+    let (ours, theirs) = (states(&run), states(&sample));
+    assert_eq!(ours.len(), theirs.len(), "ego states");
+    assert!(ours == theirs, "ego states differ from the sample's");
+    assert!(cmds(&run) == cmds(&sample), "commands differ from the sample's");
+    let b = &build_data_set(&run_dir.join("collect.mcap"), &dir.join("data.safetensors"));
+    assert_eq!(b["episodes"].as_u64(), Some(6), "{b}");
+    assert_eq!(b["transitions"].as_u64(), Some(theirs.len() as u64), "{b}");
+}
+
+/// The recorder paused: the graph runs on (measured: the sim's 6 episodes in 0.84 s
+/// inside the 3 s pause, and the launcher's SIGINT waiting for the SIGCONT), zenoh keeps
+/// what the recorder has not read, and once continued it reads and finalises all of it.
+#[test]
+fn a_paused_recorder_resumes_and_the_run_equals_the_undisturbed_one() {
+    paused_node_resumes_and_the_run_equals_the_undisturbed_one("recorder");
+}
+
+/// The sim paused: its peers wait for its next tick (their input timeout is 10 s), then
+/// go on.
+#[test]
+fn a_paused_sim_resumes_and_the_run_equals_the_undisturbed_one() {
+    paused_node_resumes_and_the_run_equals_the_undisturbed_one("sim");
 }
 
 /// SIGKILL of the policy node while `launch/demo-policy.toml` drives (real time at 10x,
