@@ -49,6 +49,13 @@ pub struct RawGraph {
     /// namespace `seg/w{k}` (the graph namespace's last segment `w0` replaced, or
     /// `/w{k}` appended) with the run directory `{run_dir}/w{k}`. Default 1.
     pub worlds: Option<Spanned<u32>>,
+    /// Several hosts sharing one episode list: the global index of this launcher's
+    /// first world (its worlds are `first_world .. first_world + worlds`, named, keyed
+    /// and numbered so). Default 0.
+    pub first_world: Option<Spanned<u32>>,
+    /// ... and the number of worlds over all hosts, which the episode list is shared out
+    /// among (the sims' `worlds` param). Default `first_world + worlds`.
+    pub total_worlds: Option<Spanned<u32>>,
 }
 
 /// The most parallel worlds one graph may run.

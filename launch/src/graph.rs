@@ -43,6 +43,11 @@ pub struct GraphSettings {
     pub namespace: String,
     /// Seconds between SIGINT and SIGKILL at shutdown.
     pub grace_period_s: f64,
+    /// The worlds this launcher runs (global indices, `[graph] first_world ..
+    /// first_world + worlds`), each with its run directory `w{k}`; empty: one world,
+    /// not expanded.
+    #[serde(skip)]
+    pub worlds: Vec<u32>,
 }
 
 /// The resolved `[zenoh]` table.
@@ -184,19 +189,41 @@ pub fn load_str(source: &SourceFile, sets: &[String], options: &LoadOptions) -> 
     if !errors.is_empty() {
         return Err(ConfigError { diagnostics: errors });
     }
+    let fail = |span: Range<usize>, key: &str, message: String| {
+        Err(Ctx { source, sets: &parsed, errors: Vec::new() }.fail(span, key, message))
+    };
     let worlds = match &raw.graph.worlds {
         Some(w) if !(1..=config::MAX_WORLDS).contains(w.get_ref()) => {
-            let ctx = Ctx { source, sets: &parsed, errors: Vec::new() };
-            return Err(ctx.fail(w.span(), "graph.worlds", format!("must be in 1..={}", config::MAX_WORLDS)));
+            return fail(w.span(), "graph.worlds", format!("must be in 1..={}", config::MAX_WORLDS));
         }
         Some(w) => *w.get_ref(),
         None => 1,
     };
+    let first = raw.graph.first_world.as_ref().map_or(0, |w| *w.get_ref());
+    let end = first.saturating_add(worlds);
+    let total = raw.graph.total_worlds.as_ref().map_or(end, |w| *w.get_ref());
+    if let Some(t) = &raw.graph.total_worlds
+        && total < end
+    {
+        return fail(
+            t.span(),
+            "graph.total_worlds",
+            format!("{total} is fewer than this launcher's worlds {first}..{end} (first_world + worlds)"),
+        );
+    }
     let base = Ctx { source, sets: &parsed, errors: Vec::new() }.resolve(&raw, options)?;
-    if worlds == 1 {
+    if worlds == 1 && total == 1 {
         return Ok(base);
     }
-    expand_worlds(source, &parsed, &raw, options, base, worlds)
+    expand_worlds(source, &parsed, &raw, options, base, WorldRange { first, count: worlds, total })
+}
+
+/// The worlds one launcher runs: `first .. first + count` of `total` over all hosts.
+#[derive(Clone, Copy)]
+struct WorldRange {
+    first: u32,
+    count: u32,
+    total: u32,
 }
 
 #[allow(clippy::trivially_copy_pass_by_ref)] // serde's skip_serializing_if passes a reference
@@ -219,46 +246,50 @@ pub fn world_namespace(namespace: &str, k: u32) -> String {
     }
 }
 
-/// `base` (the graph resolved once, as one world) run `worlds` times: world `k`
-/// resolved with its own namespace and run directory `{run_dir}/w{k}` (so every
-/// placeholder, such as the recorder's output file, is the world's), its nodes renamed
-/// `{name}_w{k}` (and `start_after` with them), each node that ends the graph (the
-/// episode source) given the params `world = k` and `worlds = N`. The graph is done
-/// when every world's `ends_graph` node has exited 0. Start order: the base order, each
-/// node in every world before the next node.
+/// `base` (the graph resolved once, as one world) run once per world `k` of `range`
+/// (`first .. first + count`): world `k` resolved with its own namespace and run
+/// directory `{run_dir}/w{k}` (so every placeholder, such as the recorder's output file,
+/// is the world's), its nodes renamed `{name}_w{k}` (and `start_after` with them), each
+/// node that ends the graph (the episode source) given the params `world = k` and
+/// `worlds = total`. The graph is done when every world's `ends_graph` node has exited
+/// 0. Start order: the base order, each node in every world before the next node.
 fn expand_worlds(
     source: &SourceFile,
     sets: &[SetOverride],
     raw: &RawGraphFile,
     options: &LoadOptions,
     base: Graph,
-    worlds: u32,
+    range: WorldRange,
 ) -> Result<Graph, ConfigError> {
-    let span = raw.graph.worlds.as_ref().map(Spanned::span).unwrap_or_default();
+    let span = [&raw.graph.worlds, &raw.graph.first_world, &raw.graph.total_worlds]
+        .into_iter()
+        .find_map(|w| w.as_ref().map(Spanned::span))
+        .unwrap_or_default();
     let ctx = || Ctx { source, sets, errors: Vec::new() };
     if let Some(n) = raw.node.iter().map(Spanned::get_ref).find(|n| n.namespace.is_some()) {
         let name = n.name.get_ref();
         return Err(ctx().fail(
             n.name.span(),
             format!("node.{name}.namespace"),
-            "a node of a graph with `worlds` > 1 takes its world's namespace: remove its own",
+            "a node of a graph of several worlds takes its world's namespace: remove its own",
         ));
     }
     let per_world = base.nodes.len();
-    let mut nodes = Vec::with_capacity(per_world * worlds as usize);
-    for k in 0..worlds {
+    let world_ids: Vec<u32> = (range.first..range.first.saturating_add(range.count)).collect();
+    let mut nodes = Vec::with_capacity(per_world * world_ids.len());
+    for &k in &world_ids {
         let mut raw_k = raw.clone();
         raw_k.graph.namespace = Some(Spanned::new(span.clone(), world_namespace(&base.graph.namespace, k)));
         let options_k = LoadOptions { run_dir: Some(base.graph.run_dir.join(format!("w{k}"))), ..options.clone() };
         let world = ctx().resolve(&raw_k, &options_k)?;
         for mut n in world.nodes {
             if n.ends_graph {
-                for (key, v) in [("world", k), ("worlds", worlds)] {
+                for (key, v) in [("world", k), ("worlds", range.total)] {
                     if n.params.contains_key(key) {
                         return Err(ctx().fail(
                             span.clone(),
                             format!("node.{}.params.{key}", n.name),
-                            "set by the launcher for each world of a graph with `worlds` > 1: remove it",
+                            "set by the launcher for each world of a graph of several worlds: remove it",
                         ));
                     }
                     n.params.insert(key.to_owned(), toml::Value::Integer(i64::from(v)));
@@ -278,9 +309,10 @@ fn expand_worlds(
             "the worlds' node names `{name}_w{k}` collide with a node's name",
         ));
     }
-    let start_order =
-        base.start_order.iter().flat_map(|&i| (0..worlds as usize).map(move |k| k * per_world + i)).collect();
-    Ok(Graph { nodes, start_order, ..base })
+    let count = world_ids.len();
+    let start_order = base.start_order.iter().flat_map(|&i| (0..count).map(move |k| k * per_world + i)).collect();
+    let graph = GraphSettings { worlds: world_ids, ..base.graph };
+    Ok(Graph { graph, nodes, start_order, zenoh: base.zenoh })
 }
 
 struct Ctx<'a> {
@@ -375,7 +407,12 @@ impl Ctx<'_> {
             });
             return Err(ConfigError { diagnostics: self.errors });
         }
-        Ok(Graph { graph: GraphSettings { name, run_dir, namespace, grace_period_s }, zenoh, nodes, start_order })
+        Ok(Graph {
+            graph: GraphSettings { name, run_dir, namespace, grace_period_s, worlds: Vec::new() },
+            zenoh,
+            nodes,
+            start_order,
+        })
     }
 
     fn run_dir(&mut self, raw: &RawGraphFile, name: &str, options: &LoadOptions) -> PathBuf {

@@ -123,20 +123,25 @@ fn want_strings(set: &SetOverride, span: &Range<usize>) -> Result<Vec<Spanned<St
 }
 
 fn apply_graph(raw: &mut RawGraphFile, set: &SetOverride, span: Range<usize>) -> Result<(), Diagnostic> {
-    let key = single_key(set, &["name", "run_dir", "namespace", "grace_period_s", "worlds"])?;
+    let key =
+        single_key(set, &["name", "run_dir", "namespace", "grace_period_s", "worlds", "first_world", "total_worlds"])?;
     let g = &mut raw.graph;
     match key {
         "name" => g.name = want_string(set, span)?,
         "run_dir" => g.run_dir = Some(want_string(set, span)?),
         "namespace" => g.namespace = Some(want_string(set, span)?),
-        "worlds" => {
+        "worlds" | "first_world" | "total_worlds" => {
             let n = match &set.value {
-                Value::Integer(i) => {
-                    u32::try_from(*i).map_err(|_| set.diagnostic(format!("expected a number of worlds, got {i}")))?
-                }
+                Value::Integer(i) => u32::try_from(*i)
+                    .map_err(|_| set.diagnostic(format!("expected a world count or index, got {i}")))?,
                 other => return Err(set.diagnostic(format!("expected an integer, got {}", other.type_str()))),
             };
-            g.worlds = Some(Spanned::new(span, n));
+            let field = match key {
+                "worlds" => &mut g.worlds,
+                "first_world" => &mut g.first_world,
+                _ => &mut g.total_worlds,
+            };
+            *field = Some(Spanned::new(span, n));
         }
         _ => {
             let secs = match &set.value {

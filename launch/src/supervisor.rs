@@ -150,8 +150,22 @@ impl LaunchPlan {
             );
         }
         // Several worlds: `{run_dir}` of world k's nodes is `w{k}` in the run directory.
-        let worlds = self.graph.nodes.iter().map(|n| n.world + 1).max().unwrap_or(1);
-        let world_dirs = if worlds > 1 { (0..worlds).map(|k| format!("w{k}")).collect() } else { Vec::new() };
+        // (A graph loaded from an effective graph.toml has its worlds in its nodes only.)
+        let mut worlds = self.graph.graph.worlds.clone();
+        if worlds.is_empty() {
+            worlds = self
+                .graph
+                .nodes
+                .iter()
+                .map(|n| n.world)
+                .collect::<std::collections::BTreeSet<_>>()
+                .into_iter()
+                .collect();
+            if worlds == [0] {
+                worlds.clear();
+            }
+        }
+        let world_dirs = worlds.into_iter().map(|k| format!("w{k}"));
         for sub in ["logs", "params", "zenoh"].into_iter().map(str::to_owned).chain(world_dirs) {
             let dir = run_dir.join(sub);
             std::fs::create_dir_all(&dir).map_err(|source| SetupError::Io { what: "create", path: dir, source })?;

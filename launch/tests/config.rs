@@ -388,6 +388,39 @@ fn relative_executable_paths_resolve_from_the_working_directory() {
     assert!(run.stdout.contains(&expected.display().to_string()), "{}", run.stdout);
 }
 
+/// `graph.first_world` and `graph.total_worlds`: a launcher running worlds 2 and 3 of 4
+/// (one host of two) names, keys and numbers them so; one world of two is expanded too;
+/// fewer total worlds than its own are refused.
+#[test]
+fn first_and_total_worlds_give_a_host_its_slice_of_the_worlds() {
+    let file = launch_dir().join("collect.toml");
+    let run = std::env::temp_dir().join("seg-launch-hosts-test");
+    let opts = LoadOptions { run_dir: Some(run.clone()), ..skip_executables() };
+    let sets = ["graph.worlds=2", "graph.first_world=2", "graph.total_worlds=4"].map(str::to_owned);
+    let graph = g::load(&file, &sets, &opts).unwrap();
+    let one = g::load(&file, &[], &opts).unwrap();
+    assert_eq!(graph.nodes.len(), 2 * one.nodes.len());
+    assert_eq!(graph.graph.worlds, [2, 3]);
+    assert!(one.graph.worlds.is_empty(), "one world is not expanded");
+    for k in [2u32, 3] {
+        let sim = graph.node(&format!("sim_w{k}")).unwrap();
+        assert_eq!(sim.namespace, format!("seg/w{k}"));
+        assert_eq!(sim.world, k);
+        assert_eq!(sim.params.get("world").and_then(toml::Value::as_integer), Some(i64::from(k)));
+        assert_eq!(sim.params.get("worlds").and_then(toml::Value::as_integer), Some(4));
+        let rec = graph.node(&format!("recorder_w{k}")).unwrap();
+        assert!(rec.args.contains(&run.join(format!("w{k}/collect.mcap")).display().to_string()), "{:?}", rec.args);
+    }
+    assert!(graph.node("sim_w0").is_none() && graph.node("sim_w1").is_none(), "the other host's worlds");
+    let graph = g::load(&file, &["graph.first_world=1".into()], &opts).unwrap();
+    assert_eq!(graph.graph.worlds, [1]);
+    let sim = graph.node("sim_w1").unwrap();
+    assert_eq!(sim.params.get("worlds").and_then(toml::Value::as_integer), Some(2), "default total: first + worlds");
+    let sets = ["graph.worlds=2", "graph.first_world=2", "graph.total_worlds=3"].map(str::to_owned);
+    let e = g::load(&file, &sets, &opts).unwrap_err().to_string();
+    assert!(e.contains("graph.total_worlds") && e.contains("3 is fewer than this launcher's worlds 2..4"), "{e}");
+}
+
 /// `graph.worlds = N`: every node N times, world k's named `{name}_w{k}` under
 /// `seg/w{k}` with the run directory `{run_dir}/w{k}` in its placeholders; the episode
 /// source (the `ends_graph` sim) gets `world` and `worlds`; start order by node, then
