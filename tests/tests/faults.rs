@@ -185,7 +185,7 @@ fn a_killed_sim_ends_the_graph_and_every_other_node_stops_by_itself() {
 /// every episode's ego states and commands, the restarted one's too, equal the sample's
 /// tick for tick; the data set builder uses all 6 episodes.
 fn respawned_peer_gets_its_episode_restarted(node: &str) {
-    use seg_msgs::{ControlCommand, EpisodeEvent, VehicleState};
+    use seg_msgs::EpisodeEvent;
     let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
     let text = std::fs::read_to_string(repo.join("launch/collect.toml")).unwrap();
     let entry = format!("[[node]]\nname = \"{node}\"\n");
@@ -214,15 +214,25 @@ fn respawned_peer_gets_its_episode_restarted(node: &str) {
     let cut = aborts[0].episode;
     // Each topic's messages without the aborted attempt's and without stamps (the restart
     // shifts them), in (episode, tick) order.
+    assert_run_equals_the_sample(&run, Some((cut, abort_ns)), &dir);
+}
+
+/// `run` (a `collect.mcap` of the sample's graph and seeds), without the messages of
+/// episode `e` stamped at or before `t` for `skip = Some((e, t))` (an aborted attempt):
+/// every episode's ego states and commands equal `recordings/sample.mcap`'s tick for
+/// tick, and the data set builder (writing into `dir`) uses all 6 episodes.
+fn assert_run_equals_the_sample(run: &Bag, skip: Option<(u32, i64)>, dir: &std::path::Path) {
+    use seg_msgs::{ControlCommand, VehicleState};
+    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
     let sample = Bag::open(repo.join("recordings/sample.mcap")).unwrap();
-    let skip = |bag: &Bag| (bag.path() == run.path()).then_some((cut, abort_ns));
+    let skip = |bag: &Bag| if bag.path() == run.path() { skip } else { None };
     let states = |bag: &Bag| final_ticks::<VehicleState>(bag, "/ego/state", skip(bag)).unwrap();
     let cmds = |bag: &Bag| final_ticks::<ControlCommand>(bag, "/ego/cmd", skip(bag)).unwrap();
-    let (ours, theirs) = (states(&run), states(&sample));
+    let (ours, theirs) = (states(run), states(&sample));
     assert_eq!(ours.len(), theirs.len(), "ego states");
     assert!(ours == theirs, "ego states differ from the sample's");
-    assert!(cmds(&run) == cmds(&sample), "commands differ from the sample's");
-    let b = &build_data_set(&run_dir.join("collect.mcap"), &dir.join("data.safetensors"));
+    assert!(cmds(run) == cmds(&sample), "commands differ from the sample's");
+    let b = &build_data_set(run.path(), &dir.join("data.safetensors"));
     assert_eq!(b["episodes"].as_u64(), Some(6), "{b}");
     assert_eq!(b["transitions"].as_u64(), Some(theirs.len() as u64), "{b}");
 }
@@ -289,8 +299,6 @@ fn stopped_peer_is_named_by_the_sims_timeout(node: &str, topic: &str) {
 /// builder uses all 6 episodes. The sim's lock-step timeout (30 s) and the peers' input
 /// timeout (10 s) are longer than the pause.
 fn paused_node_resumes_and_the_run_equals_the_undisturbed_one(node: &str) {
-    use seg_msgs::{ControlCommand, VehicleState};
-    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
     let extra = |_: &std::path::Path| vec!["sim.slots=[15]".to_owned()];
     let (mut launch, dir, run_dir) =
         launch_per_cell_until_two_episodes("collect.toml", &format!("pause-{node}"), 2, &extra);
@@ -304,17 +312,7 @@ fn paused_node_resumes_and_the_run_equals_the_undisturbed_one(node: &str) {
     let log = launch.log_text();
     let status = status.unwrap_or_else(|| panic!("seg-launch still running 2 min after SIGCONT of {node}:\n{log}"));
     assert_eq!(status.code(), Some(0), "seg-launch's exit status after pausing {node}:\n{log}");
-    let run = Bag::open(run_dir.join("collect.mcap")).unwrap();
-    let sample = Bag::open(repo.join("recordings/sample.mcap")).unwrap();
-    let states = |bag: &Bag| final_ticks::<VehicleState>(bag, "/ego/state", None).unwrap();
-    let cmds = |bag: &Bag| final_ticks::<ControlCommand>(bag, "/ego/cmd", None).unwrap();
-    let (ours, theirs) = (states(&run), states(&sample));
-    assert_eq!(ours.len(), theirs.len(), "ego states");
-    assert!(ours == theirs, "ego states differ from the sample's");
-    assert!(cmds(&run) == cmds(&sample), "commands differ from the sample's");
-    let b = &build_data_set(&run_dir.join("collect.mcap"), &dir.join("data.safetensors"));
-    assert_eq!(b["episodes"].as_u64(), Some(6), "{b}");
-    assert_eq!(b["transitions"].as_u64(), Some(theirs.len() as u64), "{b}");
+    assert_run_equals_the_sample(&Bag::open(run_dir.join("collect.mcap")).unwrap(), None, &dir);
 }
 
 /// The recorder paused: the graph runs on (measured: the sim's 6 episodes in 0.84 s
