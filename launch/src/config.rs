@@ -130,10 +130,10 @@ pub struct RawNode {
     #[serde(default = "yes")]
     pub pass_common_args: bool,
     /// The world this node belongs to, as `{run_dir}/graph.toml` of a graph of several
-    /// worlds records it (peers are wired within their world). Default 0; `[graph]
-    /// worlds` sets it for the nodes it makes.
+    /// worlds records it (peers are wired within their world). Unset in a graph of one
+    /// world; `[graph] worlds` sets it for the nodes it makes.
     #[serde(default)]
-    pub world: u32,
+    pub world: Option<u32>,
 }
 
 /// The `respawn` table of a node.

@@ -43,11 +43,6 @@ pub struct GraphSettings {
     pub namespace: String,
     /// Seconds between SIGINT and SIGKILL at shutdown.
     pub grace_period_s: f64,
-    /// The worlds this launcher runs (global indices, `[graph] first_world ..
-    /// first_world + worlds`), each with its run directory `w{k}`; empty: one world,
-    /// not expanded.
-    #[serde(skip)]
-    pub worlds: Vec<u32>,
 }
 
 /// The resolved `[zenoh]` table.
@@ -76,10 +71,12 @@ pub struct Node {
     pub required: bool,
     /// Whether this node exiting 0 ends the graph.
     pub ends_graph: bool,
-    /// The world it belongs to (`[graph] worlds`); the launcher wires peers of one world
-    /// only to each other. `graph.toml` holds the expanded nodes, each with its world.
-    #[serde(skip_serializing_if = "is_zero")]
-    pub world: u32,
+    /// The world it belongs to in a graph of several worlds (`[graph] worlds`,
+    /// `first_world`; `None` in a graph of one): the launcher wires peers of one world
+    /// only to each other and makes the world's run folder `w{k}`. `graph.toml` holds the
+    /// expanded nodes, each with its world.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub world: Option<u32>,
     /// Whether the common node flags are passed.
     pub pass_common_args: bool,
     /// Arguments after substitution (the common flags come after these).
@@ -226,11 +223,6 @@ struct WorldRange {
     total: u32,
 }
 
-#[allow(clippy::trivially_copy_pass_by_ref)] // serde's skip_serializing_if passes a reference
-fn is_zero(v: &u32) -> bool {
-    *v == 0
-}
-
 /// The name of node `name` in world `k` of a graph of several worlds.
 pub fn world_node_name(name: &str, k: u32) -> String {
     format!("{name}_w{k}")
@@ -297,7 +289,7 @@ fn expand_worlds(
             }
             n.name = world_node_name(&n.name, k);
             n.start_after = n.start_after.iter().map(|s| world_node_name(s, k)).collect();
-            n.world = k;
+            n.world = Some(k);
             nodes.push(n);
         }
     }
@@ -311,8 +303,7 @@ fn expand_worlds(
     }
     let count = world_ids.len();
     let start_order = base.start_order.iter().flat_map(|&i| (0..count).map(move |k| k * per_world + i)).collect();
-    let graph = GraphSettings { worlds: world_ids, ..base.graph };
-    Ok(Graph { graph, nodes, start_order, zenoh: base.zenoh })
+    Ok(Graph { nodes, start_order, ..base })
 }
 
 struct Ctx<'a> {
@@ -407,12 +398,7 @@ impl Ctx<'_> {
             });
             return Err(ConfigError { diagnostics: self.errors });
         }
-        Ok(Graph {
-            graph: GraphSettings { name, run_dir, namespace, grace_period_s, worlds: Vec::new() },
-            zenoh,
-            nodes,
-            start_order,
-        })
+        Ok(Graph { graph: GraphSettings { name, run_dir, namespace, grace_period_s }, zenoh, nodes, start_order })
     }
 
     fn run_dir(&mut self, raw: &RawGraphFile, name: &str, options: &LoadOptions) -> PathBuf {

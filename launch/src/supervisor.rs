@@ -150,21 +150,7 @@ impl LaunchPlan {
             );
         }
         // Several worlds: `{run_dir}` of world k's nodes is `w{k}` in the run directory.
-        // (A graph loaded from an effective graph.toml has its worlds in its nodes only.)
-        let mut worlds = self.graph.graph.worlds.clone();
-        if worlds.is_empty() {
-            worlds = self
-                .graph
-                .nodes
-                .iter()
-                .map(|n| n.world)
-                .collect::<std::collections::BTreeSet<_>>()
-                .into_iter()
-                .collect();
-            if worlds == [0] {
-                worlds.clear();
-            }
-        }
+        let worlds: std::collections::BTreeSet<u32> = self.graph.nodes.iter().filter_map(|n| n.world).collect();
         let world_dirs = worlds.into_iter().map(|k| format!("w{k}"));
         for sub in ["logs", "params", "zenoh"].into_iter().map(str::to_owned).chain(world_dirs) {
             let dir = run_dir.join(sub);

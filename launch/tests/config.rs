@@ -388,6 +388,11 @@ fn relative_executable_paths_resolve_from_the_working_directory() {
     assert!(run.stdout.contains(&expected.display().to_string()), "{}", run.stdout);
 }
 
+/// The worlds of a graph's nodes, in order (each once).
+fn worlds_of(graph: &g::Graph) -> Vec<u32> {
+    graph.nodes.iter().filter_map(|n| n.world).collect::<std::collections::BTreeSet<_>>().into_iter().collect()
+}
+
 /// `graph.first_world` and `graph.total_worlds`: a launcher running worlds 2 and 3 of 4
 /// (one host of two) names, keys and numbers them so; one world of two is expanded too;
 /// fewer total worlds than its own are refused.
@@ -400,12 +405,12 @@ fn first_and_total_worlds_give_a_host_its_slice_of_the_worlds() {
     let graph = g::load(&file, &sets, &opts).unwrap();
     let one = g::load(&file, &[], &opts).unwrap();
     assert_eq!(graph.nodes.len(), 2 * one.nodes.len());
-    assert_eq!(graph.graph.worlds, [2, 3]);
-    assert!(one.graph.worlds.is_empty(), "one world is not expanded");
+    assert_eq!(worlds_of(&graph), [2, 3]);
+    assert!(one.nodes.iter().all(|n| n.world.is_none()), "one world is not expanded");
     for k in [2u32, 3] {
         let sim = graph.node(&format!("sim_w{k}")).unwrap();
         assert_eq!(sim.namespace, format!("seg/w{k}"));
-        assert_eq!(sim.world, k);
+        assert_eq!(sim.world, Some(k));
         assert_eq!(sim.params.get("world").and_then(toml::Value::as_integer), Some(i64::from(k)));
         assert_eq!(sim.params.get("worlds").and_then(toml::Value::as_integer), Some(4));
         let rec = graph.node(&format!("recorder_w{k}")).unwrap();
@@ -413,7 +418,7 @@ fn first_and_total_worlds_give_a_host_its_slice_of_the_worlds() {
     }
     assert!(graph.node("sim_w0").is_none() && graph.node("sim_w1").is_none(), "the other host's worlds");
     let graph = g::load(&file, &["graph.first_world=1".into()], &opts).unwrap();
-    assert_eq!(graph.graph.worlds, [1]);
+    assert_eq!(worlds_of(&graph), [1]);
     let sim = graph.node("sim_w1").unwrap();
     assert_eq!(sim.params.get("worlds").and_then(toml::Value::as_integer), Some(2), "default total: first + worlds");
     let sets = ["graph.worlds=2", "graph.first_world=2", "graph.total_worlds=3"].map(str::to_owned);
@@ -436,7 +441,7 @@ fn parallel_worlds_expand_the_graph_per_world() {
     for k in 0..3u32 {
         let sim = graph.node(&format!("sim_w{k}")).unwrap();
         assert_eq!(sim.namespace, format!("seg/w{k}"));
-        assert_eq!(sim.world, k);
+        assert_eq!(sim.world, Some(k));
         assert_eq!(sim.params.get("world").and_then(toml::Value::as_integer), Some(i64::from(k)));
         assert_eq!(sim.params.get("worlds").and_then(toml::Value::as_integer), Some(3));
         assert_eq!(sim.params.get("seed").and_then(toml::Value::as_integer), Some(5), "--set reaches every world");
