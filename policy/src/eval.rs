@@ -32,6 +32,23 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 pub const ID_SLOTS: [u8; 2] = [15, 16];
 /// Out-of-distribution target slots.
 pub const OOD_SLOTS: [u8; 2] = [11, 12];
+
+/// Refuses, naming `what` (e.g. "validation slot"), a slot that is not one of the lot's
+/// or is one of the held-out [`OOD_SLOTS`]: no data set and no checkpoint choice may use
+/// them, so that the out-of-distribution evaluation stays out of distribution.
+pub fn refuse_held_out_slots(slots: &[u8], what: &str) -> anyhow::Result<()> {
+    if let Some(s) = slots.iter().find(|s| !(1..=seg_world::SLOT_COUNT).contains(*s)) {
+        anyhow::bail!("{what} {s} is not a slot of the lot (1..={})", seg_world::SLOT_COUNT);
+    }
+    if let Some(s) = slots.iter().find(|s| OOD_SLOTS.contains(s)) {
+        anyhow::bail!(
+            "{what} {s} is held out for the out-of-distribution evaluation (never {} or {})",
+            OOD_SLOTS[0],
+            OOD_SLOTS[1]
+        );
+    }
+    Ok(())
+}
 /// Base seed of the evaluation episodes ("EVAL" in ASCII, above every collection base
 /// seed: collection base seeds are below 2^32).
 pub const EVAL_SEED: u64 = 0x4556_414C_0000_0001;

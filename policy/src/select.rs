@@ -221,12 +221,7 @@ pub fn validation_options(
     jobs: usize,
 ) -> anyhow::Result<EvalOptions> {
     anyhow::ensure!(!slots.is_empty(), "no validation slot");
-    if let Some(s) = slots.iter().find(|s| !(1..=seg_world::SLOT_COUNT).contains(*s)) {
-        anyhow::bail!("validation slot {s} is not a slot of the lot (1..={})", seg_world::SLOT_COUNT);
-    }
-    if let Some(s) = slots.iter().find(|s| crate::eval::OOD_SLOTS.contains(s)) {
-        anyhow::bail!("validation slot {s} is held out for the out-of-distribution evaluation");
-    }
+    crate::eval::refuse_held_out_slots(slots, "validation slot")?;
     let mut slots = slots.to_vec();
     slots.sort_unstable();
     slots.dedup();

@@ -465,11 +465,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
     if let Some(m) = cfg.train.method_sets.keys().find(|m| !names.contains(&m.as_str())) {
         anyhow::bail!("train.method_sets: `{m}` is not one of the study's methods ({})", names.join(", "));
     }
-    anyhow::ensure!(
-        cfg.collect.slots.iter().all(|s| (1..=SLOT_COUNT).contains(s) && !OOD_SLOTS.contains(s)),
-        "collect.slots {:?}: slots are 1..=32 and never 11 or 12 (the out-of-distribution split)",
-        cfg.collect.slots
-    );
+    seg_policy::eval::refuse_held_out_slots(&cfg.collect.slots, "collect.slots: slot")?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let l = Layout { out: out.to_path_buf() };
     let settings = toml::to_string(cfg).context("serialising the settings")?;
