@@ -125,17 +125,13 @@ pub fn open_stream(sink: &Sink, recording_name: &str) -> anyhow::Result<Recordin
             if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
                 std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
             }
+            // What `builder.save` does, with the footer chosen (rerun-io/rerun#12623).
             let created = || format!("creating {}", path.display());
-            if matches!(sink, Sink::Save(_)) {
-                builder.save(path).with_context(created)?
-            } else {
-                // What `save` does, with the footer off (rerun-io/rerun#12623).
-                let file =
-                    FileSink::with_options(path, FileSinkOptions { write_footer: false }).with_context(created)?;
-                let rec = builder.buffered().with_context(created)?;
-                rec.set_sink(Box::new(file));
-                rec
-            }
+            let write_footer = matches!(sink, Sink::Save(_));
+            let file = FileSink::with_options(path, FileSinkOptions { write_footer }).with_context(created)?;
+            let rec = builder.buffered().with_context(created)?;
+            rec.set_sink(Box::new(file));
+            rec
         }
     };
     blueprint()
