@@ -12,7 +12,8 @@
 #![allow(clippy::unwrap_used)]
 
 use seg_bag::{Bag, BagInfo};
-use seg_e2e_tests::{Proc, node_binaries, recorded::final_ticks, temp_dir, workspace_binary};
+use seg_e2e_tests::recorded::{EgoTicks, sample_recording};
+use seg_e2e_tests::{Proc, node_binaries, temp_dir, workspace_binary};
 use std::time::{Duration, Instant};
 
 /// The pid the launcher logged for `node` (`started `node` (pid N)`).
@@ -222,19 +223,11 @@ fn respawned_peer_gets_its_episode_restarted(node: &str) {
 /// every episode's ego states and commands equal `recordings/sample.mcap`'s tick for
 /// tick, and the data set builder (writing into `dir`) uses all 6 episodes.
 fn assert_run_equals_the_sample(run: &Bag, skip: Option<(u32, i64)>, dir: &std::path::Path) {
-    use seg_msgs::{ControlCommand, VehicleState};
-    let repo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf();
-    let sample = Bag::open(repo.join("recordings/sample.mcap")).unwrap();
-    let skip = |bag: &Bag| if bag.path() == run.path() { skip } else { None };
-    let states = |bag: &Bag| final_ticks::<VehicleState>(bag, "/ego/state", skip(bag)).unwrap();
-    let cmds = |bag: &Bag| final_ticks::<ControlCommand>(bag, "/ego/cmd", skip(bag)).unwrap();
-    let (ours, theirs) = (states(run), states(&sample));
-    assert_eq!(ours.len(), theirs.len(), "ego states");
-    assert!(ours == theirs, "ego states differ from the sample's");
-    assert!(cmds(run) == cmds(&sample), "commands differ from the sample's");
+    let theirs = EgoTicks::of(&[&sample_recording().unwrap()], None).unwrap();
+    EgoTicks::of(&[run], skip).unwrap().assert_equal(&theirs, "the sample");
     let b = &build_data_set(run.path(), &dir.join("data.safetensors"));
     assert_eq!(b["episodes"].as_u64(), Some(6), "{b}");
-    assert_eq!(b["transitions"].as_u64(), Some(theirs.len() as u64), "{b}");
+    assert_eq!(b["transitions"].as_u64(), Some(theirs.states.len() as u64), "{b}");
 }
 
 #[test]

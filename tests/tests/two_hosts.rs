@@ -12,8 +12,9 @@
 #![allow(clippy::unwrap_used)]
 
 use seg_bag::Bag;
-use seg_e2e_tests::{Proc, node_binaries, recorded::final_ticks, temp_dir, workspace_binary};
-use seg_msgs::{ControlCommand, VehicleState};
+use seg_e2e_tests::recorded::{EgoTicks, final_ticks, sample_recording};
+use seg_e2e_tests::{Proc, node_binaries, temp_dir, workspace_binary};
+use seg_msgs::VehicleState;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
@@ -150,15 +151,11 @@ fn the_collect_graph_split_across_two_hosts_records_the_one_host_episodes() {
 
     // Host B's namespace reaches host A only over the veth pair: the ticks crossed it.
     let run = Bag::open(dir.join("a/collect.mcap")).unwrap();
-    let sample = Bag::open(repo.join("recordings/sample.mcap")).unwrap();
-    let states = |bag: &Bag| final_ticks::<VehicleState>(bag, "/ego/state", None).unwrap();
-    let cmds = |bag: &Bag| final_ticks::<ControlCommand>(bag, "/ego/cmd", None).unwrap();
+    let sample = sample_recording().unwrap();
+    let ours = EgoTicks::of(&[&run], None).unwrap();
+    assert_eq!(ours.states.len(), 1_626, "ego states of the 6 episodes");
+    ours.assert_equal(&EgoTicks::of(&[&sample], None).unwrap(), "the one-host recording");
     let ovs = |bag: &Bag| final_ticks::<VehicleState>(bag, "/ov/state", None).unwrap();
-    let (ours, theirs) = (states(&run), states(&sample));
-    assert_eq!(ours.len(), 1_626, "ego states of the 6 episodes");
-    assert_eq!(ours.len(), theirs.len(), "ego states");
-    assert!(ours == theirs, "ego states differ from the one-host recording's");
-    assert!(cmds(&run) == cmds(&sample), "commands differ from the one-host recording's");
     assert!(ovs(&run) == ovs(&sample), "OV states differ from the one-host recording's");
     let scans = |bag: &Bag| bag.read_all::<seg_msgs::LaserScan>("/ego/scan").unwrap().len();
     assert_eq!(scans(&run), scans(&sample), "scans");

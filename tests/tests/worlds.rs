@@ -10,8 +10,9 @@
 #![allow(clippy::unwrap_used)]
 
 use seg_bag::Bag;
-use seg_e2e_tests::{Proc, node_binaries, recorded::final_ticks, temp_dir, workspace_binary};
-use seg_msgs::{ControlCommand, EpisodeEvent, VehicleState};
+use seg_e2e_tests::recorded::{EgoTicks, sample_recording};
+use seg_e2e_tests::{Proc, node_binaries, temp_dir, workspace_binary};
+use seg_msgs::EpisodeEvent;
 use std::time::Duration;
 
 #[test]
@@ -82,17 +83,8 @@ fn union_is_the_one_world_run(label: &str, launchers: &[&[&str]]) {
         assert_eq!(episodes, (0..6).filter(|e| e % 2 == k as u32).collect::<Vec<_>>(), "world {k}");
     }
     // The union, in (episode, tick) order, is the one-world recording.
-    let sample = Bag::open(repo.join("recordings/sample.mcap")).unwrap();
-    let mut states: Vec<VehicleState> =
-        bags.iter().flat_map(|b| final_ticks::<VehicleState>(b, "/ego/state", None).unwrap()).collect();
-    states.sort_by_key(|s| (s.episode, s.tick));
-    let theirs = final_ticks::<VehicleState>(&sample, "/ego/state", None).unwrap();
-    assert_eq!(states.len(), theirs.len(), "ego states");
-    assert!(states == theirs, "ego states differ from the one-world recording's");
-    let mut cmds: Vec<ControlCommand> =
-        bags.iter().flat_map(|b| final_ticks::<ControlCommand>(b, "/ego/cmd", None).unwrap()).collect();
-    cmds.sort_by_key(|c| (c.episode, c.tick));
-    assert!(cmds == final_ticks::<ControlCommand>(&sample, "/ego/cmd", None).unwrap(), "commands differ");
+    let theirs = EgoTicks::of(&[&sample_recording().unwrap()], None).unwrap();
+    EgoTicks::of(&bags.iter().collect::<Vec<_>>(), None).unwrap().assert_equal(&theirs, "the one-world recording");
 
     // The data set builder takes both files as they are: 6 episodes, every tick.
     let out = dir.join("data.safetensors");
@@ -115,5 +107,5 @@ fn union_is_the_one_world_run(label: &str, launchers: &[&[&str]]) {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let b = &v["seg_dataset_build"];
     assert_eq!(b["episodes"].as_u64(), Some(6), "{b}");
-    assert_eq!(b["transitions"].as_u64(), Some(theirs.len() as u64), "{b}");
+    assert_eq!(b["transitions"].as_u64(), Some(theirs.states.len() as u64), "{b}");
 }
