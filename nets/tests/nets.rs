@@ -1,5 +1,5 @@
 //! Tests of the networks: grid projection, the vectorised ensemble, the encoder's
-//! wiring, the Gaussian head's density, checkpoints.
+//! wiring, the Gaussian head's density, the categorical head, checkpoints.
 
 // Test helpers outside #[test] fns panic on failure too (clippy.toml allows unwrap in tests only).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -199,6 +199,82 @@ fn gaussian_head_log_density_matches_the_change_of_variables() {
     assert!(actor.net.act(&x).allclose(&mu.tanh(), 1e-6, 1e-6, false));
 }
 
+#[test]
+fn two_hot_labels_have_the_value_as_their_mean_and_sit_on_two_atoms() {
+    let v = Tensor::from_slice(&[-1.0f32, -0.93, -0.1, 0.0, 0.05, 0.2, 0.61, 1.0, 1.7, -3.0]);
+    for n in [2i64, 11] {
+        let q = seg_nets::actor::two_hot(&v, n);
+        assert_eq!(q.size(), vec![10, n]);
+        let values = seg_nets::actor::atom_values(n, Device::Cpu);
+        let mean = (&q * values.unsqueeze(0)).sum_dim_intlist(-1, false, Kind::Float);
+        assert!(mean.allclose(&v.clamp(-1.0, 1.0), 1e-5, 1e-6, false), "n = {n}: {mean:?}");
+        assert!(q.sum_dim_intlist(-1, false, Kind::Float).allclose(
+            &Tensor::ones([10], (Kind::Float, Device::Cpu)),
+            1e-6,
+            1e-6,
+            false
+        ));
+        let support = q.gt(0.0).sum_dim_intlist(-1, false, Kind::Int64);
+        assert!(i64::try_from(support.max()).unwrap() <= 2, "n = {n}: more than two atoms");
+    }
+    // 0.05 on 11 atoms (spacing 0.2): a quarter on 0.2, three quarters on 0.
+    let q = seg_nets::actor::two_hot(&Tensor::from_slice(&[0.05f32]), 11);
+    assert!((f64::try_from(q.get(0).get(5)).unwrap() - 0.75).abs() < 1e-5);
+    assert!((f64::try_from(q.get(0).get(6)).unwrap() - 0.25).abs() < 1e-5);
+}
+
+#[test]
+fn the_mode_local_mean_keeps_sub_atom_values_and_takes_one_of_two_modes() {
+    let n = 11;
+    // Logits of two-hot distributions: the decoded value is the label, between atoms.
+    let v = Tensor::from_slice(&[-0.87f32, -0.05, 0.0, 0.13, 0.5, 0.99]);
+    let logits = (seg_nets::actor::two_hot(&v, n) + 1e-9).log();
+    let got = seg_nets::actor::categorical_mean(&logits);
+    assert!(got.allclose(&v, 1e-4, 1e-5, false), "{got:?}");
+    // Two modes, 0.55 on +0.4 and 0.45 on -0.6: the regression's mean would be -0.05
+    // (neither); the head takes +0.4.
+    let mut p = vec![1e-6f32; n as usize];
+    p[7] = 0.55; // +0.4
+    p[2] = 0.45; // -0.6
+    let logits = Tensor::from_slice(&p).log().unsqueeze(0);
+    let got = f64::try_from(seg_nets::actor::categorical_mean(&logits).get(0)).unwrap();
+    assert!((got - 0.4).abs() < 1e-3, "{got}");
+    // The gradient reaches the logits.
+    let l = Tensor::randn([4, n], (Kind::Float, Device::Cpu)).set_requires_grad(true);
+    seg_nets::actor::categorical_mean(&l).sum(Kind::Float).backward();
+    assert!(f64::try_from(l.grad().abs().sum(Kind::Float)).unwrap() > 0.0);
+}
+
+#[test]
+fn the_categorical_head_acts_in_the_box_and_its_loss_falls_to_its_labels() {
+    tch::manual_seed(6);
+    let cfg = NetConfig::tiny(2, 4);
+    let actor = Part::build(Device::Cpu, |p| Ok(Actor::new(p, &cfg, PolicyHead::Categorical))).unwrap();
+    let x = Tensor::randn([32, cfg.state_dim() as i64], (Kind::Float, Device::Cpu));
+    let a = actor.net.act(&x);
+    assert_eq!(a.size(), vec![32, 3]);
+    assert!(f64::try_from(a.abs().max()).unwrap() <= 1.0);
+    let logits = actor.net.logits(&x).unwrap();
+    assert_eq!(logits.iter().map(|l| l.size()[1]).collect::<Vec<_>>(), [11, 11, 2]);
+    assert!(
+        Part::build(Device::Cpu, |p| Ok(Actor::new(p, &cfg, PolicyHead::Deterministic)))
+            .unwrap()
+            .net
+            .logits(&x)
+            .is_none()
+    );
+    // Fit labels between atoms: the decoded actions come to the labels.
+    let target = (Tensor::rand([32, 3], (Kind::Float, Device::Cpu)) * 1.8 - 0.9).detach();
+    let mut opt = tch::nn::OptimizerConfig::build(tch::nn::Adam::default(), &actor.vs, 1e-2).unwrap();
+    let before = f64::try_from((actor.net.act(&x) - &target).abs().mean(Kind::Float)).unwrap();
+    for _ in 0..400 {
+        let loss = actor.net.two_hot_loss(&x, &target).unwrap();
+        opt.backward_step(&loss);
+    }
+    let after = f64::try_from((actor.net.act(&x) - &target).abs().mean(Kind::Float)).unwrap();
+    assert!(after < 0.05 && after < before / 4.0, "mean error {before} -> {after}");
+}
+
 fn save_policy(dir: &std::path::Path, cfg: &NetConfig, head: PolicyHead) -> (std::path::PathBuf, Obs, Tensor) {
     let enc = Part::build(Device::Cpu, |p| Encoder::new(p, cfg)).unwrap();
     let actor = Part::build(Device::Cpu, |p| Ok(Actor::new(p, cfg, head))).unwrap();
@@ -240,7 +316,7 @@ fn temp_dir(name: &str) -> std::path::PathBuf {
 fn save_then_load_gives_identical_actions() {
     tch::manual_seed(4);
     let dir = temp_dir("roundtrip");
-    for head in [PolicyHead::Deterministic, PolicyHead::Gaussian] {
+    for head in [PolicyHead::Deterministic, PolicyHead::Gaussian, PolicyHead::Categorical] {
         let cfg = NetConfig::tiny(3, 20);
         let (path, o, a) = save_policy(&dir, &cfg, head);
         let p = Policy::load_expecting(&path, Device::Cpu, 3, 20).unwrap();

@@ -17,7 +17,7 @@
 //! their sum gives each group exactly its own loss's gradient. The tests check this.
 
 use crate::TrainError;
-use crate::config::{ActorInit, BcTarget, TrainConfig};
+use crate::config::{ActionHead, ActorInit, BcTarget, TrainConfig};
 use crate::data::{Batch, Dataset, Inputs, States};
 use seg_nets::checkpoint::{self, CHECKPOINT_FORMAT, CheckpointMeta, DatasetRef};
 use seg_nets::{
@@ -55,11 +55,11 @@ impl Algo {
         }
     }
 
-    /// Its policy head.
-    pub fn head(self) -> PolicyHead {
+    /// Its policy head under `cfg` (`bc.head` for the deterministic methods).
+    pub fn head(self, cfg: &TrainConfig) -> PolicyHead {
         match self {
             Self::Sac | Self::SacN => PolicyHead::Gaussian,
-            Self::Cql | Self::Bc | Self::Td3Bc => PolicyHead::Deterministic,
+            Self::Cql | Self::Bc | Self::Td3Bc => stage1_head(cfg),
         }
     }
 
@@ -78,11 +78,20 @@ impl Algo {
     }
 }
 
-/// TD3-BC's actor loss (Fujimoto & Gu 2021): `-lambda Q + mean (a - target)^2`, with
-/// `lambda = alpha / mean|Q|` held constant (no gradient through it).
-fn td3bc_actor_loss(q: &Tensor, a: &Tensor, target: &Tensor, alpha: f64) -> Tensor {
+/// The head of stage 1's action head `f` (`bc.head`).
+pub fn stage1_head(cfg: &TrainConfig) -> PolicyHead {
+    match cfg.bc.head {
+        ActionHead::Tanh => PolicyHead::Deterministic,
+        ActionHead::Categorical => PolicyHead::Categorical,
+    }
+}
+
+/// TD3-BC's actor loss (Fujimoto & Gu 2021): `-lambda Q + bc`, with `bc` the BC term
+/// ([`Learner::bc_term`]) and `lambda = alpha / mean|Q|` held constant (no gradient
+/// through it).
+fn td3bc_actor_loss(q: &Tensor, bc: &Tensor, alpha: f64) -> Tensor {
     let lambda = alpha / (q.abs().mean(Kind::Float).detach() + 1e-6);
-    -q.mean(Kind::Float) * lambda + (a - target).square().mean(Kind::Float)
+    -q.mean(Kind::Float) * lambda + bc
 }
 
 /// Stage 1 or stage 2.
@@ -366,13 +375,14 @@ impl Learner {
     pub fn pretrain(cfg: &TrainConfig, normaliser: Normaliser) -> Result<Self, TrainError> {
         let device = device_of(cfg)?;
         let net = &cfg.net;
+        let head = stage1_head(cfg);
         let encoder = Part::build(device, |p| Encoder::new(p, net))?;
-        let actor = Part::build(device, |p| Ok(Actor::new(p, net, PolicyHead::Deterministic)))?;
+        let actor = Part::build(device, |p| Ok(Actor::new(p, net, head)))?;
         let opts = vec![
             ParamGroup { name: "encoder", opt: adam(&encoder.vs, cfg.bc.lr, cfg.bc.weight_decay)?, lr: cfg.bc.lr },
             ParamGroup { name: "actor", opt: adam(&actor.vs, cfg.bc.lr, cfg.bc.weight_decay)?, lr: cfg.bc.lr },
         ];
-        let average = Average::of(cfg.bc.ema, &encoder, &actor, net, PolicyHead::Deterministic)?;
+        let average = Average::of(cfg.bc.ema, &encoder, &actor, net, head)?;
         Ok(Self {
             algo: Algo::Bc,
             stage: Stage::Pretrain,
@@ -402,13 +412,12 @@ impl Learner {
     ) -> Result<Self, TrainError> {
         let device = device_of(cfg)?;
         let net = &cfg.net;
-        let head = algo.head();
+        let head = algo.head(cfg);
         let mut encoder = Part::build(device, |p| Encoder::new(p, net))?;
         let mut actor = Part::build(device, |p| Ok(Actor::new(p, net, head)))?;
         if let Some(pre) = pre {
             encoder.vs.copy(&pre.encoder.vs)?;
-            let copy_head =
-                algo == Algo::Bc || (cfg.rl.actor_init == ActorInit::BcHead && head == PolicyHead::Deterministic);
+            let copy_head = algo == Algo::Bc || (cfg.rl.actor_init == ActorInit::BcHead && head == stage1_head(cfg));
             if copy_head {
                 actor.vs.copy(&pre.actor.vs)?;
             }
@@ -531,9 +540,10 @@ impl Learner {
             let sq = (a - target).square().sum_dim_intlist(-1, false, Kind::Float);
             // eq. 4: the L2 norm, not its square (eps keeps the gradient finite at 0).
             let err = (&sq + 1e-8).sqrt().mean(Kind::Float);
-            let loss = match self.cfg.bc.loss {
-                crate::config::BcLoss::L2Norm => err.shallow_clone(),
-                crate::config::BcLoss::SquaredError => sq.mean(Kind::Float),
+            let loss = match (self.actor.net.two_hot_loss(&s, target), self.cfg.bc.loss) {
+                (Some(cross_entropy), _) => cross_entropy,
+                (None, crate::config::BcLoss::L2Norm) => err.shallow_clone(),
+                (None, crate::config::BcLoss::SquaredError) => sq.mean(Kind::Float),
             };
             scalars.push((Metric::BcLoss, loss.detach()));
             scalars.push((Metric::BcErr, err.detach()));
@@ -549,6 +559,14 @@ impl Learner {
             self.diagnostics(b, &s_d, &mut scalars);
         }
         Ok(Losses { critic: critic_loss, actor, alpha, scalars })
+    }
+
+    /// The BC term of TD3-BC's (and CQL's `cql.bc_alpha`) actor loss for the policy's
+    /// action `a` on states `s`: `mean (a - target)^2` (TD3-BC's), or for a categorical
+    /// head the cross-entropy to the labels' two-hot distributions (stage 1's loss).
+    fn bc_term(&self, s: &Tensor, a: &Tensor, b: &Batch) -> Tensor {
+        let target = self.bc_target(b);
+        self.actor.net.two_hot_loss(s, target).unwrap_or_else(|| (a - target).square().mean(Kind::Float))
     }
 
     /// The labels of the BC loss (stage 1, BC, and TD3-BC's BC term): `bc.target`.
@@ -673,7 +691,7 @@ impl Learner {
             Algo::Td3Bc => {
                 let a = self.actor.net.act(s_d);
                 let q1 = critic.net.forward_frozen(s_d, &a.unsqueeze(1)).get(0).squeeze_dim(-1);
-                let loss = td3bc_actor_loss(&q1, &a, self.bc_target(b), self.cfg.td3bc.alpha);
+                let loss = td3bc_actor_loss(&q1, &self.bc_term(s_d, &a, b), self.cfg.td3bc.alpha);
                 out.push((Metric::ActorLoss, loss.detach()));
                 (Some(loss), None)
             }
@@ -697,7 +715,7 @@ impl Learner {
                     CriticEnsemble::min_over_members(&critic.net.forward_frozen(s_d, &a.unsqueeze(1))).squeeze_dim(-1);
                 let loss = if self.cfg.cql.bc_alpha > 0.0 {
                     // TD3-BC's actor on CQL's critics (`cql.bc_alpha`).
-                    td3bc_actor_loss(&q, &a, self.bc_target(b), self.cfg.cql.bc_alpha)
+                    td3bc_actor_loss(&q, &self.bc_term(s_d, &a, b), self.cfg.cql.bc_alpha)
                 } else {
                     -q.mean(Kind::Float)
                 };

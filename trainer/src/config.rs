@@ -64,6 +64,22 @@ pub struct BcConfig {
     pub ema: f64,
     /// How the learning rate moves over stage 1 (the paper names none: constant).
     pub schedule: LrSchedule,
+    /// The action head `f` of stage 1, which BC, CQL and TD3-BC carry on in stage 2
+    /// (SAC and SAC-N keep their Gaussian head).
+    pub head: ActionHead,
+}
+
+/// The form of the deterministic policy head (`bc.head`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActionHead {
+    /// `a = tanh(MLP(z ++ m))`, the regression head (the paper's form).
+    #[default]
+    Tanh,
+    /// One softmax per dimension over the grid's atoms, trained on two-hot labels and
+    /// acting with the mode-local mean (`seg_nets::PolicyHead::Categorical`); `bc.loss`
+    /// does not apply (the loss is the cross-entropy).
+    Categorical,
 }
 
 /// A learning-rate schedule over a stage's gradient steps.
@@ -110,6 +126,7 @@ impl Default for BcConfig {
             loss: BcLoss::L2Norm,
             ema: 0.0,
             schedule: LrSchedule::Constant,
+            head: ActionHead::Tanh,
         }
     }
 }

@@ -264,6 +264,51 @@ fn bc_drives_the_error_on_a_tiny_dataset_near_zero() {
     assert!(last < 0.05, "BC error only went from {first} to {last} in {steps} steps");
 }
 
+#[test]
+fn a_categorical_head_fits_in_stage_1_and_cql_carries_it_on_into_its_checkpoint() {
+    let _rng = seeded(16);
+    let ds = synth(&SynthConfig { episodes: 2, steps_per_episode: 16, k: 3, l: 16, ..SynthConfig::default() });
+    let mut cfg = tiny_cfg(3, 16);
+    cfg.bc.lr = 2e-3;
+    cfg.bc.head = seg_train::config::ActionHead::Categorical;
+    cfg.net.actor_hidden = vec![64, 64];
+    let mut pre = Learner::pretrain(&cfg, normaliser(&ds)).unwrap();
+    assert_eq!(pre.actor.net.head(), PolicyHead::Categorical);
+    let all = tch::Tensor::arange(ds.len() as i64, (Kind::Int64, Device::Cpu));
+    let b = ds.batch(&all);
+    let first = pre.losses(&b).unwrap().stats().unwrap();
+    let mut last = first;
+    for _ in 0..3000 {
+        last = pre.update(&b).unwrap();
+        if last.get(Metric::BcErr).unwrap() < 0.1 {
+            break;
+        }
+    }
+    let (e0, e1) = (first.get(Metric::BcErr).unwrap(), last.get(Metric::BcErr).unwrap());
+    assert!(e0 > 0.3 && e1 < 0.1, "BC error of the decoded actions {e0} -> {e1}");
+    assert!(last.get(Metric::BcLoss).unwrap() < first.get(Metric::BcLoss).unwrap(), "cross-entropy did not fall");
+    // Stage 2 keeps the head (and with bc-head, its weights); SAC keeps its Gaussian.
+    cfg.rl.actor_init = seg_train::config::ActorInit::BcHead;
+    let mut cql = Learner::rl(Algo::Cql, &cfg, normaliser(&ds), Some(&pre)).unwrap();
+    assert_eq!(cql.actor.net.head(), PolicyHead::Categorical);
+    let x = cql.encode(b.obs().unwrap());
+    assert!(cql.actor.net.act(&x).equal(&pre.actor.net.act(&x)), "bc-head did not copy the categorical head");
+    assert_eq!(learner(Algo::Sac, &cfg, &ds).actor.net.head(), PolicyHead::Gaussian);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for _ in 0..3 {
+        let st = cql.update(&ds.sample_batch(&mut rng, 16)).unwrap();
+        assert!(st.get(Metric::ActorLoss).is_some_and(f64::is_finite) || cql.steps <= cfg.rl.actor_warmup_steps);
+    }
+    let dir = temp_dir("categorical");
+    let path = dir.join("cql.safetensors");
+    cql.save(&path, None, cql.steps).unwrap();
+    let p = Policy::load(&path, Device::Cpu).unwrap();
+    assert_eq!(p.head(), PolicyHead::Categorical);
+    let ours = tch::no_grad(|| cql.actor.net.act(&cql.encode(b.obs().unwrap())));
+    assert!(p.act(b.obs().unwrap()).unwrap().equal(&ours), "actions differ after save -> load");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
 fn probe_q(algo: Algo) -> (f64, f64) {
     let _rng = seeded(14);
     let r = 1.0f32;
