@@ -359,7 +359,7 @@ pub fn device_of(cfg: &TrainConfig) -> Result<Device, TrainError> {
             .strip_prefix("cuda:")
             .and_then(|n| n.parse().ok())
             .map(Device::Cuda)
-            .ok_or_else(|| TrainError::Other(format!("device {s:?}: expected cpu, cuda or cuda:N"))),
+            .ok_or_else(|| TrainError::Device(s.to_owned())),
     }
 }
 

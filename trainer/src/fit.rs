@@ -101,7 +101,7 @@ impl FitSummary {
     pub fn read(dir: &Path) -> Result<Self, TrainError> {
         let p = dir.join("summary.json");
         let text = std::fs::read_to_string(&p).map_err(io_err(&p))?;
-        serde_json::from_str(&text).map_err(|e| TrainError::Other(format!("{}: {e}", p.display())))
+        serde_json::from_str(&text).map_err(|source| TrainError::Json { path: p.clone(), source })
     }
 }
 
@@ -406,7 +406,8 @@ pub fn fit(opts: &FitOptions) -> Result<FitSummary, TrainError> {
         checkpoint: ck_path,
     };
     let sum_path = opts.out.join("summary.json");
-    let json = serde_json::to_string_pretty(&summary).map_err(|e| TrainError::Other(e.to_string()))?;
+    let json =
+        serde_json::to_string_pretty(&summary).map_err(|source| TrainError::Json { path: sum_path.clone(), source })?;
     std::fs::write(&sum_path, json + "\n").map_err(io_err(&sum_path))?;
     Ok(summary)
 }

@@ -48,6 +48,18 @@ pub enum TrainError {
         /// The cause.
         source: std::io::Error,
     },
+    /// A JSON file (a run's `summary.json`) that does not parse, or a value that does
+    /// not serialise.
+    #[error("{path}: JSON: {source}")]
+    Json {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The parser's error (it names the line and column).
+        source: serde_json::Error,
+    },
+    /// `device` names no device.
+    #[error("device {0:?}: expected cpu, cuda or cuda:N")]
+    Device(String),
     /// Training produced a non-finite loss.
     #[error("training diverged at step {step}: {what} is {value}")]
     Diverged {
@@ -58,7 +70,7 @@ pub enum TrainError {
         /// Its value.
         value: f64,
     },
-    /// Anything else.
+    /// A broken invariant of the learners (a bug, not bad input), named.
     #[error("{0}")]
     Other(String),
 }

@@ -106,3 +106,20 @@ fn bad_arguments_fail_with_clear_errors() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("alhpa"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn typed_errors_name_the_file_and_the_device() {
+    let dir = temp_dir("cli-typed");
+    let run = dir.join("run");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(run.join("summary.json"), "{\"steps_bc\": 3,").unwrap();
+    let e = seg_train::fit::FitSummary::read(&run).unwrap_err();
+    assert!(matches!(e, seg_train::TrainError::Json { .. }), "{e:?}");
+    let msg = e.to_string();
+    assert!(msg.contains("summary.json") && msg.contains("JSON") && msg.contains("line 1"), "{msg}");
+    let cfg = seg_train::config::TrainConfig { device: "gpu0".into(), ..Default::default() };
+    let e = seg_train::algo::device_of(&cfg).unwrap_err();
+    assert!(matches!(&e, seg_train::TrainError::Device(d) if d == "gpu0"), "{e:?}");
+    assert!(e.to_string().contains("expected cpu, cuda or cuda:N"));
+    std::fs::remove_dir_all(&dir).ok();
+}

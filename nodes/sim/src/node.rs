@@ -279,7 +279,8 @@ fn run_inner(params: &SimParams, node: &mut Node) -> Result<RunSummary, NodeErro
         g as f64 / wall_s.max(1e-9)
     );
     if let Some(path) = &params.summary_path {
-        let text = serde_json::to_string_pretty(&summary).map_err(|e| NodeError::Invalid(e.to_string()))?;
+        let text = serde_json::to_string_pretty(&summary)
+            .map_err(|e| NodeError::Write { path: path.clone(), source: std::io::Error::other(e) })?;
         std::fs::write(path, text).map_err(|source| NodeError::Write { path: path.clone(), source })?;
     }
     Ok(summary)
@@ -302,7 +303,11 @@ fn run_episode(
     dt_nanos: u64,
 ) -> Result<EpisodeSummary, NodeError> {
     let sc_msg = scenario_to_msg(env.scenario());
-    let sc_bytes = seg_msgs::encode(&sc_msg).map_err(|err| NodeError::Invalid(err.to_string()))?;
+    let sc_bytes = seg_msgs::encode(&sc_msg).map_err(|err| NodeError::Encode {
+        topic: "world/map (the scenario it answers)".to_owned(),
+        type_name: <seg_msgs::Scenario as seg_msgs::Message>::TYPE_NAME,
+        message: err.to_string(),
+    })?;
     *current.lock().unwrap_or_else(PoisonError::into_inner) = Some(sc_bytes);
     let has_ov = env.ov().is_some();
     io.episode.put(&EpisodeEvent {
