@@ -68,15 +68,78 @@ fn bad(path: &Path, reason: impl Into<String>) -> NetError {
 /// Writes the named parts and the metadata to `path` (atomically: a sibling temporary
 /// file renamed into place), plus the JSON copy `<stem>.json`.
 pub fn save(path: &Path, meta: &CheckpointMeta, parts: &[(&str, &nn::VarStore)]) -> Result<(), NetError> {
-    let mut named: BTreeMap<String, (Vec<usize>, Vec<u8>)> = BTreeMap::new();
+    let mut named: BTreeMap<String, Tensor> = BTreeMap::new();
     for (part, vs) in parts {
         for (name, t) in vs.variables() {
-            let t = t.detach().to_device(Device::Cpu).to_kind(Kind::Float).contiguous();
-            let shape: Vec<usize> = t.size().iter().map(|&d| d as usize).collect();
-            let values = Vec::<f32>::try_from(&t.reshape([-1]))?;
-            let bytes = values.iter().flat_map(|v| v.to_le_bytes()).collect();
-            named.insert(format!("{part}.{name}"), (shape, bytes));
+            named.insert(format!("{part}.{name}"), t);
         }
+    }
+    save_named(path, meta, &named)
+}
+
+/// Writes one checkpoint holding the policies (encoder and actor) of `members` as an
+/// ensemble: member 0's as parts `encoder` and `actor`, member `k`'s as
+/// [`crate::member_parts`]`(k)`; [`crate::Policy`] acts with their mean. The members
+/// must share the architecture, the policy head, the normaliser (fitted on the data
+/// set, so the members of one data set share it) and the executor; the metadata is member 0's, with the parts, the summed steps and
+/// the members' paths and configurations. Critics and targets are left out.
+pub fn save_ensemble(path: &Path, members: &[Checkpoint]) -> Result<CheckpointMeta, NetError> {
+    let first = members.first().ok_or_else(|| bad(path, "an ensemble needs at least one member"))?;
+    for m in &members[1..] {
+        let differs = [
+            ("architecture", m.meta.net != first.meta.net),
+            ("policy head", m.meta.policy != first.meta.policy),
+            ("normaliser (trained on another data set?)", m.meta.normaliser != first.meta.normaliser),
+            ("executor", m.meta.executor != first.meta.executor),
+        ];
+        if let Some((what, _)) = differs.iter().find(|(_, d)| *d) {
+            return Err(NetError::Mismatch {
+                path: m.path.clone(),
+                what: (*what).to_owned(),
+                expected: format!("that of {}", first.path.display()),
+                found: "another".to_owned(),
+            });
+        }
+    }
+    let mut named: BTreeMap<String, Tensor> = BTreeMap::new();
+    let mut parts = Vec::new();
+    for (k, m) in members.iter().enumerate() {
+        let (enc, act) = crate::policy::member_parts(k);
+        for (src, dst) in [("encoder", enc), ("actor", act)] {
+            if !m.has_part(src) {
+                return Err(NetError::MissingTensor { path: m.path.clone(), name: format!("{src}.* (part {src})") });
+            }
+            let prefix = format!("{src}.");
+            for (name, t) in &m.tensors {
+                if let Some(rest) = name.strip_prefix(&prefix) {
+                    named.insert(format!("{dst}.{rest}"), t.shallow_clone());
+                }
+            }
+            parts.push(dst);
+        }
+    }
+    let meta = CheckpointMeta {
+        parts,
+        steps: members.iter().map(|m| m.meta.steps).sum(),
+        config: serde_json::json!({
+            "ensemble_of": members.iter().map(|m| m.path.display().to_string()).collect::<Vec<_>>(),
+            "member_configs": members.iter().map(|m| m.meta.config.clone()).collect::<Vec<_>>(),
+        }),
+        ..first.meta.clone()
+    };
+    save_named(path, &meta, &named)?;
+    Ok(meta)
+}
+
+/// Writes tensors by their full names (`<part>.<variable>`) and the metadata.
+fn save_named(path: &Path, meta: &CheckpointMeta, tensors: &BTreeMap<String, Tensor>) -> Result<(), NetError> {
+    let mut named: BTreeMap<String, (Vec<usize>, Vec<u8>)> = BTreeMap::new();
+    for (name, t) in tensors {
+        let t = t.detach().to_device(Device::Cpu).to_kind(Kind::Float).contiguous();
+        let shape: Vec<usize> = t.size().iter().map(|&d| d as usize).collect();
+        let values = Vec::<f32>::try_from(&t.reshape([-1]))?;
+        let bytes = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        named.insert(name.clone(), (shape, bytes));
     }
     let json = serde_json::to_string(meta).map_err(|e| bad(path, format!("metadata: {e}")))?;
     let views = named

@@ -29,7 +29,7 @@ pub use encoder::Encoder;
 pub use error::NetError;
 pub use grid::GridProjector;
 pub use normalise::{Features, NormTensors, Normaliser, Obs};
-pub use policy::{Part, Policy};
+pub use policy::{Part, Policy, ensemble_size, member_parts};
 
 /// The torch version these bindings are built for (tch 0.24).
 pub const TORCH_VERSION: &str = "2.11.0";

@@ -38,15 +38,34 @@ impl<M> Part<M> {
     }
 }
 
-/// What the policy node runs: `a = Pi(pi(phi(normalise(s)), m))`.
+/// What the policy node runs: `a = Pi(pi(phi(normalise(s)), m))`. A checkpoint may hold
+/// an ensemble of such policies on one normaliser ([`member_parts`]); the policy then
+/// acts with the mean of its members' actions.
 #[derive(Debug)]
 pub struct Policy {
     /// The checkpoint's metadata.
     pub meta: CheckpointMeta,
-    encoder: Part<Encoder>,
-    actor: Part<Actor>,
+    members: Vec<(Part<Encoder>, Part<Actor>)>,
     norm: NormTensors,
     grid: GridProjector,
+}
+
+/// The checkpoint parts of ensemble member `k`: `encoder` and `actor` for member 0 (every
+/// checkpoint's policy), `member{k}.encoder` and `member{k}.actor` for the others.
+pub fn member_parts(k: usize) -> (String, String) {
+    if k == 0 {
+        ("encoder".to_owned(), "actor".to_owned())
+    } else {
+        (format!("member{k}.encoder"), format!("member{k}.actor"))
+    }
+}
+
+/// Members of the policy ensemble a checkpoint's part list describes: 1, plus one for
+/// each `member{k}.actor` part with `k = 1, 2, ...` (consecutive).
+pub fn ensemble_size(meta: &CheckpointMeta) -> usize {
+    let has = |name: &str| meta.parts.iter().any(|p| p == name);
+    // At most one member per listed part: the count is bounded by the metadata.
+    (1..=meta.parts.len()).find(|&k| !has(&member_parts(k).1)).unwrap_or(1)
 }
 
 impl Policy {
@@ -69,15 +88,39 @@ impl Policy {
         meta.net.validate().map_err(|e| NetError::BadCheckpoint { path: ck.path.clone(), reason: e.to_string() })?;
         expect_shape(&meta, &ck.path, meta.net.k, meta.net.l)?;
         ck.check_policy_size()?;
-        let mut encoder = Part::build(device, |p| Encoder::new(p, &meta.net))?;
-        let mut actor = Part::build(device, |p| Ok(Actor::new(p, &meta.net, meta.policy)))?;
-        ck.load_part("encoder", &mut encoder.vs)?;
-        ck.load_part("actor", &mut actor.vs)?;
-        encoder.vs.freeze();
-        actor.vs.freeze();
+        let mut members = Vec::new();
+        for k in 0..ensemble_size(&meta) {
+            let (enc, act) = member_parts(k);
+            // Each member's tensors must be there before its networks are built.
+            let need = meta.net.min_policy_weights();
+            let have = ck.part_values(&enc) + ck.part_values(&act);
+            if have < need {
+                return Err(NetError::BadCheckpoint {
+                    path: ck.path.clone(),
+                    reason: format!("ensemble member {k} ({enc}, {act}) holds {have} values, its architecture {need}"),
+                });
+            }
+            let mut encoder = Part::build(device, |p| Encoder::new(p, &meta.net))?;
+            let mut actor = Part::build(device, |p| Ok(Actor::new(p, &meta.net, meta.policy)))?;
+            ck.load_part(&enc, &mut encoder.vs)?;
+            ck.load_part(&act, &mut actor.vs)?;
+            encoder.vs.freeze();
+            actor.vs.freeze();
+            members.push((encoder, actor));
+        }
         let norm = meta.normaliser.tensors(device);
         let grid = GridProjector::new(meta.net.grid, device);
-        Ok(Self { meta, encoder, actor, norm, grid })
+        Ok(Self { meta, members, norm, grid })
+    }
+
+    /// Members of the ensemble (1: a single policy).
+    pub fn members(&self) -> usize {
+        self.members.len()
+    }
+
+    /// Member `k`'s encoder and policy head.
+    pub fn member(&self, k: usize) -> Option<(&Encoder, &Actor)> {
+        self.members.get(k).map(|(e, a)| (&e.net, &a.net))
     }
 
     /// Scans per state.
@@ -92,7 +135,7 @@ impl Policy {
 
     /// The policy head kind.
     pub fn head(&self) -> PolicyHead {
-        self.actor.net.head()
+        self.meta.policy
     }
 
     /// The normalised network inputs of `obs` (what the encoder sees).
@@ -102,13 +145,18 @@ impl Policy {
     }
 
     /// The continuous action `pi(s)` in `[-1, 1]^3`, `[B, 3]` (the Gaussian head acts
-    /// with its mean).
+    /// with its mean; an ensemble with the mean of its members' actions).
     pub fn act(&self, obs: &Obs) -> Result<Tensor, NetError> {
         obs.check(self.k(), self.l())?;
         Ok(tch::no_grad(|| {
             let f = self.norm.apply(obs);
-            let z = self.encoder.net.forward(&f);
-            self.actor.net.act(&f.state(&z, &self.meta.net.pose_scales_m))
+            let actions = self.members.iter().map(|(encoder, actor)| {
+                let z = encoder.net.forward(&f);
+                actor.net.act(&f.state(&z, &self.meta.net.pose_scales_m))
+            });
+            let n = self.members.len() as f64;
+            let sum = actions.reduce(|a, b| a + b).unwrap_or_else(|| obs.pose.zeros_like());
+            if n > 1.0 { sum / n } else { sum }
         }))
     }
 

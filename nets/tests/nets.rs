@@ -432,3 +432,57 @@ fn metadata_claiming_bigger_networks_than_the_file_holds_is_refused_before_build
     assert!(text.contains("big.safetensors") && text.contains("at least"), "{text}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn an_ensemble_acts_with_the_mean_of_its_members_and_refuses_unlike_members() {
+    tch::manual_seed(8);
+    let cfg = NetConfig::tiny(3, 20);
+    let dirs: Vec<_> = (0..3).map(|i| temp_dir(&format!("ensemble-{i}"))).collect();
+    let members: Vec<_> = dirs.iter().map(|d| save_policy(d, &cfg, PolicyHead::Deterministic).0).collect();
+    let cks: Vec<Checkpoint> = members.iter().map(|p| Checkpoint::read(p).unwrap()).collect();
+    let out = dirs[0].join("ensemble.safetensors");
+    let meta = checkpoint::save_ensemble(&out, &cks).unwrap();
+    assert_eq!(
+        meta.parts,
+        ["encoder", "actor", "member1.encoder", "member1.actor", "member2.encoder", "member2.actor"]
+    );
+    let ens = Policy::load(&out, Device::Cpu).unwrap();
+    assert_eq!(ens.members(), 3);
+    let o = obs(7, 3, 20);
+    let singles: Vec<Tensor> = members.iter().map(|p| Policy::load(p, Device::Cpu).unwrap().act(&o).unwrap()).collect();
+    assert!(!singles[0].allclose(&singles[1], 1e-3, 1e-3, false), "members with other weights act alike");
+    let mean = (&singles[0] + &singles[1] + &singles[2]) / 3.0;
+    assert!(ens.act(&o).unwrap().allclose(&mean, 1e-5, 1e-6, false), "not the mean of the members");
+    // A one-member policy acts exactly as before (no averaging arithmetic).
+    let one = Policy::load(&members[0], Device::Cpu).unwrap();
+    assert_eq!(one.members(), 1);
+    assert!(one.act(&o).unwrap().equal(&singles[0]));
+
+    // Unlike members are refused, named.
+    let mut wide = cfg.clone();
+    wide.d_model = 32;
+    let other = temp_dir("ensemble-wide");
+    let (wide_path, _, _) = save_policy(&other, &wide, PolicyHead::Deterministic);
+    let e = checkpoint::save_ensemble(
+        &out,
+        &[Checkpoint::read(&members[0]).unwrap(), Checkpoint::read(&wide_path).unwrap()],
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("architecture") && e.contains("ensemble-wide"), "{e}");
+    assert!(checkpoint::save_ensemble(&out, &[]).unwrap_err().to_string().contains("at least one member"));
+
+    // Metadata that lists a member whose tensors are not in the file is refused.
+    let ck = Checkpoint::read(&members[0]).unwrap();
+    let mut meta = ck.meta.clone();
+    meta.parts.push("member1.actor".into());
+    let enc = Part::build(Device::Cpu, |p| Encoder::new(p, &cfg)).unwrap();
+    let actor = Part::build(Device::Cpu, |p| Ok(Actor::new(p, &cfg, PolicyHead::Deterministic))).unwrap();
+    let liar = other.join("liar.safetensors");
+    checkpoint::save(&liar, &meta, &[("encoder", &enc.vs), ("actor", &actor.vs)]).unwrap();
+    let e = Policy::load(&liar, Device::Cpu).unwrap_err().to_string();
+    assert!(e.contains("ensemble member 1"), "{e}");
+    for d in dirs.iter().chain([&other]) {
+        std::fs::remove_dir_all(d).ok();
+    }
+}

@@ -34,6 +34,20 @@ enum Cmd {
     /// Choose one of several checkpoints (a run's per-epoch snapshots, several seeds) on
     /// validation episodes (`seg-policy select`); certify the choice with `eval`.
     Select(seg_policy::cli::SelectArgs),
+    /// Combine the policies of several checkpoints trained on the same data set (other
+    /// seeds) into one that acts with the mean of their actions; evaluate it with `eval`.
+    Ensemble(EnsembleArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct EnsembleArgs {
+    /// Output folder: the ensemble's `checkpoint.safetensors` (and `.json`) go there.
+    #[arg(long)]
+    out: PathBuf,
+    /// The members: checkpoint files or training run folders (their
+    /// `checkpoint.safetensors`), at least two.
+    #[arg(required = true, num_args = 2..)]
+    members: Vec<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -104,6 +118,7 @@ fn main() -> anyhow::Result<()> {
         Cmd::Fit(a) => run_fit(a),
         Cmd::Eval(a) => seg_policy::cli::run_eval(&a).map(|_| ()),
         Cmd::Select(a) => seg_policy::cli::run_select(&a).map(|_| ()),
+        Cmd::Ensemble(a) => run_ensemble(&a),
         Cmd::Dataset(a) => {
             print!("{}", seg_train::dataset::run_cli(&a)?);
             Ok(())
@@ -123,6 +138,27 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+fn run_ensemble(a: &EnsembleArgs) -> anyhow::Result<()> {
+    let members = a
+        .members
+        .iter()
+        .map(|p| {
+            let file = seg_policy::resolve_checkpoint(p)?;
+            seg_nets::Checkpoint::read(&file).with_context(|| format!("reading the member {}", file.display()))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let out = a.out.join(seg_policy::driver::CHECKPOINT_FILE);
+    let meta = seg_nets::checkpoint::save_ensemble(&out, &members).context("seg-train ensemble")?;
+    tracing::info!(
+        "wrote {} ({} members of {}, {} steps in all)",
+        out.display(),
+        members.len(),
+        meta.algorithm,
+        meta.steps
+    );
+    Ok(())
 }
 
 fn run_fit(a: FitArgs) -> anyhow::Result<()> {

@@ -85,6 +85,21 @@ fn fit_cql_300_steps_on_a_synthetic_data_set() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The two policies (one data set, one normaliser) as an ensemble.
+    let ens = dir.join("ensemble");
+    let o = seg_train()
+        .args(["ensemble", "--out", ens.to_str().unwrap(), out.to_str().unwrap(), dir.join("td3").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let p = seg_nets::Policy::load(&ens.join("checkpoint.safetensors"), tch::Device::Cpu).unwrap();
+    assert_eq!((p.members(), p.meta.algorithm.as_str(), p.meta.steps), (2, "cql", 320));
+    let o = seg_train()
+        .args(["ensemble", "--out", ens.to_str().unwrap(), out.to_str().unwrap(), dir.join("nope").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nope"), "{}", String::from_utf8_lossy(&o.stderr));
     std::fs::remove_dir_all(&dir).ok();
 }
 
