@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Re-trains the committed checkpoints from scratch into runs/models/ (the same commands
 # that made models/best and models/paper/cql; see models/README.md). After
-# scripts/setup.sh. About 32 min on a 2-core machine (best: the main job, 13 min, and
-# its certification, 1 min; paper: the paper preset's CQL chosen for generalisation,
-# 16 min, and its certification, 1 min).
+# scripts/setup.sh. About 57 min on a 2-core machine (best: the main job, 13 min, four
+# more seeds of its CQL, 6 min each, the ensemble of the five and its certification,
+# 2 min; paper: the paper preset's CQL chosen for generalisation, 16 min, and its
+# certification, 1 min).
 #
 #   models/reproduce.sh            # both
 #   models/reproduce.sh best       # one of: best, paper
@@ -30,9 +31,17 @@ print(max(["cql", "sac", "sac-n", "bc", "td3-bc"], key=val))
 PY
 )
   echo "[reproduce] best mean validation TSR: $best"
-  rm -rf "$OUT/best" && mkdir -p "$OUT/best"
-  cp "$OUT/main/train/$best/selected/"* "$OUT/best/"
-  cp "$OUT/main/train/$best/"{config.toml,metrics.csv,curves.png,summary.json} "$OUT/best/"
+  rm -rf "$OUT/best" && mkdir -p "$OUT/best/member0"
+  cp "$OUT/main/train/$best/selected/"* "$OUT/best/member0/"
+  cp "$OUT/main/train/$best/"{config.toml,metrics.csv,curves.png,summary.json} "$OUT/best/member0/"
+  # Four more seeds of the same CQL (the preset, CQL only, `seed=N` in train.sets),
+  # each chosen on validation episodes as the main job's; no choice among the seeds.
+  members=("$OUT/best/member0")
+  for seed in 1 2 3 4; do
+    "$BIN/seg-study" --quick --config "study/configs/seed$seed.toml" --out "$OUT/seed$seed"
+    members+=("$OUT/seed$seed/train/cql/selected")
+  done
+  "$BIN/seg-train" ensemble --out "$OUT/best" "${members[@]}"
   "$BIN/seg-train" eval --ckpt "$OUT/best" --out "$OUT/best/eval"
 fi
 if [ "$which" = all ] || [ "$which" = paper ]; then
