@@ -2,10 +2,11 @@
 //! it: `expect_shape`, `Policy::from_checkpoint` and one action on a zero observation).
 //! The reader takes a path, so each input goes to a scratch file.
 //!
-//! Seeds: tiny checkpoints written by `seg_nets::checkpoint::save` (K = 2, L = 8, both
-//! policy heads), and a small safetensors file with the real checkpoint's metadata
-//! (`models/best/checkpoint.json`, the same JSON as in `checkpoint.safetensors`' header)
-//! and one tensor; the 2.4 MB real file itself would make every input a 2.4 MB copy.
+//! Seeds: tiny checkpoints written by `seg_nets::checkpoint::save` (K = 2, L = 8, the
+//! three policy heads), a tiny two-member ensemble (`save_ensemble`), and a small
+//! safetensors file with the real checkpoint's metadata (`models/best/checkpoint.json`,
+//! the same JSON as in `checkpoint.safetensors`' header) and one tensor; the 4.9 MB real
+//! file itself would make every input a 4.9 MB copy.
 //!
 //! Structure-aware mutation: a quarter of the mutants mutate the bytes; the others
 //! parse the safetensors layout (8-byte header length, JSON header, data) and mutate
@@ -57,6 +58,24 @@ fn tiny(head: PolicyHead, pose_scales: Vec<f64>) -> Result<Vec<u8>, String> {
     Ok(bytes)
 }
 
+/// A tiny ensemble checkpoint's bytes: two tiny members (`seg_nets::checkpoint::save_ensemble`).
+fn tiny_ensemble() -> Result<Vec<u8>, String> {
+    let e = |e: seg_nets::NetError| e.to_string();
+    let mut members = Vec::new();
+    for k in 0..2 {
+        let p = scratch_path(&format!("ensemble-member-{k}.safetensors"))?;
+        std::fs::write(&p, tiny(PolicyHead::Deterministic, Vec::new())?).map_err(|e| e.to_string())?;
+        members.push(Checkpoint::read(&p).map_err(e)?);
+        let _ = std::fs::remove_file(&p);
+    }
+    let path = scratch_path("ensemble-seed.safetensors")?;
+    seg_nets::checkpoint::save_ensemble(&path, &members).map_err(e)?;
+    let bytes = std::fs::read(&path).map_err(|e| e.to_string())?;
+    let _ = std::fs::remove_file(&path);
+    let _ = std::fs::remove_file(seg_nets::checkpoint::json_path(&path));
+    Ok(bytes)
+}
+
 /// A safetensors file with the real checkpoint's metadata and one 2x2 tensor.
 fn real_meta(env: &Env) -> Result<Vec<u8>, String> {
     let json = env.read_text("models/best/checkpoint.json")?;
@@ -76,7 +95,13 @@ fn real_meta(env: &Env) -> Result<Vec<u8>, String> {
 fn seeds(env: &Env) -> Result<Vec<Vec<u8>>, String> {
     // One libtorch thread: the networks are tiny, and the machine may be shared.
     tch::set_num_threads(1);
-    Ok(vec![tiny(PolicyHead::Deterministic, Vec::new())?, tiny(PolicyHead::Gaussian, vec![1.0])?, real_meta(env)?])
+    Ok(vec![
+        tiny(PolicyHead::Deterministic, Vec::new())?,
+        tiny(PolicyHead::Gaussian, vec![1.0])?,
+        tiny(PolicyHead::Categorical, Vec::new())?,
+        tiny_ensemble()?,
+        real_meta(env)?,
+    ])
 }
 
 fn dict(env: &Env) -> Vec<Vec<u8>> {
@@ -102,11 +127,15 @@ fn dict(env: &Env) -> Vec<Vec<u8>> {
         "seg-checkpoint/1",
         "deterministic",
         "gaussian",
+        "categorical",
         "nearest",
         "encoder",
         "actor",
         "critic",
         "target_encoder",
+        "member1.encoder",
+        "member1.actor",
+        "member2.actor",
     ] {
         d.push(w.as_bytes().to_vec());
     }
