@@ -8,17 +8,18 @@ use seg_world::env::{Env, EnvConfig};
 use seg_world::scenario::{Scenario, TaskType};
 use seg_world::{Lot, LotConfig, Obb, Pose2, SimError, VehicleParams, World, wrap_angle};
 
-/// A small deterministic generator (splitmix64) for jitter, so fixtures need no RNG crate.
+/// A small deterministic generator (splitmix64) for jitter, so fixtures need no RNG crate:
+/// the state steps by the golden-ratio constant, each output is the project's one
+/// `SplitMix64` finaliser ([`seg_world::seeds::mix64`]) of the state before the step.
 #[derive(Clone, Debug)]
 pub struct SplitMix(pub u64);
 
 impl SplitMix {
+    /// The next 64 bits.
     pub fn next_u64(&mut self) -> u64 {
+        let out = seg_world::seeds::mix64(self.0);
         self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
+        out
     }
 
     /// Uniform in `[lo, hi)`.
@@ -186,4 +187,19 @@ pub fn check_path(
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::SplitMix;
+
+    /// The first outputs of splitmix64 seeded with 0 (its reference values), the same
+    /// as before the generator used the shared finaliser.
+    #[test]
+    fn splitmix_gives_the_reference_sequence() {
+        let mut r = SplitMix(0);
+        assert_eq!(r.next_u64(), 0xE220_A839_7B1D_CDAF);
+        assert_eq!(r.next_u64(), 0x6E78_9E6A_A1B9_65F4);
+        assert_eq!(r.0, 0x9E37_79B9_7F4A_7C15u64.wrapping_mul(2));
+    }
 }
