@@ -47,6 +47,24 @@ pub struct CollectSettings {
     /// out-of-distribution split.
     #[serde(default = "paper_slots")]
     pub slots: Vec<u8>,
+    /// Further collections through the same graph, each its own recording, all of them
+    /// built into the one data set (`[[collect.extra]]`; none in the presets).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub extra: Vec<ExtraCollect>,
+}
+
+/// A further collection ([`CollectSettings::extra`]): some task types on some slots.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExtraCollect {
+    /// Task types of this collection.
+    pub types: Vec<TaskType>,
+    /// Target slots (never S11 or S12).
+    pub slots: Vec<u8>,
+    /// Episodes per (task type, slot) cell.
+    pub episodes_per_cell: u32,
+    /// Base seed (another than the main collection's, or its episodes repeat).
+    pub seed: u64,
 }
 
 /// The paper's collection slots.
@@ -298,7 +316,7 @@ impl ReproduceConfig {
     /// slot) cell.
     pub fn paper() -> Self {
         Self {
-            collect: CollectSettings { episodes_per_cell: 50, seed: 1, slots: paper_slots() },
+            collect: CollectSettings { episodes_per_cell: 50, seed: 1, slots: paper_slots(), extra: Vec::new() },
             dataset: DatasetSettings { sets: strings(DATASET_ADAPTATIONS) },
             train: TrainSettings {
                 algos: vec![Algo::Cql, Algo::Sac, Algo::SacN, Algo::Bc, Algo::Td3Bc],
@@ -334,7 +352,7 @@ impl ReproduceConfig {
     /// libtorch on both cores.
     pub fn quick() -> Self {
         let mut c = Self::paper();
-        c.collect = CollectSettings { episodes_per_cell: 10, seed: 7, slots: wide_slots() };
+        c.collect = CollectSettings { episodes_per_cell: 10, seed: 7, slots: wide_slots(), extra: Vec::new() };
         c.train.epochs_bc = 16;
         c.train.epochs_rl = 10;
         c.train.baseline_steps = 2000;
@@ -437,6 +455,20 @@ fn binary(name: &str) -> anyhow::Result<PathBuf> {
     Ok(seg_common::bins::sibling_binary(name)?)
 }
 
+/// The collections of `c`, each with its folder: the main one (`collect`, every task
+/// type) and `collect-extra1`, `collect-extra2`, ... for [`CollectSettings::extra`].
+fn collections(c: &CollectSettings) -> Vec<(String, ExtraCollect)> {
+    let main = ExtraCollect {
+        types: TaskType::ALL.to_vec(),
+        slots: c.slots.clone(),
+        episodes_per_cell: c.episodes_per_cell,
+        seed: c.seed,
+    };
+    std::iter::once(("collect".to_string(), main))
+        .chain(c.extra.iter().enumerate().map(|(k, e)| (format!("collect-extra{}", k + 1), e.clone())))
+        .collect()
+}
+
 /// `launch/<name>` of the working directory, else of the source tree.
 fn graph_file(name: &str) -> PathBuf {
     let local = Path::new("launch").join(name);
@@ -466,6 +498,12 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         anyhow::bail!("train.method_sets: `{m}` is not one of the study's methods ({})", names.join(", "));
     }
     seg_policy::eval::refuse_held_out_slots(&cfg.collect.slots, "collect.slots: slot")?;
+    for (k, e) in cfg.collect.extra.iter().enumerate() {
+        let what = format!("collect.extra[{k}]");
+        anyhow::ensure!(!e.types.is_empty() && !e.slots.is_empty(), "{what}: types and slots must not be empty");
+        anyhow::ensure!(e.seed != cfg.collect.seed, "{what}: seed {} is the main collection's", e.seed);
+        seg_policy::eval::refuse_held_out_slots(&e.slots, &format!("{what}.slots: slot"))?;
+    }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let l = Layout { out: out.to_path_buf() };
     let settings = toml::to_string(cfg).context("serialising the settings")?;
@@ -492,29 +530,36 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
             .with_context(|| format!("writing {}", timings_path.display()))
     };
 
-    // 1. collect.
-    if l.dataset().is_file() {
-        eprintln!("==> collect: skipped ({} exists)", l.dataset().display());
-    } else if l.p("collect/DONE").is_file() {
-        eprintln!("==> collect: done before");
-    } else {
-        let t = stage("collect (seg-launch launch/collect.toml)");
+    // 1. collect: the main collection into collect/, each extra one into collect-extraN/.
+    let collections = collections(&cfg.collect);
+    for (dir, c) in &collections {
+        let stage_name = if dir == "collect" { "collect".to_string() } else { format!("collect ({dir})") };
+        if l.dataset().is_file() {
+            eprintln!("==> {stage_name}: skipped ({} exists)", l.dataset().display());
+            continue;
+        }
+        if l.p(dir).join("DONE").is_file() {
+            eprintln!("==> {stage_name}: done before");
+            continue;
+        }
+        let t = stage(&format!("{stage_name} (seg-launch launch/collect.toml)"));
         // An interrupted collection left a partial recording: start it over.
-        if l.p("collect").exists() {
-            std::fs::remove_dir_all(l.p("collect"))
-                .with_context(|| format!("removing {}", l.p("collect").display()))?;
+        if l.p(dir).exists() {
+            std::fs::remove_dir_all(l.p(dir)).with_context(|| format!("removing {}", l.p(dir).display()))?;
         }
         // The graph's output (every node's log lines) goes to a file; the nodes' own logs
-        // are in collect/logs.
-        let log_path = l.p("collect-launch.log");
+        // are in DIR/logs.
+        let log_path = l.p(&format!("{dir}-launch.log"));
         let log = std::fs::File::create(&log_path).with_context(|| format!("creating {}", log_path.display()))?;
+        let types: Vec<&str> = c.types.iter().map(|t| t.as_str()).collect();
         let status = std::process::Command::new(binary("seg-launch")?)
             .arg(graph_file("collect.toml"))
-            .args(["--set", &format!("sim.episodes_per_cell={}", cfg.collect.episodes_per_cell)])
-            .args(["--set", &format!("sim.seed={}", cfg.collect.seed)])
-            .args(["--set", &format!("sim.slots={:?}", cfg.collect.slots)])
+            .args(["--set", &format!("sim.episodes_per_cell={}", c.episodes_per_cell)])
+            .args(["--set", &format!("sim.seed={}", c.seed)])
+            .args(["--set", &format!("sim.slots={:?}", c.slots)])
+            .args(["--set", &format!("sim.task_types={types:?}")])
             .arg("--run-dir")
-            .arg(l.p("collect"))
+            .arg(l.p(dir))
             .stdout(log.try_clone()?)
             .stderr(log)
             .status()
@@ -527,11 +572,11 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
             status.success(),
             "collection failed ({status}); the graph's output is in {}, the nodes' logs in {}",
             log_path.display(),
-            l.p("collect/logs").display()
+            l.p(dir).join("logs").display()
         );
-        std::fs::write(l.p("collect/DONE"), "")?;
-        record("collect".into(), t.elapsed().as_secs_f64())?;
-        done("collect", t);
+        std::fs::write(l.p(dir).join("DONE"), "")?;
+        record(stage_name.clone(), t.elapsed().as_secs_f64())?;
+        done(&stage_name, t);
     }
 
     // 2. dataset.
@@ -540,7 +585,8 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
     } else {
         let t = stage("dataset");
         let dcfg = seg_train::dataset::DatasetConfig::load(None, &cfg.dataset.sets)?;
-        let built = seg_train::dataset::build(&[l.mcap()], &dcfg, &seg_train::dataset::BuildOptions::default())?;
+        let mcaps: Vec<PathBuf> = collections.iter().map(|(dir, _)| l.p(dir).join("collect.mcap")).collect();
+        let built = seg_train::dataset::build(&mcaps, &dcfg, &seg_train::dataset::BuildOptions::default())?;
         // (written to a temporary file and renamed: an interrupted write leaves no data set)
         seg_train::dataset::write(&l.dataset(), &built)?;
         record("dataset".into(), t.elapsed().as_secs_f64())?;
@@ -1130,6 +1176,18 @@ pub fn write_report(l: &Layout, cfg: &ReproduceConfig, timings: &[(String, f64)]
         cfg.train.algos.iter().map(|a| a.name()).collect::<Vec<_>>().join(", "),
         cfg.eval.episodes_per_cell
     );
+    for (dir, e) in collections(&cfg.collect).iter().skip(1) {
+        let types: Vec<&str> = e.types.iter().map(|t| t.as_str()).collect();
+        let _ = writeln!(
+            s,
+            "Further collection `{dir}` in the same data set: {} episodes per (type, slot) cell of types {} on {} \
+             (seed {}).\n",
+            e.episodes_per_cell,
+            types.join(", "),
+            slot_list(&e.slots),
+            e.seed
+        );
+    }
     // The main job's aim (issue 14): the first method parks >= 90 % in every cell.
     let first = cfg.train.algos[0].name();
     let cells: Vec<(&str, TaskType, f64)> = tables
@@ -1306,6 +1364,39 @@ mod tests {
     use super::*;
 
     #[test]
+    fn extra_collections_are_their_own_recordings_and_refused_when_unsafe() {
+        let quick = ReproduceConfig::quick();
+        // The presets have none, and write no key for them (a resumed run compares the
+        // stored settings as text).
+        assert!(quick.collect.extra.is_empty() && ReproduceConfig::paper().collect.extra.is_empty());
+        assert!(!toml::to_string(&quick).unwrap().contains("extra"));
+        assert_eq!(collections(&quick.collect).len(), 1);
+        let text = "[[collect.extra]]\ntypes = [\"iii\"]\nslots = [15, 16]\nepisodes_per_cell = 20\nseed = 8\n";
+        let c = ReproduceConfig::with_overrides(&quick, "x.toml", text).unwrap();
+        let all = collections(&c.collect);
+        assert_eq!(all.len(), 2);
+        assert_eq!(all[0].0, "collect");
+        assert_eq!((all[0].1.types.len(), all[0].1.seed, all[0].1.slots.len()), (3, 7, 30));
+        assert_eq!(all[1].0, "collect-extra1");
+        assert_eq!(
+            all[1].1,
+            ExtraCollect { types: vec![TaskType::Iii], slots: vec![15, 16], episodes_per_cell: 20, seed: 8 }
+        );
+        assert!(toml::to_string(&c).unwrap().contains("[[collect.extra]]"));
+        let dir = std::env::temp_dir().join(format!("seg-study-extra-{}", std::process::id()));
+        for (bad, says) in [
+            (text.replace("[15, 16]", "[15, 11]"), "collect.extra[0].slots"),
+            (text.replace("seed = 8", "seed = 7"), "the main collection's"),
+            (text.replace("[\"iii\"]", "[]"), "must not be empty"),
+        ] {
+            let c = ReproduceConfig::with_overrides(&quick, "x.toml", &bad).unwrap();
+            let e = run_with(&c, &dir).unwrap_err();
+            assert!(format!("{e:#}").contains(says), "{e:#}");
+        }
+        assert!(!dir.exists(), "refused before anything was written");
+    }
+
+    #[test]
     fn config_file_overrides_the_preset_key_by_key() {
         let c = ReproduceConfig::with_overrides(&ReproduceConfig::quick(), "x.toml", "[eval]\nepisodes_per_cell = 7\n")
             .unwrap();
@@ -1415,7 +1506,7 @@ mod tests {
         seg_train::data::write(&out.join("dataset.safetensors"), &meta, &arrays).unwrap();
         let small = ["net.d_model=16", "net.scan_hidden=16", "net.heads=2", "net.actor_hidden=[32, 32]"];
         let cfg = ReproduceConfig {
-            collect: CollectSettings { episodes_per_cell: 1, seed: 1, slots: paper_slots() },
+            collect: CollectSettings { episodes_per_cell: 1, seed: 1, slots: paper_slots(), extra: Vec::new() },
             dataset: DatasetSettings::default(),
             train: TrainSettings {
                 algos: vec![Algo::Cql, Algo::Bc],
@@ -1482,7 +1573,7 @@ mod tests {
         let (meta, arrays) = seg_train::synthetic::generate(&seg_train::synthetic::SynthConfig::default());
         seg_train::data::write(&out.join("dataset.safetensors"), &meta, &arrays).unwrap();
         let cfg = ReproduceConfig {
-            collect: CollectSettings { episodes_per_cell: 1, seed: 1, slots: paper_slots() },
+            collect: CollectSettings { episodes_per_cell: 1, seed: 1, slots: paper_slots(), extra: Vec::new() },
             dataset: DatasetSettings::default(),
             train: TrainSettings {
                 algos: vec![Algo::Cql, Algo::Bc],
