@@ -6,8 +6,10 @@
 //! - [`color`]: the speed colour ramp of the PNGs and the viewer.
 //! - [`bins`]: where the workspace's other binaries are (beside the running one).
 //! - [`params`]: params files and `--set key=value` overrides into serde structs.
+//! - [`snapshot`]: snapshot tests of rendered text (tables, reports) against committed files.
 
 pub mod bins;
 pub mod color;
 pub mod logging;
 pub mod params;
+pub mod snapshot;

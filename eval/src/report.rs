@@ -39,7 +39,7 @@ impl Table {
         let _ = writeln!(s, "Target slots {{{}}}\n", self.split.replace(',', ", "));
         let _ = writeln!(
             s,
-            "| Method | Task type | Episodes | TSR (%) [95 % CI] | TFR (%) | CR (%) [95 % CI] | TR (%) | APE (m) | AOE (deg) | APT (s) | strict TSR (%) |"
+            "| Method | Task type | Episodes | TSR (%) [95 % CI] | TFR (%) [95 % CI] | CR (%) [95 % CI] | TR (%) [95 % CI] | APE (m) | AOE (deg) | APT (s) | strict TSR (%) |"
         );
         let _ = writeln!(s, "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
         for r in &self.rows {
@@ -167,13 +167,20 @@ mod tests {
 
     #[test]
     fn markdown_and_csv_show_percent_and_fractions() {
-        let t = Table { split: "15,16".into(), rows: vec![row()] };
-        let md = t.to_markdown();
-        assert!(
-            md.contains("| expert | ii | 4 | 75.00 [30.1, 95.4] | 25.00 [4.6, 69.9] | 0.00 [0.0, 49.0] | 0.00 [0.0, 49.0] | 0.500 | 3.250 | 30.000 | 50.00 |"),
-            "{md}"
-        );
-        let csv = t.to_csv();
-        assert!(csv.lines().nth(1).unwrap().starts_with("\"15,16\",expert,ii,4,0.750000,0.250000"), "{csv}");
+        // A second row with no parked episode: its error columns are "-" (Markdown) and
+        // empty (CSV).
+        let mut none = row();
+        none.task_type = TaskType::Iii;
+        none.metrics.tsr = 0.0;
+        none.metrics.cr = 1.0;
+        none.metrics.tfr = 0.0;
+        none.metrics.strict_tsr = 0.0;
+        none.metrics.tsr_ci95 = seg_world::wilson95(0, 4);
+        none.metrics.cr_ci95 = seg_world::wilson95(4, 4);
+        none.metrics.tfr_ci95 = seg_world::wilson95(0, 4);
+        (none.metrics.ape_m, none.metrics.aoe_deg, none.metrics.apt_s) = (None, None, None);
+        let t = Table { split: "15,16".into(), rows: vec![row(), none] };
+        seg_common::snapshot::assert_snapshot(env!("CARGO_MANIFEST_DIR"), "table.md", &t.to_markdown());
+        seg_common::snapshot::assert_snapshot(env!("CARGO_MANIFEST_DIR"), "table.csv", &t.to_csv());
     }
 }

@@ -694,6 +694,39 @@ pub fn compare_runs(a: &[EvalEpisode], b: &[EvalEpisode]) -> anyhow::Result<()> 
 mod tests {
     use super::*;
 
+    /// An episode of `(type, slot)` that ended `outcome`, `with` what (collisions), at
+    /// `d` m from the target.
+    fn ended(t: &str, slot: u8, index: u32, outcome: &str, with: &serde_json::Value, d: f64) -> EvalEpisode {
+        let collision = (outcome == "collision")
+            .then(|| serde_json::json!({"agent": "Ego", "with": with, "substep": 3, "time_s": 20.0}));
+        serde_json::from_value(serde_json::json!({
+            "task_type": t, "slot": slot, "index": index, "seed": 1000 + u64::from(index), "ticks": 200,
+            "result": {
+                "seed": 1000 + u64::from(index), "task_type": t, "ev_slot": slot, "outcome": outcome,
+                "collision": collision, "position_error_m": d, "yaw_error_deg": 1.0, "lateral_error_m": 0.1,
+                "longitudinal_error_m": 0.1, "strict_success": outcome == "success", "duration_s": 20.0
+            },
+            "ev_actions": []
+        }))
+        .unwrap()
+    }
+
+    #[test]
+    fn breakdown_counts_outcomes_and_what_was_hit_per_cell() {
+        use serde_json::json;
+        let eps = vec![
+            ended("iii", 16, 0, "success", &json!(null), 0.2),
+            ended("iii", 16, 1, "collision", &json!("Wall"), 2.5),
+            ended("iii", 16, 2, "collision", &json!({"Vehicle": "Ov"}), 9.1),
+            ended("iii", 16, 3, "collision", &json!("Wall"), 1.5),
+            ended("iii", 16, 4, "timeout", &json!(null), 30.0),
+            ended("i", 15, 0, "success", &json!(null), 0.3),
+            ended("i", 15, 1, "collision", &json!({"ParkedCar": {"slot": 14}}), 3.0),
+            ended("i", 15, 2, "target_failure", &json!(null), 1.2),
+        ];
+        seg_common::snapshot::assert_snapshot(env!("CARGO_MANIFEST_DIR"), "breakdown.md", &breakdown(&eps));
+    }
+
     /// `launch/collect.toml`'s sim base seed.
     fn collect_seed() -> u64 {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/collect.toml");

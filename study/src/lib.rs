@@ -1448,6 +1448,44 @@ mod tests {
     }
 
     #[test]
+    fn comparison_tables_put_the_papers_numbers_beside_ours_in_its_order() {
+        use seg_eval::report::TableRow;
+        let row = |method: &str, t: TaskType, parked: u32| {
+            let n = 8;
+            let crashed = n - parked;
+            TableRow {
+                method: method.into(),
+                task_type: t,
+                metrics: seg_world::MetricsRow {
+                    episodes: n as usize,
+                    tsr: f64::from(parked) / f64::from(n),
+                    tfr: 0.0,
+                    cr: f64::from(crashed) / f64::from(n),
+                    tr: 0.0,
+                    ape_m: (parked > 0).then_some(0.25),
+                    aoe_deg: (parked > 0).then_some(1.5),
+                    apt_s: (parked > 0).then_some(24.0),
+                    strict_tsr: f64::from(parked) / f64::from(n),
+                    tsr_ci95: seg_world::wilson95(parked as usize, n as usize),
+                    tfr_ci95: seg_world::wilson95(0, n as usize),
+                    cr_ci95: seg_world::wilson95(crashed as usize, n as usize),
+                    tr_ci95: seg_world::wilson95(0, n as usize),
+                },
+            }
+        };
+        // Methods out of the paper's order, and the expert, which the paper has no row for.
+        let id = Table {
+            split: "15,16".into(),
+            rows: vec![row("cql", TaskType::I, 8), row("cql", TaskType::Iii, 6), row("bc", TaskType::Ii, 0)],
+        };
+        let ood = Table { split: "11,12".into(), rows: vec![row("sac-n", TaskType::Ii, 4)] };
+        let expert = Table { split: "15,16".into(), rows: vec![row("expert", TaskType::I, 8)] };
+        let tables = [id, ood, expert];
+        let text = format!("{}\n{}", comparison_markdown("15,16", &tables), comparison_markdown("11,12", &tables));
+        seg_common::snapshot::assert_snapshot(env!("CARGO_MANIFEST_DIR"), "comparison.md", &text);
+    }
+
+    #[test]
     fn paper_numbers_are_looked_up_by_split_method_and_type() {
         assert_eq!(paper_row("15,16", "cql", TaskType::Ii).unwrap()[0], 91.67);
         assert_eq!(paper_row("11,12", "cql", TaskType::I).unwrap()[2], 8.33);
