@@ -285,6 +285,18 @@ pub struct SamplingConfig {
     /// of every slot they are a few per cent, and a policy trained on them drives the
     /// one-sweep entry of the other slots into S16 (docs/findings, 2026-12-22).
     pub cusp_episode_weight: f64,
+    /// The stops far from the target (a standstill run that begins more than
+    /// [`Self::hold_far_m`] from it, after the car has moved in its episode: the type
+    /// iii wait at the hold pose) weigh this many times as much, their run and the
+    /// [`Self::hold_lead_ticks`] transitions before it (the braking). 1: off. Measured
+    /// (docs/findings, row 75): on the main job's data most such stops are the expert
+    /// standing to plan afresh after the noise, not waits for the OV, and x5 on them
+    /// teaches stopping without teaching the wait.
+    pub hold_weight: f64,
+    /// How far from the target a stop must begin to count as a hold, metres.
+    pub hold_far_m: f64,
+    /// Transitions before a hold's standstill run that [`Self::hold_weight`] also raises.
+    pub hold_lead_ticks: usize,
 }
 
 impl Default for SamplingConfig {
@@ -296,6 +308,9 @@ impl Default for SamplingConfig {
             near_target_m: 0.0,
             near_target_weight: 1.0,
             cusp_episode_weight: 1.0,
+            hold_weight: 1.0,
+            hold_far_m: 8.0,
+            hold_lead_ticks: 20,
         }
     }
 }
@@ -423,6 +438,13 @@ impl TrainConfig {
         let cusp = self.sampling.cusp_episode_weight;
         if !(cusp.is_finite() && cusp > 0.0) {
             return bad(format!("sampling.cusp_episode_weight = {cusp} must be finite and > 0"));
+        }
+        let hold = self.sampling.hold_weight;
+        if !(hold.is_finite() && hold > 0.0) {
+            return bad(format!("sampling.hold_weight = {hold} must be finite and > 0"));
+        }
+        if !(self.sampling.hold_far_m.is_finite() && self.sampling.hold_far_m >= 0.0) {
+            return bad(format!("sampling.hold_far_m = {} must be >= 0", self.sampling.hold_far_m));
         }
         if !(0.0..1.0).contains(&self.bc.ema) {
             return bad(format!("bc.ema = {} must be in [0, 1)", self.bc.ema));

@@ -590,7 +590,8 @@ impl Dataset {
     pub fn sampler(&self, cfg: &SamplingConfig) -> Result<Sampler, DataError> {
         let near = cfg.near_target_m > 0.0 && cfg.near_target_weight != 1.0;
         let cusp = cfg.cusp_episode_weight != 1.0;
-        if cfg.still_run_cap_ticks == 0 && cfg.setoff_share <= 0.0 && !near && !cusp {
+        let hold = cfg.hold_weight != 1.0;
+        if cfg.still_run_cap_ticks == 0 && cfg.setoff_share <= 0.0 && !near && !cusp && !hold {
             return Ok(Sampler::uniform());
         }
         let v = Vec::<f32>::try_from(self.motion.select(1, 0).to_device(Device::Cpu))
@@ -621,6 +622,20 @@ impl Dataset {
                 "sampling: {n_ep} episodes ({:.1} % of the transitions) switch gear, weighted x{}",
                 100.0 * n_tr as f64 / w.len().max(1) as f64,
                 cfg.cusp_episode_weight
+            );
+        }
+        if hold {
+            let pose = Vec::<f32>::try_from(self.pose.reshape([-1]).to_device(Device::Cpu))
+                .map_err(|e| fmt_err(&self.path, format!("reading poses: {e}")))?;
+            let h = HoldSpec { still, far_m: cfg.hold_far_m, lead_ticks: cfg.hold_lead_ticks, weight: cfg.hold_weight };
+            let (n_stops, n_tr) = weight_holds(&mut w, &v, &ep, &pose, &h);
+            tracing::info!(
+                "sampling: {n_stops} stops begin more than {} m from the target after the car moved \
+                 ({:.2} % of the transitions with their {} ticks before), weighted x{}",
+                cfg.hold_far_m,
+                100.0 * n_tr as f64 / w.len().max(1) as f64,
+                cfg.hold_lead_ticks,
+                cfg.hold_weight
             );
         }
         let n_still = v.iter().filter(|x| x.abs() < still).count();
@@ -746,6 +761,54 @@ pub fn weight_cusp_episodes(w: &mut [f64], episode: &[i64], gear: &[f32], weight
     (n_ep, n_tr)
 }
 
+/// What [`weight_holds`] counts as a hold, and its weight.
+#[derive(Clone, Copy, Debug)]
+pub struct HoldSpec {
+    /// Speed below which a state counts as standing, m/s.
+    pub still: f32,
+    /// A stop must begin farther than this from the target, metres.
+    pub far_m: f64,
+    /// Transitions before the standstill run that are weighted too.
+    pub lead_ticks: usize,
+    /// The factor.
+    pub weight: f64,
+}
+
+/// Multiplies by `h.weight` the weights of every hold (rows in episode order; `pose`
+/// rows `(dx, dy, dyaw)`, the target in the EV frame): a standstill run (`|v| <
+/// h.still`) that begins farther than `h.far_m` from the target after a moving state of
+/// its episode, together with the `h.lead_ticks` transitions of the episode before it.
+/// Returns `(holds, transitions)` weighted (see [`SamplingConfig::hold_weight`]).
+pub fn weight_holds(w: &mut [f64], speed: &[f32], episode: &[i64], pose: &[f32], h: &HoldSpec) -> (usize, usize) {
+    let far2 = h.far_m * h.far_m;
+    let (mut n_holds, mut n_tr) = (0, 0);
+    let (mut start, mut moved) = (0, false);
+    let mut i = 0;
+    while i < speed.len() {
+        if i == 0 || episode[i] != episode[i - 1] {
+            (start, moved) = (i, false);
+        }
+        if speed[i].abs() >= h.still {
+            moved = true;
+            i += 1;
+            continue;
+        }
+        let mut j = i;
+        while j < speed.len() && episode[j] == episode[i] && speed[j].abs() < h.still {
+            j += 1;
+        }
+        let (dx, dy) = (f64::from(pose[3 * i]), f64::from(pose[3 * i + 1]));
+        if moved && dx * dx + dy * dy > far2 {
+            let from = i.saturating_sub(h.lead_ticks).max(start);
+            w[from..j].iter_mut().for_each(|x| *x *= h.weight);
+            n_holds += 1;
+            n_tr += j - from;
+        }
+        i = j;
+    }
+    (n_holds, n_tr)
+}
+
 /// Draws transition indices: uniformly, or in proportion to per-transition weights.
 #[derive(Clone, Debug)]
 pub struct Sampler {
@@ -819,6 +882,30 @@ mod sampler_tests {
         assert!(w2.iter().all(|x| *x == 1.0));
         // cap 0: uniform.
         assert!(still_run_weights(&v, &ep, 0.05, 0).iter().all(|x| *x == 1.0));
+    }
+
+    #[test]
+    fn holds_far_from_the_target_after_moving_are_weighted_with_their_braking() {
+        // Episode 0: stands at its start (not a hold), drives, brakes, stops 10 m from the
+        // target (a hold), drives on, stops 1 m from it (the final stop, not a hold).
+        // Episode 1: drives and stops 10 m away at its first row (its own start index).
+        let speed = [0.0, 0.0, 2.0, 2.0, 1.0, 0.5, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 2.0, 0.0];
+        let episode = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 1];
+        let far = [10.0_f32, 0.0, 0.0];
+        let near = [1.0_f32, 0.0, 0.0];
+        let pose: Vec<f32> = (0..speed.len()).flat_map(|i| if i == 11 || i == 12 { near } else { far }).collect();
+        let mut w = vec![1.0; speed.len()];
+        let h = HoldSpec { still: 0.25, far_m: 8.0, lead_ticks: 2, weight: 5.0 };
+        assert_eq!(weight_holds(&mut w, &speed, &episode, &pose, &h), (2, 7));
+        // The hold at rows 6..9 with rows 4, 5 before it; episode 1's stop at row 14 with
+        // row 13 (the lead stops at the episode's first row).
+        let raised: Vec<usize> = (0..w.len()).filter(|&i| w[i] == 5.0).collect();
+        assert_eq!(raised, [4, 5, 6, 7, 8, 13, 14]);
+        // Nearer than far_m: nothing.
+        let mut w = vec![1.0; speed.len()];
+        let h = HoldSpec { far_m: 20.0, ..h };
+        assert_eq!(weight_holds(&mut w, &speed, &episode, &pose, &h), (0, 0));
+        assert!(w.iter().all(|x| *x == 1.0));
     }
 
     #[test]
