@@ -9,6 +9,7 @@
 //!
 //! Run: `cargo bench -p seg-expert --bench lqr`.
 
+use seg_common::bench::{self, Summary};
 use seg_expert::driver::{DriverInput, DriverStatus, ExpertConfig, ExpertDriver, OtherVehicle, Priority};
 use seg_expert::lqr::{HorizonPoint, LqrWeights, TrackingModel, solve_finite_horizon};
 use seg_expert::{PathBuilder, TrackPhase, Tracker, TrackerConfig};
@@ -19,16 +20,12 @@ use std::hint::black_box;
 use std::sync::Arc;
 use std::time::Instant;
 
-fn summary(name: &str, mut us: Vec<f64>) {
-    us.sort_by(f64::total_cmp);
-    let q = |p: f64| us[((us.len() - 1) as f64 * p).round() as usize];
-    println!(
-        "{name:<44} n = {:>6}   median {:>7.2} us   p95 {:>7.2} us   max {:>8.2} us",
-        us.len(),
-        q(0.5),
-        q(0.95),
-        us[us.len() - 1]
-    );
+fn summary(name: &str, us: &[f64]) {
+    let Some(s) = Summary::of(us) else {
+        println!("{name:<44} no samples");
+        return;
+    };
+    println!("{name:<44} n = {:>6}   median {:>7.2} us   p95 {:>7.2} us   max {:>8.2} us", s.n, s.median, s.p95, s.max);
 }
 
 fn step_car(params: &VehicleParams, st: &mut VehicleState, a: Action) {
@@ -53,7 +50,7 @@ fn bench_riccati(cfg: &TrackerConfig, params: &VehicleParams) {
         black_box(&sol);
         times.push(t.elapsed().as_secs_f64() * 1e6);
     }
-    summary(&format!("Riccati pass (N = {}, 4x2)", cfg.horizon_steps), times);
+    summary(&format!("Riccati pass (N = {}, 4x2)", cfg.horizon_steps), &times);
 }
 
 fn bench_tracker(cfg: &TrackerConfig, params: &VehicleParams) {
@@ -83,7 +80,7 @@ fn bench_tracker(cfg: &TrackerConfig, params: &VehicleParams) {
             step_car(params, &mut st, grid.project(out.proposal).1);
         }
     }
-    summary("Tracker::step (closed loop, cusp path)", times);
+    summary("Tracker::step (closed loop, cusp path)", &times);
 }
 
 fn bench_driver(params: &VehicleParams) {
@@ -124,10 +121,13 @@ fn bench_driver(params: &VehicleParams) {
             step_car(params, &mut st, out.executed);
         }
     }
-    summary("ExpertDriver::act while tracking", times);
+    summary("ExpertDriver::act while tracking", &times);
 }
 
 fn main() {
+    if !bench::bench_mode("lqr", "cargo bench -p seg-expert --bench lqr") {
+        return;
+    }
     let params = VehicleParams::default();
     let cfg = TrackerConfig::default();
     println!("LQR control step (horizon {} steps, dt {} s):", cfg.horizon_steps, cfg.dt_s);

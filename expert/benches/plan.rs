@@ -11,6 +11,7 @@
 //! caches before every plan of the slot runs: each pays for its collision checker and
 //! grid heuristics, as the first plan in a new world does).
 
+use seg_common::bench::{self, Summary};
 use seg_expert::collision::{CollisionChecker, FootprintShape};
 use seg_expert::fixtures::{SplitMix, default_lot, ev_starts, ov_starts, parked_world, scenario_problems, slot_goal};
 use seg_expert::heuristic::GridHeuristic;
@@ -44,31 +45,19 @@ struct Options {
     cold: bool,
 }
 
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
-}
-
-fn sorted(v: &[f64]) -> Vec<f64> {
-    let mut v = v.to_vec();
-    v.sort_by(f64::total_cmp);
-    v
-}
-
 fn summary(name: &str, f: &Figures) {
-    let t = sorted(&f.times_ms);
-    let e = sorted(&f.expansions);
+    let nan = Summary { n: 0, median: f64::NAN, p95: f64::NAN, min: f64::NAN, max: f64::NAN };
+    let t = Summary::of(&f.times_ms).unwrap_or(nan);
+    let e = Summary::of(&f.expansions).unwrap_or(nan);
     println!(
         "{name:<36} plans {:>4} | time ms: median {:>6.2}  p95 {:>6.2}  max {:>7.2} | expansions: median {:>5.0}  p95 {:>5.0}  max {:>5.0} | forward tree {} | failures {}",
-        t.len(),
-        percentile(&t, 0.5),
-        percentile(&t, 0.95),
-        t.last().copied().unwrap_or(f64::NAN),
-        percentile(&e, 0.5),
-        percentile(&e, 0.95),
-        e.last().copied().unwrap_or(f64::NAN),
+        t.n,
+        t.median,
+        t.p95,
+        t.max,
+        e.median,
+        e.p95,
+        e.max,
         f.forward_wins,
         f.failures.len(),
     );
@@ -139,6 +128,9 @@ fn config(overrides: &[String]) -> Result<PlannerConfig, String> {
 }
 
 fn main() {
+    if !bench::bench_mode("plan", "cargo bench -p seg-expert --bench plan") {
+        return;
+    }
     let args: Vec<String> = std::env::args().collect();
     let values_of = |flag: &str| -> Vec<String> {
         args.iter().enumerate().filter(|(_, a)| *a == flag).filter_map(|(i, _)| args.get(i + 1).cloned()).collect()

@@ -10,6 +10,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use seg_common::bench::{self, Summary};
 use seg_lidar::fixtures::default_world;
 use seg_lidar::{
     Lidar, LidarConfig, Observation, ObservationBuilder, ObservationConfig, ParryBvhScene, box_center,
@@ -39,7 +40,7 @@ fn bench(mut f: impl FnMut(usize)) -> (f64, f64) {
         }
         iters *= 2;
     }
-    let mut us: Vec<f64> = (0..RUNS)
+    let us: Vec<f64> = (0..RUNS)
         .map(|_| {
             let t = Instant::now();
             for i in 0..iters {
@@ -48,14 +49,13 @@ fn bench(mut f: impl FnMut(usize)) -> (f64, f64) {
             t.elapsed().as_secs_f64() * 1e6 / iters as f64
         })
         .collect();
-    us.sort_by(f64::total_cmp);
-    (us[RUNS / 2], us[0])
+    let s = Summary::of(&us).expect("RUNS > 0");
+    (s.median, s.min)
 }
 
 /// Runs and prints the benchmark `name` unless a filter argument excludes it.
 fn run(name: &str, f: impl FnMut(usize)) {
-    let filters: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with('-')).collect();
-    if !filters.is_empty() && !filters.iter().any(|w| name.contains(w.as_str())) {
+    if !bench::selected(&bench::filters(), name) {
         return;
     }
     let (median_us, min_us) = bench(f);
@@ -95,6 +95,9 @@ fn mixed_cases(world: &World, p: &VehicleParams) -> Vec<Case> {
 }
 
 fn main() {
+    if !bench::bench_mode("lidar", "cargo bench -p seg-lidar") {
+        return;
+    }
     let params = VehicleParams::default();
     let world = match default_world(&[15, 17]) {
         Ok(w) => w,

@@ -29,6 +29,9 @@ fn algo_of(name: &str) -> Option<Algo> {
 }
 
 fn main() {
+    if !seg_common::bench::bench_mode("train_step", "cargo bench --profile dev -p seg-train --bench train_step") {
+        return;
+    }
     let threads: i32 = env_or("SEG_BENCH_THREADS", 2);
     let seconds: f64 = env_or("SEG_BENCH_SECONDS", 10.0);
     let algos: String = env_or("SEG_BENCH_ALGOS", "cql,td3-bc,sac-n".to_owned());

@@ -1,7 +1,8 @@
 //! `cargo bench -p seg-world`: times `Env::step` with the EV and the OV both moving,
 //! the EV alone, and `Scenario::generate` + `Env::reset`. Prints steps/s and ns/step,
-//! the median of several runs (one core; no criterion needed).
+//! the median of several runs (one core; the workspace's harness, `seg_common::bench`).
 
+use seg_common::bench::{self, Summary};
 use seg_world::{Action, Env, EnvConfig, Lot, Scenario, TaskType};
 use std::hint::black_box;
 use std::time::{Duration, Instant};
@@ -88,11 +89,6 @@ fn run(env: &mut Env, drive: Drive, seed0: u64) -> (Duration, u64) {
     (total, episodes)
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 fn bench_steps(label: &str, drive: Drive) {
     let mut env = Env::new(EnvConfig::default()).expect("env");
     run(&mut env, drive, 1000); // warm-up
@@ -103,8 +99,8 @@ fn bench_steps(label: &str, drive: Drive) {
         ns.push(t.as_nanos() as f64 / STEPS_PER_RUN as f64);
         eps += e;
     }
-    let m = median(ns.clone());
-    let (lo, hi) = (ns.iter().copied().fold(f64::INFINITY, f64::min), ns.iter().copied().fold(0.0, f64::max));
+    let s = Summary::of(&ns).expect("runs");
+    let (m, lo, hi) = (s.median, s.min, s.max);
     println!(
         "{label:<52} {:>9.0} steps/s {m:>6.0} ns/step  (median of {RUNS} x {STEPS_PER_RUN}; range {lo:.0}..{hi:.0} ns; {} ticks/episode)",
         1e9 / m,
@@ -125,14 +121,13 @@ fn bench_reset() {
         }
         ns.push(start.elapsed().as_nanos() as f64 / n as f64);
     }
-    let m = median(ns);
+    let m = Summary::of(&ns).expect("runs").median;
     println!("{:<52} {:>9.0} resets/s {m:>5.0} ns/reset", "Scenario::generate + Env::reset (type iii)", 1e9 / m);
 }
 
 fn main() {
     // `cargo test --benches` runs bench binaries with `--bench` absent: keep that quick.
-    if !std::env::args().any(|a| a == "--bench") {
-        println!("sim_step: run with `cargo bench -p seg-world` for figures");
+    if !bench::bench_mode("sim_step", "cargo bench -p seg-world") {
         return;
     }
     let cfg = EnvConfig::default();

@@ -26,6 +26,7 @@ use std::time::{Duration, Instant};
 
 use seg_bag::synth::{SynthMessage, SynthSpec, synthesize, write_all};
 use seg_bag::{Bag, BagWriter, WriterOptions, recover};
+use seg_common::bench::{self, Summary};
 use seg_msgs::LaserScan;
 use seg_node::{CommonArgs, Node, Shutdown, free_tcp_endpoint, wait_for_ack};
 use seg_recorder::record::{RecordConfig, RecorderParams, run};
@@ -34,20 +35,14 @@ use zenoh::qos::CongestionControl;
 
 const RUNS: usize = 5;
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+fn median(v: &[f64]) -> f64 {
+    Summary::of(v).expect("RUNS > 0").median
 }
 
-fn time<T>(mut f: impl FnMut() -> T) -> (f64, T) {
-    let mut times = Vec::new();
-    let mut last = None;
-    for _ in 0..RUNS {
-        let t = Instant::now();
-        last = Some(f());
-        times.push(t.elapsed().as_secs_f64());
-    }
-    (median(times), last.unwrap())
+/// The median wall time of `RUNS` calls of `f`, seconds, and its last result.
+fn time<T>(f: impl FnMut() -> T) -> (f64, T) {
+    let (s, last) = bench::repeat(RUNS, f);
+    (s.median, last)
 }
 
 fn write_file(path: &Path, msgs: &[SynthMessage]) {
@@ -94,8 +89,11 @@ fn record_through_zenoh(dir: &Path, msgs: &[SynthMessage], last_episode: u32) ->
 }
 
 fn main() {
-    let filter: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
-    let wanted = |name: &str| filter.is_empty() || filter.iter().any(|f| name.contains(f.as_str()));
+    if !bench::bench_mode("bag", "cargo bench -p seg-recorder --bench bag") {
+        return;
+    }
+    let filter = bench::filters();
+    let wanted = |name: &str| bench::selected(&filter, name);
     let spec = SynthSpec::per_task_type(4, 300);
     let episodes = spec.episodes.len();
     let ticks: u64 = spec.episodes.iter().map(|e| u64::from(e.ticks)).sum();
@@ -126,7 +124,7 @@ fn main() {
     if wanted("record") {
         let last = u32::try_from(episodes - 1).unwrap();
         // The publishing phase alone (sessions and recorder set up before the clock starts).
-        let t_inner = median((0..RUNS).map(|_| record_through_zenoh(dir.path(), &msgs, last)).collect());
+        let t_inner = median(&(0..RUNS).map(|_| record_through_zenoh(dir.path(), &msgs, last)).collect::<Vec<_>>());
         println!(
             "record   {:>10.0} msgs/s  {:>7.0} ticks/s through zenoh (first put -> last episode written and acknowledged)",
             n / t_inner,
