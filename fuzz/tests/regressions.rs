@@ -63,4 +63,5 @@ regressions! {
     regression_bag_reader_summary_chunk_index_string_70_mib => "bag-reader" / "summary-chunk-index-string-70mib",
     regression_bag_recover_chunk_record_past_compressed_size => "bag-recover" / "chunk-record-past-compressed-size",
     regression_dataset_build_end_event_huge_tick_count => "dataset-build" / "end-event-huge-tick-count",
+    regression_checkpoint_min_policy_weights_overflow => "checkpoint" / "min-policy-weights-overflow",
 }

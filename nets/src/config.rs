@@ -119,12 +119,18 @@ impl NetConfig {
     /// actor tensors hold fewer values than this does not describe its own tensors,
     /// and building its networks first could allocate without bound.
     pub fn min_policy_weights(&self) -> u128 {
+        // A product of two usizes fits a u128; sums and small multiples of them may not
+        // (fuzz regression: d_model and scan_hidden near 2^64), so they saturate.
         let w = |a: usize, b: usize| a as u128 * b as u128;
         let (l, sh, d) = (self.l, self.scan_hidden, self.d_model);
         // temp and spat: L -> scan_hidden -> d_model; the LSTM's input and hidden
         // matrices (4 d x d each); the goal projection; the attention's q, k, v, o.
-        let encoder = 2 * (w(l, sh) + w(sh, d)) + 8 * w(d, d) + w(POSE_DIM, d) + 4 * w(d, d);
-        let state = d as u128 + (MOTION_DIM + POSE_DIM * self.pose_scales_m.len()) as u128;
+        let encoder = [(2, w(l, sh)), (2, w(sh, d)), (8, w(d, d)), (1, w(POSE_DIM, d)), (4, w(d, d))]
+            .into_iter()
+            .map(|(k, x): (u128, u128)| x.saturating_mul(k))
+            .fold(0, u128::saturating_add);
+        let pose = (POSE_DIM as u128).saturating_mul(self.pose_scales_m.len() as u128);
+        let state = (d as u128).saturating_add(MOTION_DIM as u128).saturating_add(pose);
         let mut widths = vec![state];
         widths.extend(self.actor_hidden.iter().map(|&h| h as u128));
         widths.push(crate::ACTION_DIM as u128);

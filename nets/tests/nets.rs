@@ -433,6 +433,21 @@ fn metadata_claiming_bigger_networks_than_the_file_holds_is_refused_before_build
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// Fuzz regression (`checkpoint` target): widths near `usize::MAX` made the bound's sum
+/// overflow `u128` (a panic in debug builds) before the checkpoint could be refused;
+/// the bound saturates, and such metadata is refused as claiming too many weights.
+#[test]
+fn regression_min_policy_weights_saturates_for_absurd_widths() {
+    let huge = NetConfig { d_model: usize::MAX, scan_hidden: usize::MAX, l: usize::MAX, ..NetConfig::tiny(3, 20) };
+    assert_eq!(huge.min_policy_weights(), u128::MAX);
+    let wide_state = NetConfig { pose_scales_m: vec![1.0; 4], ..huge.clone() };
+    assert_eq!(wide_state.min_policy_weights(), u128::MAX);
+    // One huge width among normal ones: above any file's weights, below the saturation.
+    let one = NetConfig { d_model: 1 << 40, ..NetConfig::tiny(3, 20) };
+    let b = one.min_policy_weights();
+    assert!(b > 1 << 80 && b < u128::MAX, "{b}");
+}
+
 #[test]
 fn an_ensemble_acts_with_the_mean_of_its_members_and_refuses_unlike_members() {
     tch::manual_seed(8);
