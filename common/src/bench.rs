@@ -8,7 +8,7 @@
 //!     return; // `cargo test --benches` runs the binary without `--bench`: keep it quick
 //! }
 //! let (runs, _) = bench::repeat(7, || (0..1000).sum::<u64>());
-//! println!("sum {}", runs.scaled(1e9).line("ns"));
+//! println!("sum: median {:.0} ns, max {:.0} ns", runs.median * 1e9, runs.max * 1e9);
 //! ```
 
 use std::time::Instant;
@@ -36,7 +36,8 @@ pub fn selected(filters: &[String], name: &str) -> bool {
     filters.is_empty() || filters.iter().any(|f| name.contains(f.as_str()))
 }
 
-/// Order statistics of a sample of timings (any unit).
+/// Order statistics of a sample of timings (any unit); every statistic is NaN for an
+/// empty sample (`n = 0`), so a case that measured nothing prints as such.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Summary {
     /// Sample size.
@@ -50,35 +51,25 @@ pub struct Summary {
 }
 
 impl Summary {
-    /// The statistics of `values` (NaN-free); `None` when empty.
-    pub fn of(values: &[f64]) -> Option<Self> {
-        if values.is_empty() {
-            return None;
-        }
+    /// The statistics of `values` (NaN-free).
+    pub fn of(values: &[f64]) -> Self {
         let mut v = values.to_vec();
         v.sort_by(f64::total_cmp);
-        Some(Self { n: v.len(), median: v[v.len() / 2], p95: percentile(&v, 0.95), min: v[0], max: v[v.len() - 1] })
-    }
-
-    /// Every statistic times `k` (e.g. seconds to nanoseconds with `1e9`, or per item
-    /// with `1.0 / items`).
-    pub fn scaled(&self, k: f64) -> Self {
-        Self { n: self.n, median: self.median * k, p95: self.p95 * k, min: self.min * k, max: self.max * k }
-    }
-
-    /// `median M UNIT (p95 P, min A, max B; n = N)`, two decimals.
-    pub fn line(&self, unit: &str) -> String {
-        format!(
-            "median {:.2} {unit} (p95 {:.2}, min {:.2}, max {:.2}; n = {})",
-            self.median, self.p95, self.min, self.max, self.n
-        )
+        let at = |k: usize| v.get(k).copied().unwrap_or(f64::NAN);
+        Self {
+            n: v.len(),
+            median: at(v.len() / 2),
+            p95: percentile(&v, 0.95),
+            min: at(0),
+            max: v.last().copied().unwrap_or(f64::NAN),
+        }
     }
 }
 
-/// The `q`-quantile (0..=1) of the sorted sample `sorted`, nearest rank (0 when empty).
+/// The `q`-quantile (0..=1) of the sorted sample `sorted`, nearest rank (NaN when empty).
 pub fn percentile(sorted: &[f64], q: f64) -> f64 {
     if sorted.is_empty() {
-        return 0.0;
+        return f64::NAN;
     }
     sorted[((sorted.len() - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize]
 }
@@ -95,7 +86,7 @@ pub fn repeat<T>(runs: usize, mut f: impl FnMut() -> T) -> (Summary, T) {
         times.push(t.elapsed().as_secs_f64());
         last = Some(out);
     }
-    (Summary::of(&times).expect("runs > 0"), last.expect("runs > 0"))
+    (Summary::of(&times), last.expect("runs > 0"))
 }
 
 #[cfg(test)]
@@ -104,19 +95,18 @@ mod tests {
 
     #[test]
     fn summary_takes_the_order_statistics() {
-        let s = Summary::of(&[5.0, 1.0, 4.0, 2.0, 3.0]).unwrap();
+        let s = Summary::of(&[5.0, 1.0, 4.0, 2.0, 3.0]);
         assert_eq!((s.n, s.median, s.min, s.max), (5, 3.0, 1.0, 5.0));
         assert_eq!(s.p95, 5.0);
-        let even = Summary::of(&[4.0, 1.0, 3.0, 2.0]).unwrap();
+        let even = Summary::of(&[4.0, 1.0, 3.0, 2.0]);
         assert_eq!(even.median, 3.0, "the upper median");
-        assert!(Summary::of(&[]).is_none());
-        let ns = s.scaled(1e3);
-        assert_eq!((ns.median, ns.max), (3000.0, 5000.0));
-        assert_eq!(s.line("us"), "median 3.00 us (p95 5.00, min 1.00, max 5.00; n = 5)");
+        let empty = Summary::of(&[]);
+        assert_eq!(empty.n, 0);
+        assert!([empty.median, empty.p95, empty.min, empty.max].iter().all(|x| x.is_nan()), "{empty:?}");
         let hundred: Vec<f64> = (1..=100).map(f64::from).collect();
         assert_eq!(percentile(&hundred, 0.95), 95.0);
         assert_eq!(percentile(&hundred, 0.0), 1.0);
-        assert_eq!(percentile(&[], 0.5), 0.0);
+        assert!(percentile(&[], 0.5).is_nan());
     }
 
     #[test]

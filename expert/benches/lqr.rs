@@ -21,10 +21,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 fn summary(name: &str, us: &[f64]) {
-    let Some(s) = Summary::of(us) else {
-        println!("{name:<44} no samples");
-        return;
-    };
+    let s = Summary::of(us);
     println!("{name:<44} n = {:>6}   median {:>7.2} us   p95 {:>7.2} us   max {:>8.2} us", s.n, s.median, s.p95, s.max);
 }
 

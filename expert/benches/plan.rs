@@ -46,9 +46,7 @@ struct Options {
 }
 
 fn summary(name: &str, f: &Figures) {
-    let nan = Summary { n: 0, median: f64::NAN, p95: f64::NAN, min: f64::NAN, max: f64::NAN };
-    let t = Summary::of(&f.times_ms).unwrap_or(nan);
-    let e = Summary::of(&f.expansions).unwrap_or(nan);
+    let (t, e) = (Summary::of(&f.times_ms), Summary::of(&f.expansions));
     println!(
         "{name:<36} plans {:>4} | time ms: median {:>6.2}  p95 {:>6.2}  max {:>7.2} | expansions: median {:>5.0}  p95 {:>5.0}  max {:>5.0} | forward tree {} | failures {}",
         t.n,

@@ -49,7 +49,7 @@ fn bench(mut f: impl FnMut(usize)) -> (f64, f64) {
             t.elapsed().as_secs_f64() * 1e6 / iters as f64
         })
         .collect();
-    let s = Summary::of(&us).expect("RUNS > 0");
+    let s = Summary::of(&us);
     (s.median, s.min)
 }
 

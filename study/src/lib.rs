@@ -67,6 +67,13 @@ pub struct ExtraCollect {
     pub seed: u64,
 }
 
+impl ExtraCollect {
+    /// The task types as the sim's params name them (`"i"`, `"ii"`, `"iii"`).
+    fn type_names(&self) -> Vec<&'static str> {
+        self.types.iter().map(|t| t.as_str()).collect()
+    }
+}
+
 /// The paper's collection slots.
 fn paper_slots() -> Vec<u8> {
     vec![15, 16]
@@ -409,9 +416,9 @@ impl Layout {
     fn p(&self, rel: &str) -> PathBuf {
         self.out.join(rel)
     }
-    /// The recording.
-    pub fn mcap(&self) -> PathBuf {
-        self.p("collect/collect.mcap")
+    /// The recording of the collection in folder `dir` (`collect`, `collect-extraN`).
+    pub fn recording(&self, dir: &str) -> PathBuf {
+        self.p(dir).join("collect.mcap")
     }
     /// The data set.
     pub fn dataset(&self) -> PathBuf {
@@ -532,12 +539,14 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
 
     // 1. collect: the main collection into collect/, each extra one into collect-extraN/.
     let collections = collections(&cfg.collect);
-    for (dir, c) in &collections {
+    let to_collect: &[(String, ExtraCollect)] = if l.dataset().is_file() {
+        eprintln!("==> collect: skipped ({} exists)", l.dataset().display());
+        &[]
+    } else {
+        &collections
+    };
+    for (dir, c) in to_collect {
         let stage_name = if dir == "collect" { "collect".to_string() } else { format!("collect ({dir})") };
-        if l.dataset().is_file() {
-            eprintln!("==> {stage_name}: skipped ({} exists)", l.dataset().display());
-            continue;
-        }
         if l.p(dir).join("DONE").is_file() {
             eprintln!("==> {stage_name}: done before");
             continue;
@@ -551,13 +560,12 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         // are in DIR/logs.
         let log_path = l.p(&format!("{dir}-launch.log"));
         let log = std::fs::File::create(&log_path).with_context(|| format!("creating {}", log_path.display()))?;
-        let types: Vec<&str> = c.types.iter().map(|t| t.as_str()).collect();
         let status = std::process::Command::new(binary("seg-launch")?)
             .arg(graph_file("collect.toml"))
             .args(["--set", &format!("sim.episodes_per_cell={}", c.episodes_per_cell)])
             .args(["--set", &format!("sim.seed={}", c.seed)])
             .args(["--set", &format!("sim.slots={:?}", c.slots)])
-            .args(["--set", &format!("sim.task_types={types:?}")])
+            .args(["--set", &format!("sim.task_types={:?}", c.type_names())])
             .arg("--run-dir")
             .arg(l.p(dir))
             .stdout(log.try_clone()?)
@@ -585,7 +593,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
     } else {
         let t = stage("dataset");
         let dcfg = seg_train::dataset::DatasetConfig::load(None, &cfg.dataset.sets)?;
-        let mcaps: Vec<PathBuf> = collections.iter().map(|(dir, _)| l.p(dir).join("collect.mcap")).collect();
+        let mcaps: Vec<PathBuf> = collections.iter().map(|(dir, _)| l.recording(dir)).collect();
         let built = seg_train::dataset::build(&mcaps, &dcfg, &seg_train::dataset::BuildOptions::default())?;
         // (written to a temporary file and renamed: an interrupted write leaves no data set)
         seg_train::dataset::write(&l.dataset(), &built)?;
@@ -1177,13 +1185,12 @@ pub fn write_report(l: &Layout, cfg: &ReproduceConfig, timings: &[(String, f64)]
         cfg.eval.episodes_per_cell
     );
     for (dir, e) in collections(&cfg.collect).iter().skip(1) {
-        let types: Vec<&str> = e.types.iter().map(|t| t.as_str()).collect();
         let _ = writeln!(
             s,
             "Further collection `{dir}` in the same data set: {} episodes per (type, slot) cell of types {} on {} \
              (seed {}).\n",
             e.episodes_per_cell,
-            types.join(", "),
+            e.type_names().join(", "),
             slot_list(&e.slots),
             e.seed
         );

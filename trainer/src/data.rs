@@ -603,9 +603,14 @@ impl Dataset {
         let still = cfg.still_speed_mps as f32;
         let mut w = still_run_weights(&v, &ep, still, cfg.still_run_cap_ticks);
         balance_setoff(&mut w, &v, &a1, still, cfg.setoff_share);
+        // The poses (`[dx, dy, dyaw]` rows), read once for the weights that need them.
+        let pose = if near || hold {
+            Vec::<f32>::try_from(self.pose.reshape([-1]).to_device(Device::Cpu))
+                .map_err(|e| fmt_err(&self.path, format!("reading poses: {e}")))?
+        } else {
+            Vec::new()
+        };
         if near {
-            let pose = Vec::<f32>::try_from(self.pose.reshape([-1]).to_device(Device::Cpu))
-                .map_err(|e| fmt_err(&self.path, format!("reading poses: {e}")))?;
             let n_near = weight_near_target(&mut w, &pose, cfg.near_target_m, cfg.near_target_weight);
             tracing::info!(
                 "sampling: {:.1} % of the transitions are within {} m of the target, weighted x{}",
@@ -625,8 +630,6 @@ impl Dataset {
             );
         }
         if hold {
-            let pose = Vec::<f32>::try_from(self.pose.reshape([-1]).to_device(Device::Cpu))
-                .map_err(|e| fmt_err(&self.path, format!("reading poses: {e}")))?;
             let h = HoldSpec { still, far_m: cfg.hold_far_m, lead_ticks: cfg.hold_lead_ticks, weight: cfg.hold_weight };
             let (n_stops, n_tr) = weight_holds(&mut w, &v, &ep, &pose, &h);
             tracing::info!(
@@ -669,24 +672,32 @@ impl Dataset {
 /// transitions get `cap / run length` each (see [`SamplingConfig`]).
 pub fn still_run_weights(speed: &[f32], episode: &[i64], still: f32, cap: usize) -> Vec<f64> {
     let mut w = vec![1.0; speed.len()];
-    let mut i = 0;
-    while i < speed.len() {
-        if speed[i].abs() >= still {
-            i += 1;
-            continue;
-        }
-        let mut j = i;
-        while j < speed.len() && episode[j] == episode[i] && speed[j].abs() < still {
-            j += 1;
-        }
+    for (i, j) in standstill_runs(speed, episode, still) {
         let len = j - i;
         if cap > 0 && len > cap {
-            let each = cap as f64 / len as f64;
-            w[i..j].fill(each);
+            w[i..j].fill(cap as f64 / len as f64);
         }
-        i = j;
     }
     w
+}
+
+/// The standstill runs (rows in episode order): the maximal ranges `i..j` of one
+/// episode's consecutive states with `|v| < still`.
+fn standstill_runs<'a>(speed: &'a [f32], episode: &'a [i64], still: f32) -> impl Iterator<Item = (usize, usize)> + 'a {
+    let mut i = 0;
+    std::iter::from_fn(move || {
+        while i < speed.len() && speed[i].abs() >= still {
+            i += 1;
+        }
+        if i == speed.len() {
+            return None;
+        }
+        let start = i;
+        while i < speed.len() && episode[i] == episode[start] && speed[i].abs() < still {
+            i += 1;
+        }
+        Some((start, i))
+    })
 }
 
 /// Scales the weights of the standstill states (`|v| < still`) whose expert action sets
@@ -782,29 +793,19 @@ pub struct HoldSpec {
 pub fn weight_holds(w: &mut [f64], speed: &[f32], episode: &[i64], pose: &[f32], h: &HoldSpec) -> (usize, usize) {
     let far2 = h.far_m * h.far_m;
     let (mut n_holds, mut n_tr) = (0, 0);
-    let (mut start, mut moved) = (0, false);
-    let mut i = 0;
-    while i < speed.len() {
-        if i == 0 || episode[i] != episode[i - 1] {
-            (start, moved) = (i, false);
-        }
-        if speed[i].abs() >= h.still {
-            moved = true;
-            i += 1;
-            continue;
-        }
-        let mut j = i;
-        while j < speed.len() && episode[j] == episode[i] && speed[j].abs() < h.still {
-            j += 1;
-        }
+    for (i, j) in standstill_runs(speed, episode, h.still) {
+        // Runs are maximal: one that does not begin its episode follows a moving state.
+        let moved = i > 0 && episode[i - 1] == episode[i];
         let (dx, dy) = (f64::from(pose[3 * i]), f64::from(pose[3 * i + 1]));
         if moved && dx * dx + dy * dy > far2 {
-            let from = i.saturating_sub(h.lead_ticks).max(start);
+            let mut from = i.saturating_sub(h.lead_ticks);
+            while episode[from] != episode[i] {
+                from += 1;
+            }
             w[from..j].iter_mut().for_each(|x| *x *= h.weight);
             n_holds += 1;
             n_tr += j - from;
         }
-        i = j;
     }
     (n_holds, n_tr)
 }

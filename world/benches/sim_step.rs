@@ -99,7 +99,7 @@ fn bench_steps(label: &str, drive: Drive) {
         ns.push(t.as_nanos() as f64 / STEPS_PER_RUN as f64);
         eps += e;
     }
-    let s = Summary::of(&ns).expect("runs");
+    let s = Summary::of(&ns);
     let (m, lo, hi) = (s.median, s.min, s.max);
     println!(
         "{label:<52} {:>9.0} steps/s {m:>6.0} ns/step  (median of {RUNS} x {STEPS_PER_RUN}; range {lo:.0}..{hi:.0} ns; {} ticks/episode)",
@@ -121,7 +121,7 @@ fn bench_reset() {
         }
         ns.push(start.elapsed().as_nanos() as f64 / n as f64);
     }
-    let m = Summary::of(&ns).expect("runs").median;
+    let m = Summary::of(&ns).median;
     println!("{:<52} {:>9.0} resets/s {m:>5.0} ns/reset", "Scenario::generate + Env::reset (type iii)", 1e9 / m);
 }
 

@@ -35,10 +35,6 @@ use zenoh::qos::CongestionControl;
 
 const RUNS: usize = 5;
 
-fn median(v: &[f64]) -> f64 {
-    Summary::of(v).expect("RUNS > 0").median
-}
-
 /// The median wall time of `RUNS` calls of `f`, seconds, and its last result.
 fn time<T>(f: impl FnMut() -> T) -> (f64, T) {
     let (s, last) = bench::repeat(RUNS, f);
@@ -124,7 +120,8 @@ fn main() {
     if wanted("record") {
         let last = u32::try_from(episodes - 1).unwrap();
         // The publishing phase alone (sessions and recorder set up before the clock starts).
-        let t_inner = median(&(0..RUNS).map(|_| record_through_zenoh(dir.path(), &msgs, last)).collect::<Vec<_>>());
+        let t_inner =
+            Summary::of(&(0..RUNS).map(|_| record_through_zenoh(dir.path(), &msgs, last)).collect::<Vec<_>>()).median;
         println!(
             "record   {:>10.0} msgs/s  {:>7.0} ticks/s through zenoh (first put -> last episode written and acknowledged)",
             n / t_inner,
