@@ -19,6 +19,7 @@ pub mod fixtures;
 pub mod observation;
 pub mod reference;
 pub mod scan;
+pub mod warp;
 
 pub use cast::{Lidar, box_center};
 pub use config::LidarConfig;

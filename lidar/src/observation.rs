@@ -34,11 +34,16 @@ pub const MAX_K: usize = 64;
 pub struct ObservationConfig {
     /// Number of stacked scans `K` (at least 2, so that `dD_t` is not empty).
     pub k: usize,
+    /// Redraw the `K - 1` older scans of the stack as seen from the current lidar pose
+    /// ([`crate::warp`]), so that `dD_t` shows what moved rather than the EV's own
+    /// motion. Off (the default): the paper's stack of raw scans.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub motion_compensate: bool,
 }
 
 impl Default for ObservationConfig {
     fn default() -> Self {
-        Self { k: 4 }
+        Self { k: 4, motion_compensate: false }
     }
 }
 
@@ -131,6 +136,12 @@ pub struct ObservationBuilder {
     beams: usize,
     /// `K` slots of `L` ranges.
     ring: Vec<f32>,
+    /// The lidar pose (EV box centre) of each slot.
+    poses: Vec<Pose2>,
+    /// [`ObservationConfig::motion_compensate`].
+    compensate: bool,
+    /// `range_min`, `range_max` of the lidar.
+    range: (f32, f32),
     /// Slot of the oldest scan.
     oldest: usize,
     /// Whether a scan has been pushed since the last reset.
@@ -142,7 +153,16 @@ impl ObservationBuilder {
     pub fn new(cfg: &ObservationConfig, lidar: &LidarConfig) -> Result<Self, LidarError> {
         cfg.validate()?;
         lidar.validate()?;
-        Ok(Self { k: cfg.k, beams: lidar.beams, ring: vec![0.0; cfg.k * lidar.beams], oldest: 0, started: false })
+        Ok(Self {
+            k: cfg.k,
+            beams: lidar.beams,
+            ring: vec![0.0; cfg.k * lidar.beams],
+            poses: vec![Pose2::default(); cfg.k],
+            compensate: cfg.motion_compensate,
+            range: (lidar.range_min_m as f32, lidar.range_max_m as f32),
+            oldest: 0,
+            started: false,
+        })
     }
 
     /// Starts a new episode: the next push pads the stack with its scan.
@@ -189,14 +209,17 @@ impl ObservationBuilder {
         if scan.ranges_m.len() != l {
             return Err(LidarError::BeamCount { expected: l, got: scan.ranges_m.len() });
         }
+        let here = box_center(ego, ego_params);
         if self.started {
             // Overwrite the oldest slot; the next one becomes the oldest.
             self.ring[self.oldest * l..(self.oldest + 1) * l].copy_from_slice(&scan.ranges_m);
+            self.poses[self.oldest] = here;
             self.oldest = (self.oldest + 1) % self.k;
         } else {
             for slot in self.ring.chunks_exact_mut(l) {
                 slot.copy_from_slice(&scan.ranges_m);
             }
+            self.poses.fill(here);
             self.oldest = 0;
             self.started = true;
         }
@@ -206,6 +229,15 @@ impl ObservationBuilder {
         let split = self.oldest * l;
         out.scans.extend_from_slice(&self.ring[split..]);
         out.scans.extend_from_slice(&self.ring[..split]);
+        if self.compensate {
+            let (lo, hi) = self.range;
+            let (older, latest) = out.scans.split_at_mut((self.k - 1) * l);
+            for (j, dst) in older.chunks_exact_mut(l).enumerate() {
+                let slot = (self.oldest + j) % self.k;
+                let src = &self.ring[slot * l..(slot + 1) * l];
+                crate::warp::warp_into(src, &self.poses[slot], &here, latest, lo, hi, dst);
+            }
+        }
         out.target_pose = target_in_ev_frame(ego, ego_params, target);
         out.ego_motion = ego_motion(ego);
         Ok(())
@@ -360,9 +392,9 @@ mod tests {
 
     #[test]
     fn config_validation_and_serde() {
-        assert!(ObservationConfig { k: 1 }.validate().is_err());
-        assert!(ObservationConfig { k: MAX_K + 1 }.validate().is_err());
-        assert!(ObservationBuilder::new(&ObservationConfig { k: 0 }, &lidar_cfg()).is_err());
+        assert!(ObservationConfig { k: 1, ..Default::default() }.validate().is_err());
+        assert!(ObservationConfig { k: MAX_K + 1, ..Default::default() }.validate().is_err());
+        assert!(ObservationBuilder::new(&ObservationConfig { k: 0, ..Default::default() }, &lidar_cfg()).is_err());
         let c: ObservationConfig = serde_json::from_str("{}").unwrap();
         assert_eq!(c.k, 4);
         assert!(serde_json::from_str::<ObservationConfig>(r#"{"K": 4}"#).is_err());

@@ -36,6 +36,11 @@ pub struct NetConfig {
     /// pose reaches the heads only through `z`, z-scored over the data set, where 10 cm
     /// near the slot is about 0.006 of an input unit; a 1 m scale makes it 0.1.
     pub pose_scales_m: Vec<f64>,
+    /// The state's older scans are redrawn as seen from the current lidar pose
+    /// (`seg_lidar::warp`; the data set's `motion_compensate`): a policy trained on
+    /// such states must be driven with them. False (the default): raw scans.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub motion_compensate: bool,
 }
 
 impl Default for NetConfig {
@@ -51,6 +56,7 @@ impl Default for NetConfig {
             critic_hidden: vec![128, 128],
             grid: ActionGrid::default(),
             pose_scales_m: Vec::new(),
+            motion_compensate: false,
         }
     }
 }
@@ -80,6 +86,7 @@ impl NetConfig {
             critic_hidden: vec![32, 32],
             grid: ActionGrid::default(),
             pose_scales_m: Vec::new(),
+            motion_compensate: false,
         }
     }
 

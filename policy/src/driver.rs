@@ -106,7 +106,7 @@ impl PolicyDriver {
         let k = k.unwrap_or(ck.meta.net.k);
         seg_nets::checkpoint::expect_shape(&ck.meta, &file, k, lidar.beams).with_context(context)?;
         let policy = Policy::from_checkpoint(&ck, Device::Cpu).with_context(context)?;
-        let obs = ObservationConfig { k };
+        let obs = ObservationConfig { k, motion_compensate: ck.meta.net.motion_compensate };
         let builder = ObservationBuilder::new(&obs, lidar).context("observation settings")?;
         let quantizer = Quantizer::new(policy.meta.executor);
         Ok(Self {

@@ -216,3 +216,45 @@ fn select_chooses_by_validation_figures_and_copies_the_choice() {
     assert!(e.contains("certification"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// A checkpoint trained on motion-compensated states (`net.motion_compensate`) is
+/// driven with them: the older scans of the driver's stack are redrawn from the
+/// current lidar pose (`seg_lidar::warp`), exactly as the data set builder stores them;
+/// a raw checkpoint keeps the raw scans.
+#[test]
+fn the_driver_compensates_when_the_checkpoint_does() {
+    let dir = temp_dir("compensate");
+    let cfg = EnvConfig::default();
+    let scenario = Scenario::generate(&cfg, 3, TaskType::Ii, 15).unwrap();
+    let mut env = Env::with_scenario(cfg, &scenario).unwrap();
+    let lidar = Lidar::new(LidarConfig::default()).unwrap();
+    let params = seg_world::VehicleParams::default();
+    let ego0 = *env.ev();
+    let scan0 = seg_eval::scene::scan_env(&lidar, &env);
+    // Drive forward a few ticks so that the second scan is taken elsewhere.
+    for _ in 0..15 {
+        env.step(seg_world::Action::new(1.0, 0.0, 1.0), None);
+    }
+    let ego1 = *env.ev();
+    let scan1 = seg_eval::scene::scan_env(&lidar, &env);
+    assert!(ego1.pose.distance(&ego0.pose) > 0.3, "the EV moved");
+    let comp = dir.join("comp.safetensors");
+    let net = NetConfig { motion_compensate: true, ..NetConfig::tiny(4, 360) };
+    seg_policy::random::write_random_checkpoint(&comp, &net, 1, "random", 80.0).unwrap();
+    let raw = tiny_checkpoint(&dir, "raw", 4, 360, 1);
+    let stack = |ck: &Path| {
+        let mut d = PolicyDriver::load(ck).unwrap();
+        d.start_episode(env.ev_target());
+        d.act(&scan0, &ego0).unwrap();
+        d.act(&scan1, &ego1).unwrap();
+        d.observation().scans.clone()
+    };
+    let (c, r) = (stack(&comp), stack(&raw));
+    assert_eq!(&c[3 * 360..], &scan1.ranges_m[..], "the newest scan is the raw one");
+    assert_eq!(&r[..360], &scan0.ranges_m[..], "raw: the older scans as taken");
+    let mut want = vec![0.0f32; 360];
+    let at = |e: &seg_world::VehicleState| seg_lidar::box_center(e, &params);
+    seg_lidar::warp::warp_into(&scan0.ranges_m, &at(&ego0), &at(&ego1), &scan1.ranges_m, 0.0, 80.0, &mut want);
+    assert!(c[..3 * 360].chunks(360).all(|s| s == &want[..]), "compensated: scan 0 redrawn from tick 1's pose");
+    assert_ne!(&c[..360], &r[..360]);
+}

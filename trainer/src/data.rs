@@ -98,6 +98,10 @@ pub struct DatasetMeta {
     pub format: String,
     /// Scans per state.
     pub k: usize,
+    /// Whether each state's older scans are redrawn from its own lidar pose (the
+    /// builder's `motion_compensate`; absent in older files: false).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub motion_compensate: bool,
     /// Beams per scan.
     pub l: usize,
     /// Lidar maximum range, metres (a beam with no hit reads this).

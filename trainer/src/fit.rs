@@ -299,6 +299,7 @@ pub fn fit(opts: &FitOptions) -> Result<FitSummary, TrainError> {
     let ds = Dataset::load(&opts.data)?;
     let ds = ds.to_device(device_of(&cfg)?);
     cfg.net.k = ds.meta.k;
+    cfg.net.motion_compensate = ds.meta.motion_compensate;
     cfg.net.l = ds.meta.l;
     cfg.net.grid = ds.meta.action_grid;
     cfg.net.validate()?;

@@ -158,6 +158,7 @@ pub fn generate(cfg: &SynthConfig) -> (DatasetMeta, DatasetArrays) {
     let meta = DatasetMeta {
         format: DATASET_FORMAT.to_owned(),
         k,
+        motion_compensate: false,
         l,
         range_max_m: RANGE_MAX_M,
         dt_s: 0.1,

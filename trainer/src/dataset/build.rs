@@ -145,10 +145,44 @@ fn append(
     let episode_index = acc.table.len() as i64;
     let task = ep.task_type.to_wire().saturating_sub(1);
     let vehicle = &cfg.env.vehicle;
-    for s in &ep.scans {
-        a.frames.extend_from_slice(s);
+    let compensate = cfg.motion_compensate;
+    if compensate {
+        // One block of `K` frames per tick: its stack, the older scans redrawn from
+        // the tick's lidar pose (as `seg_lidar::ObservationBuilder` does), the tick's
+        // own scan last.
+        let at = |i: usize| seg_lidar::box_center(&ep.ego[i], vehicle);
+        let mut warped = vec![0.0f32; beams];
+        for (f, scan) in ep.scans.iter().enumerate() {
+            let here = at(f);
+            for j in 0..k_stack - 1 {
+                let src = (f + j + 1).saturating_sub(k_stack);
+                seg_lidar::warp::warp_into(
+                    &ep.scans[src],
+                    &at(src),
+                    &here,
+                    scan,
+                    ep.range_min,
+                    ep.range_max,
+                    &mut warped,
+                );
+                a.frames.extend_from_slice(&warped);
+            }
+            a.frames.extend_from_slice(scan);
+        }
+    } else {
+        for s in &ep.scans {
+            a.frames.extend_from_slice(s);
+        }
     }
-    let stack = |end: usize| (0..k_stack).map(move |j| (first_frame + (end + j + 1).saturating_sub(k_stack)) as i64);
+    let stack = move |end: usize| {
+        (0..k_stack).map(move |j| {
+            if compensate {
+                (first_frame + end * k_stack + j) as i64
+            } else {
+                (first_frame + (end + j + 1).saturating_sub(k_stack)) as i64
+            }
+        })
+    };
     let pose = |i: usize| target_in_ev_frame(&ep.ego[i], vehicle, &ep.target);
     let motion = |i: usize| seg_lidar::observation::ego_motion(&ep.ego[i]);
     for t in 0..ep.ticks() {
@@ -349,6 +383,7 @@ pub fn build(paths: &[PathBuf], cfg: &DatasetConfig, opts: &BuildOptions) -> Res
     let meta = DatasetMeta {
         format: DATASET_FORMAT.to_owned(),
         k: cfg.k,
+        motion_compensate: cfg.motion_compensate,
         l,
         range_max_m: range_max,
         dt_s: cfg.env.dt_s,

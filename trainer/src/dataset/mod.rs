@@ -113,6 +113,12 @@ pub enum DatasetError {
 pub struct DatasetConfig {
     /// Scans per state `K` (DESIGN.md §3, *default* 4).
     pub k: usize,
+    /// Store each state's `K - 1` older scans redrawn as seen from its own lidar pose
+    /// (`seg_lidar::warp`, the observation's `motion_compensate`): the differences then
+    /// show what moved, not the EV's own motion. Each state has its own stack, so the
+    /// frames grow about `K`-fold. False (the default): the raw scans, shared.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub motion_compensate: bool,
     /// Reward constants of the data set (`reward.c_goal`, `reward.lambda`, ...).
     pub reward: RewardConfig,
     /// The recording's world (for the replay).
@@ -128,6 +134,7 @@ impl Default for DatasetConfig {
     fn default() -> Self {
         Self {
             k: seg_lidar::ObservationConfig::default().k,
+            motion_compensate: false,
             reward: RewardConfig::default(),
             env: EnvConfig::default(),
             replay_tolerance: 1e-6,
@@ -148,7 +155,9 @@ impl DatasetConfig {
     /// Range checks of every part.
     pub fn validate(&self) -> Result<(), DatasetError> {
         let bad = |m: String| DatasetError::Config(m);
-        seg_lidar::ObservationConfig { k: self.k }.validate().map_err(|e| bad(e.to_string()))?;
+        seg_lidar::ObservationConfig { k: self.k, motion_compensate: self.motion_compensate }
+            .validate()
+            .map_err(|e| bad(e.to_string()))?;
         self.reward.validate().map_err(|e| bad(e.to_string()))?;
         self.env.validate().map_err(|e| bad(format!("env: {e}")))?;
         if !(self.replay_tolerance.is_finite() && self.replay_tolerance >= 0.0) {

@@ -264,6 +264,74 @@ fn row3(v: &[f32], i: usize) -> [f32; 3] {
     [v[3 * i], v[3 * i + 1], v[3 * i + 2]]
 }
 
+/// With `motion_compensate`, every state has its own block of `K` frames, and those are
+/// the stacks `seg-lidar`'s builder makes with compensation on (the policy's at run time).
+#[test]
+fn motion_compensated_stacks_are_the_builders() {
+    let eps = episodes();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    record(&path, eps, Faults::default());
+    let raw = build_from(std::slice::from_ref(&path), &[]).unwrap();
+    let out = build_from(std::slice::from_ref(&path), &["motion_compensate=true"]).unwrap();
+    let (m, a) = (&out.meta, &out.arrays);
+    let (k, l) = (4usize, 360usize);
+    let ticks: usize = eps.iter().map(|e| e.rec.ticks.len()).sum();
+    assert!(m.motion_compensate && !raw.meta.motion_compensate);
+    assert_eq!(m.transitions, ticks);
+    assert_eq!(m.frames, (ticks + eps.len()) * k);
+    // The rest of the data set is the raw build's.
+    assert_eq!(
+        (&a.pose, &a.action, &a.reward, &a.done),
+        (&raw.arrays.pose, &raw.arrays.action, &raw.arrays.reward, &raw.arrays.done)
+    );
+    let vehicle = EnvConfig::default().vehicle;
+    let obs_cfg = ObservationConfig { k, motion_compensate: true };
+    let stack_of = |idx: &[i64]| -> Vec<f32> {
+        idx.iter().flat_map(|&f| a.frames[f as usize * l..(f as usize + 1) * l].iter().copied()).collect()
+    };
+    let (mut row, mut moved, mut raw_diff, mut warped_diff) = (0usize, 0usize, 0.0f64, 0.0f64);
+    for ep in eps {
+        let rec = &ep.rec;
+        let n = rec.ticks.len();
+        let target = Env::with_scenario(EnvConfig::default(), &rec.scenario).unwrap().ev_target();
+        let mut ob = ObservationBuilder::new(&obs_cfg, &LidarConfig::default()).unwrap();
+        let obs: Vec<_> = (0..=n)
+            .map(|t| {
+                let ev = if t < n { rec.ticks[t].ev } else { rec.ev_final };
+                ob.push(&ep.scans[t], &ev, &vehicle, &target).unwrap()
+            })
+            .collect();
+        for t in 0..n {
+            let i = row + t;
+            assert_eq!(stack_of(&a.obs_idx[i * k..(i + 1) * k]), obs[t].scans, "t {t}");
+            assert_eq!(stack_of(&a.next_obs_idx[i * k..(i + 1) * k]), obs[t + 1].scans, "next t {t}");
+            // Where the EV drives, the compensated difference of the last two scans is
+            // much smaller than the raw one.
+            if rec.ticks[t].ev.speed_mps.abs() > 1.0 && t >= 1 {
+                let d = |s: &[f32]| {
+                    s[(k - 1) * l..]
+                        .iter()
+                        .zip(&s[(k - 2) * l..(k - 1) * l])
+                        .map(|(x, y)| f64::from((x - y).abs()))
+                        .sum::<f64>()
+                };
+                let raw_stack = &raw.arrays.obs_idx[i * k..(i + 1) * k];
+                let raw_s: Vec<f32> = raw_stack
+                    .iter()
+                    .flat_map(|&f| raw.arrays.frames[f as usize * l..(f as usize + 1) * l].iter().copied())
+                    .collect();
+                raw_diff += d(&raw_s);
+                warped_diff += d(&obs[t].scans);
+                moved += 1;
+            }
+        }
+        row += n;
+    }
+    assert!(moved > 50, "{moved} moving states");
+    assert!(warped_diff < 0.25 * raw_diff, "compensated {warped_diff} against raw {raw_diff}");
+}
+
 #[test]
 fn transitions_states_rewards_and_done_flags_match_the_rollouts() {
     let eps = episodes();
@@ -306,7 +374,9 @@ fn transitions_states_rewards_and_done_flags_match_the_rollouts() {
         let row_ = &s.episode_table[ei];
         assert_eq!((row_.first_transition, row_.first_frame, row_.ticks), (row, frame0, n));
         // The state builder of seg-lidar, fed the same scans, gives the same states.
-        let mut ob = ObservationBuilder::new(&ObservationConfig { k }, &LidarConfig::default()).unwrap();
+        let mut ob =
+            ObservationBuilder::new(&ObservationConfig { k, ..ObservationConfig::default() }, &LidarConfig::default())
+                .unwrap();
         let obs: Vec<_> = (0..=n)
             .map(|t| {
                 let ev = if t < n { rec.ticks[t].ev } else { rec.ev_final };
