@@ -82,7 +82,9 @@ pub fn save(path: &Path, meta: &CheckpointMeta, parts: &[(&str, &nn::VarStore)])
 /// [`crate::member_parts`]`(k)`; [`crate::Policy`] acts with their mean. The members
 /// must share the architecture, the policy head, the normaliser (fitted on the data
 /// set, so the members of one data set share it) and the executor; the metadata is member 0's, with the parts, the summed steps and
-/// the members' paths and configurations. Critics and targets are left out.
+/// the members' paths and configurations. Critics and targets are left out. A member
+/// that is itself an ensemble brings all its members, in order (an ensemble of
+/// ensembles is one flat ensemble: `models/best` and five more seeds make ten).
 pub fn save_ensemble(path: &Path, members: &[Checkpoint]) -> Result<CheckpointMeta, NetError> {
     let first = members.first().ok_or_else(|| bad(path, "an ensemble needs at least one member"))?;
     for m in &members[1..] {
@@ -103,28 +105,51 @@ pub fn save_ensemble(path: &Path, members: &[Checkpoint]) -> Result<CheckpointMe
     }
     let mut named: BTreeMap<String, Tensor> = BTreeMap::new();
     let mut parts = Vec::new();
-    for (k, m) in members.iter().enumerate() {
-        let (enc, act) = crate::policy::member_parts(k);
-        for (src, dst) in [("encoder", enc), ("actor", act)] {
-            if !m.has_part(src) {
-                return Err(NetError::MissingTensor { path: m.path.clone(), name: format!("{src}.* (part {src})") });
-            }
-            let prefix = format!("{src}.");
-            for (name, t) in &m.tensors {
-                if let Some(rest) = name.strip_prefix(&prefix) {
-                    named.insert(format!("{dst}.{rest}"), t.shallow_clone());
+    let (mut paths, mut configs) = (Vec::new(), Vec::new());
+    let mut k = 0;
+    for m in members {
+        let inner = crate::policy::ensemble_size(&m.meta);
+        // A nested ensemble's own list of members, where it has one.
+        let nested_paths = m.meta.config.get("ensemble_of").and_then(|v| v.as_array()).filter(|v| v.len() == inner);
+        let nested_configs =
+            m.meta.config.get("member_configs").and_then(|v| v.as_array()).filter(|v| v.len() == inner);
+        for j in 0..inner {
+            let (src_enc, src_act) = crate::policy::member_parts(j);
+            let (enc, act) = crate::policy::member_parts(k);
+            for (src, dst) in [(src_enc, enc), (src_act, act)] {
+                if !m.has_part(&src) {
+                    return Err(NetError::MissingTensor {
+                        path: m.path.clone(),
+                        name: format!("{src}.* (part {src})"),
+                    });
                 }
+                let prefix = format!("{src}.");
+                for (name, t) in &m.tensors {
+                    if let Some(rest) = name.strip_prefix(&prefix) {
+                        named.insert(format!("{dst}.{rest}"), t.shallow_clone());
+                    }
+                }
+                parts.push(dst);
             }
-            parts.push(dst);
+            paths.push(match nested_paths {
+                Some(p) => {
+                    serde_json::json!(format!("{} (member {j} of {})", p[j].as_str().unwrap_or("?"), m.path.display()))
+                }
+                None if inner > 1 => serde_json::json!(format!("member {j} of {}", m.path.display())),
+                None => serde_json::json!(m.path.display().to_string()),
+            });
+            configs.push(match nested_configs {
+                Some(c) => c[j].clone(),
+                None if inner > 1 => serde_json::Value::Null,
+                None => m.meta.config.clone(),
+            });
+            k += 1;
         }
     }
     let meta = CheckpointMeta {
         parts,
         steps: members.iter().map(|m| m.meta.steps).sum(),
-        config: serde_json::json!({
-            "ensemble_of": members.iter().map(|m| m.path.display().to_string()).collect::<Vec<_>>(),
-            "member_configs": members.iter().map(|m| m.meta.config.clone()).collect::<Vec<_>>(),
-        }),
+        config: serde_json::json!({ "ensemble_of": paths, "member_configs": configs }),
         ..first.meta.clone()
     };
     save_named(path, &meta, &named)?;

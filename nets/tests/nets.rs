@@ -468,6 +468,18 @@ fn an_ensemble_acts_with_the_mean_of_its_members_and_refuses_unlike_members() {
     assert!(!singles[0].allclose(&singles[1], 1e-3, 1e-3, false), "members with other weights act alike");
     let mean = (&singles[0] + &singles[1] + &singles[2]) / 3.0;
     assert!(ens.act(&o).unwrap().allclose(&mean, 1e-5, 1e-6, false), "not the mean of the members");
+    // An ensemble as a member brings all its members: (3 members) + 1 is an ensemble of
+    // four, acting with the mean of the four.
+    let nested = dirs[1].join("nested.safetensors");
+    let meta4 =
+        checkpoint::save_ensemble(&nested, &[Checkpoint::read(&out).unwrap(), Checkpoint::read(&members[0]).unwrap()])
+            .unwrap();
+    assert_eq!(meta4.parts.len(), 8);
+    assert_eq!(meta4.config["ensemble_of"].as_array().map(Vec::len), Some(4));
+    let ens4 = Policy::load(&nested, Device::Cpu).unwrap();
+    assert_eq!(ens4.members(), 4);
+    let mean4 = (&singles[0] + &singles[1] + &singles[2] + &singles[0]) / 4.0;
+    assert!(ens4.act(&o).unwrap().allclose(&mean4, 1e-5, 1e-6, false), "not the mean of the four");
     // A one-member policy acts exactly as before (no averaging arithmetic).
     let one = Policy::load(&members[0], Device::Cpu).unwrap();
     assert_eq!(one.members(), 1);

@@ -152,10 +152,11 @@ fn run_ensemble(a: &EnsembleArgs) -> anyhow::Result<()> {
     let out = a.out.join(seg_policy::driver::CHECKPOINT_FILE);
     let meta = seg_nets::checkpoint::save_ensemble(&out, &members).context("seg-train ensemble")?;
     tracing::info!(
-        "wrote {} ({} members of {}, {} steps in all)",
+        "wrote {} ({} members of {} from {} checkpoints, {} steps in all)",
         out.display(),
-        members.len(),
+        seg_nets::policy::ensemble_size(&meta),
         meta.algorithm,
+        members.len(),
         meta.steps
     );
     Ok(())
