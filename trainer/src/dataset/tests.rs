@@ -264,6 +264,22 @@ fn row3(v: &[f32], i: usize) -> [f32; 3] {
     [v[3 * i], v[3 * i + 1], v[3 * i + 2]]
 }
 
+/// The states `seg-lidar`'s builder (with `cfg`) makes from an episode's scans and
+/// states: ticks `0..=n`, the last from the replayed final state.
+fn builder_states(ep: &Ep, cfg: &ObservationConfig) -> Vec<seg_lidar::Observation> {
+    let rec = &ep.rec;
+    let n = rec.ticks.len();
+    let vehicle = EnvConfig::default().vehicle;
+    let target = Env::with_scenario(EnvConfig::default(), &rec.scenario).unwrap().ev_target();
+    let mut ob = ObservationBuilder::new(cfg, &LidarConfig::default()).unwrap();
+    (0..=n)
+        .map(|t| {
+            let ev = if t < n { rec.ticks[t].ev } else { rec.ev_final };
+            ob.push(&ep.scans[t], &ev, &vehicle, &target).unwrap()
+        })
+        .collect()
+}
+
 /// With `motion_compensate`, every state has its own block of `K` frames, and those are
 /// the stacks `seg-lidar`'s builder makes with compensation on (the policy's at run time).
 #[test]
@@ -285,7 +301,6 @@ fn motion_compensated_stacks_are_the_builders() {
         (&a.pose, &a.action, &a.reward, &a.done),
         (&raw.arrays.pose, &raw.arrays.action, &raw.arrays.reward, &raw.arrays.done)
     );
-    let vehicle = EnvConfig::default().vehicle;
     let obs_cfg = ObservationConfig { k, motion_compensate: true };
     let stack_of = |idx: &[i64]| -> Vec<f32> {
         idx.iter().flat_map(|&f| a.frames[f as usize * l..(f as usize + 1) * l].iter().copied()).collect()
@@ -294,14 +309,7 @@ fn motion_compensated_stacks_are_the_builders() {
     for ep in eps {
         let rec = &ep.rec;
         let n = rec.ticks.len();
-        let target = Env::with_scenario(EnvConfig::default(), &rec.scenario).unwrap().ev_target();
-        let mut ob = ObservationBuilder::new(&obs_cfg, &LidarConfig::default()).unwrap();
-        let obs: Vec<_> = (0..=n)
-            .map(|t| {
-                let ev = if t < n { rec.ticks[t].ev } else { rec.ev_final };
-                ob.push(&ep.scans[t], &ev, &vehicle, &target).unwrap()
-            })
-            .collect();
+        let obs = builder_states(ep, &obs_cfg);
         for t in 0..n {
             let i = row + t;
             assert_eq!(stack_of(&a.obs_idx[i * k..(i + 1) * k]), obs[t].scans, "t {t}");
@@ -374,15 +382,7 @@ fn transitions_states_rewards_and_done_flags_match_the_rollouts() {
         let row_ = &s.episode_table[ei];
         assert_eq!((row_.first_transition, row_.first_frame, row_.ticks), (row, frame0, n));
         // The state builder of seg-lidar, fed the same scans, gives the same states.
-        let mut ob =
-            ObservationBuilder::new(&ObservationConfig { k, ..ObservationConfig::default() }, &LidarConfig::default())
-                .unwrap();
-        let obs: Vec<_> = (0..=n)
-            .map(|t| {
-                let ev = if t < n { rec.ticks[t].ev } else { rec.ev_final };
-                ob.push(&ep.scans[t], &ev, &vehicle, &target).unwrap()
-            })
-            .collect();
+        let obs = builder_states(ep, &ObservationConfig { k, ..ObservationConfig::default() });
         for t in 0..n {
             let i = row + t;
             let idx = &a.obs_idx[i * k..(i + 1) * k];
