@@ -2,7 +2,7 @@
 //!
 //! One 360-beam scan in the default lot (cars in every slot but S15 and S17, the two
 //! targets) with the OV, for each ray-casting candidate, and the whole observation build
-//! (scan + push). Two pose sets: "start" (EV across its start region facing east, OV
+//! (scan + push, raw and motion-compensated), and one scan's warp. Two pose sets: "start" (EV across its start region facing east, OV
 //! 40 m east of it facing west: the scene at the start of an episode) and "mixed" (EV and
 //! OV at random poses along the aisle and the row fronts). Each figure is the median
 //! over 15 runs of the time per scan, single-threaded. Arguments filter by name:
@@ -12,6 +12,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use seg_common::bench::{self, Summary};
 use seg_lidar::fixtures::default_world;
+use seg_lidar::warp::{Warp, warp_into};
 use seg_lidar::{
     Lidar, LidarConfig, Observation, ObservationBuilder, ObservationConfig, ParryBvhScene, box_center,
     scan_parry_brute_force,
@@ -178,6 +179,50 @@ fn main() {
             }
             obs.flat_into(&mut flat);
             black_box(&flat);
+        });
+        // Motion compensation: the K - 1 older scans redrawn from the current pose.
+        let cfg = ObservationConfig { motion_compensate: true, ..ObservationConfig::default() };
+        let mut comp = match ObservationBuilder::new(&cfg, lidar.config()) {
+            Ok(b) => b,
+            Err(e) => {
+                eprintln!("bad observation config: {e}");
+                std::process::exit(1);
+            }
+        };
+        run(&format!("[{set}] observation: scan + push, compensated"), |i| {
+            let c = &cases[i % n];
+            let s = &states[i % n];
+            lidar.scan_into(&world, &box_center(s, &params), std::slice::from_ref(&c.ov), &mut scan);
+            if comp.push_into(&scan, s, &params, &target, &mut obs).is_err() {
+                std::process::exit(1);
+            }
+            black_box(&obs);
+        });
+        // One warp of a scan taken 0.5 m behind, a kept `Warp` against the one-off call.
+        let scans: Vec<(Pose2, Vec<f32>, Pose2, Vec<f32>)> = cases
+            .iter()
+            .map(|c| {
+                let from = Pose2::new(
+                    c.ego.x_m - 0.5 * c.ego.yaw_rad.cos(),
+                    c.ego.y_m - 0.5 * c.ego.yaw_rad.sin(),
+                    c.ego.yaw_rad,
+                );
+                let old = lidar.scan(&world, &from, std::slice::from_ref(&c.ov)).ranges_m;
+                let now = lidar.scan(&world, &c.ego, std::slice::from_ref(&c.ov)).ranges_m;
+                (from, old, c.ego, now)
+            })
+            .collect();
+        let mut warp = Warp::new(lidar.beams());
+        let mut out = vec![0.0f32; lidar.beams()];
+        run(&format!("[{set}] warp (Warp kept)"), |i| {
+            let (from, old, to, now) = &scans[i % n];
+            warp.warp_into(old, from, to, now, 0.0, 80.0, &mut out);
+            black_box(&out);
+        });
+        run(&format!("[{set}] warp (warp_into, one-off)"), |i| {
+            let (from, old, to, now) = &scans[i % n];
+            warp_into(old, from, to, now, 0.0, 80.0, &mut out);
+            black_box(&out);
         });
     }
 }

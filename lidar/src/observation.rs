@@ -138,8 +138,8 @@ pub struct ObservationBuilder {
     ring: Vec<f32>,
     /// The lidar pose (EV box centre) of each slot.
     poses: Vec<Pose2>,
-    /// [`ObservationConfig::motion_compensate`].
-    compensate: bool,
+    /// The warp of [`ObservationConfig::motion_compensate`] (`None`: raw scans).
+    warp: Option<crate::warp::Warp>,
     /// `range_min`, `range_max` of the lidar.
     range: (f32, f32),
     /// Slot of the oldest scan.
@@ -158,7 +158,7 @@ impl ObservationBuilder {
             beams: lidar.beams,
             ring: vec![0.0; cfg.k * lidar.beams],
             poses: vec![Pose2::default(); cfg.k],
-            compensate: cfg.motion_compensate,
+            warp: cfg.motion_compensate.then(|| crate::warp::Warp::new(lidar.beams)),
             range: (lidar.range_min_m as f32, lidar.range_max_m as f32),
             oldest: 0,
             started: false,
@@ -205,19 +205,32 @@ impl ObservationBuilder {
         target: &Pose2,
         out: &mut Observation,
     ) -> Result<(), LidarError> {
+        self.push_ranges_into(&scan.ranges_m, ego, ego_params, target, out)
+    }
+
+    /// [`ObservationBuilder::push_into`] of a scan's ranges alone (e.g. a data set's
+    /// frames).
+    pub fn push_ranges_into(
+        &mut self,
+        ranges_m: &[f32],
+        ego: &VehicleState,
+        ego_params: &VehicleParams,
+        target: &Pose2,
+        out: &mut Observation,
+    ) -> Result<(), LidarError> {
         let l = self.beams;
-        if scan.ranges_m.len() != l {
-            return Err(LidarError::BeamCount { expected: l, got: scan.ranges_m.len() });
+        if ranges_m.len() != l {
+            return Err(LidarError::BeamCount { expected: l, got: ranges_m.len() });
         }
         let here = box_center(ego, ego_params);
         if self.started {
             // Overwrite the oldest slot; the next one becomes the oldest.
-            self.ring[self.oldest * l..(self.oldest + 1) * l].copy_from_slice(&scan.ranges_m);
+            self.ring[self.oldest * l..(self.oldest + 1) * l].copy_from_slice(ranges_m);
             self.poses[self.oldest] = here;
             self.oldest = (self.oldest + 1) % self.k;
         } else {
             for slot in self.ring.chunks_exact_mut(l) {
-                slot.copy_from_slice(&scan.ranges_m);
+                slot.copy_from_slice(ranges_m);
             }
             self.poses.fill(here);
             self.oldest = 0;
@@ -229,13 +242,13 @@ impl ObservationBuilder {
         let split = self.oldest * l;
         out.scans.extend_from_slice(&self.ring[split..]);
         out.scans.extend_from_slice(&self.ring[..split]);
-        if self.compensate {
+        if let Some(warp) = &mut self.warp {
             let (lo, hi) = self.range;
             let (older, latest) = out.scans.split_at_mut((self.k - 1) * l);
             for (j, dst) in older.chunks_exact_mut(l).enumerate() {
                 let slot = (self.oldest + j) % self.k;
                 let src = &self.ring[slot * l..(slot + 1) * l];
-                crate::warp::warp_into(src, &self.poses[slot], &here, latest, lo, hi, dst);
+                warp.warp_into(src, &self.poses[slot], &here, latest, lo, hi, dst);
             }
         }
         out.target_pose = target_in_ev_frame(ego, ego_params, target);

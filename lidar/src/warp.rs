@@ -25,11 +25,121 @@ use seg_world::Pose2;
 /// fill.
 pub const JOIN_GAP_M: f64 = 1.0;
 
-/// Redraws `src` (a scan taken at lidar pose `src_pose`, world frame) as seen from
-/// `dst_pose`, into `out` (same beam count; beam `i` at angle `i * 2 pi / L` of the
-/// lidar's heading). Beams nothing is drawn into take `fill[i]` (the current scan).
-/// Ranges at or above `range_max` are not hits. Every output range lies in
-/// `[range_min, range_max]`.
+/// Redraws older scans of `L` beams as seen from another lidar pose. Holds the beams'
+/// directions and a buffer of points, so that a warp computes no beam angle and
+/// allocates nothing (the policy driver warps `K - 1` scans every tick).
+#[derive(Clone, Debug)]
+pub struct Warp {
+    /// `(cos, sin)` of every beam angle `i * 2 pi / L`.
+    dirs: Vec<[f64; 2]>,
+    /// The source scan's hits in the destination frame as `[x, y, angle, range]`
+    /// (`None`: no hit): each angle computed once.
+    points: Vec<Option<[f64; 4]>>,
+}
+
+impl Warp {
+    /// A warp for scans of `beams` beams.
+    pub fn new(beams: usize) -> Self {
+        let inc = std::f64::consts::TAU / beams.max(1) as f64;
+        let dirs = (0..beams)
+            .map(|i| {
+                let (s, c) = (i as f64 * inc).sin_cos();
+                [c, s]
+            })
+            .collect();
+        Self { dirs, points: vec![None; beams] }
+    }
+
+    /// Redraws `src` (a scan taken at lidar pose `src_pose`, world frame) as seen from
+    /// `dst_pose`, into `out` (beam `i` at angle `i * 2 pi / L` of the lidar's heading).
+    /// Beams nothing is drawn into take `fill[i]` (the current scan). Ranges at or
+    /// above `range_max` are not hits. Every output range lies in `[range_min,
+    /// range_max]`.
+    ///
+    /// # Panics
+    /// If `src`, `fill` or `out` is not of this warp's beam count.
+    #[allow(clippy::too_many_arguments)]
+    pub fn warp_into(
+        &mut self,
+        src: &[f32],
+        src_pose: &Pose2,
+        dst_pose: &Pose2,
+        fill: &[f32],
+        range_min: f32,
+        range_max: f32,
+        out: &mut [f32],
+    ) {
+        let l = self.dirs.len();
+        assert!(
+            src.len() == l && fill.len() == l && out.len() == l,
+            "warp of {l} beams given {} source beams, {} fill, {} out",
+            src.len(),
+            fill.len(),
+            out.len()
+        );
+        if l == 0 {
+            return;
+        }
+        out.fill(f32::INFINITY);
+        let inc = std::f64::consts::TAU / l as f64;
+        // The source frame in the destination frame.
+        let rel = dst_pose.relative(src_pose);
+        let (s, c) = rel.yaw_rad.sin_cos();
+        for ((p, &r), &[ca, sa]) in self.points.iter_mut().zip(src).zip(&self.dirs) {
+            *p = (r.is_finite() && r < range_max).then(|| {
+                let (lx, ly) = (f64::from(r) * ca, f64::from(r) * sa);
+                let (x, y) = (rel.x_m + c * lx - s * ly, rel.y_m + s * lx + c * ly);
+                [x, y, y.atan2(x), x.hypot(y)]
+            });
+        }
+        let beam = |k: i64| k.rem_euclid(l as i64) as usize;
+        let mut keep = |b: usize, r: f64| {
+            let r = r as f32;
+            if r < out[b] {
+                out[b] = r;
+            }
+        };
+        for i in 0..l {
+            let Some(a) = self.points[i] else { continue };
+            let (pa, ra) = (a[2], a[3]);
+            if ra > 1e-9 {
+                keep(beam((pa / inc).round() as i64), ra);
+            }
+            // The segment to the next beam's hit (the last beam's neighbour is beam 0).
+            let Some(b) = self.points[(i + 1) % l] else { continue };
+            if l < 3 || (a[0] - b[0]).hypot(a[1] - b[1]) > JOIN_GAP_M {
+                continue;
+            }
+            let span = seg_world::wrap_angle(b[2] - pa);
+            // A segment that passes (nearly) through the origin has no sensible span.
+            if span.abs() >= std::f64::consts::FRAC_PI_2 {
+                continue;
+            }
+            let (lo, hi) = if span >= 0.0 { (pa, pa + span) } else { (pa + span, pa) };
+            let d = [b[0] - a[0], b[1] - a[1]];
+            let cross_ad = a[0] * d[1] - a[1] * d[0];
+            let mut k = (lo / inc).ceil() as i64;
+            while (k as f64) * inc <= hi {
+                let [cu, su] = self.dirs[beam(k)];
+                // The ray t * u meets a + s * d where t = (a x d) / (u x d).
+                let cross_ud = cu * d[1] - su * d[0];
+                if cross_ud.abs() > 1e-12 {
+                    let t = cross_ad / cross_ud;
+                    if t > 0.0 {
+                        keep(beam(k), t);
+                    }
+                }
+                k += 1;
+            }
+        }
+        for (o, &f) in out.iter_mut().zip(fill) {
+            *o = if o.is_finite() { o.clamp(range_min, range_max) } else { f };
+        }
+    }
+}
+
+/// [`Warp::warp_into`] once, for a scan of `src.len()` beams (a caller that warps
+/// every tick keeps a [`Warp`]).
 ///
 /// # Panics
 /// If `src`, `fill` and `out` differ in length.
@@ -42,75 +152,7 @@ pub fn warp_into(
     range_max: f32,
     out: &mut [f32],
 ) {
-    let l = src.len();
-    assert!(fill.len() == l && out.len() == l, "warp_into: {l} source beams, {} fill, {} out", fill.len(), out.len());
-    if l == 0 {
-        return;
-    }
-    out.fill(f32::INFINITY);
-    let inc = std::f64::consts::TAU / l as f64;
-    // The source frame in the destination frame.
-    let rel = dst_pose.relative(src_pose);
-    let (s, c) = rel.yaw_rad.sin_cos();
-    let point = |i: usize| -> Option<[f64; 2]> {
-        let r = src[i];
-        if !(r.is_finite() && r < range_max) {
-            return None;
-        }
-        let (sa, ca) = (i as f64 * inc).sin_cos();
-        let (lx, ly) = (f64::from(r) * ca, f64::from(r) * sa);
-        Some([rel.x_m + c * lx - s * ly, rel.y_m + s * lx + c * ly])
-    };
-    let beam_of = |angle: f64| -> usize { ((angle / inc).round() as i64).rem_euclid(l as i64) as usize };
-    let mut keep = |b: usize, r: f64| {
-        let r = r as f32;
-        if r < out[b] {
-            out[b] = r;
-        }
-    };
-    let points: Vec<Option<[f64; 2]>> = (0..l).map(point).collect();
-    for i in 0..l {
-        let Some(a) = points[i] else { continue };
-        let ra = a[0].hypot(a[1]);
-        if ra > 1e-9 {
-            keep(beam_of(a[1].atan2(a[0])), ra);
-        }
-        // The segment to the next beam's hit (the last beam's neighbour is beam 0).
-        let Some(b) = points[(i + 1) % l] else { continue };
-        if l < 3 || (a[0] - b[0]).hypot(a[1] - b[1]) > JOIN_GAP_M {
-            continue;
-        }
-        let (pa, pb) = (a[1].atan2(a[0]), b[1].atan2(b[0]));
-        let mut span = pb - pa;
-        if span > std::f64::consts::PI {
-            span -= std::f64::consts::TAU;
-        } else if span < -std::f64::consts::PI {
-            span += std::f64::consts::TAU;
-        }
-        // A segment that passes (nearly) through the origin has no sensible span.
-        if span.abs() >= std::f64::consts::FRAC_PI_2 {
-            continue;
-        }
-        let (lo, hi) = if span >= 0.0 { (pa, pa + span) } else { (pa + span, pa) };
-        let d = [b[0] - a[0], b[1] - a[1]];
-        let cross_ad = a[0] * d[1] - a[1] * d[0];
-        let mut k = (lo / inc).ceil() as i64;
-        while (k as f64) * inc <= hi {
-            let (su, cu) = (k as f64 * inc).sin_cos();
-            // The ray t * u meets a + s * d where t = (a x d) / (u x d).
-            let cross_ud = cu * d[1] - su * d[0];
-            if cross_ud.abs() > 1e-12 {
-                let t = cross_ad / cross_ud;
-                if t > 0.0 {
-                    keep(k.rem_euclid(l as i64) as usize, t);
-                }
-            }
-            k += 1;
-        }
-    }
-    for (o, &f) in out.iter_mut().zip(fill) {
-        *o = if o.is_finite() { o.clamp(range_min, range_max) } else { f };
-    }
+    Warp::new(src.len()).warp_into(src, src_pose, dst_pose, fill, range_min, range_max, out);
 }
 
 #[cfg(test)]
@@ -179,7 +221,8 @@ mod tests {
         let (s0, s1) = (scan(&lidar, &before, &p0), scan(&lidar, &after, &p1));
         let mut w = vec![0.0; s0.len()];
         warp_into(&s0, &p0, &p1, &s1, 0.0, 80.0, &mut w);
-        // The beams towards the car (below the EV: angles around -90 degrees, 270..360).
+        // The beams towards the car and its shadow (ahead and to the right of the EV:
+        // about -60 degrees, beams near 300).
         let changed: Vec<usize> = (0..s1.len()).filter(|&i| (w[i] - s1[i]).abs() > 0.3).collect();
         assert!(!changed.is_empty(), "the moving car left no difference");
         assert!(changed.iter().all(|&i| (200..340).contains(&i)), "differences off the car: {changed:?}");

@@ -147,33 +147,34 @@ fn append(
     let vehicle = &cfg.env.vehicle;
     let compensate = cfg.motion_compensate;
     if compensate {
-        // One block of `K` frames per tick: its stack, the older scans redrawn from
-        // the tick's lidar pose (as `seg_lidar::ObservationBuilder` does), the tick's
-        // own scan last.
-        let at = |i: usize| seg_lidar::box_center(&ep.ego[i], vehicle);
-        let mut warped = vec![0.0f32; beams];
-        for (f, scan) in ep.scans.iter().enumerate() {
-            let here = at(f);
-            for j in 0..k_stack - 1 {
-                let src = (f + j + 1).saturating_sub(k_stack);
-                seg_lidar::warp::warp_into(
-                    &ep.scans[src],
-                    &at(src),
-                    &here,
-                    scan,
-                    ep.range_min,
-                    ep.range_max,
-                    &mut warped,
-                );
-                a.frames.extend_from_slice(&warped);
-            }
-            a.frames.extend_from_slice(scan);
+        // One block of `K` frames per tick: the stack `seg_lidar::ObservationBuilder`
+        // makes there (the policy driver's at run time), the older scans redrawn from
+        // the tick's lidar pose, the tick's own scan last.
+        let lidar = seg_lidar::LidarConfig {
+            beams,
+            range_min_m: f64::from(ep.range_min),
+            range_max_m: f64::from(ep.range_max),
+        };
+        let obs_cfg = seg_lidar::ObservationConfig { k: k_stack, motion_compensate: true };
+        let bad = |e: seg_lidar::LidarError| {
+            DatasetError::Config(format!(
+                "{} episode {}: motion-compensated states: {e}",
+                file.display(),
+                ep.recorded_episode
+            ))
+        };
+        let mut builder = seg_lidar::ObservationBuilder::new(&obs_cfg, &lidar).map_err(bad)?;
+        let mut obs = seg_lidar::Observation::default();
+        for (scan, ego) in ep.scans.iter().zip(&ep.ego) {
+            builder.push_ranges_into(scan, ego, vehicle, &ep.target, &mut obs).map_err(bad)?;
+            a.frames.extend_from_slice(&obs.scans);
         }
     } else {
         for s in &ep.scans {
             a.frames.extend_from_slice(s);
         }
     }
+    // Frame indices of the state of tick `end`, oldest first.
     let stack = move |end: usize| {
         (0..k_stack).map(move |j| {
             if compensate {
