@@ -254,6 +254,15 @@ fn record(path: &Path, eps: &[Ep], faults: Faults) -> Option<u64> {
     cut_at
 }
 
+/// `eps` recorded with `faults` into `run.mcap` of a new temporary folder (kept alive
+/// by the returned guard).
+fn recorded(eps: &[Ep], faults: Faults) -> (tempfile::TempDir, PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.mcap");
+    record(&path, eps, faults);
+    (dir, path)
+}
+
 fn build_from(paths: &[PathBuf], sets: &[&str]) -> Result<BuildOutput, DatasetError> {
     let sets: Vec<String> = sets.iter().map(|s| (*s).to_owned()).collect();
     let cfg = DatasetConfig::load(None, &sets)?;
@@ -285,9 +294,7 @@ fn builder_states(ep: &Ep, cfg: &ObservationConfig) -> Vec<seg_lidar::Observatio
 #[test]
 fn motion_compensated_stacks_are_the_builders() {
     let eps = episodes();
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    record(&path, eps, Faults::default());
+    let (_dir, path) = recorded(eps, Faults::default());
     let raw = build_from(std::slice::from_ref(&path), &[]).unwrap();
     let out = build_from(std::slice::from_ref(&path), &["motion_compensate=true"]).unwrap();
     let (m, a) = (&out.meta, &out.arrays);
@@ -346,9 +353,7 @@ fn transitions_states_rewards_and_done_flags_match_the_rollouts() {
     let outcomes: Vec<Outcome> = eps.iter().map(|e| e.rec.result.outcome).collect();
     assert_eq!(outcomes[3], Outcome::Collision, "the scripted crash");
     assert_eq!(outcomes[4], Outcome::Timeout, "the scripted standstill");
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    record(&path, eps, Faults::default());
+    let (dir, path) = recorded(eps, Faults::default());
     let out = build_from(std::slice::from_ref(&path), &[]).unwrap();
     let (m, a, s) = (&out.meta, &out.arrays, &out.summary);
     let k = 4usize;
@@ -479,9 +484,7 @@ fn an_aborted_attempt_is_dropped_and_the_restart_is_used() {
 #[test]
 fn reward_constants_change_without_re_collecting() {
     let eps = episodes();
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    record(&path, eps, Faults::default());
+    let (_dir, path) = recorded(eps, Faults::default());
     let sets = ["reward.c_goal=50", "reward.c_unsafe=0.5", "reward.lambda=2", "reward.c_collision=10"];
     let out = build_from(&[path], &sets).unwrap();
     let rc = &out.meta.reward;
@@ -573,9 +576,7 @@ fn a_missing_file_or_empty_folder_is_an_error_naming_the_path() {
 #[test]
 fn a_missing_tick_message_drops_the_episode_naming_tick_and_topic() {
     let eps = episodes();
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    record(&path, eps, Faults { drop_scan: Some((1, 5)), ..Faults::default() });
+    let (_dir, path) = recorded(eps, Faults { drop_scan: Some((1, 5)), ..Faults::default() });
     let out = build_from(std::slice::from_ref(&path), &[]).unwrap();
     let s = &out.summary;
     assert_eq!(out.meta.episodes, eps.len() - 1);
@@ -598,9 +599,7 @@ fn a_missing_tick_message_drops_the_episode_naming_tick_and_topic() {
 #[test]
 fn commands_that_do_not_reproduce_the_states_drop_the_episode() {
     let eps = episodes();
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.mcap");
-    record(&path, &eps[..1], Faults { wrong_cmd: Some((0, 3)), ..Faults::default() });
+    let (_dir, path) = recorded(&eps[..1], Faults { wrong_cmd: Some((0, 3)), ..Faults::default() });
     let e = build_from(std::slice::from_ref(&path), &[]).unwrap_err().to_string();
     assert!(e.contains("replay_diverged") || e.contains("replayed"), "{e}");
     let cfg = DatasetConfig::default();
