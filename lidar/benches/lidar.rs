@@ -12,7 +12,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use seg_common::bench::{self, Summary};
 use seg_lidar::fixtures::default_world;
-use seg_lidar::warp::{Warp, warp_into};
+use seg_lidar::warp::Warp;
 use seg_lidar::{
     Lidar, LidarConfig, Observation, ObservationBuilder, ObservationConfig, ParryBvhScene, box_center,
     scan_parry_brute_force,
@@ -198,7 +198,7 @@ fn main() {
             }
             black_box(&obs);
         });
-        // One warp of a scan taken 0.5 m behind, a kept `Warp` against the one-off call.
+        // One warp of a scan taken 0.5 m behind, a kept `Warp` against a new one per call.
         let scans: Vec<(Pose2, Vec<f32>, Pose2, Vec<f32>)> = cases
             .iter()
             .map(|c| {
@@ -219,9 +219,9 @@ fn main() {
             warp.warp_into(old, from, to, now, 0.0, 80.0, &mut out);
             black_box(&out);
         });
-        run(&format!("[{set}] warp (warp_into, one-off)"), |i| {
+        run(&format!("[{set}] warp (a new Warp each call)"), |i| {
             let (from, old, to, now) = &scans[i % n];
-            warp_into(old, from, to, now, 0.0, 80.0, &mut out);
+            Warp::new(old.len()).warp_into(old, from, to, now, 0.0, 80.0, &mut out);
             black_box(&out);
         });
     }

@@ -2,7 +2,7 @@
 //!
 //! A stack of raw scans taken while the EV drives differs from scan to scan almost
 //! everywhere: the walls and parked cars shift with the EV's own motion, and a moving
-//! car is a small part of that change. [`warp_into`] redraws an older scan in the
+//! car is a small part of that change. [`Warp::warp_into`] redraws an older scan in the
 //! current lidar frame (the EV box centre and heading; the poses are the EV's own
 //! odometry, the world poses the simulator reports), so that the differences of a
 //! compensated stack are near zero on everything static and non-zero where something
@@ -138,23 +138,6 @@ impl Warp {
     }
 }
 
-/// [`Warp::warp_into`] once, for a scan of `src.len()` beams (a caller that warps
-/// every tick keeps a [`Warp`]).
-///
-/// # Panics
-/// If `src`, `fill` and `out` differ in length.
-pub fn warp_into(
-    src: &[f32],
-    src_pose: &Pose2,
-    dst_pose: &Pose2,
-    fill: &[f32],
-    range_min: f32,
-    range_max: f32,
-    out: &mut [f32],
-) {
-    Warp::new(src.len()).warp_into(src, src_pose, dst_pose, fill, range_min, range_max, out);
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -190,7 +173,7 @@ mod tests {
         let (p0, p1) = (Pose2::new(-2.0, -1.0, 0.1), Pose2::new(-1.4, -0.9, 0.16));
         let (s0, s1) = (scan(&lidar, &world, &p0), scan(&lidar, &world, &p1));
         let mut w = vec![0.0; s0.len()];
-        warp_into(&s0, &p0, &p1, &s1, 0.0, 80.0, &mut w);
+        Warp::new(s0.len()).warp_into(&s0, &p0, &p1, &s1, 0.0, 80.0, &mut w);
         // Raw, the EV's own motion changes most beams; warped, almost none.
         let raw = median_abs_diff(&s0, &s1);
         let warped = median_abs_diff(&w, &s1);
@@ -206,7 +189,7 @@ mod tests {
         let p = Pose2::new(1.0, -2.0, 0.7);
         let s = scan(&lidar, &room(), &p);
         let mut w = vec![0.0; s.len()];
-        warp_into(&s, &p, &p, &vec![0.0; s.len()], 0.0, 80.0, &mut w);
+        Warp::new(s.len()).warp_into(&s, &p, &p, &vec![0.0; s.len()], 0.0, 80.0, &mut w);
         let worst = w.iter().zip(&s).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
         assert!(worst < 1e-3, "worst {worst}");
     }
@@ -220,7 +203,7 @@ mod tests {
         let (p0, p1) = (Pose2::new(-3.0, 0.0, 0.0), Pose2::new(-2.5, 0.0, 0.0));
         let (s0, s1) = (scan(&lidar, &before, &p0), scan(&lidar, &after, &p1));
         let mut w = vec![0.0; s0.len()];
-        warp_into(&s0, &p0, &p1, &s1, 0.0, 80.0, &mut w);
+        Warp::new(s0.len()).warp_into(&s0, &p0, &p1, &s1, 0.0, 80.0, &mut w);
         // The beams towards the car and its shadow (ahead and to the right of the EV:
         // about -60 degrees, beams near 300).
         let changed: Vec<usize> = (0..s1.len()).filter(|&i| (w[i] - s1[i]).abs() > 0.3).collect();
@@ -233,12 +216,12 @@ mod tests {
         let src = vec![80.0f32; 8];
         let fill: Vec<f32> = (0..8).map(|i| i as f32).collect();
         let mut w = vec![0.0; 8];
-        warp_into(&src, &Pose2::default(), &Pose2::new(1.0, 0.0, 0.0), &fill, 0.5, 80.0, &mut w);
+        Warp::new(src.len()).warp_into(&src, &Pose2::default(), &Pose2::new(1.0, 0.0, 0.0), &fill, 0.5, 80.0, &mut w);
         assert_eq!(w, fill);
         // A hit behind the new origin at 0.2 m is clamped up to range_min.
         let mut src = vec![80.0f32; 8];
         src[0] = 1.2;
-        warp_into(&src, &Pose2::default(), &Pose2::new(1.0, 0.0, 0.0), &fill, 0.5, 80.0, &mut w);
+        Warp::new(src.len()).warp_into(&src, &Pose2::default(), &Pose2::new(1.0, 0.0, 0.0), &fill, 0.5, 80.0, &mut w);
         assert!((w[0] - 0.5).abs() < 1e-6, "{}", w[0]);
     }
 }

@@ -254,7 +254,15 @@ fn the_driver_compensates_when_the_checkpoint_does() {
     assert_eq!(&r[..360], &scan0.ranges_m[..], "raw: the older scans as taken");
     let mut want = vec![0.0f32; 360];
     let at = |e: &seg_world::VehicleState| seg_lidar::box_center(e, &params);
-    seg_lidar::warp::warp_into(&scan0.ranges_m, &at(&ego0), &at(&ego1), &scan1.ranges_m, 0.0, 80.0, &mut want);
+    seg_lidar::warp::Warp::new(360).warp_into(
+        &scan0.ranges_m,
+        &at(&ego0),
+        &at(&ego1),
+        &scan1.ranges_m,
+        0.0,
+        80.0,
+        &mut want,
+    );
     assert!(c[..3 * 360].chunks(360).all(|s| s == &want[..]), "compensated: scan 0 redrawn from tick 1's pose");
     assert_ne!(&c[..360], &r[..360]);
 }
