@@ -272,6 +272,13 @@ pub struct SamplingConfig {
     /// to at least this share of the standstill draws (class balancing of the one
     /// decision a standing car makes). `0`: off.
     pub setoff_share: f64,
+    /// In a standstill run longer than [`Self::still_run_cap_ticks`], the states whose
+    /// expert action sets off (`a*_1 > 0`: the release at the end of a wait) weigh this
+    /// much each instead of the run's `cap / length` share. Capped, a 20 s hold's release
+    /// weighs 1/70 of a transition while the set-off at an episode's start weighs about
+    /// 1: the one decision that ends a long wait is nearly absent from the draws.
+    /// `0`: off (every state of the run gets the share).
+    pub release_weight: f64,
     /// Transitions whose target slot is nearer than this (the EV's `p_t`, metres) weigh
     /// [`Self::near_target_weight`] times as much: the manoeuvre into the slot is a
     /// small share of the ticks (the drive along the aisle dominates) and the one that
@@ -305,6 +312,7 @@ impl Default for SamplingConfig {
             still_run_cap_ticks: 3,
             still_speed_mps: 0.25,
             setoff_share: 0.0,
+            release_weight: 0.0,
             near_target_m: 0.0,
             near_target_weight: 1.0,
             cusp_episode_weight: 1.0,
@@ -431,6 +439,9 @@ impl TrainConfig {
         }
         if !(self.sampling.still_speed_mps.is_finite() && self.sampling.still_speed_mps >= 0.0) {
             return bad(format!("sampling.still_speed_mps = {} must be >= 0", self.sampling.still_speed_mps));
+        }
+        if !(self.sampling.release_weight >= 0.0 && self.sampling.release_weight.is_finite()) {
+            return bad(format!("sampling.release_weight = {} must be finite and >= 0", self.sampling.release_weight));
         }
         if !(0.0..1.0).contains(&self.sampling.setoff_share) {
             return bad(format!("sampling.setoff_share = {} must be in [0, 1)", self.sampling.setoff_share));

@@ -595,7 +595,8 @@ impl Dataset {
         let near = cfg.near_target_m > 0.0 && cfg.near_target_weight != 1.0;
         let cusp = cfg.cusp_episode_weight != 1.0;
         let hold = cfg.hold_weight != 1.0;
-        if cfg.still_run_cap_ticks == 0 && cfg.setoff_share <= 0.0 && !near && !cusp && !hold {
+        let release = cfg.release_weight > 0.0 && cfg.still_run_cap_ticks > 0;
+        if cfg.still_run_cap_ticks == 0 && cfg.setoff_share <= 0.0 && !near && !cusp && !hold && !release {
             return Ok(Sampler::uniform());
         }
         let v = Vec::<f32>::try_from(self.motion.select(1, 0).to_device(Device::Cpu))
@@ -606,6 +607,16 @@ impl Dataset {
             .map_err(|e| fmt_err(&self.path, format!("reading expert actions: {e}")))?;
         let still = cfg.still_speed_mps as f32;
         let mut w = still_run_weights(&v, &ep, still, cfg.still_run_cap_ticks);
+        if release {
+            let (n_runs, n_rel) =
+                weight_releases(&mut w, &v, &ep, &a1, still, cfg.still_run_cap_ticks, cfg.release_weight);
+            tracing::info!(
+                "sampling: {n_rel} set-off states end {n_runs} standstill runs longer than {} ticks, \
+                 weighted {} each",
+                cfg.still_run_cap_ticks,
+                cfg.release_weight
+            );
+        }
         balance_setoff(&mut w, &v, &a1, still, cfg.setoff_share);
         // The poses (`[dx, dy, dyaw]` rows), read once for the weights that need them.
         let pose = if near || hold {
@@ -683,6 +694,39 @@ pub fn still_run_weights(speed: &[f32], episode: &[i64], still: f32, cap: usize)
         }
     }
     w
+}
+
+/// Gives the release of every standstill run longer than `cap` that the car leaves
+/// within its episode (the run's last states whose expert action sets off, `expert_a1 >
+/// 0`, up to its end) the weight `weight` instead of the run's share (see
+/// [`SamplingConfig::release_weight`]); returns `(runs released, states weighted)`. A
+/// run the episode ends in (the final stop, a timeout) has no release.
+pub fn weight_releases(
+    w: &mut [f64],
+    speed: &[f32],
+    episode: &[i64],
+    expert_a1: &[f32],
+    still: f32,
+    cap: usize,
+    weight: f64,
+) -> (usize, usize) {
+    let (mut n_runs, mut n_states) = (0, 0);
+    for (i, j) in standstill_runs(speed, episode, still) {
+        let left = j < speed.len() && episode[j] == episode[i];
+        if cap == 0 || j - i <= cap || !left {
+            continue;
+        }
+        let mut k = j;
+        while k > i && expert_a1[k - 1] > 0.0 {
+            k -= 1;
+        }
+        if k < j {
+            w[k..j].fill(weight);
+            n_runs += 1;
+            n_states += j - k;
+        }
+    }
+    (n_runs, n_states)
 }
 
 /// The standstill runs (rows in episode order): the maximal ranges `i..j` of one
@@ -887,6 +931,35 @@ mod sampler_tests {
         assert!(w2.iter().all(|x| *x == 1.0));
         // cap 0: uniform.
         assert!(still_run_weights(&v, &ep, 0.05, 0).iter().all(|x| *x == 1.0));
+    }
+
+    #[test]
+    fn the_release_of_a_long_standstill_keeps_its_weight() {
+        // Episode 0: 10 still (a correction at row 3, the release at rows 8, 9), then
+        // moving; a 2-tick stop under the cap that sets off; a final stop of 6 that the
+        // episode ends in, its last expert action > 0. Episode 1: 6 still, then moving,
+        // without a set-off label.
+        let mut v = vec![0.0_f32; 10];
+        v.extend([1.0, 0.0, 0.0, 1.0]);
+        v.extend([0.0; 6]);
+        v.extend([0.0; 6]);
+        v.push(1.0);
+        let mut ep = vec![0_i64; 20];
+        ep.extend([1; 7]);
+        let mut a1 = vec![-1.0_f32; v.len()];
+        for i in [3, 8, 9, 11, 12, 19] {
+            a1[i] = 0.5;
+        }
+        let mut w = still_run_weights(&v, &ep, 0.25, 3);
+        let before = w.clone();
+        assert_eq!(weight_releases(&mut w, &v, &ep, &a1, 0.25, 3, 1.0), (1, 2));
+        let changed: Vec<usize> = (0..w.len()).filter(|&i| w[i] != before[i]).collect();
+        assert_eq!(changed, [8, 9], "only the long run's trailing set-off: {w:?}");
+        assert_eq!(&w[8..10], &[1.0, 1.0]);
+        assert!((w[3] - 0.3).abs() < 1e-12, "a set-off label inside the wait keeps the share");
+        // The cap off: no run is capped, nothing changes.
+        let mut w = still_run_weights(&v, &ep, 0.25, 0);
+        assert_eq!(weight_releases(&mut w, &v, &ep, &a1, 0.25, 0, 1.0), (0, 0));
     }
 
     #[test]
