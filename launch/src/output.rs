@@ -3,9 +3,11 @@
 //! log file.
 
 use std::fs::File;
-use std::io::{self, BufRead, BufReader, Read, Write};
+use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, PoisonError};
+
+use tokio::io::{AsyncBufReadExt, AsyncRead, BufReader};
 
 /// ANSI colours for node prefixes, picked by node index (file order), so a graph's
 /// nodes keep their colours from run to run.
@@ -134,13 +136,14 @@ impl NodeLog {
 }
 
 /// Copies `reader` line by line to the console (prefixed) and the log file until EOF.
-/// Bytes that are not UTF-8 are replaced, a trailing `\r` is dropped.
-pub fn pump(reader: impl Read, stream: Stream, log: &NodeLog, console: &Console) {
+/// Bytes that are not UTF-8 are replaced, a trailing `\r` is dropped. The supervisor runs
+/// one per node stream as a task of its runtime.
+pub async fn pump(reader: impl AsyncRead + Unpin, stream: Stream, log: &NodeLog, console: &Console) {
     let mut reader = BufReader::new(reader);
     let mut buf = Vec::new();
     loop {
         buf.clear();
-        match reader.read_until(b'\n', &mut buf) {
+        match reader.read_until(b'\n', &mut buf).await {
             Ok(0) => break,
             Ok(_) => {
                 while buf.last().is_some_and(|b| *b == b'\n' || *b == b'\r') {
@@ -186,6 +189,12 @@ impl Write for SharedBuffer {
 mod tests {
     use super::*;
 
+    /// Runs [`pump`] over `bytes` to the end, on a runtime of its own.
+    fn pump_all(bytes: &[u8], stream: Stream, log: &NodeLog, console: &Console) {
+        let rt = tokio::runtime::Builder::new_current_thread().build().unwrap();
+        rt.block_on(pump(bytes, stream, log, console));
+    }
+
     #[test]
     fn lines_are_prefixed_and_logged() {
         let dir = tempfile::tempdir().unwrap();
@@ -194,7 +203,7 @@ mod tests {
         let prefix = console.prefix("sim", 0, 8);
         assert_eq!(prefix.plain(), "[sim]   ");
         let log = NodeLog::create(&dir.path().join("sim.log"), prefix).unwrap();
-        pump(&b"one\r\ntwo\n\xffthree"[..], Stream::Stdout, &log, &console);
+        pump_all(&b"one\r\ntwo\n\xffthree"[..], Stream::Stdout, &log, &console);
         assert_eq!(out.contents(), "[sim]    one\n[sim]    two\n[sim]    \u{fffd}three\n");
         let logged = std::fs::read_to_string(dir.path().join("sim.log")).unwrap();
         assert_eq!(logged, "one\ntwo\n\u{fffd}three\n");
@@ -214,8 +223,8 @@ mod tests {
         let (out, err) = (SharedBuffer::default(), SharedBuffer::default());
         let console = Console::new(Box::new(out.clone()), Box::new(err.clone()), true, false);
         let log = NodeLog::create(&dir.path().join("a.log"), console.prefix("a", 1, 0)).unwrap();
-        pump(&b"to stdout\n"[..], Stream::Stdout, &log, &console);
-        pump(&b"to stderr\n"[..], Stream::Stderr, &log, &console);
+        pump_all(&b"to stdout\n"[..], Stream::Stdout, &log, &console);
+        pump_all(&b"to stderr\n"[..], Stream::Stderr, &log, &console);
         assert_eq!(out.contents(), "\x1b[33m[a]\x1b[0m to stdout\n");
         assert_eq!(err.contents(), "[a] to stderr\n");
         let logged = std::fs::read_to_string(dir.path().join("a.log")).unwrap();

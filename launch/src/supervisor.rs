@@ -11,8 +11,13 @@
 //! Every node runs in its own process group (so a terminal's Ctrl-C reaches only the
 //! launcher, which forwards it, and a node's own children are signalled with it) and
 //! with a parent-death signal of SIGKILL (so nothing survives a launcher that is itself
-//! killed). All state lives on the thread that calls [`Supervisor::run`]; helper threads
-//! only wait for exits and copy output, reporting through one channel.
+//! killed).
+//!
+//! One current-thread tokio runtime, on the thread that calls [`Supervisor::run`],
+//! drives everything: per node run, one task waits for the exit (`tokio::process`) and
+//! two copy its stdout and stderr; exits and interrupts come through one channel, and
+//! the main loop `select!`s on it and on the next timer (a grace period, a respawn
+//! delay). All state lives in the [`Supervisor`]; there are no helper threads.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::fmt::{self, Write as _};
@@ -21,13 +26,14 @@ use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitStatus, Stdio};
 use std::sync::Arc;
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use nix::errno::Errno;
 use nix::sys::signal::{Signal, killpg};
 use nix::unistd::Pid;
+use tokio::runtime::Runtime;
+use tokio::sync::mpsc::{self, UnboundedReceiver, UnboundedSender};
+use tokio::task::JoinHandle;
 
 use crate::graph::Graph;
 use crate::output::{self, Console, NodeLog, Stream};
@@ -54,6 +60,9 @@ pub enum SetupError {
     /// No loopback port could be allocated.
     #[error("cannot allocate loopback ports for zenoh: {0}")]
     Ports(io::Error),
+    /// The supervisor's event loop (a tokio runtime) could not be created.
+    #[error("cannot create the supervisor's event loop: {0}")]
+    Runtime(io::Error),
     /// A TOML file could not be rendered.
     #[error("cannot write {what} as TOML: {source}")]
     Toml {
@@ -405,7 +414,7 @@ enum Event {
 /// A handle that stops a running [`Supervisor`] as SIGINT/SIGTERM would (the binary
 /// connects its signal handlers to it).
 #[derive(Debug, Clone)]
-pub struct StopHandle(Sender<Event>);
+pub struct StopHandle(UnboundedSender<Event>);
 
 impl fmt::Debug for Event {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
@@ -468,8 +477,10 @@ enum StopMode {
 pub struct Supervisor {
     plan: LaunchPlan,
     console: Arc<Console>,
-    tx: Sender<Event>,
-    rx: Receiver<Event>,
+    /// Taken by [`Supervisor::run`].
+    runtime: Option<Runtime>,
+    tx: UnboundedSender<Event>,
+    rx: UnboundedReceiver<Event>,
     slots: Vec<Slot>,
     outcome: Option<Outcome>,
     /// `Some` once stopping.
@@ -482,7 +493,9 @@ impl Supervisor {
     /// Opens every node's log file (the run directory must exist: see
     /// [`LaunchPlan::write_files`]).
     pub fn new(plan: LaunchPlan, console: Arc<Console>) -> Result<Self, SetupError> {
-        let (tx, rx) = mpsc::channel();
+        let runtime =
+            tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(SetupError::Runtime)?;
+        let (tx, rx) = mpsc::unbounded_channel();
         let width = plan.nodes.iter().map(|n| n.name.len() + 2).max().unwrap_or(0);
         let slots = plan
             .nodes
@@ -508,7 +521,17 @@ impl Supervisor {
                 })
             })
             .collect::<Result<Vec<_>, SetupError>>()?;
-        Ok(Self { plan, console, tx, rx, slots, outcome: None, mode: None, stop_queue: VecDeque::new() })
+        Ok(Self {
+            plan,
+            console,
+            runtime: Some(runtime),
+            tx,
+            rx,
+            slots,
+            outcome: None,
+            mode: None,
+            stop_queue: VecDeque::new(),
+        })
     }
 
     /// A handle to interrupt the run from another thread or a signal handler.
@@ -520,8 +543,25 @@ impl Supervisor {
     /// called on a thread that outlives the nodes (their parent-death signal is tied
     /// to it), e.g. the main thread.
     pub fn run(mut self) -> RunReport {
+        let Some(runtime) = self.runtime.take() else {
+            unreachable!("`run` takes the supervisor by value and is the only taker of its runtime")
+        };
+        let report = runtime.block_on(async {
+            self.supervise().await;
+            self.finish().await
+        });
+        // The tasks still there (output of a node's orphaned children, the wait of a
+        // node given up on) are dropped; the nodes' process groups were killed.
+        runtime.shutdown_timeout(Duration::ZERO);
+        report
+    }
+
+    async fn supervise(&mut self) {
         let order = self.plan.graph.start_order.clone();
         for index in order {
+            // Let the tasks of the nodes started so far report (an immediate failure
+            // stops the start-up), then handle what came in.
+            tokio::task::yield_now().await;
             while let Ok(event) = self.rx.try_recv() {
                 self.handle(event);
             }
@@ -531,16 +571,16 @@ impl Supervisor {
             self.spawn(index);
         }
         while !self.finished() {
-            let now = Instant::now();
-            let timeout = self.next_deadline().map_or(Duration::from_hours(1), |d| d.saturating_duration_since(now));
-            match self.rx.recv_timeout(timeout) {
-                Ok(event) => self.handle(event),
-                Err(RecvTimeoutError::Timeout) => {}
-                Err(RecvTimeoutError::Disconnected) => break,
+            let wake = self.next_deadline().unwrap_or_else(|| Instant::now() + Duration::from_hours(1));
+            let event = tokio::select! {
+                event = self.rx.recv() => event,
+                () = tokio::time::sleep_until(wake.into()) => None,
+            };
+            if let Some(event) = event {
+                self.handle(event);
             }
             self.on_timers(Instant::now());
         }
-        self.finish()
     }
 
     fn finished(&self) -> bool {
@@ -636,7 +676,7 @@ impl Supervisor {
             .stderr(Stdio::piped())
             .process_group(0);
         die_with_parent(&mut cmd);
-        let mut child = match cmd.spawn() {
+        let mut child = match tokio::process::Command::from(cmd).spawn() {
             Ok(child) => child,
             Err(e) => {
                 tracing::error!("cannot start `{}` ({}): {e}", node.name, node.program.display());
@@ -644,7 +684,11 @@ impl Supervisor {
                 return;
             }
         };
-        let pid = child.id();
+        let Some(pid) = child.id() else {
+            // Only a child already reaped has no id; this one was not polled yet.
+            self.on_exit(index, ExitKind::WaitFailed("no process id right after the start".to_owned()));
+            return;
+        };
         tracing::info!("started `{}` (pid {pid})", node.name);
         slot.log.note(&format!("started pid {pid}: {}", self.plan.command_line(index)));
         slot.pid = Some(Pid::from_raw(pid as i32));
@@ -656,19 +700,19 @@ impl Supervisor {
         slot.readers.retain(|h| !h.is_finished());
         if let Some(out) = child.stdout.take() {
             let (log, console) = (slot.log.clone(), self.console.clone());
-            slot.readers.push(std::thread::spawn(move || {
-                output::pump(out, Stream::Stdout, &log, &console);
+            slot.readers.push(tokio::spawn(async move {
+                output::pump(out, Stream::Stdout, &log, &console).await;
             }));
         }
         if let Some(err) = child.stderr.take() {
             let (log, console) = (slot.log.clone(), self.console.clone());
-            slot.readers.push(std::thread::spawn(move || {
-                output::pump(err, Stream::Stderr, &log, &console);
+            slot.readers.push(tokio::spawn(async move {
+                output::pump(err, Stream::Stderr, &log, &console).await;
             }));
         }
         let tx = self.tx.clone();
-        std::thread::spawn(move || {
-            let status = match child.wait() {
+        tokio::spawn(async move {
+            let status = match child.wait().await {
                 Ok(s) => ExitKind::from_status(s),
                 Err(e) => ExitKind::WaitFailed(e.to_string()),
             };
@@ -794,19 +838,15 @@ impl Supervisor {
         }
     }
 
-    fn finish(mut self) -> RunReport {
+    async fn finish(&mut self) -> RunReport {
         let outcome = self.outcome.clone().unwrap_or(Outcome::Completed { ended_by: None });
-        // Let the stream readers copy the last lines before the report is printed.
-        let deadline = Instant::now() + DRAIN_TIMEOUT;
+        // Let the stream readers copy the last lines before the report is printed. A
+        // stream still open at the deadline (a child of the node holds it) is left; a
+        // panicking reader only loses its own output.
+        let deadline = tokio::time::Instant::now() + DRAIN_TIMEOUT;
         for slot in &mut self.slots {
             for reader in std::mem::take(&mut slot.readers) {
-                while !reader.is_finished() && Instant::now() < deadline {
-                    std::thread::sleep(Duration::from_millis(5));
-                }
-                if reader.is_finished() {
-                    // A panicking reader only loses its own output.
-                    let _ = reader.join();
-                }
+                let _ = tokio::time::timeout_at(deadline, reader).await;
             }
         }
         let nodes = self

@@ -6,6 +6,7 @@
 
 mod common;
 
+use std::fmt::Write as _;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -178,6 +179,39 @@ fn sigint_stops_every_child_and_exits_130() {
     // The grandchild ignores SIGINT: it goes with its node's process group.
     wait_until("every node and grandchild gone", Duration::from_secs(10), || pids.iter().all(|&p| !alive(p)));
     assert!(log(dir.path(), "a").contains("testnode: stopping on signal"));
+}
+
+/// The supervisor is one event loop: six running nodes cost the launcher no threads
+/// (it was three per node: an exit waiter and two output readers).
+#[test]
+fn the_launcher_needs_no_thread_per_node() {
+    let dir = tempfile::tempdir().unwrap();
+    let names = ["a", "b", "c", "d", "e", "f"];
+    let mut body = String::new();
+    for n in names {
+        let pid = dir.path().join(format!("{n}.pid"));
+        let _ = write!(
+            body,
+            "[[node]]\nname = \"{n}\"\nexecutable = \"@TN@\"\nargs = [\"--print\", \"up\", \"--pid-file\", \"{}\", \"--sleep\", \"30\"]\n",
+            pid.display()
+        );
+    }
+    body.push_str("ends_graph = true\n");
+    let file = dir.path().join("graph.toml");
+    std::fs::write(&file, graph(&body)).unwrap();
+    let rd = run_dir(dir.path());
+    let running = start(dir.path(), &[file.to_str().unwrap(), "--run-dir", rd.to_str().unwrap()]);
+    for n in names {
+        read_pid(&dir.path().join(format!("{n}.pid")));
+    }
+    let launcher = running.child.id();
+    let threads = std::fs::read_dir(format!("/proc/{launcher}/task")).unwrap().count();
+    kill(Pid::from_raw(launcher as i32), Signal::SIGINT).unwrap();
+    let run = running.wait();
+    assert_eq!(run.code, Some(130), "{}", run.stderr);
+    // The main thread (the event loop) and the signal thread; a few to spare for the
+    // runtime's internals, far below the 18 that threads per node would add.
+    assert!(threads <= 4, "seg-launch runs {threads} threads for {} nodes", names.len());
 }
 
 #[test]
