@@ -146,14 +146,8 @@ fn main() {
             black_box(scan_parry_brute_force(&lidar, black_box(&world), &c.ego, std::slice::from_ref(&c.ov)));
         });
 
-        // The whole observation build: scan + push, buffers reused as a sim loop would.
-        let mut builder = match ObservationBuilder::new(&ObservationConfig::default(), lidar.config()) {
-            Ok(b) => b,
-            Err(e) => {
-                eprintln!("bad observation config: {e}");
-                std::process::exit(1);
-            }
-        };
+        // The whole observation build: scan + push, buffers reused as a sim loop would;
+        // raw, then with the K - 1 older scans redrawn from the current pose.
         let target = world.lot().slot(15).map(|s| s.center).unwrap_or_default();
         let mut obs = Observation::default();
         let mut flat = Vec::new();
@@ -161,43 +155,35 @@ fn main() {
             .iter()
             .map(|c| VehicleState { speed_mps: 1.0, ..VehicleState::at_rest(params.rear_axle_from_center(&c.ego)) })
             .collect();
-        run(&format!("[{set}] observation: scan + push"), |i| {
-            let c = &cases[i % n];
-            let s = &states[i % n];
-            lidar.scan_into(&world, &box_center(s, &params), std::slice::from_ref(&c.ov), &mut scan);
-            if builder.push_into(&scan, s, &params, &target, &mut obs).is_err() {
-                std::process::exit(1);
+        for (label, motion_compensate) in [("", false), (", compensated", true)] {
+            let cfg = ObservationConfig { motion_compensate, ..ObservationConfig::default() };
+            let mut builder = match ObservationBuilder::new(&cfg, lidar.config()) {
+                Ok(b) => b,
+                Err(e) => {
+                    eprintln!("bad observation config: {e}");
+                    std::process::exit(1);
+                }
+            };
+            let mut push = |i: usize, obs: &mut Observation| {
+                let c = &cases[i % n];
+                let s = &states[i % n];
+                lidar.scan_into(&world, &box_center(s, &params), std::slice::from_ref(&c.ov), &mut scan);
+                if builder.push_into(&scan, s, &params, &target, obs).is_err() {
+                    std::process::exit(1);
+                }
+            };
+            run(&format!("[{set}] observation: scan + push{label}"), |i| {
+                push(i, &mut obs);
+                black_box(&obs);
+            });
+            if !motion_compensate {
+                run(&format!("[{set}] observation: scan + push + flat"), |i| {
+                    push(i, &mut obs);
+                    obs.flat_into(&mut flat);
+                    black_box(&flat);
+                });
             }
-            black_box(&obs);
-        });
-        run(&format!("[{set}] observation: scan + push + flat"), |i| {
-            let c = &cases[i % n];
-            let s = &states[i % n];
-            lidar.scan_into(&world, &box_center(s, &params), std::slice::from_ref(&c.ov), &mut scan);
-            if builder.push_into(&scan, s, &params, &target, &mut obs).is_err() {
-                std::process::exit(1);
-            }
-            obs.flat_into(&mut flat);
-            black_box(&flat);
-        });
-        // Motion compensation: the K - 1 older scans redrawn from the current pose.
-        let cfg = ObservationConfig { motion_compensate: true, ..ObservationConfig::default() };
-        let mut comp = match ObservationBuilder::new(&cfg, lidar.config()) {
-            Ok(b) => b,
-            Err(e) => {
-                eprintln!("bad observation config: {e}");
-                std::process::exit(1);
-            }
-        };
-        run(&format!("[{set}] observation: scan + push, compensated"), |i| {
-            let c = &cases[i % n];
-            let s = &states[i % n];
-            lidar.scan_into(&world, &box_center(s, &params), std::slice::from_ref(&c.ov), &mut scan);
-            if comp.push_into(&scan, s, &params, &target, &mut obs).is_err() {
-                std::process::exit(1);
-            }
-            black_box(&obs);
-        });
+        }
         // One warp of a scan taken 0.5 m behind, a kept `Warp` against a new one per call.
         let scans: Vec<(Pose2, Vec<f32>, Pose2, Vec<f32>)> = cases
             .iter()
