@@ -44,7 +44,7 @@ use crate::noise::{BehaviourPolicy, NoiseError, Selection};
 use crate::path::Path;
 use crate::tracker::{TrackError, TrackPhase, Tracker, TrackerConfig, TrackingErrors};
 use seg_world::grid::ActionGrid;
-use seg_world::{Action, Obb, Pose2, VehicleParams, VehicleState, World};
+use seg_world::{Action, Gear, Obb, Pose2, VehicleParams, VehicleState, World};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
 
@@ -223,6 +223,14 @@ pub struct ExpertConfig {
     /// centimetres: one state with the labels "go" and "hold", decided on a speed the
     /// EV's lidar cannot see (issue 14).
     pub hold_short: Option<HoldShortConfig>,
+    /// (Re)plan from a moving car instead of braking to a standstill first; the new
+    /// path's speed profile starts from the car's speed when the path sets off in the
+    /// direction the car moves (else from rest: the tracker brakes first). For an
+    /// expert that labels the ticks another driver drives (DAgger,
+    /// [`Self::labeller`]): that car never stops for the expert to plan, and a
+    /// stop-first expert would label every tick after a deviation "full brake" (the
+    /// first DAgger collection: 37 % of its ticks).
+    pub replan_while_moving: bool,
 }
 
 impl Default for ExpertConfig {
@@ -258,6 +266,7 @@ impl Default for ExpertConfig {
             goal_yaw_tolerance_deg: 5.0,
             yield_on_motion_mps: Some(0.05),
             hold_short: Some(HoldShortConfig::default()),
+            replan_while_moving: false,
         }
     }
 }
@@ -276,6 +285,26 @@ pub enum ExpertError {
 }
 
 impl ExpertConfig {
+    /// The noise-free expert as a labeller of another driver's ticks: it keeps to its
+    /// plan as long as it can (the tracker's corrections back to the path are the labels
+    /// up to 1.5 m and 60 degrees off it, three times the driving expert's replan
+    /// thresholds), and beyond that replans from the moving car
+    /// ([`Self::replan_while_moving`]), with no replan budget (giving up would label the
+    /// rest of the episode "brake"). Why it keeps its plan: a fresh Hybrid A* plan from a
+    /// nearby state can be another manoeuvre, and labels that switch manoeuvres where the
+    /// driving expert's data commits to one are labels a regression averages away (the
+    /// first replanning labeller: stage 1 at 10-20 % on validation, from 79 %).
+    pub fn labeller() -> Self {
+        Self {
+            epsilon: 0.0,
+            replan_while_moving: true,
+            max_replans: u32::MAX,
+            replan_lateral_error_m: 1.5,
+            replan_heading_error_deg: 60.0,
+            ..Self::default()
+        }
+    }
+
     /// Checks the driver's own settings and the tracker's (the planner checks its own).
     pub fn validate(&self) -> Result<(), ExpertError> {
         self.tracker.validate()?;
@@ -550,9 +579,10 @@ impl<P: PathPlanner> ExpertDriver<P> {
             return self.output(hold, true, None);
         }
 
-        // (Re)plan: stand still first, then plan from where the car is.
+        // (Re)plan: stand still first (unless `replan_while_moving`), then plan from where
+        // the car is.
         self.status = DriverStatus::Planning;
-        if own.speed_mps.abs() >= self.cfg.tracker.stop_speed_mps {
+        if !self.cfg.replan_while_moving && own.speed_mps.abs() >= self.cfg.tracker.stop_speed_mps {
             return self.output(hold, true, None);
         }
         if self.retry_tick.is_some_and(|t| input.tick < t) {
@@ -741,7 +771,8 @@ impl<P: PathPlanner> ExpertDriver<P> {
             }
         }
         let caps = self.clearance_caps(&path, other.as_ref());
-        let mut tracker = Tracker::with_speed_caps(path, &self.cfg.tracker, &self.params, 0.0, Some(&caps))
+        let start_speed = self.start_speed(&path, &own);
+        let mut tracker = Tracker::with_speed_caps(path, &self.cfg.tracker, &self.params, start_speed, Some(&caps))
             .map_err(|e| e.to_string())?;
         tracker.set_still_ticks(self.still_ticks);
         if self.plans > 0 {
@@ -754,6 +785,17 @@ impl<P: PathPlanner> ExpertDriver<P> {
         self.tracker = Some(tracker);
         self.status = DriverStatus::Tracking;
         Ok(())
+    }
+
+    /// The speed a new path's profile starts from: 0 (the car stands: it plans only
+    /// then), or with [`ExpertConfig::replan_while_moving`] the car's speed when the path
+    /// sets off the way the car moves.
+    fn start_speed(&self, path: &Path, own: &VehicleState) -> f64 {
+        if !self.cfg.replan_while_moving {
+            return 0.0;
+        }
+        let forward = path.points.first().is_none_or(|p| p.gear == Gear::Forward);
+        if (own.speed_mps > 0.0) == forward { own.speed_mps.abs() } else { 0.0 }
     }
 
     /// Speed limit per path point from [`ExpertConfig::clearance_speeds`].

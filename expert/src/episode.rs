@@ -59,8 +59,17 @@ impl ExpertPair {
     /// the expert nodes and the policy's evaluation (the OV, the shadow expert) use it.
     /// `None` for the OV of an episode without one.
     pub fn driver_for(agent: seg_world::Agent, env: &Env, epsilon: f64) -> Result<Option<ExpertDriver>, ExpertError> {
-        let cfg = ExpertConfig { epsilon, ..ExpertConfig::default() };
-        let pair = Self::new(env, &cfg, seg_world::seeds::ego_noise_seed(env.scenario().seed))?;
+        Self::driver_with(agent, env, &ExpertConfig { epsilon, ..ExpertConfig::default() })
+    }
+
+    /// [`Self::driver_for`] with the EV's driver configured by `cfg` (e.g.
+    /// [`ExpertConfig::labeller`]); the OV's is built from it as in [`Self::new`].
+    pub fn driver_with(
+        agent: seg_world::Agent,
+        env: &Env,
+        cfg: &ExpertConfig,
+    ) -> Result<Option<ExpertDriver>, ExpertError> {
+        let pair = Self::new(env, cfg, seg_world::seeds::ego_noise_seed(env.scenario().seed))?;
         Ok(match agent {
             seg_world::Agent::Ego => Some(pair.ev),
             seg_world::Agent::Ov => pair.ov,

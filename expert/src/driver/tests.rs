@@ -354,3 +354,52 @@ fn config_defaults_round_trip_and_unknown_keys_are_rejected() {
     let bad = ExpertConfig { epsilon: 1.2, ..ExpertConfig::default() };
     assert!(bad.validate().is_err());
 }
+
+/// The expert drives the first 3 s toward slot 3 of an empty lot, then another driver
+/// holds full left lock and some throttle for 1.5 s while the expert only labels. The
+/// outputs of those 1.5 s and the driver's replans.
+fn labelled_off_its_path(cfg: ExpertConfig) -> (Vec<ExpertOutput>, u32) {
+    let world = empty_world();
+    let params = VehicleParams::default();
+    let goal = slot_goal(&world, 3);
+    let (planner, _) = recording();
+    let mut d =
+        ExpertDriver::with_planner(planner, cfg, &params, world.clone(), goal, Priority::Go, 1).expect("driver");
+    let mut own = VehicleState::at_rest(ev_start(&world, 0.0, 0.5));
+    for tick in 0..30 {
+        let out = d.act(&input(tick, own, None));
+        step(&params, &mut own, out.executed);
+    }
+    assert!(own.speed_mps > 0.5, "the expert set off: {own:?}");
+    let mut labels = Vec::new();
+    for tick in 30..45 {
+        labels.push(d.act(&input(tick, own, None)));
+        step(&params, &mut own, Action::new(0.3, 1.0, 1.0));
+        assert!(own.speed_mps.abs() > d.config().tracker.stop_speed_mps, "the other driver keeps moving");
+    }
+    (labels, d.replans())
+}
+
+#[test]
+fn a_labeller_replans_from_the_moving_car_another_driver_drives() {
+    // The driving expert's rule: stop, then plan. The car never stops, so from the
+    // deviation on every label is "full brake" and no replan comes.
+    let (labels, replans) = labelled_off_its_path(noise_free());
+    let planning: Vec<_> = labels.iter().filter(|o| o.status == DriverStatus::Planning).collect();
+    assert!(!planning.is_empty(), "the car strayed far enough to need a new plan");
+    assert!(planning.iter().all(|o| o.expert_action.accel == -1.0), "brakes while it waits to stand");
+    assert_eq!(replans, 0);
+    // Replanning from the moving car (at the driving expert's thresholds): a new path at
+    // once, every label a tracking one.
+    let moving =
+        ExpertConfig { replan_lateral_error_m: 0.5, replan_heading_error_deg: 20.0, ..ExpertConfig::labeller() };
+    let (labels, replans) = labelled_off_its_path(moving);
+    assert!(replans >= 1, "no replan");
+    assert!(labels.iter().all(|o| o.status == DriverStatus::Tracking), "{:?}", labels.iter().map(|o| o.status));
+    assert!(labels.iter().any(|o| o.expert_action.accel > -1.0), "every label brakes");
+    // The labeller keeps its plan this close to it (0.8 m, 38 degrees off at the end):
+    // no replan, its labels the tracker's way back to the path.
+    let (labels, replans) = labelled_off_its_path(ExpertConfig::labeller());
+    assert_eq!(replans, 0);
+    assert!(labels.iter().all(|o| o.status == DriverStatus::Tracking && o.tracking.is_some()));
+}
