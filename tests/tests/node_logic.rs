@@ -81,7 +81,7 @@ fn expert_logic_on_recorded_inputs_gives_the_recorded_commands() {
         for s in all::<VehicleState>(&bag, own) {
             let ep = episodes
                 .entry(s.episode)
-                .or_insert_with(|| ExpertEpisode::start(agent, &starts[&s.episode], eps).unwrap());
+                .or_insert_with(|| ExpertEpisode::start(agent, &starts[&s.episode], eps, false).unwrap());
             let stamp = s.stamp().as_nanos();
             let parked = if s.tick == 0 {
                 false

@@ -1,6 +1,8 @@
 //! The expert node (`seg-expert node --agent ego|ov`): drives one car of the graph with
 //! an [`ExpertDriver`], answering every state of its car with `{agent}/expert` then
-//! `{agent}/cmd` for the same tick (protocol: `nodes/node/README.md`).
+//! `{agent}/cmd` for the same tick (protocol: `nodes/node/README.md`). With `drives =
+//! false` it answers only `{agent}/expert`: it labels the ticks of a car another node
+//! drives (DAgger's collection, `launch/collect-dagger.toml`).
 //!
 //! Its inputs are bit-identical to the in-process rollout's (`seg_sim::rollout`): the
 //! world is rebuilt from the START event's scenario with the shared default
@@ -10,7 +12,7 @@
 //! the `status` of tick `k - 1` (false at tick 0), as `ev_input`/`ov_input` read them
 //! from the Env (`ExpertPair::inputs`).
 
-use seg_expert::driver::{DriverInput, ExpertDriver, OtherVehicle};
+use seg_expert::driver::{DriverInput, ExpertConfig, ExpertDriver, OtherVehicle};
 use seg_expert::episode::ExpertPair;
 use seg_msgs::topics::suffix;
 use seg_msgs::{ControlCommand, EpisodeEvent, ExpertAction, Header, StepStatus, Time, VehicleState};
@@ -33,17 +35,25 @@ pub struct ExpertNodeParams {
     pub input_timeout_s: f64,
     /// Liveliness role; default `ego_expert` / `ov_expert`.
     pub role: Option<String>,
+    /// Publish `{agent}/cmd` (drive the car). `false` (the EV's expert, no noise): only
+    /// label it, `{agent}/expert` on every state, while another node drives (the policy
+    /// in `launch/collect-dagger.toml`, whose ticks the expert labels for the data set),
+    /// replanning from the moving car ([`ExpertConfig::labeller`]).
+    pub drives: bool,
 }
 
 impl Default for ExpertNodeParams {
     fn default() -> Self {
-        ExpertNodeParams { epsilon: 0.0, input_timeout_s: 10.0, role: None }
+        ExpertNodeParams { epsilon: 0.0, input_timeout_s: 10.0, role: None, drives: true }
     }
 }
 
-/// [`ExpertPair::driver_for`] with the node's error.
-pub fn driver_for(agent: Agent, env: &Env, epsilon: f64) -> Result<Option<ExpertDriver>, NodeError> {
-    ExpertPair::driver_for(agent, env, epsilon)
+/// [`ExpertPair::driver_with`] with the node's error: the expert of `agent` with
+/// behaviour noise `epsilon`, or with `labeller` the EV's labelling expert
+/// ([`ExpertConfig::labeller`]: it replans from the moving car another driver drives).
+pub fn driver_for(agent: Agent, env: &Env, epsilon: f64, labeller: bool) -> Result<Option<ExpertDriver>, NodeError> {
+    let cfg = if labeller { ExpertConfig::labeller() } else { ExpertConfig { epsilon, ..ExpertConfig::default() } };
+    ExpertPair::driver_with(agent, env, &cfg)
         .map_err(|e| NodeError::Driver { context: format!("building the {agent:?} expert"), message: e.to_string() })
 }
 
@@ -61,10 +71,11 @@ pub struct ExpertEpisode {
 
 impl ExpertEpisode {
     /// The episode of the START event `ev`, for the expert of `agent` with behaviour
-    /// noise `epsilon` (its seed from the episode's scenario, as in the rollout).
-    pub fn start(agent: Agent, ev: &EpisodeEvent, epsilon: f64) -> Result<Self, NodeError> {
+    /// noise `epsilon` (its seed from the episode's scenario, as in the rollout), or the
+    /// EV's labeller ([`driver_for`]).
+    pub fn start(agent: Agent, ev: &EpisodeEvent, epsilon: f64, labeller: bool) -> Result<Self, NodeError> {
         let env = follow::env_of(ev)?;
-        let driver = driver_for(agent, &env, epsilon)?;
+        let driver = driver_for(agent, &env, epsilon, labeller)?;
         Ok(Self { agent, number: ev.episode, env, driver, plans_seen: 0 })
     }
 
@@ -114,6 +125,8 @@ impl ExpertEpisode {
 pub struct ExpertNodeStats {
     /// Commands published.
     pub commands: u64,
+    /// Labels published without a command (`drives = false`).
+    pub labels: u64,
     /// States skipped (no episode for them, or an input missing).
     pub skipped: u64,
 }
@@ -136,6 +149,12 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
     if !(0.0..=1.0).contains(&params.epsilon) || (agent == Agent::Ov && params.epsilon != 0.0) {
         return Err(NodeError::Invalid(format!(
             "epsilon must be in [0, 1] (and 0 for the OV), got {} for {agent:?}",
+            params.epsilon
+        )));
+    }
+    if !params.drives && (params.epsilon != 0.0 || agent == Agent::Ov) {
+        return Err(NodeError::Invalid(format!(
+            "an expert that only labels (drives = false) is the EV's, without noise; got {agent:?}, epsilon {}",
             params.epsilon
         )));
     }
@@ -162,7 +181,7 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
         let start = |ev: &EpisodeEvent| {
             io.status.discard_before(ev.header.stamp);
             io.other.discard_before(ev.header.stamp);
-            ExpertEpisode::start(agent, ev, params.epsilon)
+            ExpertEpisode::start(agent, ev, params.epsilon, !params.drives)
         };
         let Next::State(state, ep) = follow.next(node, start)? else { break };
         let input = match driver_input(&mut io, ep, &state, dt_nanos, timeout) {
@@ -180,11 +199,20 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
             continue;
         };
         io.expert.put(&expert)?;
-        io.cmd.put(&cmd)?;
-        stats.commands += 1;
+        if params.drives {
+            io.cmd.put(&cmd)?;
+            stats.commands += 1;
+        } else {
+            stats.labels += 1;
+        }
     }
     stats.skipped += follow.skipped();
-    tracing::info!("{agent:?} expert: {} commands published, {} states skipped", stats.commands, stats.skipped);
+    tracing::info!(
+        "{agent:?} expert: {} commands and {} labels alone published, {} states skipped",
+        stats.commands,
+        stats.labels,
+        stats.skipped
+    );
     Ok(stats)
 }
 

@@ -63,6 +63,10 @@ pub struct SimParams {
     /// Lock-step: also wait for `ego/expert` (an expert ego driver), which gives the
     /// unsafe-action reward term of `status`. Set false for a policy driver.
     pub wait_for_expert: bool,
+    /// Role of the node that answers `ego/expert` when [`Self::wait_for_expert`]
+    /// (`""`: the `ego_driver`). Another role than the driver's: an expert that labels
+    /// the ticks another driver drives (`launch/collect-dagger.toml`).
+    pub ego_expert: String,
     /// Further roles to wait for before episode 0 (a viewer, a test probe, ...).
     pub participants: Vec<String>,
     /// Write a JSON summary of every episode (outcome, ticks, final poses) here.
@@ -101,6 +105,7 @@ impl Default for SimParams {
             ov_driver: "ov_expert".to_owned(),
             recorder: "recorder".to_owned(),
             wait_for_expert: true,
+            ego_expert: String::new(),
             participants: Vec::new(),
             summary_path: None,
             episode_restarts: 0,
@@ -115,6 +120,9 @@ impl SimParams {
     pub fn required_roles(&self) -> Vec<String> {
         let any_ov = self.task_types.iter().any(|t| t.has_ov());
         let mut roles = vec![self.ego_driver.clone()];
+        if self.wait_for_expert {
+            roles.push(self.ego_expert_role().to_owned());
+        }
         if any_ov {
             roles.push(self.ov_driver.clone());
         }
@@ -125,6 +133,11 @@ impl SimParams {
         let mut seen = std::collections::BTreeSet::new();
         roles.retain(|r| seen.insert(r.clone()));
         roles
+    }
+
+    /// The role that answers `ego/expert`: [`Self::ego_expert`], or the EV's driver.
+    pub fn ego_expert_role(&self) -> &str {
+        if self.ego_expert.is_empty() { &self.ego_driver } else { &self.ego_expert }
     }
 
     fn check(&self) -> Result<(), NodeError> {
@@ -341,7 +354,7 @@ fn run_episode(
                     gather.take(&mut io.scan, &params.lidar)?;
                 }
                 let expert = if params.wait_for_expert {
-                    Some(gather.take(&mut io.ego_expert, &params.ego_driver)?)
+                    Some(gather.take(&mut io.ego_expert, params.ego_expert_role())?)
                 } else {
                     None
                 };
@@ -489,5 +502,20 @@ mod tests {
         assert_eq!((p.mode, p.episodes_per_cell), (SimMode::Realtime, 2));
         let err = seg_node::load_params::<SimParams>(None, &["episode_per_cell=2".into()]).unwrap_err().to_string();
         assert!(err.contains("episode_per_cell"), "{err}");
+    }
+
+    #[test]
+    fn an_expert_that_only_labels_is_waited_for_beside_the_driver() {
+        let sets = ["ego_driver=policy".to_owned(), "ego_expert=ego_expert".to_owned()];
+        let p: SimParams = seg_node::load_params(None, &sets).unwrap();
+        assert_eq!(p.ego_expert_role(), "ego_expert");
+        assert_eq!(p.required_roles(), vec!["policy", "ego_expert", "ov_expert", "lidar", "recorder"]);
+        // A policy alone (launch/eval.toml): no expert to wait for.
+        let sets = ["ego_driver=policy".to_owned(), "wait_for_expert=false".to_owned()];
+        let p: SimParams = seg_node::load_params(None, &sets).unwrap();
+        assert_eq!(p.required_roles(), vec!["policy", "ov_expert", "lidar", "recorder"]);
+        // Unset: the driver answers `ego/expert` itself.
+        let p: SimParams = seg_node::load_params(None, &["ego_driver=mine".to_owned()]).unwrap();
+        assert_eq!((p.ego_expert_role(), p.required_roles()[0].as_str()), ("mine", "mine"));
     }
 }
