@@ -65,6 +65,12 @@ pub struct ExtraCollect {
     pub episodes_per_cell: u32,
     /// Base seed (another than the main collection's, or its episodes repeat).
     pub seed: u64,
+    /// DAgger: a checkpoint (file or run folder) whose policy drives the EV while the
+    /// noise-free expert labels each tick (`launch/collect-dagger.toml`), so the data
+    /// set holds the states the learner reaches, with the expert's answers. None: the
+    /// noisy expert drives (`launch/collect.toml`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy: Option<PathBuf>,
 }
 
 impl ExtraCollect {
@@ -466,6 +472,7 @@ fn binary(name: &str) -> anyhow::Result<PathBuf> {
 /// type) and `collect-extra1`, `collect-extra2`, ... for [`CollectSettings::extra`].
 fn collections(c: &CollectSettings) -> Vec<(String, ExtraCollect)> {
     let main = ExtraCollect {
+        policy: None,
         types: TaskType::ALL.to_vec(),
         slots: c.slots.clone(),
         episodes_per_cell: c.episodes_per_cell,
@@ -510,6 +517,9 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         anyhow::ensure!(!e.types.is_empty() && !e.slots.is_empty(), "{what}: types and slots must not be empty");
         anyhow::ensure!(e.seed != cfg.collect.seed, "{what}: seed {} is the main collection's", e.seed);
         seg_policy::eval::refuse_held_out_slots(&e.slots, &format!("{what}.slots: slot"))?;
+        if let Some(p) = &e.policy {
+            seg_policy::driver::resolve_checkpoint(p).with_context(|| format!("{what}.policy"))?;
+        }
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let l = Layout { out: out.to_path_buf() };
@@ -551,7 +561,8 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
             eprintln!("==> {stage_name}: done before");
             continue;
         }
-        let t = stage(&format!("{stage_name} (seg-launch launch/collect.toml)"));
+        let graph = if c.policy.is_some() { "collect-dagger.toml" } else { "collect.toml" };
+        let t = stage(&format!("{stage_name} (seg-launch launch/{graph})"));
         // An interrupted collection left a partial recording: start it over.
         if l.p(dir).exists() {
             std::fs::remove_dir_all(l.p(dir)).with_context(|| format!("removing {}", l.p(dir).display()))?;
@@ -560,8 +571,13 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         // are in DIR/logs.
         let log_path = l.p(&format!("{dir}-launch.log"));
         let log = std::fs::File::create(&log_path).with_context(|| format!("creating {}", log_path.display()))?;
-        let status = std::process::Command::new(binary("seg-launch")?)
-            .arg(graph_file("collect.toml"))
+        let mut launch = std::process::Command::new(binary("seg-launch")?);
+        launch.arg(graph_file(graph));
+        if let Some(p) = &c.policy {
+            let p = std::fs::canonicalize(p).with_context(|| format!("{dir}: the policy {}", p.display()))?;
+            launch.arg("--set").arg(format!("policy.ckpt={:?}", p.display().to_string()));
+        }
+        let status = launch
             .args(["--set", &format!("sim.episodes_per_cell={}", c.episodes_per_cell)])
             .args(["--set", &format!("sim.seed={}", c.seed)])
             .args(["--set", &format!("sim.slots={:?}", c.slots)])
@@ -1387,14 +1403,24 @@ mod tests {
         assert_eq!(all[1].0, "collect-extra1");
         assert_eq!(
             all[1].1,
-            ExtraCollect { types: vec![TaskType::Iii], slots: vec![15, 16], episodes_per_cell: 20, seed: 8 }
+            ExtraCollect {
+                types: vec![TaskType::Iii],
+                slots: vec![15, 16],
+                episodes_per_cell: 20,
+                seed: 8,
+                policy: None
+            }
         );
         assert!(toml::to_string(&c).unwrap().contains("[[collect.extra]]"));
+        let dagger = format!("{text}policy = \"models/best\"\n");
+        let c = ReproduceConfig::with_overrides(&quick, "x.toml", &dagger).unwrap();
+        assert_eq!(collections(&c.collect)[1].1.policy.as_deref(), Some(Path::new("models/best")));
         let dir = std::env::temp_dir().join(format!("seg-study-extra-{}", std::process::id()));
         for (bad, says) in [
             (text.replace("[15, 16]", "[15, 11]"), "collect.extra[0].slots"),
             (text.replace("seed = 8", "seed = 7"), "the main collection's"),
             (text.replace("[\"iii\"]", "[]"), "must not be empty"),
+            (format!("{text}policy = \"no/such/run\"\n"), "collect.extra[0].policy"),
         ] {
             let c = ReproduceConfig::with_overrides(&quick, "x.toml", &bad).unwrap();
             let e = run_with(&c, &dir).unwrap_err();
