@@ -1430,6 +1430,24 @@ mod tests {
     }
 
     #[test]
+    fn every_committed_config_reads_over_the_quick_preset() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let text = std::fs::read_to_string(&path).unwrap();
+                let name = path.display().to_string();
+                let c = ReproduceConfig::with_overrides(&ReproduceConfig::quick(), &name, &text)
+                    .unwrap_or_else(|e| panic!("{e:#}"));
+                assert!(!c.train.algos.is_empty(), "{name}");
+                n += 1;
+            }
+        }
+        assert!(n >= 20, "{n} configs in {}", dir.display());
+    }
+
+    #[test]
     fn config_file_overrides_the_preset_key_by_key() {
         let c = ReproduceConfig::with_overrides(&ReproduceConfig::quick(), "x.toml", "[eval]\nepisodes_per_cell = 7\n")
             .unwrap();
