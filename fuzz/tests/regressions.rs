@@ -64,4 +64,5 @@ regressions! {
     regression_bag_recover_chunk_record_past_compressed_size => "bag-recover" / "chunk-record-past-compressed-size",
     regression_dataset_build_end_event_huge_tick_count => "dataset-build" / "end-event-huge-tick-count",
     regression_checkpoint_min_policy_weights_overflow => "checkpoint" / "min-policy-weights-overflow",
+    regression_checkpoint_scan_std_beam_count => "checkpoint" / "scan-std-beam-count",
 }

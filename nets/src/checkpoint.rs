@@ -326,5 +326,10 @@ pub fn expect_shape(meta: &CheckpointMeta, path: &Path, k: usize, l: usize) -> R
     if meta.normaliser.beams() != l {
         return Err(mismatch("normaliser beam count", l, meta.normaliser.beams()));
     }
+    // The per-beam standard deviations too (fuzzed: 5 of them beside 8 means panicked
+    // in the first normalisation).
+    if meta.normaliser.scan_std_m.len() != l {
+        return Err(mismatch("normaliser scan standard deviations", l, meta.normaliser.scan_std_m.len()));
+    }
     Ok(())
 }
