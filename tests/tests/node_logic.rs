@@ -9,7 +9,7 @@
 #![allow(clippy::unwrap_used)]
 
 use seg_bag::Bag;
-use seg_expert_node::ExpertEpisode;
+use seg_expert_node::{ExpertEpisode, ExpertNodeParams, expert_config};
 use seg_lidar_node::{LidarLogic, LidarNodeParams};
 use seg_msgs::{ControlCommand, EpisodeEvent, ExpertAction, LaserScan, Message, StepStatus, VehicleState, encode};
 use seg_node::Stamped;
@@ -79,9 +79,14 @@ fn expert_logic_on_recorded_inputs_gives_the_recorded_commands() {
         let mut episodes: HashMap<u32, ExpertEpisode> = HashMap::new();
         let mut answered = 0;
         for s in all::<VehicleState>(&bag, own) {
-            let ep = episodes
-                .entry(s.episode)
-                .or_insert_with(|| ExpertEpisode::start(agent, &starts[&s.episode], eps, false).unwrap());
+            let ep = episodes.entry(s.episode).or_insert_with(|| {
+                ExpertEpisode::start(
+                    agent,
+                    &starts[&s.episode],
+                    &expert_config(&ExpertNodeParams { epsilon: eps, ..ExpertNodeParams::default() }),
+                )
+                .unwrap()
+            });
             let stamp = s.stamp().as_nanos();
             let parked = if s.tick == 0 {
                 false

@@ -48,13 +48,21 @@ impl Default for ExpertNodeParams {
     }
 }
 
-/// [`ExpertPair::driver_with`] with the node's error: the expert of `agent` with
-/// behaviour noise `epsilon`, or with `labeller` the EV's labelling expert
-/// ([`ExpertConfig::labeller`]: it replans from the moving car another driver drives).
-pub fn driver_for(agent: Agent, env: &Env, epsilon: f64, labeller: bool) -> Result<Option<ExpertDriver>, NodeError> {
-    let cfg = if labeller { ExpertConfig::labeller() } else { ExpertConfig { epsilon, ..ExpertConfig::default() } };
-    ExpertPair::driver_with(agent, env, &cfg)
+/// [`ExpertPair::driver_with`] with the node's error: the expert of `agent` configured by
+/// `cfg` (the EV's noise, or [`ExpertConfig::labeller`] for an expert that only labels).
+pub fn driver_for(agent: Agent, env: &Env, cfg: &ExpertConfig) -> Result<Option<ExpertDriver>, NodeError> {
+    ExpertPair::driver_with(agent, env, cfg)
         .map_err(|e| NodeError::Driver { context: format!("building the {agent:?} expert"), message: e.to_string() })
+}
+
+/// The EV expert's configuration of `params`: behaviour noise `epsilon`, or with `drives
+/// = false` the labeller ([`ExpertConfig::labeller`]).
+pub fn expert_config(params: &ExpertNodeParams) -> ExpertConfig {
+    if params.drives {
+        ExpertConfig { epsilon: params.epsilon, ..ExpertConfig::default() }
+    } else {
+        ExpertConfig::labeller()
+    }
 }
 
 /// One episode of the node's logic, without its transport: the world and the driver
@@ -70,12 +78,11 @@ pub struct ExpertEpisode {
 }
 
 impl ExpertEpisode {
-    /// The episode of the START event `ev`, for the expert of `agent` with behaviour
-    /// noise `epsilon` (its seed from the episode's scenario, as in the rollout), or the
-    /// EV's labeller ([`driver_for`]).
-    pub fn start(agent: Agent, ev: &EpisodeEvent, epsilon: f64, labeller: bool) -> Result<Self, NodeError> {
+    /// The episode of the START event `ev`, for the expert of `agent` configured by `cfg`
+    /// ([`expert_config`]; its noise seed from the episode's scenario, as in the rollout).
+    pub fn start(agent: Agent, ev: &EpisodeEvent, cfg: &ExpertConfig) -> Result<Self, NodeError> {
         let env = follow::env_of(ev)?;
-        let driver = driver_for(agent, &env, epsilon, labeller)?;
+        let driver = driver_for(agent, &env, cfg)?;
         Ok(Self { agent, number: ev.episode, env, driver, plans_seen: 0 })
     }
 
@@ -162,6 +169,7 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
         Agent::Ego => (suffix::EGO_STATE, suffix::OV_STATE, suffix::EGO_CMD, suffix::EGO_EXPERT),
         Agent::Ov => (suffix::OV_STATE, suffix::EGO_STATE, suffix::OV_CMD, suffix::OV_EXPERT),
     };
+    let cfg = expert_config(params);
     let mut follow = EpisodeFollower::<ExpertEpisode>::new(node, own_state)?;
     let mut io = Io {
         status: node.subscriber(suffix::STATUS)?,
@@ -181,7 +189,7 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
         let start = |ev: &EpisodeEvent| {
             io.status.discard_before(ev.header.stamp);
             io.other.discard_before(ev.header.stamp);
-            ExpertEpisode::start(agent, ev, params.epsilon, !params.drives)
+            ExpertEpisode::start(agent, ev, &cfg)
         };
         let Next::State(state, ep) = follow.next(node, start)? else { break };
         let input = match driver_input(&mut io, ep, &state, dt_nanos, timeout) {
