@@ -49,6 +49,43 @@ pub struct CheckpointMeta {
     /// this checkpoint; older checkpoints: `nearest`).
     #[serde(default)]
     pub executor: seg_world::Executor,
+    /// How an ensemble's members' actions make the policy's action (older checkpoints
+    /// and single policies: the mean; not written when it is the mean).
+    #[serde(default, skip_serializing_if = "EnsembleCombine::is_mean")]
+    pub combine: EnsembleCombine,
+}
+
+/// How a policy ensemble acts on its members' continuous actions `(accel, steer, gear)`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EnsembleCombine {
+    /// The mean of every member's action, per dimension.
+    #[default]
+    Mean,
+    /// The gear of the mean (the members' vote, weighted by their gear outputs); the
+    /// acceleration, steering and gear then the mean over the members in that gear only,
+    /// so that a member that would reverse does not pull a forward manoeuvre's
+    /// acceleration and steering (the acceleration pushes in the gear's direction).
+    GearVote,
+}
+
+impl EnsembleCombine {
+    /// The default, [`EnsembleCombine::Mean`].
+    pub fn is_mean(&self) -> bool {
+        *self == Self::Mean
+    }
+}
+
+impl std::str::FromStr for EnsembleCombine {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "mean" => Ok(Self::Mean),
+            "gear-vote" => Ok(Self::GearVote),
+            other => Err(format!("unknown ensemble combination {other:?}: mean or gear-vote")),
+        }
+    }
 }
 
 /// The data set a checkpoint was trained on.
@@ -85,7 +122,11 @@ pub fn save(path: &Path, meta: &CheckpointMeta, parts: &[(&str, &nn::VarStore)])
 /// the members' paths and configurations. Critics and targets are left out. A member
 /// that is itself an ensemble brings all its members, in order (an ensemble of
 /// ensembles is one flat ensemble: `models/best` and five more seeds make ten).
-pub fn save_ensemble(path: &Path, members: &[Checkpoint]) -> Result<CheckpointMeta, NetError> {
+pub fn save_ensemble(
+    path: &Path,
+    members: &[Checkpoint],
+    combine: EnsembleCombine,
+) -> Result<CheckpointMeta, NetError> {
     let first = members.first().ok_or_else(|| bad(path, "an ensemble needs at least one member"))?;
     for m in &members[1..] {
         let differs = [
@@ -150,6 +191,7 @@ pub fn save_ensemble(path: &Path, members: &[Checkpoint]) -> Result<CheckpointMe
         parts,
         steps: members.iter().map(|m| m.meta.steps).sum(),
         config: serde_json::json!({ "ensemble_of": paths, "member_configs": configs }),
+        combine,
         ..first.meta.clone()
     };
     save_named(path, &meta, &named)?;

@@ -22,7 +22,7 @@ pub mod normalise;
 pub mod policy;
 
 pub use actor::{Actor, PolicyHead, Sample};
-pub use checkpoint::{Checkpoint, CheckpointMeta, DatasetRef};
+pub use checkpoint::{Checkpoint, CheckpointMeta, DatasetRef, EnsembleCombine};
 pub use config::{ACTION_DIM, MOTION_DIM, NetConfig, POSE_DIM};
 pub use critic::CriticEnsemble;
 pub use encoder::Encoder;

@@ -3,12 +3,12 @@
 
 use crate::NetError;
 use crate::actor::{Actor, PolicyHead};
-use crate::checkpoint::{Checkpoint, CheckpointMeta, expect_shape};
+use crate::checkpoint::{Checkpoint, CheckpointMeta, EnsembleCombine, expect_shape};
 use crate::encoder::Encoder;
 use crate::grid::GridProjector;
 use crate::normalise::{NormTensors, Obs};
 use std::path::Path;
-use tch::{Device, Tensor, nn};
+use tch::{Device, Kind, Tensor, nn};
 
 /// A network with the variable store that owns its parameters (one store per part, so
 /// that each part gets its own optimiser, learning rate and checkpoint prefix).
@@ -40,7 +40,8 @@ impl<M> Part<M> {
 
 /// What the policy node runs: `a = Pi(pi(phi(normalise(s)), m))`. A checkpoint may hold
 /// an ensemble of such policies on one normaliser ([`member_parts`]); the policy then
-/// acts with the mean of its members' actions.
+/// acts with the mean of its members' actions, or with the mean over the members in the
+/// voted gear ([`EnsembleCombine`], the checkpoint's `combine`).
 #[derive(Debug)]
 pub struct Policy {
     /// The checkpoint's metadata.
@@ -145,18 +146,31 @@ impl Policy {
     }
 
     /// The continuous action `pi(s)` in `[-1, 1]^3`, `[B, 3]` (the Gaussian head acts
-    /// with its mean; an ensemble with the mean of its members' actions).
+    /// with its mean; an ensemble as its `combine` says: the mean of its members'
+    /// actions, or their mean over the members in the voted gear).
     pub fn act(&self, obs: &Obs) -> Result<Tensor, NetError> {
         obs.check(self.k(), self.l())?;
         Ok(tch::no_grad(|| {
             let f = self.norm.apply(obs);
-            let actions = self.members.iter().map(|(encoder, actor)| {
-                let z = encoder.net.forward(&f);
-                actor.net.act(&f.state(&z, &self.meta.net.pose_scales_m))
-            });
-            let n = self.members.len() as f64;
-            let sum = actions.reduce(|a, b| a + b).unwrap_or_else(|| obs.pose.zeros_like());
-            if n > 1.0 { sum / n } else { sum }
+            let actions: Vec<Tensor> = self
+                .members
+                .iter()
+                .map(|(encoder, actor)| {
+                    let z = encoder.net.forward(&f);
+                    actor.net.act(&f.state(&z, &self.meta.net.pose_scales_m))
+                })
+                .collect();
+            match actions.len() {
+                0 => obs.pose.zeros_like(),
+                1 => actions.into_iter().next().unwrap_or_else(|| obs.pose.zeros_like()),
+                // The mean as a running sum, in member order (as before the combinations).
+                n => match self.meta.combine {
+                    EnsembleCombine::Mean => {
+                        actions.iter().skip(1).fold(actions[0].shallow_clone(), |a, b| a + b) / n as f64
+                    }
+                    EnsembleCombine::GearVote => gear_vote(&Tensor::stack(&actions, 0)),
+                },
+            }
         }))
     }
 
@@ -165,4 +179,16 @@ impl Policy {
         let a = self.act(obs)?;
         Ok(self.grid.project(&a))
     }
+}
+
+/// [`EnsembleCombine::GearVote`] on the members' actions `[n, B, 3]`: the gear is the sign
+/// of the mean gear output (forward at >= 0, as the grid's gear), and every dimension the
+/// mean over the members whose gear output has that sign. At least one member does (the
+/// mean of values all of the other sign has that sign too), so no division by zero.
+pub fn gear_vote(actions: &Tensor) -> Tensor {
+    let gear = actions.select(2, 2); // [n, B]
+    let forward = gear.mean_dim(0, false, Kind::Float).ge(0.0); // [B]
+    let agree = gear.ge(0.0).eq_tensor(&forward.unsqueeze(0)).to_kind(Kind::Float); // [n, B]
+    let count = agree.sum_dim_intlist(0, false, Kind::Float).unsqueeze(-1); // [B, 1]
+    (actions * agree.unsqueeze(-1)).sum_dim_intlist(0, false, Kind::Float) / count
 }

@@ -4,7 +4,7 @@
 // Test helpers outside #[test] fns panic on failure too (clippy.toml allows unwrap in tests only).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use seg_nets::checkpoint::{self, CHECKPOINT_FORMAT, CheckpointMeta};
+use seg_nets::checkpoint::{self, CHECKPOINT_FORMAT, CheckpointMeta, EnsembleCombine};
 use seg_nets::{
     Actor, Checkpoint, CriticEnsemble, Encoder, GridProjector, NetConfig, NetError, Normaliser, Obs, Part, Policy,
     PolicyHead,
@@ -293,6 +293,7 @@ fn save_policy(dir: &std::path::Path, cfg: &NetConfig, head: PolicyHead) -> (std
         git_revision: "unknown".into(),
         config: serde_json::json!({}),
         executor: seg_world::Executor::Nearest,
+        combine: seg_nets::EnsembleCombine::Mean,
     };
     let path = dir.join("ck.safetensors");
     checkpoint::save(&path, &meta, &[("encoder", &enc.vs), ("actor", &actor.vs), ("critic", &critic.vs)]).unwrap();
@@ -449,6 +450,47 @@ fn regression_min_policy_weights_saturates_for_absurd_widths() {
 }
 
 #[test]
+fn a_gear_vote_averages_only_the_members_in_the_voted_gear() {
+    // Members' actions [n = 3, B = 3, 3] (member-major), rows (accel, steer, gear). State
+    // 0: gears 1, 0.8, -1 (forward by vote); state 1: 0.6, 1, -0.1 (forward, a member
+    // hesitating in reverse); state 2: 1, -1, -0.5 (reverse).
+    let a = Tensor::from_slice(&[
+        0.6f32, 0.2, 1.0, 0.4, -0.2, 0.6, 0.5, 0.0, 1.0, // member 0
+        1.0, 1.0, 0.8, 0.2, 0.4, 1.0, -0.2, 0.0, -1.0, // member 1
+        -1.0, 0.6, -1.0, 0.0, 0.1, -0.1, 0.3, -0.4, -0.5, // member 2
+    ])
+    .view([3, 3, 3]);
+    // Member-major: member m, state b at a[m][b].
+    let v = seg_nets::policy::gear_vote(&a);
+    let got: Vec<f32> = Vec::<f32>::try_from(&v.reshape([-1])).unwrap();
+    let m = |b: usize| -> Vec<[f32; 3]> {
+        (0..3)
+            .map(|k| {
+                let r: Vec<f32> = Vec::<f32>::try_from(&a.get(k).get(b as i64)).unwrap();
+                [r[0], r[1], r[2]]
+            })
+            .collect()
+    };
+    for b in 0..3 {
+        let rows = m(b);
+        let mean_gear: f32 = rows.iter().map(|r| r[2]).sum::<f32>() / 3.0;
+        let keep: Vec<&[f32; 3]> = rows.iter().filter(|r| (r[2] >= 0.0) == (mean_gear >= 0.0)).collect();
+        assert!(!keep.is_empty());
+        for d in 0..3 {
+            let want = keep.iter().map(|r| r[d]).sum::<f32>() / keep.len() as f32;
+            assert!((got[3 * b + d] - want).abs() < 1e-6, "state {b} dim {d}: {} against {want}", got[3 * b + d]);
+        }
+        // The voted gear is the mean's, and the plain mean differs where the members split.
+        assert_eq!(got[3 * b + 2] >= 0.0, mean_gear >= 0.0, "state {b}");
+    }
+    let plain = a.mean_dim(0, false, Kind::Float);
+    assert!(!plain.allclose(&v, 1e-3, 1e-3, false), "the vote equals the plain mean on split members");
+    // Unanimous members: the vote is the mean.
+    let same = a.abs();
+    assert!(seg_nets::policy::gear_vote(&same).allclose(&same.mean_dim(0, false, Kind::Float), 1e-6, 1e-6, false));
+}
+
+#[test]
 fn an_ensemble_acts_with_the_mean_of_its_members_and_refuses_unlike_members() {
     tch::manual_seed(8);
     let cfg = NetConfig::tiny(3, 20);
@@ -456,7 +498,7 @@ fn an_ensemble_acts_with_the_mean_of_its_members_and_refuses_unlike_members() {
     let members: Vec<_> = dirs.iter().map(|d| save_policy(d, &cfg, PolicyHead::Deterministic).0).collect();
     let cks: Vec<Checkpoint> = members.iter().map(|p| Checkpoint::read(p).unwrap()).collect();
     let out = dirs[0].join("ensemble.safetensors");
-    let meta = checkpoint::save_ensemble(&out, &cks).unwrap();
+    let meta = checkpoint::save_ensemble(&out, &cks, EnsembleCombine::Mean).unwrap();
     assert_eq!(
         meta.parts,
         ["encoder", "actor", "member1.encoder", "member1.actor", "member2.encoder", "member2.actor"]
@@ -468,12 +510,23 @@ fn an_ensemble_acts_with_the_mean_of_its_members_and_refuses_unlike_members() {
     assert!(!singles[0].allclose(&singles[1], 1e-3, 1e-3, false), "members with other weights act alike");
     let mean = (&singles[0] + &singles[1] + &singles[2]) / 3.0;
     assert!(ens.act(&o).unwrap().allclose(&mean, 1e-5, 1e-6, false), "not the mean of the members");
+    // The same members combined by gear vote act with `gear_vote` of their actions.
+    let voted = dirs[2].join("voted.safetensors");
+    let vmeta = checkpoint::save_ensemble(&voted, &cks, EnsembleCombine::GearVote).unwrap();
+    assert_eq!(vmeta.combine, EnsembleCombine::GearVote);
+    let vote = Policy::load(&voted, Device::Cpu).unwrap();
+    assert_eq!(vote.meta.combine, EnsembleCombine::GearVote, "the combination did not survive the file");
+    let want = seg_nets::policy::gear_vote(&Tensor::stack(&singles, 0));
+    assert!(vote.act(&o).unwrap().allclose(&want, 1e-5, 1e-6, false), "not the gear vote of the members");
     // An ensemble as a member brings all its members: (3 members) + 1 is an ensemble of
     // four, acting with the mean of the four.
     let nested = dirs[1].join("nested.safetensors");
-    let meta4 =
-        checkpoint::save_ensemble(&nested, &[Checkpoint::read(&out).unwrap(), Checkpoint::read(&members[0]).unwrap()])
-            .unwrap();
+    let meta4 = checkpoint::save_ensemble(
+        &nested,
+        &[Checkpoint::read(&out).unwrap(), Checkpoint::read(&members[0]).unwrap()],
+        EnsembleCombine::Mean,
+    )
+    .unwrap();
     assert_eq!(meta4.parts.len(), 8);
     assert_eq!(meta4.config["ensemble_of"].as_array().map(Vec::len), Some(4));
     let ens4 = Policy::load(&nested, Device::Cpu).unwrap();
@@ -493,11 +546,17 @@ fn an_ensemble_acts_with_the_mean_of_its_members_and_refuses_unlike_members() {
     let e = checkpoint::save_ensemble(
         &out,
         &[Checkpoint::read(&members[0]).unwrap(), Checkpoint::read(&wide_path).unwrap()],
+        EnsembleCombine::Mean,
     )
     .unwrap_err()
     .to_string();
     assert!(e.contains("architecture") && e.contains("ensemble-wide"), "{e}");
-    assert!(checkpoint::save_ensemble(&out, &[]).unwrap_err().to_string().contains("at least one member"));
+    assert!(
+        checkpoint::save_ensemble(&out, &[], EnsembleCombine::Mean)
+            .unwrap_err()
+            .to_string()
+            .contains("at least one member")
+    );
 
     // Metadata that lists a member whose tensors are not in the file is refused.
     let ck = Checkpoint::read(&members[0]).unwrap();

@@ -32,6 +32,7 @@ pub fn write_random_checkpoint(
         git_revision: "unknown".to_owned(),
         config: serde_json::json!({ "random_init_seed": seed }),
         executor: seg_world::Executor::Nearest,
+        combine: seg_nets::EnsembleCombine::Mean,
     };
     checkpoint::save(path, &meta, &[("encoder", &enc.vs), ("actor", &actor.vs)])?;
     Ok(())

@@ -56,6 +56,7 @@ fn checkpoint_errors_name_the_path_and_what_is_wrong() {
         git_revision: "unknown".into(),
         config: serde_json::json!({}),
         executor: seg_world::Executor::Nearest,
+        combine: seg_nets::EnsembleCombine::Mean,
     };
     let arch = dir.join("arch.safetensors");
     checkpoint::save(&arch, &meta, &[("encoder", &enc.vs), ("actor", &actor.vs)]).unwrap();

@@ -836,6 +836,7 @@ impl Learner {
             git_revision: crate::git_revision(),
             config: serde_json::to_value(&self.cfg).map_err(|e| TrainError::Other(format!("config to JSON: {e}")))?,
             executor: self.cfg.executor,
+            combine: seg_nets::EnsembleCombine::Mean,
         };
         checkpoint::save(path, &meta, &parts)?;
         Ok(())

@@ -35,7 +35,8 @@ enum Cmd {
     /// validation episodes (`seg-policy select`); certify the choice with `eval`.
     Select(seg_policy::cli::SelectArgs),
     /// Combine the policies of several checkpoints trained on the same data set (other
-    /// seeds) into one that acts with the mean of their actions; evaluate it with `eval`.
+    /// seeds) into one that acts with the mean of their actions (or `--combine
+    /// gear-vote`); evaluate it with `eval`.
     Ensemble(EnsembleArgs),
 }
 
@@ -45,9 +46,15 @@ struct EnsembleArgs {
     #[arg(long)]
     out: PathBuf,
     /// The members: checkpoint files or training run folders (their
-    /// `checkpoint.safetensors`), at least two.
-    #[arg(required = true, num_args = 2..)]
+    /// `checkpoint.safetensors`); an ensemble brings all its members. At least two
+    /// policies in all (one ensemble alone: to change its `--combine`).
+    #[arg(required = true, num_args = 1..)]
     members: Vec<PathBuf>,
+    /// How the ensemble acts: `mean` (every member's action averaged, per dimension) or
+    /// `gear-vote` (the gear of the mean, then the mean over the members in that gear
+    /// only, so that a reversing member does not pull a forward manoeuvre).
+    #[arg(long, default_value = "mean")]
+    combine: seg_nets::EnsembleCombine,
 }
 
 #[derive(clap::Args, Debug)]
@@ -149,15 +156,23 @@ fn run_ensemble(a: &EnsembleArgs) -> anyhow::Result<()> {
             seg_nets::Checkpoint::read(&file).with_context(|| format!("reading the member {}", file.display()))
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
+    let policies: usize = members.iter().map(|m| seg_nets::policy::ensemble_size(&m.meta)).sum();
+    if policies < 2 {
+        anyhow::bail!(
+            "seg-train ensemble: {} holds one policy; an ensemble needs at least two",
+            members[0].path.display()
+        );
+    }
     let out = a.out.join(seg_policy::driver::CHECKPOINT_FILE);
-    let meta = seg_nets::checkpoint::save_ensemble(&out, &members).context("seg-train ensemble")?;
+    let meta = seg_nets::checkpoint::save_ensemble(&out, &members, a.combine).context("seg-train ensemble")?;
     tracing::info!(
-        "wrote {} ({} members of {} from {} checkpoints, {} steps in all)",
+        "wrote {} ({} members of {} from {} checkpoints, {} steps in all, combined by {:?})",
         out.display(),
         seg_nets::policy::ensemble_size(&meta),
         meta.algorithm,
         members.len(),
-        meta.steps
+        meta.steps,
+        meta.combine
     );
     Ok(())
 }

@@ -94,6 +94,25 @@ fn fit_cql_300_steps_on_a_synthetic_data_set() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let p = seg_nets::Policy::load(&ens.join("checkpoint.safetensors"), tch::Device::Cpu).unwrap();
     assert_eq!((p.members(), p.meta.algorithm.as_str(), p.meta.steps), (2, "cql", 320));
+    assert_eq!(p.meta.combine, seg_nets::EnsembleCombine::Mean);
+    // The ensemble alone, re-combined: the same two members, another combination.
+    let vote = dir.join("ensemble-vote");
+    let o = seg_train()
+        .args(["ensemble", "--combine", "gear-vote", "--out", vote.to_str().unwrap(), ens.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v = seg_nets::Policy::load(&vote.join("checkpoint.safetensors"), tch::Device::Cpu).unwrap();
+    assert_eq!((v.members(), v.meta.combine), (2, seg_nets::EnsembleCombine::GearVote));
+    // One policy alone is no ensemble; an unknown combination is named.
+    for (args, needle) in [
+        (vec!["ensemble", "--out", vote.to_str().unwrap(), out.to_str().unwrap()], "at least two"),
+        (vec!["ensemble", "--combine", "vote", "--out", vote.to_str().unwrap(), ens.to_str().unwrap()], "gear-vote"),
+    ] {
+        let o = seg_train().args(&args).output().unwrap();
+        assert!(!o.status.success());
+        assert!(String::from_utf8_lossy(&o.stderr).contains(needle), "{}", String::from_utf8_lossy(&o.stderr));
+    }
     let o = seg_train()
         .args(["ensemble", "--out", ens.to_str().unwrap(), out.to_str().unwrap(), dir.join("nope").to_str().unwrap()])
         .output()

@@ -49,6 +49,7 @@ fn tiny(head: PolicyHead, pose_scales: Vec<f64>) -> Result<Vec<u8>, String> {
         git_revision: "seed".into(),
         config: serde_json::json!({ "seed": 1, "algo": "bc" }),
         executor: seg_world::Executor::default(),
+        combine: seg_nets::EnsembleCombine::Mean,
     };
     let path = scratch_path("checkpoint-seed.safetensors")?;
     save(&path, &meta, &[("encoder", &enc.vs), ("actor", &actor.vs)]).map_err(e)?;
@@ -69,7 +70,7 @@ fn tiny_ensemble() -> Result<Vec<u8>, String> {
         let _ = std::fs::remove_file(&p);
     }
     let path = scratch_path("ensemble-seed.safetensors")?;
-    seg_nets::checkpoint::save_ensemble(&path, &members).map_err(e)?;
+    seg_nets::checkpoint::save_ensemble(&path, &members, seg_nets::checkpoint::EnsembleCombine::GearVote).map_err(e)?;
     let bytes = std::fs::read(&path).map_err(|e| e.to_string())?;
     let _ = std::fs::remove_file(&path);
     let _ = std::fs::remove_file(seg_nets::checkpoint::json_path(&path));
