@@ -34,6 +34,15 @@ pub struct EvalArgs {
     /// the policy's error grows; `--out` then also writes `shadow.md`.
     #[arg(long)]
     pub shadow: bool,
+    /// Put the lidar shield between the policy and the car: an action whose stopping path
+    /// (one tick of it, then full braking) brings the footprint within `--shield-margin-m`
+    /// of a scan point is executed as full braking. Not the paper's method: the tables
+    /// then measure the policy with the shield.
+    #[arg(long)]
+    pub shield: bool,
+    /// The shield's clearance around the footprint, metres.
+    #[arg(long, default_value_t = 0.1, requires = "shield")]
+    pub shield_margin_m: f64,
     /// Task types, comma separated.
     #[arg(long, value_delimiter = ',', default_value = "i,ii,iii")]
     pub types: Vec<TaskType>,
@@ -84,6 +93,9 @@ impl EvalArgs {
             method: self.method.clone(),
             executor: self.executor,
             shadow: self.shadow,
+            shield: self
+                .shield
+                .then(|| crate::ShieldConfig { margin_m: self.shield_margin_m, ..crate::ShieldConfig::default() }),
         }
     }
 }

@@ -17,7 +17,12 @@
 //! tick by tick; `error-diffusion` carries each tick's rounding error into the next, so
 //! that the executed atoms average to `pi(s)` (a steering of a quarter of an atom is
 //! not rounded away).
+//!
+//! With [`PolicyDriver::set_shield`] the lidar [`Shield`] checks each grid action
+//! before it is executed and turns it into full braking where its stopping path meets
+//! the scan (off by default; `seg-policy eval --shield`).
 
+use crate::shield::{Shield, ShieldConfig};
 use crate::timing::InferenceTimes;
 use anyhow::Context;
 use seg_lidar::{LidarConfig, Observation, ObservationBuilder, ObservationConfig, Scan};
@@ -75,6 +80,7 @@ pub struct PolicyDriver {
     obs: Observation,
     times: InferenceTimes,
     quantizer: Quantizer,
+    shield: Option<Shield>,
 }
 
 impl PolicyDriver {
@@ -118,6 +124,7 @@ impl PolicyDriver {
             target: None,
             obs: Observation::default(),
             times: InferenceTimes::default(),
+            shield: None,
         })
     }
 
@@ -154,6 +161,17 @@ impl PolicyDriver {
     /// --executor`).
     pub fn set_executor(&mut self, executor: Executor) {
         self.quantizer = Quantizer::new(executor);
+    }
+
+    /// Puts the lidar [`Shield`] between the policy and the car (`None`: off, the
+    /// default): an action whose stopping path meets the scan becomes full braking.
+    pub fn set_shield(&mut self, shield: Option<ShieldConfig>) {
+        self.shield = shield.map(|cfg| Shield::new(cfg, self.vehicle.clone()));
+    }
+
+    /// The shield, where one is on.
+    pub fn shield(&self) -> Option<&Shield> {
+        self.shield.as_ref()
     }
 
     /// The observation of the last tick.
@@ -194,7 +212,13 @@ impl PolicyDriver {
         let continuous = continuous_action(&self.policy, &self.obs)?;
         // The grid's own atoms (f64), as the expert's grid actions are: exactly the values
         // the data set's actions take.
-        let (index, action) = self.quantizer.project(&self.policy.meta.net.grid, continuous);
+        let grid = &self.policy.meta.net.grid;
+        let (mut index, mut action) = self.quantizer.project(grid, continuous);
+        if let Some(shield) = &mut self.shield {
+            // The executor keeps its own carried error: the shield's braking is not the
+            // policy's action and is not diffused into later ticks.
+            (index, action) = shield.filter(grid, scan, ego, index, action);
+        }
         self.times.record(started.elapsed());
         Ok(PolicyAction { index, action, continuous })
     }

@@ -112,6 +112,8 @@ pub struct EvalOptions {
     /// drives) and keep its proposal beside the policy's action at every tick
     /// ([`EvalEpisode::shadow`]): where the policy's error grows before a failure.
     pub shadow: bool,
+    /// The lidar shield between the policy and the car ([`crate::shield`]); `None`: off.
+    pub shield: Option<crate::ShieldConfig>,
 }
 
 impl Default for EvalOptions {
@@ -127,6 +129,7 @@ impl Default for EvalOptions {
             method: None,
             executor: None,
             shadow: false,
+            shield: None,
         }
     }
 }
@@ -309,6 +312,7 @@ pub fn evaluate(
         if let Some(e) = opts.executor {
             d.set_executor(e);
         }
+        d.set_shield(opts.shield);
         Ok(d)
     };
     let first = load()?;
@@ -550,6 +554,10 @@ impl GraphOptions {
 /// outcome and metrics from the recording's END events, the executed actions from
 /// the sim's summary.
 pub fn evaluate_graph(ckpt: &Path, opts: &EvalOptions, graph: &GraphOptions) -> anyhow::Result<EvalRun> {
+    anyhow::ensure!(
+        opts.shield.is_none(),
+        "the shield runs in-process only: the graph's policy node has no shield (drop --graph or --shield)"
+    );
     let ckpt = crate::driver::resolve_checkpoint(ckpt)?;
     let ckpt = std::fs::canonicalize(&ckpt).with_context(|| format!("resolving {}", ckpt.display()))?;
     // The method name comes from the checkpoint's metadata (cheap: the header only).

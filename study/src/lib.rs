@@ -629,6 +629,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         method,
         executor: None,
         shadow: false,
+        shield: None,
     };
     // The evaluation episodes never use a data set seed (the data set lists its episodes).
     let ds_seeds: Vec<u64> = dataset_seeds(&l.dataset())?;
