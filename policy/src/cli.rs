@@ -148,6 +148,15 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<(EvalRun, Vec<Table>)> {
         started.elapsed().as_secs_f64(),
         if args.graph { "graph" } else { "in-process" }
     );
+    if opts.shield.is_some() {
+        let braked: u64 = run.episodes.iter().map(|e| u64::from(e.shield_braked)).sum();
+        let ticks: u64 = run.episodes.iter().map(|e| u64::from(e.ticks)).sum();
+        let episodes = run.episodes.iter().filter(|e| e.shield_braked > 0).count();
+        eprintln!(
+            "shield: braked on {braked} of {ticks} ticks, in {episodes} of {} episodes (episodes.json: shield_braked)",
+            run.episodes.len()
+        );
+    }
     if run.times.count() > 0 {
         eprintln!("{}", run.times.summary());
     }

@@ -168,6 +168,15 @@ pub struct EvalEpisode {
     /// a3]`, f32).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub shadow: Vec<[f32; 6]>,
+    /// With [`EvalOptions::shield`]: the ticks on which the shield braked instead of the
+    /// policy's action.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub shield_braked: u32,
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref)] // serde's skip_serializing_if takes a reference
+fn is_zero(n: &u32) -> bool {
+    *n == 0
 }
 
 /// An evaluation's outcome.
@@ -232,6 +241,7 @@ pub fn run_policy_episode_with(
     let mut env = Env::with_scenario(env_cfg.clone(), &scenario)?;
     let mut ov = seg_expert::ExpertPair::driver_for(Agent::Ov, &env, 0.0).context("building the OV's expert")?;
     driver.start_episode(env.ev_target());
+    let braked_before = driver.shield().map_or(0, crate::Shield::interventions);
     let shadow = if shadow {
         seg_expert::ExpertPair::driver_for(Agent::Ego, &env, 0.0).context("building the shadow expert")?
     } else {
@@ -243,6 +253,7 @@ pub fn run_policy_episode_with(
         actions.push(t.ev_out.executed.to_array());
     })?;
     let shadow_rows = std::mem::take(&mut ego.shadow_rows);
+    let braked = ego.driver.shield().map_or(0, crate::Shield::interventions) - braked_before;
     let ep = EvalEpisode {
         task_type: spec.task_type,
         slot: spec.slot,
@@ -252,6 +263,7 @@ pub fn run_policy_episode_with(
         result: driven.result.clone(),
         ev_actions: actions,
         shadow: shadow_rows,
+        shield_braked: u32::try_from(braked).unwrap_or(u32::MAX),
     };
     Ok((ep, EpisodeRecord::new(spec, scenario, &env, driven)))
 }
@@ -652,6 +664,7 @@ pub fn read_graph_results(summary_path: &Path, mcap: &Path) -> anyhow::Result<Ve
             result,
             ev_actions: s.ev_actions.clone(),
             shadow: Vec::new(),
+            shield_braked: 0,
         });
     }
     Ok(out)

@@ -71,3 +71,34 @@ fn shadow_expert_rows_follow_every_tick_of_the_policy() {
     assert!(plain.episodes.iter().all(|e| e.shadow.is_empty()));
     assert!(seg_policy::eval::shadow_summary(&plain.episodes).is_none());
 }
+
+/// `--shield`: the shield's braking is counted per episode and shows in the executed
+/// actions; a margin no car can keep (3 m, wider than the aisle's clearance) brakes on
+/// most ticks, so the episode no longer parks; without the shield nothing is counted.
+#[test]
+fn the_shield_brakes_where_it_says_and_not_without_it() {
+    let dir = model("best");
+    let opts = EvalOptions {
+        types: vec![TaskType::I],
+        split: Split::Id,
+        slots: Some(vec![15]),
+        episodes_per_cell: 1,
+        ..EvalOptions::default()
+    };
+    let plain = evaluate(&dir, &opts, &|_, _| {}).unwrap();
+    assert!(plain.episodes.iter().all(|e| e.shield_braked == 0));
+    // A usual margin: the episode that parks without it still parks.
+    let usual = EvalOptions { shield: Some(seg_policy::ShieldConfig::default()), ..opts.clone() };
+    let run = evaluate(&dir, &usual, &|_, _| {}).unwrap();
+    assert_eq!(run.episodes[0].result.outcome.as_str(), "success");
+    let wide = EvalOptions {
+        shield: Some(seg_policy::ShieldConfig { margin_m: 3.0, ..seg_policy::ShieldConfig::default() }),
+        ..opts
+    };
+    let run = evaluate(&dir, &wide, &|_, _| {}).unwrap();
+    let e = &run.episodes[0];
+    assert!(e.shield_braked > e.ticks / 2, "braked on {} of {} ticks", e.shield_braked, e.ticks);
+    let full_brakes = e.ev_actions.iter().filter(|a| a[0] == -1.0).count();
+    assert!(full_brakes >= e.shield_braked as usize, "{full_brakes} full brakes, {} shield ticks", e.shield_braked);
+    assert_ne!(e.result.outcome.as_str(), "success");
+}

@@ -998,6 +998,7 @@ pub fn expert_run(opts: &EvalOptions) -> anyhow::Result<EvalRun> {
             result: r.result.clone(),
             ev_actions: r.ticks.iter().map(|t| t.ev_out.executed.to_array()).collect(),
             shadow: Vec::new(),
+            shield_braked: 0,
         })
         .collect();
     Ok(EvalRun { method: "expert".into(), episodes, records: Vec::new(), times: seg_policy::InferenceTimes::default() })
