@@ -11,24 +11,33 @@
 //! }
 //! ```
 //!
-//! A START is published before the first state of its episode and zenoh keeps the order
-//! of one publisher, so every START the sim sent before a state is queued when the state
-//! is taken: draining the START queue then is enough.
+//! The follower's inputs are one event stream in arrival order: the episode events, the
+//! states and the node's shutdown, each an item of one queue (two zenoh subscribers and
+//! the shutdown token feed it), so the loop blocks on that queue alone and never polls.
+//! A START is published before the first state of its episode by the same sim session,
+//! and zenoh keeps the order of one session's link, so a START is taken before the
+//! states of its episode.
 
-use crate::{Node, NodeError, Subscriber};
+use crate::pubsub::{Item, wake_on_shutdown};
+use crate::{Node, NodeError};
 use seg_msgs::topics::suffix;
 use seg_msgs::{EpisodeEvent, VehicleState};
 use seg_world::{Env, EnvConfig};
-use std::time::Duration;
+use std::sync::mpsc::{self, Receiver};
 
-/// How long one wait for a state lasts before the shutdown token is looked at again.
-const STATE_POLL: Duration = Duration::from_millis(100);
+/// One input of the follower's event stream.
+#[derive(Debug)]
+enum Input {
+    Episode(EpisodeEvent),
+    State(VehicleState),
+}
 
 /// Follows the sim's episodes for a node that answers the states on one topic.
 #[derive(Debug)]
 pub struct EpisodeFollower<C> {
-    episodes: Subscriber<EpisodeEvent>,
-    states: Subscriber<VehicleState>,
+    _subscribers: [zenoh::pubsub::Subscriber<()>; 2],
+    events: Receiver<Item<Input>>,
+    state_topic: String,
     current: Option<(u32, C)>,
     skipped: u64,
 }
@@ -44,22 +53,29 @@ pub enum Next<'a, C> {
 
 impl<C> EpisodeFollower<C> {
     /// Subscribes to the episode events and to the states on `state_topic` (a topic
-    /// suffix such as `ego/state`). Declare it before [`Node::announce`], like every
-    /// subscriber, so that nothing published after the announcement is missed.
+    /// suffix such as `ego/state`), into one event stream with the node's shutdown.
+    /// Declare it before [`Node::announce`], like every subscriber, so that nothing
+    /// published after the announcement is missed.
     pub fn new(node: &Node, state_topic: &str) -> Result<Self, NodeError> {
+        let (tx, events) = mpsc::channel();
+        let episodes = node.subscribe_into(suffix::EPISODE, tx.clone(), Input::Episode)?;
+        let states = node.subscribe_into(state_topic, tx.clone(), Input::State)?;
+        wake_on_shutdown(node.shutdown(), tx);
         Ok(Self {
-            episodes: node.subscriber(suffix::EPISODE)?,
-            states: node.subscriber(state_topic)?,
+            _subscribers: [episodes, states],
+            events,
+            state_topic: node.key(state_topic),
             current: None,
             skipped: 0,
         })
     }
 
     /// The next state of the followed episode, waiting for it until the node shuts
-    /// down. Every START queued before the state starts an episode: `start` builds its
-    /// context from the event (an error is logged, and that episode's states are
-    /// skipped). A state of an episode without a context is skipped with a warning and
-    /// counted ([`Self::skipped`]).
+    /// down. Each START starts an episode as it arrives (also while no state comes: the
+    /// OV's expert through the episodes without an OV): `start` builds its context from
+    /// the event (an error is logged, and that episode's states are skipped). A state of
+    /// an episode without a context is skipped with a warning and counted
+    /// ([`Self::skipped`]).
     pub fn next(
         &mut self,
         node: &Node,
@@ -69,32 +85,36 @@ impl<C> EpisodeFollower<C> {
             if node.shutdown().is_triggered() {
                 return Ok(Next::Shutdown);
             }
-            let next = self.states.recv_timeout(STATE_POLL)?;
-            // Episodes start also while no state comes (the OV's expert through the
-            // episodes without an OV): `start` sees every START as it arrives.
-            while let Some(ev) = self.episodes.try_recv() {
-                if ev.kind != EpisodeEvent::KIND_START {
-                    continue;
+            let input = match self.events.recv() {
+                Ok(Item::Msg(input)) => input,
+                // The next round sees the token.
+                Ok(Item::Shutdown) => continue,
+                Err(_) => return Err(NodeError::Closed { topic: self.state_topic.clone() }),
+            };
+            match input {
+                Input::Episode(ev) if ev.kind == EpisodeEvent::KIND_START => {
+                    self.current = match start(&ev) {
+                        Ok(c) => Some((ev.episode, c)),
+                        Err(e) => {
+                            tracing::error!("episode {}: cannot start it: {e}", ev.episode);
+                            None
+                        }
+                    };
                 }
-                self.current = match start(&ev) {
-                    Ok(c) => Some((ev.episode, c)),
-                    Err(e) => {
-                        tracing::error!("episode {}: cannot start it: {e}", ev.episode);
-                        None
+                Input::Episode(_) => {}
+                Input::State(state) => {
+                    if self.current.as_ref().is_some_and(|(episode, _)| *episode == state.episode) {
+                        break state;
                     }
-                };
+                    tracing::warn!(
+                        topic = %self.state_topic,
+                        "state of episode {} tick {} before its START: skipped",
+                        state.episode,
+                        state.tick
+                    );
+                    self.skipped += 1;
+                }
             }
-            let Some(state) = next else { continue };
-            if self.current.as_ref().is_some_and(|(episode, _)| *episode == state.episode) {
-                break state;
-            }
-            tracing::warn!(
-                topic = self.states.topic(),
-                "state of episode {} tick {} before its START: skipped",
-                state.episode,
-                state.tick
-            );
-            self.skipped += 1;
         };
         match self.current.as_mut() {
             Some((_, c)) => Ok(Next::State(state, c)),

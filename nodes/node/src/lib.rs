@@ -9,7 +9,8 @@
 //!   (`{ns}/alive/{role}`), shutdown token and per-topic counters; typed
 //!   [`Publisher`]/[`Subscriber`] over the seg-msgs codec (malformed payloads are counted
 //!   and dropped, never fatal); [`RawSubscriber`] for recording.
-//! - [`Shutdown`]: SIGINT/SIGTERM -> a token long waits poll.
+//! - [`Shutdown`]: SIGINT/SIGTERM -> a token that ends every subscriber's wait (an event
+//!   in its queue, no polling).
 //! - [`load_params`]: TOML file + `--set` overrides -> the node's serde params.
 //! - [`follow`]: the loop of the reactive nodes ([`follow::EpisodeFollower`]: the next
 //!   state of the node's car with the context of its episode, built from its START).
@@ -41,9 +42,7 @@ pub use lockstep::{AckServer, Gather, RECORDER_ACK_TOPIC, query_ack, tick_stamp,
 pub use logging::init_tracing;
 pub use node::{ALIVE_SEGMENT, Node, Presence, open_session, parse_remaps};
 pub use params::{apply_set, load_params};
-pub use pubsub::{
-    MALFORMED_WARN_INTERVAL, Publisher, RawSample, RawSubscriber, SHUTDOWN_POLL, Stamped, Subscriber, TopicStats,
-};
+pub use pubsub::{MALFORMED_WARN_INTERVAL, Publisher, RawSample, RawSubscriber, Stamped, Subscriber, TopicStats};
 pub use shutdown::Shutdown;
 
 /// A `tcp/127.0.0.1:PORT` endpoint on a port the OS says is free now (bind to `:0`, read

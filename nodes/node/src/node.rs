@@ -168,6 +168,23 @@ impl Node {
         Subscriber::declare(&self.session, &key, stats, self.shutdown.clone())
     }
 
+    /// A zenoh subscriber on topic `name` that queues `map(msg)` into `tx`, counted in the
+    /// node's summary like [`Node::subscriber`]'s (several topics into one queue).
+    pub(crate) fn subscribe_into<T, E>(
+        &self,
+        name: &str,
+        tx: std::sync::mpsc::Sender<crate::pubsub::Item<E>>,
+        map: impl Fn(T) -> E + Send + Sync + 'static,
+    ) -> Result<zenoh::pubsub::Subscriber<()>, NodeError>
+    where
+        T: Message + Send + 'static,
+        E: Send + 'static,
+    {
+        let key = self.key(name);
+        let stats = self.register(&key, T::TYPE_NAME, "sub");
+        crate::pubsub::declare_into(&self.session, &key, stats, tx, map)
+    }
+
     /// An undecoded subscriber on a full key expression (wildcards allowed, e.g.
     /// `seg/w0/**`).
     pub fn raw_subscriber(&self, key_expr: &str) -> Result<RawSubscriber, NodeError> {

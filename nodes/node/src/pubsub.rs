@@ -7,7 +7,9 @@
 //! - [`Subscriber<T>`]: decodes every sample in zenoh's receive callback and queues the
 //!   good ones (unbounded: in lock-step at most a few are ever queued); a payload that
 //!   does not decode as `T` is counted and dropped with a rate-limited warning, never a
-//!   panic and never the end of the subscription.
+//!   panic and never the end of the subscription. The node's shutdown is an event in
+//!   the same queue ([`crate::Shutdown::on_trigger`]), so a wait on a peer ends at
+//!   SIGINT without polling.
 //! - [`RawSubscriber`]: the key expression and the payload bytes as they came (for the
 //!   recorder).
 
@@ -16,7 +18,7 @@ use seg_msgs::{Message, Time};
 use std::collections::VecDeque;
 use std::marker::PhantomData;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError, TryRecvError};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, TryRecvError};
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
@@ -167,20 +169,63 @@ impl<T: Message> Publisher<T> {
     }
 }
 
+/// What a subscriber's queue holds: a message, or the node's shutdown.
+#[derive(Debug)]
+pub(crate) enum Item<T> {
+    /// A decoded message.
+    Msg(T),
+    /// The node's shutdown was triggered.
+    Shutdown,
+}
+
+/// Declares a zenoh subscriber on `key` that decodes each sample as `T` and queues
+/// `map(msg)` on `tx` (malformed payloads counted in `stats` and dropped): one queue may
+/// take several topics, in arrival order ([`crate::follow::EpisodeFollower`]).
+pub(crate) fn declare_into<T, E>(
+    session: &zenoh::Session,
+    key: &str,
+    stats: Arc<TopicStats>,
+    tx: Sender<Item<E>>,
+    map: impl Fn(T) -> E + Send + Sync + 'static,
+) -> Result<zenoh::pubsub::Subscriber<()>, NodeError>
+where
+    T: Message + Send + 'static,
+    E: Send + 'static,
+{
+    session
+        .declare_subscriber(key.to_owned())
+        .callback(move |sample: zenoh::sample::Sample| {
+            let bytes = sample.payload().to_bytes();
+            match seg_msgs::decode::<T>(&bytes) {
+                Ok(msg) => {
+                    stats.ok.fetch_add(1, Ordering::Relaxed);
+                    // The receiver is gone only while the node shuts down.
+                    let _ = tx.send(Item::Msg(map(msg)));
+                }
+                Err(e) => stats.record_malformed(bytes.len(), &e),
+            }
+        })
+        .wait()
+        .map_err(|e| NodeError::zenoh(format!("declaring subscriber on `{key}`"), e))
+}
+
+/// Puts the shutdown event into `tx`'s queue when `shutdown` is triggered.
+pub(crate) fn wake_on_shutdown<E: Send + 'static>(shutdown: &crate::Shutdown, tx: Sender<Item<E>>) {
+    shutdown.on_trigger(move || {
+        let _ = tx.send(Item::Shutdown);
+    });
+}
+
 /// A typed subscriber of `T` on one key expression (see the module docs).
 #[derive(Debug)]
 pub struct Subscriber<T: Message> {
     _inner: zenoh::pubsub::Subscriber<()>,
-    rx: Receiver<T>,
+    rx: Receiver<Item<T>>,
     pending: VecDeque<T>,
     stats: Arc<TopicStats>,
     /// The node's token: a [`Subscriber::recv_stamped`] wait ends when it is triggered.
     shutdown: crate::Shutdown,
 }
-
-/// How often a [`Subscriber::recv_stamped`] waiting on a peer looks at the node's
-/// shutdown token.
-pub const SHUTDOWN_POLL: Duration = Duration::from_millis(50);
 
 impl<T: Message + Send + 'static> Subscriber<T> {
     pub(crate) fn declare(
@@ -189,23 +234,9 @@ impl<T: Message + Send + 'static> Subscriber<T> {
         stats: Arc<TopicStats>,
         shutdown: crate::Shutdown,
     ) -> Result<Self, NodeError> {
-        let (tx, rx) = mpsc::channel::<T>();
-        let cb_stats = Arc::clone(&stats);
-        let inner = session
-            .declare_subscriber(key.to_owned())
-            .callback(move |sample: zenoh::sample::Sample| {
-                let bytes = sample.payload().to_bytes();
-                match seg_msgs::decode::<T>(&bytes) {
-                    Ok(msg) => {
-                        cb_stats.ok.fetch_add(1, Ordering::Relaxed);
-                        // The receiver is gone only while the node shuts down.
-                        let _ = tx.send(msg);
-                    }
-                    Err(e) => cb_stats.record_malformed(bytes.len(), &e),
-                }
-            })
-            .wait()
-            .map_err(|e| NodeError::zenoh(format!("declaring subscriber on `{key}`"), e))?;
+        let (tx, rx) = mpsc::channel::<Item<T>>();
+        let inner = declare_into(session, key, Arc::clone(&stats), tx.clone(), |m| m)?;
+        wake_on_shutdown(&shutdown, tx);
         Ok(Subscriber { _inner: inner, rx, pending: VecDeque::new(), stats, shutdown })
     }
 }
@@ -221,22 +252,34 @@ impl<T: Message> Subscriber<T> {
         &self.stats
     }
 
+    /// The next queued message from the channel (the shutdown event skipped).
+    fn try_take(&self) -> Option<T> {
+        loop {
+            match self.rx.try_recv() {
+                Ok(Item::Msg(m)) => return Some(m),
+                Ok(Item::Shutdown) => {}
+                Err(TryRecvError::Empty | TryRecvError::Disconnected) => return None,
+            }
+        }
+    }
+
     /// The next message if one is queued.
     pub fn try_recv(&mut self) -> Option<T> {
         if let Some(m) = self.pending.pop_front() {
             return Some(m);
         }
-        self.rx.try_recv().ok()
+        self.try_take()
     }
 
-    /// The next message, waiting at most `timeout`; `Ok(None)` on timeout.
+    /// The next message, waiting at most `timeout`; `Ok(None)` on timeout, and at once
+    /// when the node's shutdown is triggered during the wait.
     pub fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<T>, NodeError> {
         if let Some(m) = self.pending.pop_front() {
             return Ok(Some(m));
         }
         match self.rx.recv_timeout(timeout) {
-            Ok(m) => Ok(Some(m)),
-            Err(RecvTimeoutError::Timeout) => Ok(None),
+            Ok(Item::Msg(m)) => Ok(Some(m)),
+            Ok(Item::Shutdown) | Err(RecvTimeoutError::Timeout) => Ok(None),
             Err(RecvTimeoutError::Disconnected) => Err(NodeError::Closed { topic: self.stats.topic.clone() }),
         }
     }
@@ -246,12 +289,10 @@ impl<T: Message> Subscriber<T> {
     pub fn latest(&mut self) -> Option<T> {
         let mut last = self.pending.pop_back();
         self.pending.clear();
-        loop {
-            match self.rx.try_recv() {
-                Ok(m) => last = Some(m),
-                Err(TryRecvError::Empty | TryRecvError::Disconnected) => return last,
-            }
+        while let Some(m) = self.try_take() {
+            last = Some(m);
         }
+        last
     }
 
     /// Puts a message back at the front of the queue (it will be returned next).
@@ -266,7 +307,7 @@ impl<T: Message + Stamped> Subscriber<T> {
     /// for a while (the OV's expert through the episodes without an OV) calls it at each
     /// episode's START, so its queue holds at most one episode.
     pub fn discard_before(&mut self, stamp: Time) -> usize {
-        while let Ok(m) = self.rx.try_recv() {
+        while let Some(m) = self.try_take() {
             self.pending.push_back(m);
         }
         let before = self.pending.len();
@@ -279,29 +320,36 @@ impl<T: Message + Stamped> Subscriber<T> {
     /// Lock-step receive: the message stamped `stamp`, waiting until `deadline`.
     /// Messages with an older stamp are dropped (counted as stale); a newer one is kept
     /// for later and the wait goes on. `Ok(None)` when the deadline passes;
-    /// [`NodeError::Shutdown`] within [`SHUTDOWN_POLL`] of the node's shutdown (SIGINT),
-    /// so that a node waiting on a peer that died still stops at once.
+    /// [`NodeError::Shutdown`] as soon as the node's shutdown (SIGINT) is triggered and no
+    /// message is queued, so that a node waiting on a peer that died still stops at once
+    /// (the shutdown is an event in this queue: the wait does not poll).
     pub fn recv_stamped(&mut self, stamp: Time, deadline: Instant) -> Result<Option<T>, NodeError> {
         loop {
+            if let Some(i) = self.pending.iter().position(|m| m.stamp() == stamp) {
+                return Ok(self.pending.remove(i));
+            }
             let now = Instant::now();
-            let msg = match self.pending.iter().position(|m| m.stamp() == stamp) {
-                Some(i) => return Ok(self.pending.remove(i)),
-                None if now >= deadline => match self.rx.try_recv() {
-                    Ok(m) => m,
+            let item = if now >= deadline {
+                match self.rx.try_recv() {
+                    Ok(item) => item,
                     Err(_) => return Ok(None),
-                },
-                None if self.shutdown.is_triggered() => match self.rx.try_recv() {
-                    Ok(m) => m,
-                    Err(_) => return Err(NodeError::Shutdown),
-                },
-                None => match self.rx.recv_timeout((deadline - now).min(SHUTDOWN_POLL)) {
-                    Ok(m) => m,
+                }
+            } else if self.shutdown.is_triggered() {
+                match self.try_take() {
+                    Some(m) => Item::Msg(m),
+                    None => return Err(NodeError::Shutdown),
+                }
+            } else {
+                match self.rx.recv_timeout(deadline - now) {
+                    Ok(item) => item,
                     Err(RecvTimeoutError::Timeout) => continue,
                     Err(RecvTimeoutError::Disconnected) => {
                         return Err(NodeError::Closed { topic: self.stats.topic.clone() });
                     }
-                },
+                }
             };
+            // The shutdown event: the next round sees the token and drains what is left.
+            let Item::Msg(msg) = item else { continue };
             match msg.stamp().cmp(&stamp) {
                 std::cmp::Ordering::Equal => return Ok(Some(msg)),
                 std::cmp::Ordering::Less => {

@@ -444,3 +444,38 @@ fn episode_follower_starts_episodes_while_no_state_comes() {
         b.close();
     });
 }
+
+/// The follower blocks on its one event stream (episodes, states, shutdown): a shutdown
+/// triggered from another thread while the sim is silent ends the wait, and a START
+/// that came before it was still handed to `start`.
+#[test]
+fn episode_follower_waiting_on_a_silent_sim_ends_at_the_shutdown() {
+    use seg_msgs::EpisodeEvent;
+    use seg_node::follow::{EpisodeFollower, Next};
+    with_timeout(Duration::from_secs(30), || {
+        let stop = Shutdown::new();
+        let (a, b) = sim_and_follower("test/follow-stop", &stop);
+        let mut follow = EpisodeFollower::<u32>::new(&b, "ego/state").unwrap();
+        let b = announced(&a, b);
+        let events = a.publisher::<EpisodeEvent>("episode").unwrap();
+        events.put(&EpisodeEvent { kind: EpisodeEvent::KIND_START, episode: 2, ..EpisodeEvent::default() }).unwrap();
+        let trigger = stop.clone();
+        let stopper = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(300));
+            trigger.trigger();
+        });
+        let started = Instant::now();
+        let mut seen = Vec::new();
+        let next = follow.next(&b, |ev: &EpisodeEvent| {
+            seen.push(ev.episode);
+            Ok(0)
+        });
+        let waited = started.elapsed();
+        stopper.join().unwrap();
+        assert!(matches!(next.unwrap(), Next::Shutdown));
+        assert!(waited >= Duration::from_millis(300), "ended before the shutdown: {waited:?}");
+        assert_eq!(seen, [2]);
+        a.close();
+        b.close();
+    });
+}
