@@ -116,7 +116,8 @@ pub fn save(path: &Path, meta: &CheckpointMeta, parts: &[(&str, &nn::VarStore)])
 
 /// Writes one checkpoint holding the policies (encoder and actor) of `members` as an
 /// ensemble: member 0's as parts `encoder` and `actor`, member `k`'s as
-/// [`crate::member_parts`]`(k)`; [`crate::Policy`] acts with their mean. The members
+/// [`crate::member_parts`]`(k)`; [`crate::Policy`] acts with them as `combine` says. At
+/// least two policies in all (one ensemble alone may be given: to re-combine it). The members
 /// must share the architecture, the policy head, the normaliser (fitted on the data
 /// set, so the members of one data set share it) and the executor; the metadata is member 0's, with the parts, the summed steps and
 /// the members' paths and configurations. Critics and targets are left out. A member
@@ -127,7 +128,11 @@ pub fn save_ensemble(
     members: &[Checkpoint],
     combine: EnsembleCombine,
 ) -> Result<CheckpointMeta, NetError> {
-    let first = members.first().ok_or_else(|| bad(path, "an ensemble needs at least one member"))?;
+    let first = members.first().ok_or_else(|| bad(path, "an ensemble needs at least two policies, got none"))?;
+    let policies: usize = members.iter().map(|m| crate::policy::ensemble_size(&m.meta)).sum();
+    if policies < 2 {
+        return Err(bad(path, format!("an ensemble needs at least two policies; {} holds one", first.path.display())));
+    }
     for m in &members[1..] {
         let differs = [
             ("architecture", m.meta.net != first.meta.net),

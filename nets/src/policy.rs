@@ -152,7 +152,7 @@ impl Policy {
         obs.check(self.k(), self.l())?;
         Ok(tch::no_grad(|| {
             let f = self.norm.apply(obs);
-            let actions: Vec<Tensor> = self
+            let mut actions: Vec<Tensor> = self
                 .members
                 .iter()
                 .map(|(encoder, actor)| {
@@ -160,16 +160,15 @@ impl Policy {
                     actor.net.act(&f.state(&z, &self.meta.net.pose_scales_m))
                 })
                 .collect();
-            match actions.len() {
-                0 => obs.pose.zeros_like(),
-                1 => actions.into_iter().next().unwrap_or_else(|| obs.pose.zeros_like()),
+            let n = actions.len();
+            match self.meta.combine {
+                // A single policy acts as it is (no averaging arithmetic).
+                _ if n <= 1 => actions.pop().unwrap_or_else(|| obs.pose.zeros_like()),
                 // The mean as a running sum, in member order (as before the combinations).
-                n => match self.meta.combine {
-                    EnsembleCombine::Mean => {
-                        actions.iter().skip(1).fold(actions[0].shallow_clone(), |a, b| a + b) / n as f64
-                    }
-                    EnsembleCombine::GearVote => gear_vote(&Tensor::stack(&actions, 0)),
-                },
+                EnsembleCombine::Mean => {
+                    actions.iter().skip(1).fold(actions[0].shallow_clone(), |a, b| a + b) / n as f64
+                }
+                EnsembleCombine::GearVote => gear_vote(&Tensor::stack(&actions, 0)),
             }
         }))
     }

@@ -555,8 +555,14 @@ fn an_ensemble_acts_with_the_mean_of_its_members_and_refuses_unlike_members() {
         checkpoint::save_ensemble(&out, &[], EnsembleCombine::Mean)
             .unwrap_err()
             .to_string()
-            .contains("at least one member")
+            .contains("at least two policies")
     );
+    // One single policy alone is no ensemble; one ensemble alone is (re-combined).
+    let e = checkpoint::save_ensemble(&out, &cks[..1], EnsembleCombine::Mean).unwrap_err().to_string();
+    assert!(e.contains("at least two policies") && e.contains("ensemble-0"), "{e}");
+    let again = dirs[1].join("again.safetensors");
+    let m = checkpoint::save_ensemble(&again, &[Checkpoint::read(&out).unwrap()], EnsembleCombine::GearVote).unwrap();
+    assert_eq!((m.parts.len(), m.combine), (6, EnsembleCombine::GearVote));
 
     // Metadata that lists a member whose tensors are not in the file is refused.
     let ck = Checkpoint::read(&members[0]).unwrap();

@@ -149,6 +149,9 @@ impl PolicyDriver {
     pub fn start_episode(&mut self, target: Pose2) {
         self.builder.reset();
         self.quantizer.reset();
+        if let Some(shield) = &mut self.shield {
+            shield.start_episode();
+        }
         self.target = Some(target);
     }
 

@@ -241,7 +241,6 @@ pub fn run_policy_episode_with(
     let mut env = Env::with_scenario(env_cfg.clone(), &scenario)?;
     let mut ov = seg_expert::ExpertPair::driver_for(Agent::Ov, &env, 0.0).context("building the OV's expert")?;
     driver.start_episode(env.ev_target());
-    let braked_before = driver.shield().map_or(0, crate::Shield::interventions);
     let shadow = if shadow {
         seg_expert::ExpertPair::driver_for(Agent::Ego, &env, 0.0).context("building the shadow expert")?
     } else {
@@ -253,7 +252,6 @@ pub fn run_policy_episode_with(
         actions.push(t.ev_out.executed.to_array());
     })?;
     let shadow_rows = std::mem::take(&mut ego.shadow_rows);
-    let braked = ego.driver.shield().map_or(0, crate::Shield::interventions) - braked_before;
     let ep = EvalEpisode {
         task_type: spec.task_type,
         slot: spec.slot,
@@ -263,7 +261,7 @@ pub fn run_policy_episode_with(
         result: driven.result.clone(),
         ev_actions: actions,
         shadow: shadow_rows,
-        shield_braked: u32::try_from(braked).unwrap_or(u32::MAX),
+        shield_braked: ego.driver.shield().map_or(0, crate::Shield::interventions),
     };
     Ok((ep, EpisodeRecord::new(spec, scenario, &env, driven)))
 }

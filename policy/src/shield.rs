@@ -29,28 +29,38 @@ pub struct ShieldConfig {
 
 impl Default for ShieldConfig {
     fn default() -> Self {
-        Self { margin_m: 0.1, dt_s: 0.1, step_s: 0.02 }
+        Self { margin_m: 0.1, dt_s: seg_world::EnvConfig::default().dt_s, step_s: 0.02 }
     }
 }
 
-/// The lidar shield of one car ([`ShieldConfig`]); counts the ticks it braked.
+/// The lidar shield of one car ([`ShieldConfig`]); counts the ticks it braked in the
+/// current episode.
 #[derive(Clone, Debug)]
 pub struct Shield {
     cfg: ShieldConfig,
     vehicle: VehicleParams,
+    /// This tick's scan points: all, then those the checked path could reach, split by
+    /// whether they already lie within the margin (buffers kept across ticks).
     points: Vec<[f64; 2]>,
-    interventions: u64,
+    clear: Vec<[f64; 2]>,
+    close: Vec<[f64; 2]>,
+    interventions: u32,
 }
 
 impl Shield {
     /// A shield for a car with `vehicle`'s body and kinematics.
     pub fn new(cfg: ShieldConfig, vehicle: VehicleParams) -> Self {
-        Self { cfg, vehicle, points: Vec::new(), interventions: 0 }
+        Self { cfg, vehicle, points: Vec::new(), clear: Vec::new(), close: Vec::new(), interventions: 0 }
     }
 
-    /// Ticks braked since the driver was made.
-    pub fn interventions(&self) -> u64 {
+    /// Ticks braked since the episode started ([`Self::start_episode`]).
+    pub fn interventions(&self) -> u32 {
         self.interventions
+    }
+
+    /// A new episode: the braked-tick count starts at 0.
+    pub fn start_episode(&mut self) {
+        self.interventions = 0;
     }
 
     /// The scan's hits as world points: beam `i` at `angle_min + i * increment` from the
@@ -71,22 +81,26 @@ impl Shield {
 
     /// Whether the stopping path of `action` (one tick of it, then full braking) brings
     /// the inflated footprint over one of `points`.
-    pub fn path_hits(&self, ego: &VehicleState, action: Action, points: &[[f64; 2]]) -> bool {
+    pub fn path_hits(&mut self, ego: &VehicleState, action: Action, points: &[[f64; 2]]) -> bool {
         let reach = self.reach_m(ego);
         let centre = self.vehicle.center_from_rear_axle(&ego.pose);
-        let near: Vec<[f64; 2]> =
-            points.iter().copied().filter(|p| (p[0] - centre.x_m).hypot(p[1] - centre.y_m) <= reach).collect();
-        if near.is_empty() {
-            return false;
-        }
         // Points already within the margin are held to the bare footprint: a car that is
         // close may still move away, or along, but not into them.
         let start = self.vehicle.footprint(&ego.pose).inflated(self.cfg.margin_m);
-        let (close, clear): (Vec<[f64; 2]>, Vec<[f64; 2]>) = near.into_iter().partition(|&p| start.contains_point(p));
+        self.clear.clear();
+        self.close.clear();
+        for &p in points {
+            if (p[0] - centre.x_m).hypot(p[1] - centre.y_m) <= reach {
+                if start.contains_point(p) { self.close.push(p) } else { self.clear.push(p) }
+            }
+        }
+        if self.clear.is_empty() && self.close.is_empty() {
+            return false;
+        }
         let hits = |s: &VehicleState| {
             let bare = self.vehicle.footprint(&s.pose);
             let fp = bare.inflated(self.cfg.margin_m);
-            clear.iter().any(|&p| fp.contains_point(p)) || close.iter().any(|&p| bare.contains_point(p))
+            self.clear.iter().any(|&p| fp.contains_point(p)) || self.close.iter().any(|&p| bare.contains_point(p))
         };
         let mut s = *ego;
         let h = self.cfg.step_s.min(self.cfg.dt_s);
@@ -122,15 +136,19 @@ impl Shield {
         index: u16,
         action: Action,
     ) -> (u16, Action) {
+        // Full braking already: nothing to check, and never counted.
+        if action.accel <= -1.0 {
+            return (index, action);
+        }
         let centre = self.vehicle.center_from_rear_axle(&ego.pose);
         let mut points = std::mem::take(&mut self.points);
         Self::scan_points(scan, &centre, &mut points);
         let hit = self.path_hits(ego, action, &points);
         self.points = points;
-        if !hit || action.accel <= -1.0 {
+        if !hit {
             return (index, action);
         }
-        self.interventions += 1;
+        self.interventions = self.interventions.saturating_add(1);
         grid.project(Action::new(-1.0, action.steer, action.gear))
     }
 
@@ -200,5 +218,8 @@ mod tests {
         let brake = grid.project(Action::new(-1.0, 0.0, 1.0));
         assert_eq!(shield.filter(&grid, &scan, &fast, brake.0, brake.1), brake);
         assert_eq!(shield.interventions(), 2);
+        // The count is the episode's.
+        shield.start_episode();
+        assert_eq!(shield.interventions(), 0);
     }
 }

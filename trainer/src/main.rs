@@ -156,13 +156,6 @@ fn run_ensemble(a: &EnsembleArgs) -> anyhow::Result<()> {
             seg_nets::Checkpoint::read(&file).with_context(|| format!("reading the member {}", file.display()))
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let policies: usize = members.iter().map(|m| seg_nets::policy::ensemble_size(&m.meta)).sum();
-    if policies < 2 {
-        anyhow::bail!(
-            "seg-train ensemble: {} holds one policy; an ensemble needs at least two",
-            members[0].path.display()
-        );
-    }
     let out = a.out.join(seg_policy::driver::CHECKPOINT_FILE);
     let meta = seg_nets::checkpoint::save_ensemble(&out, &members, a.combine).context("seg-train ensemble")?;
     tracing::info!(
