@@ -40,7 +40,7 @@
 //!   Nothing here panics.
 
 use crate::hybrid_astar::{PlanError, Planner, PlannerConfig};
-use crate::noise::{BehaviourPolicy, NoiseError, Selection};
+use crate::noise::{BehaviourPolicy, HoldNoise, NoiseError, Selection};
 use crate::path::Path;
 use crate::tracker::{TrackError, TrackPhase, Tracker, TrackerConfig, TrackingErrors};
 use seg_world::grid::ActionGrid;
@@ -231,6 +231,11 @@ pub struct ExpertConfig {
     /// stop-first expert would label every tick after a deviation "full brake" (the
     /// first DAgger collection: 37 % of its ticks).
     pub replan_while_moving: bool,
+    /// Bursts of a held action on top of `epsilon` ([`HoldNoise`], not the paper's; a
+    /// late reaction whose states the expert then answers). `None` (the default): the
+    /// paper's noise alone.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hold_noise: Option<HoldNoise>,
 }
 
 impl Default for ExpertConfig {
@@ -267,6 +272,7 @@ impl Default for ExpertConfig {
             yield_on_motion_mps: Some(0.05),
             hold_short: Some(HoldShortConfig::default()),
             replan_while_moving: false,
+            hold_noise: None,
         }
     }
 }
@@ -345,6 +351,9 @@ impl ExpertConfig {
         if !(0.0..=1.0).contains(&self.epsilon) {
             return Err(ExpertError::Noise(NoiseError::Epsilon(self.epsilon)));
         }
+        if let Some(h) = &self.hold_noise {
+            h.validate()?;
+        }
         Ok(())
     }
 }
@@ -420,7 +429,10 @@ impl<P: PathPlanner> ExpertDriver<P> {
     ) -> Result<Self, ExpertError> {
         cfg.validate()?;
         params.validate().map_err(|e| ExpertError::Config(e.to_string()))?;
-        let policy = BehaviourPolicy::new(cfg.grid, cfg.epsilon, seed)?;
+        let mut policy = BehaviourPolicy::new(cfg.grid, cfg.epsilon, seed)?;
+        if let Some(hold) = cfg.hold_noise {
+            policy = policy.with_hold(hold)?;
+        }
         Ok(Self {
             cfg,
             params: params.clone(),

@@ -23,7 +23,7 @@ pub use driver::{
 pub use episode::{ExpertPair, sweep_zone};
 pub use hybrid_astar::{PlanError, PlanStats, Planner, PlannerConfig, SearchDirection};
 pub use lqr::{LqrError, LqrWeights};
-pub use noise::{BehaviourPolicy, NoiseError, Selection};
+pub use noise::{BehaviourPolicy, HoldNoise, NoiseError, Selection};
 pub use path::{Path, PathPoint};
 pub use path_builder::PathBuilder;
 pub use reeds_shepp::{RsPath, RsSegment, SegmentKind};

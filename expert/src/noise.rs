@@ -5,6 +5,16 @@
 //! Every tick draws the same two random numbers (the coin and the random index) whether
 //! or not the coin comes up, so the noise pattern of a seed does not depend on what the
 //! expert proposes: same seed, same sequence of noise flags and random actions.
+//!
+//! [`HoldNoise`] (off unless configured; not the paper's) adds a second kind: with
+//! probability `rate` per tick a burst starts in which the action executed at its first
+//! tick is executed again for `ticks` ticks in all, whatever the expert proposes, as a
+//! driver who reacts late. Uniform random actions average out within a few ticks; a
+//! held action carries the car on, past a cusp or towards a wall, and the expert's
+//! proposals after the burst are its answers to the states a late reaction leads to
+//! (issue 14: the learned policies' forward leg at S16 ends in the end wall). It draws a
+//! third number per tick only when configured, so without it every seed's noise is the
+//! same as before, bit for bit.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -17,6 +27,28 @@ use serde::{Deserialize, Serialize};
 pub enum NoiseError {
     #[error("epsilon must be in [0, 1], got {0}")]
     Epsilon(f64),
+    #[error("hold noise: rate must be in [0, 1] and ticks at least 1, got rate {rate}, ticks {ticks}")]
+    Hold { rate: f64, ticks: u32 },
+}
+
+/// Bursts of a held action (see the module docs).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HoldNoise {
+    /// Probability per tick, outside a burst, that one starts.
+    pub rate: f64,
+    /// Ticks of a burst, its first included (at least 1).
+    pub ticks: u32,
+}
+
+impl HoldNoise {
+    pub fn validate(&self) -> Result<(), NoiseError> {
+        if (0.0..=1.0).contains(&self.rate) && self.ticks >= 1 {
+            Ok(())
+        } else {
+            Err(NoiseError::Hold { rate: self.rate, ticks: self.ticks })
+        }
+    }
 }
 
 /// What the behaviour policy chose in one tick.
@@ -42,6 +74,9 @@ pub struct BehaviourPolicy {
     grid: ActionGrid,
     epsilon: f64,
     rng: ChaCha8Rng,
+    hold: Option<HoldNoise>,
+    /// The held action's grid index and ticks of its burst still to come.
+    burst: Option<(u16, u32)>,
 }
 
 impl BehaviourPolicy {
@@ -50,7 +85,15 @@ impl BehaviourPolicy {
         if !(0.0..=1.0).contains(&epsilon) {
             return Err(NoiseError::Epsilon(epsilon));
         }
-        Ok(Self { grid, epsilon, rng: ChaCha8Rng::seed_from_u64(seed) })
+        Ok(Self { grid, epsilon, rng: ChaCha8Rng::seed_from_u64(seed), hold: None, burst: None })
+    }
+
+    /// This policy with bursts of held actions ([`HoldNoise`]) on top of the epsilon
+    /// noise.
+    pub fn with_hold(mut self, hold: HoldNoise) -> Result<Self, NoiseError> {
+        hold.validate()?;
+        self.hold = Some(hold);
+        Ok(self)
     }
 
     pub fn epsilon(&self) -> f64 {
@@ -73,7 +116,25 @@ impl BehaviourPolicy {
         let coin: f64 = self.rng.random();
         let n = self.grid.len() as u16;
         let random_index: u16 = self.rng.random_range(0..n);
-        self.apply(proposal, allow_noise && coin < self.epsilon, random_index)
+        let Some(hold) = self.hold else {
+            return self.apply(proposal, allow_noise && coin < self.epsilon, random_index);
+        };
+        let burst_coin: f64 = self.rng.random();
+        if !allow_noise {
+            self.burst = None;
+            return self.apply(proposal, false, random_index);
+        }
+        if let Some((index, left)) = self.burst {
+            self.burst = (left > 1).then(|| (index, left - 1));
+            let mut sel = self.apply(proposal, true, index);
+            sel.noise = sel.executed_index != sel.expert_index;
+            return sel;
+        }
+        let sel = self.apply(proposal, coin < self.epsilon, random_index);
+        if burst_coin < hold.rate && hold.ticks > 1 {
+            self.burst = Some((sel.executed_index, hold.ticks - 1));
+        }
+        sel
     }
 
     fn apply(&self, proposal: Action, noise: bool, random_index: u16) -> Selection {
@@ -150,6 +211,60 @@ mod tests {
             if x.noise {
                 assert_eq!(x.executed_index, y.executed_index);
             }
+        }
+    }
+
+    #[test]
+    fn a_burst_executes_its_first_action_for_its_ticks_then_follows_the_expert() {
+        let grid = ActionGrid::default();
+        let hold = HoldNoise { rate: 1.0, ticks: 4 };
+        let mut p = BehaviourPolicy::new(grid, 0.0, 3).expect("policy").with_hold(hold).expect("hold");
+        // Proposals that change every tick: a burst starts at every tick outside one.
+        let props: Vec<Action> =
+            (0..12).map(|k| Action::new(1.0 - 0.2 * k as f64, 0.1 * k as f64 - 0.5, 1.0)).collect();
+        let sels: Vec<Selection> = props.iter().map(|&a| p.select(a)).collect();
+        for (k, s) in sels.iter().enumerate() {
+            let first = k - k % 4;
+            assert_eq!(s.executed, sels[first].expert_action, "tick {k} executes tick {first}'s a*");
+            assert_eq!(s.expert_action, grid.project(props[k]).1, "the label stays the expert's");
+            assert_eq!(s.noise, s.executed_index != s.expert_index);
+        }
+        assert!(sels[1].noise && !sels[0].noise && !sels[4].noise);
+        // Noise not allowed (waiting): the burst ends at once.
+        let mut q = BehaviourPolicy::new(grid, 0.0, 3).expect("policy").with_hold(hold).expect("hold");
+        q.select(props[0]);
+        let s = q.select_masked(props[1], false);
+        assert_eq!(s.executed, s.expert_action);
+        let s = q.select(props[2]);
+        assert_eq!(s.executed, s.expert_action, "a new burst starts from the expert's action");
+    }
+
+    #[test]
+    fn bursts_start_at_their_rate_and_bad_settings_are_refused() {
+        let grid = ActionGrid::default();
+        let hold = HoldNoise { rate: 0.05, ticks: 6 };
+        let mut a = BehaviourPolicy::new(grid, 0.2, 9).expect("policy").with_hold(hold).expect("hold");
+        let mut b = BehaviourPolicy::new(grid, 0.2, 9).expect("policy").with_hold(hold).expect("hold");
+        let (mut held, n) = (0u32, 40_000);
+        let mut last = None;
+        for k in 0..n {
+            let prop = Action::new(((k as f64) * 0.37).sin(), ((k as f64) * 0.11).cos(), 1.0);
+            let x = a.select(prop);
+            assert_eq!(x, b.select(prop), "same seed, same bursts");
+            if last == Some(x.executed_index) && x.executed_index != x.expert_index {
+                held += 1;
+            }
+            last = Some(x.executed_index);
+        }
+        // A burst every ~1 / 0.05 + 5 ticks holds 5 ticks after its first: ~20 % of ticks.
+        let share = f64::from(held) / f64::from(n);
+        assert!((0.12..0.28).contains(&share), "held share {share}");
+        for bad in [
+            HoldNoise { rate: 1.5, ticks: 3 },
+            HoldNoise { rate: 0.1, ticks: 0 },
+            HoldNoise { rate: f64::NAN, ticks: 2 },
+        ] {
+            assert!(BehaviourPolicy::new(grid, 0.2, 1).expect("policy").with_hold(bad).is_err(), "{bad:?}");
         }
     }
 }

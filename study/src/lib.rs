@@ -71,6 +71,10 @@ pub struct ExtraCollect {
     /// noisy expert drives (`launch/collect.toml`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub policy: Option<PathBuf>,
+    /// Further `--set` arguments for this collection's graph, after the study's own
+    /// (e.g. `"ego_expert.hold_rate=0.03"`: another behaviour noise for these episodes).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sets: Vec<String>,
 }
 
 impl ExtraCollect {
@@ -473,6 +477,7 @@ fn binary(name: &str) -> anyhow::Result<PathBuf> {
 fn collections(c: &CollectSettings) -> Vec<(String, ExtraCollect)> {
     let main = ExtraCollect {
         policy: None,
+        sets: Vec::new(),
         types: TaskType::ALL.to_vec(),
         slots: c.slots.clone(),
         episodes_per_cell: c.episodes_per_cell,
@@ -519,6 +524,11 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         seg_policy::eval::refuse_held_out_slots(&e.slots, &format!("{what}.slots: slot"))?;
         if let Some(p) = &e.policy {
             seg_policy::driver::resolve_checkpoint(p).with_context(|| format!("{what}.policy"))?;
+        }
+        for set in &e.sets {
+            // The form only (`key.path=value`); the graph's launcher checks the node names.
+            seg_common::params::apply_set(&mut toml::Table::new(), set)
+                .with_context(|| format!("{what}.sets: `{set}`"))?;
         }
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
@@ -582,6 +592,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
             .args(["--set", &format!("sim.seed={}", c.seed)])
             .args(["--set", &format!("sim.slots={:?}", c.slots)])
             .args(["--set", &format!("sim.task_types={:?}", c.type_names())])
+            .args(c.sets.iter().flat_map(|s| ["--set", s.as_str()]))
             .arg("--run-dir")
             .arg(l.p(dir))
             .stdout(log.try_clone()?)
@@ -1410,9 +1421,14 @@ mod tests {
                 slots: vec![15, 16],
                 episodes_per_cell: 20,
                 seed: 8,
-                policy: None
+                policy: None,
+                sets: Vec::new(),
             }
         );
+        let noisy = format!("{text}sets = [\"ego_expert.hold_rate=0.03\", \"ego_expert.hold_ticks=8\"]\n");
+        let c = ReproduceConfig::with_overrides(&quick, "x.toml", &noisy).unwrap();
+        assert_eq!(collections(&c.collect)[1].1.sets, ["ego_expert.hold_rate=0.03", "ego_expert.hold_ticks=8"]);
+        assert!(collections(&c.collect)[0].1.sets.is_empty(), "the main collection keeps the preset's noise");
         assert!(toml::to_string(&c).unwrap().contains("[[collect.extra]]"));
         let dagger = format!("{text}policy = \"models/best\"\n");
         let c = ReproduceConfig::with_overrides(&quick, "x.toml", &dagger).unwrap();
@@ -1423,6 +1439,7 @@ mod tests {
             (text.replace("seed = 8", "seed = 7"), "the main collection's"),
             (text.replace("[\"iii\"]", "[]"), "must not be empty"),
             (format!("{text}policy = \"no/such/run\"\n"), "collect.extra[0].policy"),
+            (format!("{text}sets = [\"ego_expert.hold_rate\"]\n"), "collect.extra[0].sets"),
         ] {
             let c = ReproduceConfig::with_overrides(&quick, "x.toml", &bad).unwrap();
             let e = run_with(&c, &dir).unwrap_err();

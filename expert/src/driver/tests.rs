@@ -276,6 +276,49 @@ fn noisy_actions_are_reproducible_per_seed_and_recovered_from() {
 }
 
 #[test]
+fn hold_noise_holds_actions_and_the_expert_still_parks() {
+    let world = empty_world();
+    let params = VehicleParams::default();
+    let goal = slot_goal(&world, 2);
+    let run = |hold: Option<HoldNoise>| {
+        let cfg = ExpertConfig { epsilon: 0.2, hold_noise: hold, ..ExpertConfig::default() };
+        let mut d = ExpertDriver::new(cfg, &params, world.clone(), goal, Priority::Go, 11).expect("driver");
+        let mut own = VehicleState::at_rest(ev_start(&world, 0.1, 0.5));
+        let mut outs = Vec::new();
+        for tick in 0..600 {
+            let out = d.act(&input(tick, own, None));
+            step(&params, &mut own, out.executed);
+            outs.push(out);
+        }
+        (outs, own)
+    };
+    let hold = HoldNoise { rate: 0.05, ticks: 8 };
+    let (plain, _) = run(None);
+    let (a, end) = run(Some(hold));
+    assert_eq!(a, run(Some(hold)).0, "same seed, same bursts");
+    assert_ne!(a, plain);
+    // Held runs: a tick executing the previous tick's action against the expert's.
+    let held = a.windows(2).filter(|w| w[1].executed_index == w[0].executed_index && w[1].noise).count();
+    let held_plain = plain.windows(2).filter(|w| w[1].executed_index == w[0].executed_index && w[1].noise).count();
+    assert!(held > 3 * held_plain.max(5), "held ticks {held} against {held_plain} without bursts");
+    let last = a.last().expect("ticks");
+    assert_eq!(last.status, DriverStatus::Done, "the expert recovers from the bursts");
+    assert!(end.pose.distance(&goal) < 0.5, "{:?}", end.pose);
+    assert!(
+        ExpertDriver::new(
+            ExpertConfig { hold_noise: Some(HoldNoise { rate: 0.1, ticks: 0 }), ..ExpertConfig::default() },
+            &params,
+            world.clone(),
+            goal,
+            Priority::Go,
+            1
+        )
+        .is_err(),
+        "a burst of 0 ticks is refused"
+    );
+}
+
+#[test]
 fn a_blocked_path_stops_the_car_and_replans_around_the_obstacle() {
     let world = empty_world();
     let params = VehicleParams::default();

@@ -12,6 +12,7 @@
 //! the `status` of tick `k - 1` (false at tick 0), as `ev_input`/`ov_input` read them
 //! from the Env (`ExpertPair::inputs`).
 
+use seg_expert::HoldNoise;
 use seg_expert::driver::{DriverInput, ExpertConfig, ExpertDriver, OtherVehicle};
 use seg_expert::episode::ExpertPair;
 use seg_msgs::topics::suffix;
@@ -40,11 +41,30 @@ pub struct ExpertNodeParams {
     /// in `launch/collect-dagger.toml`, whose ticks the expert labels for the data set),
     /// replanning from the moving car ([`ExpertConfig::labeller`]).
     pub drives: bool,
+    /// Bursts of a held action on top of `epsilon` (the EV's only; not the paper's
+    /// noise): probability per tick that one starts ([`HoldNoise`]). 0: none.
+    pub hold_rate: f64,
+    /// Ticks of such a burst, its first included (needed when `hold_rate` > 0).
+    pub hold_ticks: u32,
 }
 
 impl Default for ExpertNodeParams {
     fn default() -> Self {
-        ExpertNodeParams { epsilon: 0.0, input_timeout_s: 10.0, role: None, drives: true }
+        ExpertNodeParams {
+            epsilon: 0.0,
+            input_timeout_s: 10.0,
+            role: None,
+            drives: true,
+            hold_rate: 0.0,
+            hold_ticks: 0,
+        }
+    }
+}
+
+impl ExpertNodeParams {
+    /// The hold noise these params ask for (`None` when `hold_rate` is 0).
+    pub fn hold_noise(&self) -> Option<HoldNoise> {
+        (self.hold_rate != 0.0).then_some(HoldNoise { rate: self.hold_rate, ticks: self.hold_ticks })
     }
 }
 
@@ -59,7 +79,7 @@ pub fn driver_for(agent: Agent, env: &Env, cfg: &ExpertConfig) -> Result<Option<
 /// = false` the labeller ([`ExpertConfig::labeller`]).
 pub fn expert_config(params: &ExpertNodeParams) -> ExpertConfig {
     if params.drives {
-        ExpertConfig { epsilon: params.epsilon, ..ExpertConfig::default() }
+        ExpertConfig { epsilon: params.epsilon, hold_noise: params.hold_noise(), ..ExpertConfig::default() }
     } else {
         ExpertConfig::labeller()
     }
@@ -152,7 +172,9 @@ pub fn run(agent: Agent, params: &ExpertNodeParams, mut node: Node) -> Result<Ex
     r
 }
 
-fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result<ExpertNodeStats, NodeError> {
+/// Refuses params the node cannot run with, naming the field: epsilon outside [0, 1],
+/// noise for the OV or for an expert that only labels.
+pub fn validate(agent: Agent, params: &ExpertNodeParams) -> Result<(), NodeError> {
     if !(0.0..=1.0).contains(&params.epsilon) || (agent == Agent::Ov && params.epsilon != 0.0) {
         return Err(NodeError::Invalid(format!(
             "epsilon must be in [0, 1] (and 0 for the OV), got {} for {agent:?}",
@@ -165,6 +187,20 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
             params.epsilon
         )));
     }
+    if let Some(h) = params.hold_noise() {
+        if agent == Agent::Ov || !params.drives {
+            return Err(NodeError::Invalid(format!(
+                "hold noise (hold_rate {}) is the driving EV expert's only; got {agent:?}, drives = {}",
+                h.rate, params.drives
+            )));
+        }
+        h.validate().map_err(|e| NodeError::Invalid(format!("hold_rate / hold_ticks: {e}")))?;
+    }
+    Ok(())
+}
+
+fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result<ExpertNodeStats, NodeError> {
+    validate(agent, params)?;
     let (own_state, other_state, cmd_topic, expert_topic) = match agent {
         Agent::Ego => (suffix::EGO_STATE, suffix::OV_STATE, suffix::EGO_CMD, suffix::EGO_EXPERT),
         Agent::Ov => (suffix::OV_STATE, suffix::EGO_STATE, suffix::OV_CMD, suffix::OV_EXPERT),
@@ -288,4 +324,24 @@ pub fn main(args: &NodeArgs) -> anyhow::Result<()> {
     let node = Node::open(&role, &args.common, seg_node::Shutdown::on_signals())?;
     run(agent, &params, node)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hold_noise_params_reach_the_ev_expert_and_are_refused_elsewhere() {
+        let p = ExpertNodeParams { epsilon: 0.2, hold_rate: 0.03, hold_ticks: 8, ..ExpertNodeParams::default() };
+        assert!(validate(Agent::Ego, &p).is_ok());
+        assert_eq!(expert_config(&p).hold_noise, Some(HoldNoise { rate: 0.03, ticks: 8 }));
+        assert_eq!(expert_config(&ExpertNodeParams::default()).hold_noise, None);
+        let refused = |agent, p: ExpertNodeParams| validate(agent, &p).expect_err("refused").to_string();
+        assert!(refused(Agent::Ov, ExpertNodeParams { epsilon: 0.0, ..p.clone() }).contains("hold noise"));
+        assert!(
+            refused(Agent::Ego, ExpertNodeParams { epsilon: 0.0, drives: false, ..p.clone() }).contains("hold noise")
+        );
+        assert!(refused(Agent::Ego, ExpertNodeParams { hold_ticks: 0, ..p.clone() }).contains("hold_ticks"));
+        assert!(refused(Agent::Ego, ExpertNodeParams { hold_rate: 2.0, ..p }).contains("hold_rate"));
+    }
 }
