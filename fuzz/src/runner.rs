@@ -304,31 +304,61 @@ pub fn human_bytes(n: usize) -> String {
     }
 }
 
-/// How many timeouts of wall time an input may take while it does not use the CPU
-/// (sleeping, waiting on a lock, or not scheduled on a busy machine) before it is a hang.
+/// How many timeouts an input may spend asleep (off the CPU and not waiting for it: a
+/// sleep, a lock, a deadlock) before it is a hang.
 pub const WAIT_FACTOR: u64 = 10;
 
-/// The CPU time (ns) a thread has used, from its `/proc/.../stat` (user and system
-/// time, in ticks of 10 ms).
-fn thread_cpu_ns(stat: &Path) -> Option<u64> {
-    let text = std::fs::read_to_string(stat).ok()?;
-    let fields: Vec<&str> = text[text.rfind(')')? + 1..].split_whitespace().collect();
-    let ticks = fields.get(11)?.parse::<u64>().ok()? + fields.get(12)?.parse::<u64>().ok()?;
-    Some(ticks * 10_000_000)
+/// What the scheduler says of one thread, ns: time on the CPU, and time runnable but
+/// waiting for a CPU (the run queue). `None` where neither `/proc/.../schedstat` nor
+/// `/proc/.../stat` can be read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Sched {
+    cpu_ns: u64,
+    queued_ns: u64,
 }
 
-/// The `stat` file of the calling thread (`None` without `/proc`).
-fn own_thread_stat() -> Option<PathBuf> {
+/// The scheduler's figures of a thread whose `/proc/<pid>/task/<tid>` is `dir`:
+/// `schedstat` (ns, with the run-queue wait) where the kernel has it, else `stat`'s
+/// user and system time (ticks of 10 ms; no run-queue figure, counted as 0).
+fn thread_sched(dir: &Path) -> Option<Sched> {
+    if let Ok(text) = std::fs::read_to_string(dir.join("schedstat")) {
+        let mut f = text.split_whitespace().map(str::parse::<u64>);
+        if let (Some(Ok(cpu_ns)), Some(Ok(queued_ns))) = (f.next(), f.next()) {
+            return Some(Sched { cpu_ns, queued_ns });
+        }
+    }
+    let text = std::fs::read_to_string(dir.join("stat")).ok()?;
+    let fields: Vec<&str> = text[text.rfind(')')? + 1..].split_whitespace().collect();
+    let ticks = fields.get(11)?.parse::<u64>().ok()? + fields.get(12)?.parse::<u64>().ok()?;
+    Some(Sched { cpu_ns: ticks * 10_000_000, queued_ns: 0 })
+}
+
+/// The `/proc` folder of the calling thread (`None` without `/proc`).
+fn own_thread_dir() -> Option<PathBuf> {
     let link = std::fs::read_link("/proc/thread-self").ok()?;
-    let p = Path::new("/proc").join(link).join("stat");
-    thread_cpu_ns(&p).map(|_| p)
+    let p = Path::new("/proc").join(link);
+    thread_sched(&p).map(|_| p)
+}
+
+/// Whether an input that has run `wall_ns` is a hang, given the scheduler's figures of
+/// its thread at its start and now (`None`: no `/proc`): more CPU time than `limit_ns`,
+/// or more than [`WAIT_FACTOR`] x `limit_ns` asleep. Time waiting in the run queue is
+/// neither: a fuzz run at `nice 19` beside a build waits there for seconds (a false
+/// hang of a 0.2 s input, 2026-12-25, before the run-queue time was taken out).
+fn is_hang(wall_ns: u64, limit_ns: u64, start: Option<Sched>, now: Option<Sched>) -> bool {
+    let Some((a, b)) = start.zip(now) else { return wall_ns > limit_ns };
+    let cpu = b.cpu_ns.saturating_sub(a.cpu_ns);
+    let queued = b.queued_ns.saturating_sub(a.queued_ns);
+    let asleep = wall_ns.saturating_sub(cpu).saturating_sub(queued);
+    cpu > limit_ns || asleep > WAIT_FACTOR * limit_ns
 }
 
 /// The watchdog: a thread that checks the running input every few milliseconds. An
-/// input is a hang when it has used more CPU time than the timeout, or taken
-/// [`WAIT_FACTOR`] times the timeout of wall time (a sleep or a deadlock uses no CPU);
-/// CPU time, not wall time, so that a fuzz run at `nice 19` on a busy machine does not
-/// call a slow schedule a hang. Without `/proc`, wall time over the timeout is a hang.
+/// input is a hang when it has used more CPU time than the timeout, or slept
+/// [`WAIT_FACTOR`] times the timeout (a sleep or a deadlock uses no CPU); time waiting
+/// for a CPU counts as neither, so that a fuzz run at `nice 19` on a busy machine does
+/// not call a slow schedule a hang ([`is_hang`]). Without `/proc`, wall time over the
+/// timeout is a hang.
 struct Watchdog {
     stop: Arc<AtomicBool>,
     handle: Option<std::thread::JoinHandle<()>>,
@@ -341,12 +371,12 @@ impl Watchdog {
         let flag = Arc::clone(&stop);
         let tick = (timeout / 8).clamp(Duration::from_millis(1), Duration::from_millis(50));
         let limit = timeout.as_nanos() as u64;
-        let stat = own_thread_stat();
+        let dir = own_thread_dir();
         let handle = std::thread::Builder::new()
             .name("seg-fuzz-watchdog".into())
             .spawn(move || {
-                let cpu = || stat.as_deref().and_then(thread_cpu_ns);
-                let (mut seen, mut cpu_at_start) = (0u64, None);
+                let sched = || dir.as_deref().and_then(thread_sched);
+                let (mut seen, mut at_start) = (0u64, None);
                 while !flag.load(Ordering::Relaxed) {
                     std::thread::sleep(tick);
                     let started = STARTED.load(Ordering::SeqCst);
@@ -355,17 +385,20 @@ impl Watchdog {
                     }
                     if started != seen {
                         // First sight of this input: at most one tick after it started.
-                        (seen, cpu_at_start) = (started, cpu());
+                        (seen, at_start) = (started, sched());
                     }
                     let wall = now_ns().saturating_sub(started);
                     if wall <= limit {
                         continue;
                     }
-                    let used = cpu_at_start.zip(cpu()).map(|(a, b)| b.saturating_sub(a) + tick.as_nanos() as u64);
-                    let hang = used.is_none_or(|u| u > limit) || wall > WAIT_FACTOR * limit;
-                    if !hang {
+                    // Seen up to one tick late: count that tick as used.
+                    let now = sched();
+                    let start =
+                        at_start.map(|a| Sched { cpu_ns: a.cpu_ns.saturating_sub(tick.as_nanos() as u64), ..a });
+                    if !is_hang(wall, limit, start, now) {
                         continue;
                     }
+                    let used = start.zip(now).map(|(a, b)| b.cpu_ns.saturating_sub(a.cpu_ns));
                     // The input may finish while we look: only one still running under
                     // the lock is reported.
                     let guard = CURRENT.lock().unwrap_or_else(PoisonError::into_inner);
@@ -644,4 +677,41 @@ pub fn summary_table(reports: &[TargetReport]) -> String {
         }
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const S: u64 = 1_000_000_000;
+
+    #[test]
+    fn run_queue_time_is_not_a_hang_but_cpu_and_sleep_are() {
+        let at = |cpu_ns, queued_ns| Some(Sched { cpu_ns, queued_ns });
+        let start = at(5 * S, 2 * S);
+        // The saved false hang: 0.2 s of CPU in 10.05 s, the rest in the run queue.
+        assert!(!is_hang(10_050_000_000, S, start, at(5 * S + S / 5, 2 * S + 9_850_000_000)));
+        assert!(is_hang(1_200_000_000, S, start, at(5 * S + 1_100_000_000, 2 * S)), "CPU over the limit");
+        assert!(is_hang(10_600_000_000, S, start, at(5 * S + S / 10, 2 * S)), "asleep 10.5 s");
+        assert!(!is_hang(9 * S, S, start, at(5 * S + S / 10, 2 * S)), "asleep 8.9 s: not yet");
+        assert!(is_hang(S + 1, S, None, None) && !is_hang(S, S, None, None), "without /proc: wall time");
+    }
+
+    #[test]
+    fn the_scheduler_counts_this_threads_cpu_time() {
+        let Some(dir) = own_thread_dir() else {
+            eprintln!("no /proc/thread-self here: nothing to check");
+            return;
+        };
+        let a = thread_sched(&dir).expect("readable");
+        let t = std::time::Instant::now();
+        let mut x = 0u64;
+        while t.elapsed() < Duration::from_millis(60) {
+            x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+        }
+        let b = thread_sched(&dir).expect("readable");
+        // On the CPU or queued for it for the whole busy loop (stat's ticks: 10 ms).
+        let busy = (b.cpu_ns - a.cpu_ns) + (b.queued_ns - a.queued_ns);
+        assert!(busy >= 40_000_000, "{a:?} -> {b:?}");
+    }
 }
