@@ -256,6 +256,12 @@ impl<W: Write + Seek> BagWriter<W> {
 
     /// Closes and flushes the open chunk if it is older than
     /// [`WriterOptions::max_chunk_age`]; call it now and then when messages are rare.
+    /// When the open chunk reaches its maximum age ([`Self::flush_if_due`] then closes
+    /// it); `None` while no chunk is open.
+    pub fn flush_due_at(&self) -> Option<Instant> {
+        self.chunk_opened.map(|t| t + self.options.max_chunk_age)
+    }
+
     pub fn flush_if_due(&mut self, now: Instant) -> Result<(), BagError> {
         match self.chunk_opened {
             Some(t) if now.duration_since(t) >= self.options.max_chunk_age => self.flush(),

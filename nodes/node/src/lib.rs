@@ -42,7 +42,9 @@ pub use lockstep::{AckServer, Gather, RECORDER_ACK_TOPIC, query_ack, tick_stamp,
 pub use logging::init_tracing;
 pub use node::{ALIVE_SEGMENT, Node, Presence, open_session, parse_remaps};
 pub use params::{apply_set, load_params};
-pub use pubsub::{MALFORMED_WARN_INTERVAL, Publisher, RawSample, RawSubscriber, Stamped, Subscriber, TopicStats};
+pub use pubsub::{
+    MALFORMED_WARN_INTERVAL, Publisher, RawEvent, RawSample, RawSubscriber, Stamped, Subscriber, TopicStats,
+};
 pub use shutdown::Shutdown;
 
 /// A `tcp/127.0.0.1:PORT` endpoint on a port the OS says is free now (bind to `:0`, read

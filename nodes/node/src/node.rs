@@ -188,14 +188,14 @@ impl Node {
     /// An undecoded subscriber on a full key expression (wildcards allowed, e.g.
     /// `seg/w0/**`).
     pub fn raw_subscriber(&self, key_expr: &str) -> Result<RawSubscriber, NodeError> {
-        RawSubscriber::declare(&self.session, key_expr)
+        RawSubscriber::declare_many(&self.session, &[key_expr.to_owned()], &self.shutdown)
     }
 
     /// A raw subscriber on several key expressions (absolute, like
     /// [`Node::raw_subscriber`]'s), with one queue: an observer that needs some topics
     /// only, since every sample delivered costs its publisher, too.
     pub fn raw_subscriber_many(&self, key_exprs: &[String]) -> Result<RawSubscriber, NodeError> {
-        RawSubscriber::declare_many(&self.session, key_exprs)
+        RawSubscriber::declare_many(&self.session, key_exprs, &self.shutdown)
     }
 
     /// The liveliness key of a role: `{ns}/alive/{role}`.

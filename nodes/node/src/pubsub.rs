@@ -371,22 +371,38 @@ pub struct RawSample {
     pub payload: Vec<u8>,
 }
 
-/// A subscriber that hands over samples undecoded (e.g. to record them).
+/// What a [`RawSubscriber::recv_until`] wait ended with: the node's events in arrival
+/// order (a dora-like event stream: inputs, timers, stop).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum RawEvent {
+    /// A sample.
+    Sample(RawSample),
+    /// The deadline passed with nothing queued.
+    Timer,
+    /// The node's shutdown was triggered (SIGINT).
+    Stop,
+}
+
+/// A subscriber that hands over samples undecoded (e.g. to record them). The node's
+/// shutdown is an event in its queue, as in [`Subscriber`]'s.
 #[derive(Debug)]
 pub struct RawSubscriber {
     _inner: Vec<zenoh::pubsub::Subscriber<()>>,
-    rx: Receiver<RawSample>,
+    rx: Receiver<Item<RawSample>>,
     key: String,
+    /// The shutdown event, taken by [`RawSubscriber::try_recv`] and not yet returned.
+    stop_pending: std::cell::Cell<bool>,
 }
 
 impl RawSubscriber {
-    pub(crate) fn declare(session: &zenoh::Session, key: &str) -> Result<Self, NodeError> {
-        Self::declare_many(session, &[key.to_owned()])
-    }
-
-    /// One zenoh subscriber per key expression, all into one queue (in arrival order).
-    pub(crate) fn declare_many(session: &zenoh::Session, keys: &[String]) -> Result<Self, NodeError> {
-        let (tx, rx) = mpsc::channel::<RawSample>();
+    /// One zenoh subscriber per key expression, all into one queue (in arrival order),
+    /// woken by `shutdown`.
+    pub(crate) fn declare_many(
+        session: &zenoh::Session,
+        keys: &[String],
+        shutdown: &crate::Shutdown,
+    ) -> Result<Self, NodeError> {
+        let (tx, rx) = mpsc::channel::<Item<RawSample>>();
         let mut inner = Vec::with_capacity(keys.len());
         for key in keys {
             let tx = tx.clone();
@@ -394,16 +410,17 @@ impl RawSubscriber {
                 session
                     .declare_subscriber(key.clone())
                     .callback(move |sample: zenoh::sample::Sample| {
-                        let _ = tx.send(RawSample {
+                        let _ = tx.send(Item::Msg(RawSample {
                             key: sample.key_expr().as_str().to_owned(),
                             payload: sample.payload().to_bytes().into_owned(),
-                        });
+                        }));
                     })
                     .wait()
                     .map_err(|e| NodeError::zenoh(format!("declaring subscriber on `{key}`"), e))?,
             );
         }
-        Ok(RawSubscriber { _inner: inner, rx, key: keys.join(", ") })
+        wake_on_shutdown(shutdown, tx);
+        Ok(RawSubscriber { _inner: inner, rx, key: keys.join(", "), stop_pending: std::cell::Cell::new(false) })
     }
 
     /// The key expression(s) subscribed to (comma-separated).
@@ -411,17 +428,47 @@ impl RawSubscriber {
         &self.key
     }
 
-    /// The next sample, waiting at most `timeout`; `Ok(None)` on timeout.
+    /// The next event: a sample, [`RawEvent::Stop`] when the node's shutdown comes (once:
+    /// a later wait sees the samples still queued, then waits again), or
+    /// [`RawEvent::Timer`] when `deadline` passes first (`None`: no deadline). A loop
+    /// over it needs no polling interval: it wakes for samples, for its own deadlines
+    /// and for the shutdown only.
+    pub fn recv_until(&self, deadline: Option<Instant>) -> Result<RawEvent, NodeError> {
+        if self.stop_pending.replace(false) {
+            return Ok(RawEvent::Stop);
+        }
+        let item = match deadline {
+            None => self.rx.recv().map_err(|_| NodeError::Closed { topic: self.key.clone() })?,
+            Some(d) => match self.rx.recv_timeout(d.saturating_duration_since(Instant::now())) {
+                Ok(item) => item,
+                Err(RecvTimeoutError::Timeout) => return Ok(RawEvent::Timer),
+                Err(RecvTimeoutError::Disconnected) => return Err(NodeError::Closed { topic: self.key.clone() }),
+            },
+        };
+        Ok(match item {
+            Item::Msg(s) => RawEvent::Sample(s),
+            Item::Shutdown => RawEvent::Stop,
+        })
+    }
+
+    /// The next sample, waiting at most `timeout`; `Ok(None)` on timeout, and at once
+    /// when the node's shutdown is triggered during the wait.
     pub fn recv_timeout(&self, timeout: Duration) -> Result<Option<RawSample>, NodeError> {
-        match self.rx.recv_timeout(timeout) {
-            Ok(s) => Ok(Some(s)),
-            Err(RecvTimeoutError::Timeout) => Ok(None),
-            Err(RecvTimeoutError::Disconnected) => Err(NodeError::Closed { topic: self.key.clone() }),
+        match self.recv_until(Some(Instant::now() + timeout))? {
+            RawEvent::Sample(s) => Ok(Some(s)),
+            RawEvent::Timer | RawEvent::Stop => Ok(None),
         }
     }
 
-    /// The next sample if one is queued.
+    /// The next sample if one is queued (a shutdown event on the way is kept for the
+    /// next [`RawSubscriber::recv_until`]).
     pub fn try_recv(&self) -> Option<RawSample> {
-        self.rx.try_recv().ok()
+        loop {
+            match self.rx.try_recv() {
+                Ok(Item::Msg(s)) => return Some(s),
+                Ok(Item::Shutdown) => self.stop_pending.set(true),
+                Err(_) => return None,
+            }
+        }
     }
 }

@@ -479,3 +479,95 @@ fn episode_follower_waiting_on_a_silent_sim_ends_at_the_shutdown() {
         b.close();
     });
 }
+
+#[test]
+fn a_raw_subscriber_wakes_for_samples_deadlines_and_the_shutdown_alone() {
+    use seg_node::RawEvent;
+    with_timeout(Duration::from_secs(30), || {
+        let ep = free_tcp_endpoint().unwrap();
+        let a = Node::open(
+            "sender",
+            &CommonArgs::with_endpoints("test/raw", std::slice::from_ref(&ep), &[]),
+            Shutdown::new(),
+        )
+        .unwrap();
+        let stop = Shutdown::new();
+        let mut b = Node::open(
+            "observer",
+            &CommonArgs::with_endpoints("test/raw", &["tcp/127.0.0.1:0".into()], &[ep]),
+            stop.clone(),
+        )
+        .unwrap();
+        let sub = b.raw_subscriber("test/raw/**").unwrap();
+        b.announce().unwrap();
+        a.wait_for_roles(&["observer".into()], Duration::from_secs(10)).unwrap();
+        let publ = a.publisher::<ControlCommand>("ego/cmd").unwrap();
+        // A deadline with nothing sent: the timer, not before it.
+        let t = Instant::now();
+        assert_eq!(sub.recv_until(Some(t + Duration::from_millis(80))).unwrap(), RawEvent::Timer);
+        assert!(t.elapsed() >= Duration::from_millis(80));
+        publ.put(&cmd(1, 0.5)).unwrap();
+        match sub.recv_until(None).unwrap() {
+            RawEvent::Sample(s) => assert_eq!(s.key, "test/raw/ego/cmd"),
+            other => panic!("expected the sample, got {other:?}"),
+        }
+        // No deadline at all: the shutdown alone ends the wait, from another thread.
+        let trigger = stop.clone();
+        let t = Instant::now();
+        let th = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(100));
+            trigger.trigger();
+        });
+        assert_eq!(sub.recv_until(None).unwrap(), RawEvent::Stop);
+        assert!(t.elapsed() >= Duration::from_millis(90) && t.elapsed() < Duration::from_secs(5));
+        th.join().unwrap();
+        // After the stop, samples still come (the drain), and `recv_timeout` is as before.
+        publ.put(&cmd(2, 0.5)).unwrap();
+        assert!(sub.recv_timeout(Duration::from_secs(10)).unwrap().is_some());
+        assert!(sub.recv_timeout(Duration::from_millis(20)).unwrap().is_none());
+        a.close();
+        b.close();
+    });
+}
+
+#[test]
+fn a_shutdown_taken_by_try_recv_is_still_the_next_event() {
+    use seg_node::RawEvent;
+    with_timeout(Duration::from_secs(30), || {
+        let ep = free_tcp_endpoint().unwrap();
+        let a = Node::open(
+            "sender",
+            &CommonArgs::with_endpoints("test/raw2", std::slice::from_ref(&ep), &[]),
+            Shutdown::new(),
+        )
+        .unwrap();
+        let stop = Shutdown::new();
+        let mut b = Node::open(
+            "observer",
+            &CommonArgs::with_endpoints("test/raw2", &["tcp/127.0.0.1:0".into()], &[ep]),
+            stop.clone(),
+        )
+        .unwrap();
+        let sub = b.raw_subscriber("test/raw2/**").unwrap();
+        b.announce().unwrap();
+        a.wait_for_roles(&["observer".into()], Duration::from_secs(10)).unwrap();
+        let publ = a.publisher::<ControlCommand>("ego/cmd").unwrap();
+        publ.put(&cmd(1, 0.5)).unwrap();
+        assert!(matches!(sub.recv_until(None).unwrap(), RawEvent::Sample(_)));
+        stop.trigger();
+        publ.put(&cmd(2, 0.5)).unwrap();
+        // Wait until the second sample is queued behind the shutdown, then take it.
+        let t = Instant::now();
+        let got = loop {
+            if let Some(s) = sub.try_recv() {
+                break s;
+            }
+            assert!(t.elapsed() < Duration::from_secs(10), "the second sample never came");
+            std::thread::sleep(Duration::from_millis(5));
+        };
+        assert_eq!(got.key, "test/raw2/ego/cmd");
+        assert_eq!(sub.recv_until(None).unwrap(), RawEvent::Stop, "the stop try_recv passed over");
+        a.close();
+        b.close();
+    });
+}

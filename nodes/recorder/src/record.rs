@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 use seg_msgs::EpisodeEvent;
 use seg_msgs::topics::{TopicKind, spec_for_suffix, suffix};
-use seg_node::{AckServer, Node};
+use seg_node::{AckServer, Node, RawEvent};
 use serde::{Deserialize, Serialize};
 
 use crate::RecordError;
@@ -370,6 +370,13 @@ impl<W: Write + Seek> Recorder<W> {
         Ok(newly)
     }
 
+    /// The next moment [`Self::poll`] has something to do without a new message: the
+    /// open chunk's maximum age, or the grace period's end of the oldest episode not
+    /// yet acknowledged. `None`: nothing until the next message.
+    pub fn next_deadline(&self) -> Option<Instant> {
+        [self.writer.flush_due_at(), self.pending.front().map(|p| p.deadline)].into_iter().flatten().min()
+    }
+
     /// Messages written so far.
     pub fn message_count(&self) -> u64 {
         self.writer.message_count()
@@ -448,15 +455,24 @@ pub fn run(config: &RecordConfig, mut node: Node) -> Result<RecordReport, Record
         };
         recorder.record(sfx, payload, Instant::now())
     };
+    // One wait per event: a sample, the recorder's own next deadline (a chunk's age, an
+    // episode's grace period), the next progress line, or the shutdown; no polling
+    // interval.
     let shutdown = node.shutdown().clone();
     while !shutdown.is_triggered() {
-        if let Some(sample) = sub.recv_timeout(Duration::from_millis(20))? {
-            handle(&mut recorder, &sample.key, &sample.payload)?;
-            // Take whatever else is queued before polling.
-            for _ in 0..1024 {
-                let Some(sample) = sub.try_recv() else { break };
+        let progress_at = (!progress.is_zero()).then_some(next_progress);
+        let wake = [recorder.next_deadline(), progress_at].into_iter().flatten().min();
+        match sub.recv_until(wake)? {
+            RawEvent::Sample(sample) => {
                 handle(&mut recorder, &sample.key, &sample.payload)?;
+                // Take whatever else is queued before polling.
+                for _ in 0..1024 {
+                    let Some(sample) = sub.try_recv() else { break };
+                    handle(&mut recorder, &sample.key, &sample.payload)?;
+                }
             }
+            RawEvent::Timer => {}
+            RawEvent::Stop => break,
         }
         let now = Instant::now();
         if let Some(e) = recorder.poll(now)? {

@@ -219,6 +219,11 @@ impl SceneLogger {
         &self.stats
     }
 
+    /// When the buffered per-tick rows are due by age (`None`: none buffered).
+    pub fn rows_due_at(&self) -> Option<std::time::Instant> {
+        self.rows.due_at()
+    }
+
     /// Sends the buffered per-tick rows now (one chunk per entity).
     pub fn send_buffered(&mut self) {
         self.rows.send(&self.rec);

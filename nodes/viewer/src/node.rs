@@ -5,7 +5,7 @@
 //! the samples; logging happens on the node's own thread, in bursts).
 
 use crate::{LogStats, SceneLogger, Sink, SinkArgs, ViewerOptions, open_stream};
-use seg_node::{Node, NodeError};
+use seg_node::{Node, NodeError, RawEvent};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -109,34 +109,37 @@ pub fn run(params: &ViewerNodeParams, mut node: Node, logger: &mut SceneLogger) 
             last_warn = Some(Instant::now());
         }
     };
+    // One wait per event: a sample, the buffered rows' age limit, the next progress
+    // line, or the shutdown; no polling interval.
     loop {
-        let sample = match sub.recv_timeout(Duration::from_millis(100))? {
-            Some(s) => s,
-            None if node.shutdown().is_triggered() => break,
-            None => {
-                logger.send_buffered();
-                continue;
+        let progress_at = (!progress.is_zero()).then(|| last_progress + progress);
+        let wake = [logger.rows_due_at(), progress_at].into_iter().flatten().min();
+        match sub.recv_until(wake)? {
+            RawEvent::Stop => break,
+            // The graph paused or stopped with rows buffered: show them.
+            RawEvent::Timer => logger.send_buffered(),
+            RawEvent::Sample(sample) => {
+                handle(logger, sample);
+                // Woken by one sample, let the rest of the tick (or of many ticks, when
+                // the graph runs faster than real time) arrive, then log the lot: one
+                // wake-up per `coalesce_ms` instead of one per sample, which on a small
+                // machine costs the lock-step loop more than the logging itself.
+                if !coalesce.is_zero() {
+                    std::thread::sleep(coalesce);
+                }
+                let mut burst = 1;
+                while let Some(s) = sub.try_recv() {
+                    handle(logger, s);
+                    burst += 1;
+                }
+                // About real time (a tick or two per burst): show it now. Faster: `handle`
+                // sends the rows once they are due (`rows::MAX_DELAY`, `rows::MAX_ROWS`),
+                // so that rerun gets fewer, bigger chunks (each chunk costs its encoder,
+                // whatever its size); the timer sends what is left when the graph stops.
+                if burst <= SMALL_BURST {
+                    logger.send_buffered();
+                }
             }
-        };
-        handle(logger, sample);
-        // Woken by one sample, let the rest of the tick (or of many ticks, when the
-        // graph runs faster than real time) arrive, then log the lot: one wake-up per
-        // `coalesce_ms` instead of one per sample, which on a small machine costs the
-        // lock-step loop more than the logging itself.
-        if !coalesce.is_zero() {
-            std::thread::sleep(coalesce);
-        }
-        let mut burst = 1;
-        while let Some(s) = sub.try_recv() {
-            handle(logger, s);
-            burst += 1;
-        }
-        // About real time (a tick or two per burst): show it now. Faster: `handle` sends
-        // the rows once they are due (`rows::MAX_DELAY`, `rows::MAX_ROWS`), so that rerun
-        // gets fewer, bigger chunks (each chunk costs its encoder, whatever its size);
-        // the receive timeout above sends what is left when the graph stops.
-        if burst <= SMALL_BURST {
-            logger.send_buffered();
         }
         if !progress.is_zero() && last_progress.elapsed() >= progress {
             tracing::info!("{}", logger.stats().summary());

@@ -140,6 +140,12 @@ impl RowBuffer {
         self.rows >= MAX_ROWS || self.oldest.is_some_and(|t| t.elapsed() >= MAX_DELAY)
     }
 
+    /// When the buffered rows are due by age ([`MAX_DELAY`] after the oldest); `None`
+    /// while none is buffered.
+    pub fn due_at(&self) -> Option<Instant> {
+        self.oldest.map(|t| t + MAX_DELAY)
+    }
+
     /// Sends every buffered row: one chunk per entity. A chunk that cannot be built or
     /// sent is a warning (its rows are lost; the others go on).
     pub fn send(&mut self, rec: &RecordingStream) {
