@@ -4,6 +4,7 @@
 use crate::NetError;
 use crate::actor::{Actor, PolicyHead};
 use crate::checkpoint::{Checkpoint, CheckpointMeta, EnsembleCombine, expect_shape};
+use crate::critic::CriticEnsemble;
 use crate::encoder::Encoder;
 use crate::grid::GridProjector;
 use crate::normalise::{NormTensors, Obs};
@@ -49,6 +50,8 @@ pub struct Policy {
     members: Vec<(Part<Encoder>, Part<Actor>)>,
     norm: NormTensors,
     grid: GridProjector,
+    /// The trained critics ([`Self::load_critic`]; `None` unless asked for).
+    critic: Option<Part<CriticEnsemble>>,
 }
 
 /// The checkpoint parts of ensemble member `k`: `encoder` and `actor` for member 0 (every
@@ -111,7 +114,53 @@ impl Policy {
         }
         let norm = meta.normaliser.tensors(device);
         let grid = GridProjector::new(meta.net.grid, device);
-        Ok(Self { meta, members, norm, grid })
+        Ok(Self { meta, members, norm, grid, critic: None })
+    }
+
+    /// Loads the checkpoint's critic ensemble (part `critic`) beside the policy, for
+    /// [`Self::q_values`]. Only a single policy has one: an ensemble checkpoint keeps
+    /// its members' encoders and heads, not their critics.
+    pub fn load_critic(&mut self, ck: &Checkpoint) -> Result<(), NetError> {
+        let bad = |reason: String| NetError::BadCheckpoint { path: ck.path.clone(), reason };
+        if self.members.len() != 1 {
+            return Err(bad(format!("an ensemble of {} policies keeps no critics", self.members.len())));
+        }
+        if ck.meta.critics == 0 || !ck.meta.parts.iter().any(|p| p == "critic") {
+            return Err(bad(format!("holds no critic (algorithm {}, parts {:?})", ck.meta.algorithm, ck.meta.parts)));
+        }
+        let device = self.norm_device();
+        let mut critic = Part::build(device, |p| Ok(CriticEnsemble::new(p, &self.meta.net, ck.meta.critics)))?;
+        ck.load_part("critic", &mut critic.vs)?;
+        critic.vs.freeze();
+        self.critic = Some(critic);
+        Ok(())
+    }
+
+    /// Whether [`Self::load_critic`] has loaded the critics.
+    pub fn has_critic(&self) -> bool {
+        self.critic.is_some()
+    }
+
+    /// The critics' value of each candidate action in `actions` `[B, C, 3]` for the
+    /// states of `obs` (batch `B`): the minimum over the critic ensemble, `[B, C]`, as
+    /// the CQL target uses it. An error unless the critics are loaded.
+    pub fn q_values(&self, obs: &Obs, actions: &Tensor) -> Result<Tensor, NetError> {
+        obs.check(self.k(), self.l())?;
+        let critic = self.critic.as_ref().ok_or_else(|| NetError::BadCheckpoint {
+            path: std::path::PathBuf::new(),
+            reason: "no critic loaded (Policy::load_critic)".to_owned(),
+        })?;
+        Ok(tch::no_grad(|| {
+            let f = self.norm.apply(obs);
+            let (encoder, _) = &self.members[0];
+            let z = encoder.net.forward(&f);
+            let state = f.state(&z, &self.meta.net.pose_scales_m);
+            CriticEnsemble::min_over_members(&critic.net.forward(&state, actions))
+        }))
+    }
+
+    fn norm_device(&self) -> Device {
+        self.members.first().map_or(Device::Cpu, |(e, _)| e.vs.device())
     }
 
     /// Members of the ensemble (1: a single policy).

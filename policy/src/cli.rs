@@ -43,6 +43,18 @@ pub struct EvalArgs {
     /// The shield's clearance around the footprint, metres.
     #[arg(long, default_value_t = 0.1, requires = "shield")]
     pub shield_margin_m: f64,
+    /// Let the checkpoint's trained critics choose among the grid actions next to the
+    /// policy's (within `--q-radius` atoms of acceleration and steering, same gear): the
+    /// best valued is executed when it beats the policy's by more than `--q-margin`.
+    /// Needs a single policy with critics (CQL, TD3-BC, SAC); not the paper's method.
+    #[arg(long)]
+    pub q_select: bool,
+    /// Atoms either side for --q-select.
+    #[arg(long, default_value_t = 1, requires = "q_select")]
+    pub q_radius: u16,
+    /// The value margin for --q-select, in the critics' units.
+    #[arg(long, default_value_t = 0.0, requires = "q_select")]
+    pub q_margin: f64,
     /// Task types, comma separated.
     #[arg(long, value_delimiter = ',', default_value = "i,ii,iii")]
     pub types: Vec<TaskType>,
@@ -96,6 +108,9 @@ impl EvalArgs {
             shield: self
                 .shield
                 .then(|| crate::ShieldConfig { margin_m: self.shield_margin_m, ..crate::ShieldConfig::default() }),
+            q_select: self
+                .q_select
+                .then_some(crate::driver::QSelectConfig { radius: self.q_radius, margin: self.q_margin }),
         }
     }
 }
@@ -156,6 +171,11 @@ pub fn run_eval(args: &EvalArgs) -> anyhow::Result<(EvalRun, Vec<Table>)> {
             "shield: braked on {braked} of {ticks} ticks, in {episodes} of {} episodes (episodes.json: shield_braked)",
             run.episodes.len()
         );
+    }
+    if opts.q_select.is_some() {
+        let over: u64 = run.episodes.iter().map(|e| u64::from(e.q_overrides)).sum();
+        let ticks: u64 = run.episodes.iter().map(|e| u64::from(e.ticks)).sum();
+        eprintln!("q-select: the critics' choice on {over} of {ticks} ticks (episodes.json: q_overrides)");
     }
     if run.times.count() > 0 {
         eprintln!("{}", run.times.summary());

@@ -69,6 +69,26 @@ pub struct PolicyAction {
     pub continuous: Action,
 }
 
+/// Critic-guided action choice (off by default; not the paper's method): each tick the
+/// trained critics score the grid actions within `radius` atoms of the executed one in
+/// acceleration and steering (same gear), and the best is executed when its value beats
+/// the policy's own by more than `margin`. A test-time use of the offline critics, as
+/// BCQ and EMaQ choose among candidate actions by their Q; the candidates stay next to
+/// the policy's action, where the conservative critics have seen data.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct QSelectConfig {
+    /// Atoms either side in acceleration and steering (1: the 3 x 3 neighbourhood).
+    pub radius: u16,
+    /// How much higher a neighbour's value must be, in the critics' units.
+    pub margin: f64,
+}
+
+impl Default for QSelectConfig {
+    fn default() -> Self {
+        Self { radius: 1, margin: 0.0 }
+    }
+}
+
 /// The policy of a checkpoint with the observation state of the current episode.
 #[derive(Debug)]
 pub struct PolicyDriver {
@@ -81,6 +101,9 @@ pub struct PolicyDriver {
     times: InferenceTimes,
     quantizer: Quantizer,
     shield: Option<Shield>,
+    q_select: Option<QSelectConfig>,
+    /// Ticks of this episode on which the critics' choice replaced the policy's action.
+    q_overrides: u32,
 }
 
 impl PolicyDriver {
@@ -125,6 +148,8 @@ impl PolicyDriver {
             obs: Observation::default(),
             times: InferenceTimes::default(),
             shield: None,
+            q_select: None,
+            q_overrides: 0,
         })
     }
 
@@ -152,6 +177,7 @@ impl PolicyDriver {
         if let Some(shield) = &mut self.shield {
             shield.start_episode();
         }
+        self.q_overrides = 0;
         self.target = Some(target);
     }
 
@@ -170,6 +196,27 @@ impl PolicyDriver {
     /// default): an action whose stopping path meets the scan becomes full braking.
     pub fn set_shield(&mut self, shield: Option<ShieldConfig>) {
         self.shield = shield.map(|cfg| Shield::new(cfg, self.vehicle.clone()));
+    }
+
+    /// Turns the critic-guided choice on ([`QSelectConfig`]) or off (`None`, the
+    /// default); loads the checkpoint's critics the first time. An error for a
+    /// checkpoint without critics (an ensemble, BC).
+    pub fn set_q_select(&mut self, cfg: Option<QSelectConfig>) -> anyhow::Result<()> {
+        if cfg.is_some() && !self.policy.has_critic() {
+            let ck = seg_nets::Checkpoint::read(&self.path)
+                .with_context(|| format!("reading the critics of {}", self.path.display()))?;
+            self.policy
+                .load_critic(&ck)
+                .with_context(|| format!("--q-select needs the checkpoint's critics: {}", self.path.display()))?;
+        }
+        self.q_select = cfg;
+        Ok(())
+    }
+
+    /// Ticks of the current episode on which the critics' choice was executed instead
+    /// of the policy's action ([`Self::set_q_select`]).
+    pub fn q_overrides(&self) -> u32 {
+        self.q_overrides
     }
 
     /// The shield, where one is on.
@@ -217,6 +264,15 @@ impl PolicyDriver {
         // the data set's actions take.
         let grid = &self.policy.meta.net.grid;
         let (mut index, mut action) = self.quantizer.project(grid, continuous);
+        if let Some(q) = self.q_select {
+            // As the shield's braking, the critics' choice is not diffused into later
+            // ticks: the executor keeps the error of the policy's own action.
+            let (i, a) = q_choose(&self.policy, &self.obs, grid, index, action, q)?;
+            if i != index {
+                self.q_overrides += 1;
+                (index, action) = (i, a);
+            }
+        }
         if let Some(shield) = &mut self.shield {
             // The executor keeps its own carried error: the shield's braking is not the
             // policy's action and is not diffused into later ticks.
@@ -225,6 +281,45 @@ impl PolicyDriver {
         self.times.record(started.elapsed());
         Ok(PolicyAction { index, action, continuous })
     }
+}
+
+/// The grid action [`QSelectConfig`] picks for `obs` around the executed `(index,
+/// action)`: the neighbour the critics value highest, if it beats `index` by more than
+/// the margin, else `(index, action)` itself.
+pub fn q_choose(
+    policy: &Policy,
+    obs: &Observation,
+    grid: &seg_world::ActionGrid,
+    index: u16,
+    action: Action,
+    cfg: QSelectConfig,
+) -> anyhow::Result<(u16, Action)> {
+    let a = action.to_array();
+    let at = [grid.nearest_atom(0, a[0]), grid.nearest_atom(1, a[1]), grid.nearest_atom(2, a[2])];
+    let r = i32::from(cfg.radius);
+    let mut cands: Vec<(u16, Action)> = Vec::new();
+    for da in -r..=r {
+        for ds in -r..=r {
+            let (ja, js) = (i32::from(at[0]) + da, i32::from(at[1]) + ds);
+            if !(0..i32::from(grid.n[0])).contains(&ja) || !(0..i32::from(grid.n[1])).contains(&js) {
+                continue;
+            }
+            let i = grid.index_of([ja as u16, js as u16, at[2]]);
+            if let Some(act) = grid.action(i) {
+                cands.push((i, act));
+            }
+        }
+    }
+    let flat: Vec<f32> = cands.iter().flat_map(|(_, c)| c.to_array().map(|v| v as f32)).collect();
+    let t = Tensor::from_slice(&flat).reshape([1, cands.len() as i64, 3]);
+    let q = policy.q_values(&obs_tensors(obs), &t)?;
+    let q = Vec::<f32>::try_from(q.reshape([-1])).context("reading the critics' values")?;
+    let own = cands.iter().position(|(i, _)| *i == index).map(|k| q[k]);
+    let best = (0..cands.len()).max_by(|&x, &y| q[x].total_cmp(&q[y]));
+    Ok(match (own, best) {
+        (Some(own), Some(b)) if f64::from(q[b]) > f64::from(own) + cfg.margin => cands[b],
+        _ => (index, action),
+    })
 }
 
 /// The observation as the network's batch of one (the tensors the trainer builds from

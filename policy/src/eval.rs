@@ -114,6 +114,9 @@ pub struct EvalOptions {
     pub shadow: bool,
     /// The lidar shield between the policy and the car ([`crate::shield`]); `None`: off.
     pub shield: Option<crate::ShieldConfig>,
+    /// The critic-guided choice among neighbouring grid actions
+    /// ([`crate::driver::QSelectConfig`]); `None`: off.
+    pub q_select: Option<crate::driver::QSelectConfig>,
 }
 
 impl Default for EvalOptions {
@@ -130,6 +133,7 @@ impl Default for EvalOptions {
             executor: None,
             shadow: false,
             shield: None,
+            q_select: None,
         }
     }
 }
@@ -172,6 +176,10 @@ pub struct EvalEpisode {
     /// policy's action.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub shield_braked: u32,
+    /// With [`EvalOptions::q_select`]: the ticks on which the critics' choice was
+    /// executed instead of the policy's action.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub q_overrides: u32,
 }
 
 #[allow(clippy::trivially_copy_pass_by_ref)] // serde's skip_serializing_if takes a reference
@@ -262,6 +270,7 @@ pub fn run_policy_episode_with(
         ev_actions: actions,
         shadow: shadow_rows,
         shield_braked: ego.driver.shield().map_or(0, crate::Shield::interventions),
+        q_overrides: ego.driver.q_overrides(),
     };
     Ok((ep, EpisodeRecord::new(spec, scenario, &env, driven)))
 }
@@ -323,6 +332,7 @@ pub fn evaluate(
             d.set_executor(e);
         }
         d.set_shield(opts.shield);
+        d.set_q_select(opts.q_select)?;
         Ok(d)
     };
     let first = load()?;
@@ -568,6 +578,10 @@ pub fn evaluate_graph(ckpt: &Path, opts: &EvalOptions, graph: &GraphOptions) -> 
         opts.shield.is_none(),
         "the shield runs in-process only: the graph's policy node has no shield (drop --graph or --shield)"
     );
+    anyhow::ensure!(
+        opts.q_select.is_none(),
+        "--q-select runs in-process only: the graph's policy node does not load critics (drop --graph or --q-select)"
+    );
     let ckpt = crate::driver::resolve_checkpoint(ckpt)?;
     let ckpt = std::fs::canonicalize(&ckpt).with_context(|| format!("resolving {}", ckpt.display()))?;
     // The method name comes from the checkpoint's metadata (cheap: the header only).
@@ -663,6 +677,7 @@ pub fn read_graph_results(summary_path: &Path, mcap: &Path) -> anyhow::Result<Ve
             ev_actions: s.ev_actions.clone(),
             shadow: Vec::new(),
             shield_braked: 0,
+            q_overrides: 0,
         });
     }
     Ok(out)

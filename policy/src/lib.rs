@@ -12,7 +12,7 @@ pub mod select;
 pub mod shield;
 pub mod timing;
 
-pub use driver::{PolicyAction, PolicyDriver, resolve_checkpoint};
+pub use driver::{PolicyAction, PolicyDriver, QSelectConfig, resolve_checkpoint};
 pub use eval::{EvalEpisode, EvalOptions, EvalRun, Split, evaluate, evaluate_graph};
 pub use shield::{Shield, ShieldConfig};
 pub use timing::{InferenceTimes, TimeSummary};

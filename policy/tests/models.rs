@@ -102,3 +102,33 @@ fn the_shield_brakes_where_it_says_and_not_without_it() {
     assert!(full_brakes >= e.shield_braked as usize, "{full_brakes} full brakes, {} shield ticks", e.shield_braked);
     assert_ne!(e.result.outcome.as_str(), "success");
 }
+
+/// `--q-select`: the paper protocol's CQL keeps its critics; with a margin no value gap
+/// reaches, the episode is the plain one, action for action; with any gap accepted, the
+/// critics' choices are counted and change the executed actions. An ensemble has no
+/// critics and is refused, naming why.
+#[test]
+fn critic_guided_choice_keeps_the_policy_below_its_margin_and_needs_critics() {
+    let dir = model("paper/cql");
+    let opts = EvalOptions {
+        types: vec![TaskType::I],
+        split: Split::Id,
+        slots: Some(vec![15]),
+        episodes_per_cell: 1,
+        ..EvalOptions::default()
+    };
+    let plain = evaluate(&dir, &opts, &|_, _| {}).unwrap();
+    let never = EvalOptions { q_select: Some(seg_policy::QSelectConfig { radius: 1, margin: 1e9 }), ..opts.clone() };
+    let held = evaluate(&dir, &never, &|_, _| {}).unwrap();
+    assert_eq!(held.episodes[0].q_overrides, 0);
+    assert_eq!(held.episodes[0].ev_actions, plain.episodes[0].ev_actions, "below the margin: the policy's actions");
+    let always = EvalOptions { q_select: Some(seg_policy::QSelectConfig { radius: 1, margin: -1e9 }), ..opts };
+    let run = evaluate(&dir, &always, &|_, _| {}).unwrap();
+    let e = &run.episodes[0];
+    assert!(e.q_overrides > 0, "the critics never chose another action");
+    assert_ne!(e.ev_actions, plain.episodes[0].ev_actions);
+    assert!(plain.episodes.iter().all(|e| e.q_overrides == 0));
+    let mut ensemble = PolicyDriver::load(&model("best")).unwrap();
+    let err = format!("{:#}", ensemble.set_q_select(Some(seg_policy::QSelectConfig::default())).unwrap_err());
+    assert!(err.contains("keeps no critics"), "{err}");
+}

@@ -641,6 +641,7 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         executor: None,
         shadow: false,
         shield: None,
+        q_select: None,
     };
     // The evaluation episodes never use a data set seed (the data set lists its episodes).
     let ds_seeds: Vec<u64> = dataset_seeds(&l.dataset())?;
@@ -1010,6 +1011,7 @@ pub fn expert_run(opts: &EvalOptions) -> anyhow::Result<EvalRun> {
             ev_actions: r.ticks.iter().map(|t| t.ev_out.executed.to_array()).collect(),
             shadow: Vec::new(),
             shield_braked: 0,
+            q_overrides: 0,
         })
         .collect();
     Ok(EvalRun { method: "expert".into(), episodes, records: Vec::new(), times: seg_policy::InferenceTimes::default() })
