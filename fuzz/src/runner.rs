@@ -707,7 +707,7 @@ mod tests {
         let t = std::time::Instant::now();
         let mut x = 0u64;
         while t.elapsed() < Duration::from_millis(60) {
-            x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+            x = std::hint::black_box(x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1));
         }
         let b = thread_sched(&dir).expect("readable");
         // On the CPU or queued for it for the whole busy loop (stat's ticks: 10 ms).

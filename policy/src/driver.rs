@@ -73,7 +73,7 @@ pub struct PolicyAction {
 /// trained critics score the grid actions within `radius` atoms of the executed one in
 /// acceleration and steering (same gear), and the best is executed when its value beats
 /// the policy's own by more than `margin`. A test-time use of the offline critics, as
-/// BCQ and EMaQ choose among candidate actions by their Q; the candidates stay next to
+/// `BCQ` and `EMaQ` choose among candidate actions by their Q; the candidates stay next to
 /// the policy's action, where the conservative critics have seen data.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct QSelectConfig {
