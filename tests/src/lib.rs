@@ -13,6 +13,7 @@
 //! it. After editing a node, `cargo test -p seg-e2e-tests` alone runs the binaries of
 //! the last workspace build: run `cargo test --workspace` (or build first).
 
+pub mod memory;
 pub mod recorded;
 
 use anyhow::{Context, bail};

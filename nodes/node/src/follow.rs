@@ -35,7 +35,7 @@ enum Input {
 /// Follows the sim's episodes for a node that answers the states on one topic.
 #[derive(Debug)]
 pub struct EpisodeFollower<C> {
-    _subscribers: [zenoh::pubsub::Subscriber<()>; 2],
+    _subscribers: [crate::pubsub::SubHandle; 2],
     events: Receiver<Item<Input>>,
     state_topic: String,
     current: Option<(u32, C)>,

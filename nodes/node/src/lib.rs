@@ -17,6 +17,9 @@
 //! - [`lockstep`]: tick stamps, the per-tick [`Gather`] with its timeout error, and the
 //!   recorder acknowledgement ([`AckServer`], [`wait_for_ack`]).
 //! - [`convert`]: seg-world <-> seg-msgs, exact (every `f64` unchanged).
+//! - [`memory`]: an in-memory transport ([`MemoryBus`], `Node::in_memory`) for running
+//!   the nodes' own loops together in one process (tests, benchmarks); the binaries
+//!   always use zenoh.
 //! - [`init_tracing`].
 //!
 //! Everything here is synchronous (zenoh's `Wait` API); zenoh runs its own runtime
@@ -29,6 +32,7 @@ pub mod error;
 pub mod follow;
 pub mod lockstep;
 pub mod logging;
+pub mod memory;
 pub mod node;
 /// Params files and `--set` overrides ([`seg_common::params`]).
 pub use seg_common::params;
@@ -40,7 +44,8 @@ pub use args::{CommonArgs, DEFAULT_NAMESPACE, Mode, NodeArgs, embedded_default};
 pub use error::NodeError;
 pub use lockstep::{AckServer, Gather, RECORDER_ACK_TOPIC, query_ack, tick_stamp, wait_for_ack};
 pub use logging::init_tracing;
-pub use node::{ALIVE_SEGMENT, Node, Presence, open_session, parse_remaps};
+pub use memory::MemoryBus;
+pub use node::{ALIVE_SEGMENT, Node, Presence, Queryable, open_session, parse_remaps};
 pub use params::{apply_set, load_params};
 pub use pubsub::{
     MALFORMED_WARN_INTERVAL, Publisher, RawEvent, RawSample, RawSubscriber, Stamped, Subscriber, TopicStats,

@@ -15,7 +15,6 @@ use seg_msgs::{Message, Time};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicI64, Ordering};
 use std::time::{Duration, Instant};
-use zenoh::Wait;
 
 /// The topic (relative to the namespace) of the recorder's acknowledgement queryable.
 pub const RECORDER_ACK_TOPIC: &str = "recorder/ack";
@@ -62,29 +61,20 @@ impl Gather {
 /// `{"episode": N}` (`{"episode": null}` before the first).
 #[derive(Debug)]
 pub struct AckServer {
-    _queryable: zenoh::query::Queryable<()>,
+    _queryable: crate::node::Queryable,
     last: Arc<AtomicI64>,
 }
 
 impl AckServer {
     /// Declares the queryable.
     pub fn declare(node: &Node) -> Result<AckServer, NodeError> {
-        let key = node.key(RECORDER_ACK_TOPIC);
         let last = Arc::new(AtomicI64::new(-1));
         let cb_last = Arc::clone(&last);
-        let queryable = node
-            .session()
-            .declare_queryable(key.clone())
-            .callback(move |query: zenoh::query::Query| {
-                let episode = cb_last.load(Ordering::Acquire);
-                let body =
-                    if episode < 0 { "{\"episode\":null}".to_owned() } else { format!("{{\"episode\":{episode}}}") };
-                if let Err(e) = query.reply(query.key_expr().clone(), body).wait() {
-                    tracing::warn!("answering a recorder ack query: {e}");
-                }
-            })
-            .wait()
-            .map_err(|e| NodeError::zenoh(format!("declaring queryable `{key}`"), e))?;
+        let queryable = node.declare_queryable(RECORDER_ACK_TOPIC, move || {
+            let episode = cb_last.load(Ordering::Acquire);
+            let body = if episode < 0 { "{\"episode\":null}".to_owned() } else { format!("{{\"episode\":{episode}}}") };
+            Ok(body.into_bytes())
+        })?;
         Ok(AckServer { _queryable: queryable, last })
     }
 
@@ -97,17 +87,9 @@ impl AckServer {
 /// The last episode the recorder acknowledges (`None` when it answers but has written
 /// none, or when nobody answers within `timeout`).
 pub fn query_ack(node: &Node, timeout: Duration) -> Result<Option<u32>, NodeError> {
-    let key = node.key(RECORDER_ACK_TOPIC);
-    let replies = node
-        .session()
-        .get(key.clone())
-        .timeout(timeout)
-        .wait()
-        .map_err(|e| NodeError::zenoh(format!("querying `{key}`"), e))?;
     let mut best: Option<u32> = None;
-    while let Ok(reply) = replies.recv() {
-        let Ok(sample) = reply.result() else { continue };
-        let bytes = sample.payload().to_bytes();
+    for reply in node.query(RECORDER_ACK_TOPIC, timeout)? {
+        let Ok(bytes) = reply else { continue };
         let value: serde_json::Value = match serde_json::from_slice(&bytes) {
             Ok(v) => v,
             Err(e) => {

@@ -3,7 +3,8 @@
 
 use crate::args::CommonArgs;
 use crate::error::NodeError;
-use crate::pubsub::{Publisher, RawSubscriber, Subscriber, TopicStats};
+use crate::memory::{Declaration, MemoryBus};
+use crate::pubsub::{Publisher, RawSubscriber, SubHandle, Subscriber, TopicStats};
 use crate::shutdown::Shutdown;
 use seg_msgs::Message;
 use std::collections::BTreeSet;
@@ -50,6 +51,31 @@ pub fn parse_remaps(remaps: &[String]) -> Result<Vec<(String, String)>, NodeErro
         .collect()
 }
 
+/// What a node talks through: a zenoh session (every shipped binary), or the in-memory
+/// bus of the nodes of one process ([`crate::memory`]; tests and benchmarks).
+#[derive(Debug)]
+pub(crate) enum Transport {
+    Zenoh(zenoh::Session),
+    Memory(MemoryBus),
+}
+
+/// A liveliness token on either transport.
+#[derive(Debug)]
+enum Token {
+    Zenoh(zenoh::liveliness::LivelinessToken),
+    Memory(#[allow(dead_code)] Declaration),
+}
+
+/// A queryable ([`Node::declare_queryable`]): answers while it is kept.
+#[derive(Debug)]
+pub struct Queryable(QueryableInner);
+
+#[derive(Debug)]
+enum QueryableInner {
+    Zenoh(zenoh::query::Queryable<()>),
+    Memory(#[allow(dead_code)] Declaration),
+}
+
 /// One running node: its role (e.g. `sim`, `lidar`, `expert-ego`), namespace, session
 /// and bookkeeping. Declare every subscriber and publisher first, then [`Node::announce`]
 /// (the liveliness token tells the others this node is ready to receive).
@@ -57,13 +83,13 @@ pub fn parse_remaps(remaps: &[String]) -> Result<Vec<(String, String)>, NodeErro
 pub struct Node {
     role: String,
     namespace: String,
-    session: zenoh::Session,
+    session: Transport,
     remaps: Vec<(String, String)>,
     shutdown: Shutdown,
     stats: Mutex<Vec<Arc<TopicStats>>>,
-    token: Option<zenoh::liveliness::LivelinessToken>,
+    token: Option<Token>,
     /// Answers `{ns}/ready/{role}` from the announcement on.
-    ready: Option<zenoh::query::Queryable<()>>,
+    ready: Option<Queryable>,
     /// Roles to see before announcing, and how long to wait for them.
     announce_after: Vec<String>,
     announce_timeout: Duration,
@@ -87,6 +113,23 @@ impl Node {
         role: &str,
         namespace: &str,
         session: zenoh::Session,
+        remaps: Vec<(String, String)>,
+        shutdown: Shutdown,
+    ) -> Node {
+        Self::with_transport(role, namespace, Transport::Zenoh(session), remaps, shutdown)
+    }
+
+    /// A node on the in-memory bus `bus` ([`crate::memory`]) instead of zenoh: every node
+    /// of the process given the same bus hears the others. For tests and benchmarks of
+    /// the nodes' own loops; the shipped binaries always use zenoh.
+    pub fn in_memory(role: &str, namespace: &str, bus: &MemoryBus, shutdown: Shutdown) -> Node {
+        Self::with_transport(role, namespace, Transport::Memory(bus.clone()), Vec::new(), shutdown)
+    }
+
+    fn with_transport(
+        role: &str,
+        namespace: &str,
+        session: Transport,
         remaps: Vec<(String, String)>,
         shutdown: Shutdown,
     ) -> Node {
@@ -121,9 +164,67 @@ impl Node {
         &self.namespace
     }
 
-    /// The zenoh session.
-    pub fn session(&self) -> &zenoh::Session {
-        &self.session
+    /// The zenoh session (`None` on the in-memory bus).
+    pub fn session(&self) -> Option<&zenoh::Session> {
+        match &self.session {
+            Transport::Zenoh(s) => Some(s),
+            Transport::Memory(_) => None,
+        }
+    }
+
+    /// Answers queries on the topic `name` (relative to the namespace) with `answer`:
+    /// its payload, or an error text the querier sees as an error reply.
+    pub fn declare_queryable(
+        &self,
+        name: &str,
+        answer: impl Fn() -> Result<Vec<u8>, String> + Send + Sync + 'static,
+    ) -> Result<Queryable, NodeError> {
+        let key = self.key(name);
+        Ok(Queryable(match &self.session {
+            Transport::Zenoh(session) => QueryableInner::Zenoh(
+                session
+                    .declare_queryable(key.clone())
+                    .callback(move |query: zenoh::query::Query| {
+                        let r = match answer() {
+                            Ok(bytes) => query.reply(query.key_expr().clone(), bytes).wait(),
+                            Err(text) => query.reply_err(text).wait(),
+                        };
+                        if let Err(e) = r {
+                            tracing::warn!("answering a query on `{}`: {e}", query.key_expr());
+                        }
+                    })
+                    .wait()
+                    .map_err(|e| NodeError::zenoh(format!("declaring queryable `{key}`"), e))?,
+            ),
+            Transport::Memory(bus) => QueryableInner::Memory(bus.declare_queryable(&key, Arc::new(answer))),
+        }))
+    }
+
+    /// Queries the topic `name` (relative to the namespace): every answer within
+    /// `timeout`, each a payload or an error reply's text.
+    pub fn query(&self, name: &str, timeout: Duration) -> Result<Vec<Result<Vec<u8>, String>>, NodeError> {
+        let key = self.key(name);
+        match &self.session {
+            Transport::Zenoh(session) => {
+                let replies = session
+                    .get(key.clone())
+                    .timeout(timeout)
+                    .wait()
+                    .map_err(|e| NodeError::zenoh(format!("querying `{key}`"), e))?;
+                let mut out = Vec::new();
+                while let Ok(reply) = replies.recv() {
+                    out.push(match reply.result() {
+                        Ok(sample) => Ok(sample.payload().to_bytes().into_owned()),
+                        Err(e) => Err(e
+                            .payload()
+                            .try_to_string()
+                            .map_or_else(|_| "an error reply".to_owned(), std::borrow::Cow::into_owned)),
+                    });
+                }
+                Ok(out)
+            }
+            Transport::Memory(bus) => Ok(bus.query(&key)),
+        }
     }
 
     /// The shutdown token.
@@ -175,7 +276,7 @@ impl Node {
         name: &str,
         tx: std::sync::mpsc::Sender<crate::pubsub::Item<E>>,
         map: impl Fn(T) -> E + Send + Sync + 'static,
-    ) -> Result<zenoh::pubsub::Subscriber<()>, NodeError>
+    ) -> Result<SubHandle, NodeError>
     where
         T: Message + Send + 'static,
         E: Send + 'static,
@@ -229,24 +330,18 @@ impl Node {
             self.wait_for_ready_answers(&self.announce_after, deadline)?;
         }
         let ready_key = self.ready_key(&self.role);
-        let queryable = self
-            .session
-            .declare_queryable(ready_key.clone())
-            .callback(|query: zenoh::query::Query| {
-                if let Err(e) = query.reply(query.key_expr().clone(), Vec::<u8>::new()).wait() {
-                    tracing::warn!("answering a readiness query: {e}");
-                }
-            })
-            .wait()
-            .map_err(|e| NodeError::zenoh(format!("declaring queryable `{ready_key}`"), e))?;
-        self.ready = Some(queryable);
+        self.ready = Some(self.declare_queryable(&ready_key, || Ok(Vec::new()))?);
         let key = self.alive_key(&self.role);
-        let token = self
-            .session
-            .liveliness()
-            .declare_token(key.clone())
-            .wait()
-            .map_err(|e| NodeError::zenoh(format!("declaring liveliness token `{key}`"), e))?;
+        let token = match &self.session {
+            Transport::Zenoh(session) => Token::Zenoh(
+                session
+                    .liveliness()
+                    .declare_token(key.clone())
+                    .wait()
+                    .map_err(|e| NodeError::zenoh(format!("declaring liveliness token `{key}`"), e))?,
+            ),
+            Transport::Memory(bus) => Token::Memory(bus.declare_token(&key)),
+        };
         tracing::info!(token = %key, "announced");
         self.token = Some(token);
         Ok(())
@@ -264,16 +359,7 @@ impl Node {
                 let wait = deadline
                     .saturating_duration_since(Instant::now())
                     .clamp(Duration::from_millis(10), Duration::from_millis(500));
-                let replies = self
-                    .session
-                    .get(key.clone())
-                    .timeout(wait)
-                    .wait()
-                    .map_err(|e| NodeError::zenoh(format!("querying `{key}`"), e))?;
-                let mut answered = false;
-                while let Ok(reply) = replies.recv() {
-                    answered |= reply.result().is_ok();
-                }
+                let answered = self.query(&key, wait)?.iter().any(Result::is_ok);
                 if !answered {
                     still.push(role.clone());
                 }
@@ -344,17 +430,19 @@ impl Node {
     /// Logs [`Node::summary`], withdraws the liveliness token and closes the session.
     pub fn close(mut self) {
         tracing::info!("{}", self.summary());
-        if let Some(token) = self.token.take()
+        if let Some(Token::Zenoh(token)) = self.token.take()
             && let Err(e) = token.undeclare().wait()
         {
             tracing::warn!("undeclaring the liveliness token: {e}");
         }
-        if let Some(q) = self.ready.take()
+        if let Some(Queryable(QueryableInner::Zenoh(q))) = self.ready.take()
             && let Err(e) = q.undeclare().wait()
         {
             tracing::warn!("undeclaring the readiness queryable: {e}");
         }
-        if let Err(e) = self.session.close().wait() {
+        if let Transport::Zenoh(session) = &self.session
+            && let Err(e) = session.close().wait()
+        {
             tracing::warn!("closing the zenoh session: {e}");
         }
     }
@@ -364,37 +452,45 @@ impl Node {
 /// liveliness subscriber with history.
 #[derive(Debug)]
 pub struct Presence {
-    _sub: zenoh::pubsub::Subscriber<()>,
+    _sub: SubHandle,
     state: Arc<(Mutex<BTreeSet<String>>, Condvar)>,
     namespace: String,
 }
 
 impl Presence {
-    fn declare(session: &zenoh::Session, namespace: &str) -> Result<Presence, NodeError> {
+    fn declare(transport: &Transport, namespace: &str) -> Result<Presence, NodeError> {
         let prefix = format!("{namespace}/{ALIVE_SEGMENT}/");
         let key = format!("{prefix}**");
         let state: Arc<(Mutex<BTreeSet<String>>, Condvar)> = Arc::default();
         let cb_state = Arc::clone(&state);
-        let sub = session
-            .liveliness()
-            .declare_subscriber(key.clone())
-            .history(true)
-            .callback(move |sample: zenoh::sample::Sample| {
-                let Some(role) = sample.key_expr().as_str().strip_prefix(&prefix) else { return };
-                let (set, cvar) = &*cb_state;
-                let mut set = set.lock().unwrap_or_else(PoisonError::into_inner);
-                match sample.kind() {
-                    SampleKind::Put => {
-                        set.insert(role.to_owned());
-                    }
-                    SampleKind::Delete => {
-                        set.remove(role);
-                    }
-                }
-                cvar.notify_all();
-            })
-            .wait()
-            .map_err(|e| NodeError::zenoh(format!("declaring liveliness subscriber `{key}`"), e))?;
+        let on_token = move |token: &str, alive: bool| {
+            let Some(role) = token.strip_prefix(&prefix) else { return };
+            let (set, cvar) = &*cb_state;
+            let mut set = set.lock().unwrap_or_else(PoisonError::into_inner);
+            if alive {
+                set.insert(role.to_owned());
+            } else {
+                set.remove(role);
+            }
+            cvar.notify_all();
+        };
+        let sub = match transport {
+            Transport::Zenoh(session) => SubHandle::Zenoh(
+                session
+                    .liveliness()
+                    .declare_subscriber(key.clone())
+                    .history(true)
+                    .callback(move |sample: zenoh::sample::Sample| {
+                        on_token(sample.key_expr().as_str(), sample.kind() == SampleKind::Put);
+                    })
+                    .wait()
+                    .map_err(|e| NodeError::zenoh(format!("declaring liveliness subscriber `{key}`"), e))?,
+            ),
+            Transport::Memory(bus) => {
+                let on_token: crate::memory::TokenFn = Arc::new(on_token);
+                SubHandle::Memory(bus.watch_tokens(&key, &on_token))
+            }
+        };
         Ok(Presence { _sub: sub, state, namespace: namespace.to_owned() })
     }
 

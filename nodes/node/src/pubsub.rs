@@ -14,6 +14,8 @@
 //!   recorder).
 
 use crate::error::NodeError;
+use crate::memory::{Declaration, MemoryBus};
+use crate::node::Transport;
 use seg_msgs::{Message, Time};
 use std::collections::VecDeque;
 use std::marker::PhantomData;
@@ -119,22 +121,41 @@ impl Stamped for seg_msgs::Clock {
     }
 }
 
+/// What keeps a subscription (or a liveliness watch) alive, on either transport.
+#[derive(Debug)]
+pub(crate) enum SubHandle {
+    Zenoh(#[allow(dead_code)] zenoh::pubsub::Subscriber<()>),
+    Memory(#[allow(dead_code)] Declaration),
+}
+
+/// A publisher on either transport.
+#[derive(Debug)]
+enum PubInner {
+    Zenoh(zenoh::pubsub::Publisher<'static>),
+    Memory(MemoryBus, String),
+}
+
 /// A typed publisher of `T` on one key expression.
 #[derive(Debug)]
 pub struct Publisher<T: Message> {
-    inner: zenoh::pubsub::Publisher<'static>,
+    inner: PubInner,
     stats: Arc<TopicStats>,
     _type: PhantomData<fn(&T)>,
 }
 
 impl<T: Message> Publisher<T> {
-    pub(crate) fn declare(session: &zenoh::Session, key: &str, stats: Arc<TopicStats>) -> Result<Self, NodeError> {
-        let inner = session
-            .declare_publisher(key.to_owned())
-            .congestion_control(CongestionControl::Block)
-            .express(true)
-            .wait()
-            .map_err(|e| NodeError::zenoh(format!("declaring publisher on `{key}`"), e))?;
+    pub(crate) fn declare(transport: &Transport, key: &str, stats: Arc<TopicStats>) -> Result<Self, NodeError> {
+        let inner = match transport {
+            Transport::Zenoh(session) => PubInner::Zenoh(
+                session
+                    .declare_publisher(key.to_owned())
+                    .congestion_control(CongestionControl::Block)
+                    .express(true)
+                    .wait()
+                    .map_err(|e| NodeError::zenoh(format!("declaring publisher on `{key}`"), e))?,
+            ),
+            Transport::Memory(bus) => PubInner::Memory(bus.clone(), key.to_owned()),
+        };
         Ok(Publisher { inner, stats, _type: PhantomData })
     }
 
@@ -150,10 +171,14 @@ impl<T: Message> Publisher<T> {
 
     /// Sends raw bytes on this topic (tests use it to inject garbage).
     pub fn put_bytes(&self, bytes: Vec<u8>) -> Result<(), NodeError> {
-        self.inner
-            .put(bytes)
-            .wait()
-            .map_err(|e| NodeError::zenoh(format!("publishing on `{}`", self.stats.topic), e))?;
+        match &self.inner {
+            PubInner::Zenoh(p) => {
+                p.put(bytes)
+                    .wait()
+                    .map_err(|e| NodeError::zenoh(format!("publishing on `{}`", self.stats.topic), e))?;
+            }
+            PubInner::Memory(bus, key) => bus.put(key, &bytes),
+        }
         self.stats.ok.fetch_add(1, Ordering::Relaxed);
         Ok(())
     }
@@ -165,7 +190,10 @@ impl<T: Message> Publisher<T> {
 
     /// Whether at least one subscriber currently matches this publisher.
     pub fn has_subscribers(&self) -> bool {
-        self.inner.matching_status().wait().is_ok_and(|s| s.matching())
+        match &self.inner {
+            PubInner::Zenoh(p) => p.matching_status().wait().is_ok_and(|s| s.matching()),
+            PubInner::Memory(bus, key) => bus.has_subscribers(key),
+        }
     }
 }
 
@@ -178,35 +206,37 @@ pub(crate) enum Item<T> {
     Shutdown,
 }
 
-/// Declares a zenoh subscriber on `key` that decodes each sample as `T` and queues
+/// Subscribes on `key` (zenoh, or the in-memory bus) to samples decoded as `T`, queueing
 /// `map(msg)` on `tx` (malformed payloads counted in `stats` and dropped): one queue may
 /// take several topics, in arrival order ([`crate::follow::EpisodeFollower`]).
 pub(crate) fn declare_into<T, E>(
-    session: &zenoh::Session,
+    transport: &Transport,
     key: &str,
     stats: Arc<TopicStats>,
     tx: Sender<Item<E>>,
     map: impl Fn(T) -> E + Send + Sync + 'static,
-) -> Result<zenoh::pubsub::Subscriber<()>, NodeError>
+) -> Result<SubHandle, NodeError>
 where
     T: Message + Send + 'static,
     E: Send + 'static,
 {
-    session
-        .declare_subscriber(key.to_owned())
-        .callback(move |sample: zenoh::sample::Sample| {
-            let bytes = sample.payload().to_bytes();
-            match seg_msgs::decode::<T>(&bytes) {
-                Ok(msg) => {
-                    stats.ok.fetch_add(1, Ordering::Relaxed);
-                    // The receiver is gone only while the node shuts down.
-                    let _ = tx.send(Item::Msg(map(msg)));
-                }
-                Err(e) => stats.record_malformed(bytes.len(), &e),
-            }
-        })
-        .wait()
-        .map_err(|e| NodeError::zenoh(format!("declaring subscriber on `{key}`"), e))
+    let on_bytes = move |bytes: &[u8]| match seg_msgs::decode::<T>(bytes) {
+        Ok(msg) => {
+            stats.ok.fetch_add(1, Ordering::Relaxed);
+            // The receiver is gone only while the node shuts down.
+            let _ = tx.send(Item::Msg(map(msg)));
+        }
+        Err(e) => stats.record_malformed(bytes.len(), &e),
+    };
+    match transport {
+        Transport::Zenoh(session) => session
+            .declare_subscriber(key.to_owned())
+            .callback(move |sample: zenoh::sample::Sample| on_bytes(&sample.payload().to_bytes()))
+            .wait()
+            .map(SubHandle::Zenoh)
+            .map_err(|e| NodeError::zenoh(format!("declaring subscriber on `{key}`"), e)),
+        Transport::Memory(bus) => Ok(SubHandle::Memory(bus.subscribe(key, Arc::new(move |_, b: &[u8]| on_bytes(b))))),
+    }
 }
 
 /// Puts the shutdown event into `tx`'s queue when `shutdown` is triggered.
@@ -219,7 +249,7 @@ pub(crate) fn wake_on_shutdown<E: Send + 'static>(shutdown: &crate::Shutdown, tx
 /// A typed subscriber of `T` on one key expression (see the module docs).
 #[derive(Debug)]
 pub struct Subscriber<T: Message> {
-    _inner: zenoh::pubsub::Subscriber<()>,
+    _inner: SubHandle,
     rx: Receiver<Item<T>>,
     pending: VecDeque<T>,
     stats: Arc<TopicStats>,
@@ -229,13 +259,13 @@ pub struct Subscriber<T: Message> {
 
 impl<T: Message + Send + 'static> Subscriber<T> {
     pub(crate) fn declare(
-        session: &zenoh::Session,
+        transport: &Transport,
         key: &str,
         stats: Arc<TopicStats>,
         shutdown: crate::Shutdown,
     ) -> Result<Self, NodeError> {
         let (tx, rx) = mpsc::channel::<Item<T>>();
-        let inner = declare_into(session, key, Arc::clone(&stats), tx.clone(), |m| m)?;
+        let inner = declare_into(transport, key, Arc::clone(&stats), tx.clone(), |m| m)?;
         wake_on_shutdown(&shutdown, tx);
         Ok(Subscriber { _inner: inner, rx, pending: VecDeque::new(), stats, shutdown })
     }
@@ -387,7 +417,7 @@ pub enum RawEvent {
 /// shutdown is an event in its queue, as in [`Subscriber`]'s.
 #[derive(Debug)]
 pub struct RawSubscriber {
-    _inner: Vec<zenoh::pubsub::Subscriber<()>>,
+    _inner: Vec<SubHandle>,
     rx: Receiver<Item<RawSample>>,
     key: String,
     /// The shutdown event, taken by [`RawSubscriber::try_recv`] and not yet returned.
@@ -398,7 +428,7 @@ impl RawSubscriber {
     /// One zenoh subscriber per key expression, all into one queue (in arrival order),
     /// woken by `shutdown`.
     pub(crate) fn declare_many(
-        session: &zenoh::Session,
+        transport: &Transport,
         keys: &[String],
         shutdown: &crate::Shutdown,
     ) -> Result<Self, NodeError> {
@@ -406,18 +436,26 @@ impl RawSubscriber {
         let mut inner = Vec::with_capacity(keys.len());
         for key in keys {
             let tx = tx.clone();
-            inner.push(
-                session
-                    .declare_subscriber(key.clone())
-                    .callback(move |sample: zenoh::sample::Sample| {
-                        let _ = tx.send(Item::Msg(RawSample {
-                            key: sample.key_expr().as_str().to_owned(),
-                            payload: sample.payload().to_bytes().into_owned(),
-                        }));
-                    })
-                    .wait()
-                    .map_err(|e| NodeError::zenoh(format!("declaring subscriber on `{key}`"), e))?,
-            );
+            inner.push(match transport {
+                Transport::Zenoh(session) => SubHandle::Zenoh(
+                    session
+                        .declare_subscriber(key.clone())
+                        .callback(move |sample: zenoh::sample::Sample| {
+                            let _ = tx.send(Item::Msg(RawSample {
+                                key: sample.key_expr().as_str().to_owned(),
+                                payload: sample.payload().to_bytes().into_owned(),
+                            }));
+                        })
+                        .wait()
+                        .map_err(|e| NodeError::zenoh(format!("declaring subscriber on `{key}`"), e))?,
+                ),
+                Transport::Memory(bus) => SubHandle::Memory(bus.subscribe(
+                    key,
+                    Arc::new(move |k: &str, p: &[u8]| {
+                        let _ = tx.send(Item::Msg(RawSample { key: k.to_owned(), payload: p.to_vec() }));
+                    }),
+                )),
+            });
         }
         wake_on_shutdown(shutdown, tx);
         Ok(RawSubscriber { _inner: inner, rx, key: keys.join(", "), stop_pending: std::cell::Cell::new(false) })

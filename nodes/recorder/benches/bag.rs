@@ -68,7 +68,7 @@ fn record_through_zenoh(dir: &Path, msgs: &[SynthMessage], last_episode: u32) ->
     for m in msgs {
         let key = format!("{ns}/{}", m.suffix);
         pubs.entry(key.clone()).or_insert_with(|| {
-            sim.session().declare_publisher(key).congestion_control(CongestionControl::Block).wait().unwrap()
+            sim.session().unwrap().declare_publisher(key).congestion_control(CongestionControl::Block).wait().unwrap()
         });
     }
     let t = Instant::now();

@@ -260,7 +260,9 @@ fn play_cmd(a: &PlayArgs) -> Result<()> {
         repeat: a.repeat,
     };
     let node = Node::open("player", &a.common, Shutdown::on_signals())?;
-    let report = play(&bag, node.session(), &options, node.shutdown())?;
+    // Node::open always opens a zenoh session (the in-memory bus is for tests).
+    let session = node.session().context("seg-bag play publishes through zenoh")?;
+    let report = play(&bag, session, &options, node.shutdown())?;
     tracing::info!(
         "published {} messages on {} keys in {:.2} s ({} passes{})",
         report.messages,

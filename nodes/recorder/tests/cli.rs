@@ -212,7 +212,7 @@ fn play_republishes_a_recording_that_records_again_identically() {
         player.wait_for_roles(&["recorder".into()], Duration::from_secs(20)).unwrap();
         let bag = Bag::open(&original).unwrap();
         let options = PlayOptions { rate: 0.0, namespace: ns.to_owned(), ..PlayOptions::default() };
-        let report = play(&bag, player.session(), &options, player.shutdown()).unwrap();
+        let report = play(&bag, player.session().unwrap(), &options, player.shutdown()).unwrap();
         assert_eq!(report.messages, bag.message_count());
         assert_eq!(report.per_key[&format!("{ns}/ego/scan")], 67);
         wait_for_ack(&player, 2, Duration::from_secs(20)).unwrap();
@@ -239,7 +239,7 @@ fn play_republishes_a_recording_that_records_again_identically() {
                 .unwrap();
         let options =
             PlayOptions { rate: 50.0, topics: vec!["/clock".into()], namespace: ns.to_owned(), repeat: false };
-        let report = play(&bag, player.session(), &options, player.shutdown()).unwrap();
+        let report = play(&bag, player.session().unwrap(), &options, player.shutdown()).unwrap();
         assert_eq!(report.per_key, BTreeMap::from([(format!("{ns}/clock"), 67)]));
         assert!(report.wall_s >= 6.6 / 50.0 * 0.9, "{}", report.wall_s);
         player.close();

@@ -26,7 +26,7 @@ fn publish(node: &Node, ns: &str, msgs: &[SynthMessage]) {
     for m in msgs {
         let key = format!("{ns}/{}", m.suffix);
         let p = pubs.entry(key.clone()).or_insert_with(|| {
-            node.session().declare_publisher(key).congestion_control(CongestionControl::Block).wait().unwrap()
+            node.session().unwrap().declare_publisher(key).congestion_control(CongestionControl::Block).wait().unwrap()
         });
         p.put(m.payload.clone()).wait().unwrap();
     }
@@ -72,7 +72,7 @@ fn the_recorder_node_records_every_message_of_several_types_and_acknowledges_epi
         // Garbage on a typed topic and a topic outside the table: kept apart, counted.
         let garbage = sim.publisher::<seg_msgs::VehicleState>("ego/state").unwrap();
         garbage.put_bytes(b"\xde\xad\xbe\xef".to_vec()).unwrap();
-        let odd = sim.session().declare_publisher(format!("{ns}/debug/blob")).wait().unwrap();
+        let odd = sim.session().unwrap().declare_publisher(format!("{ns}/debug/blob")).wait().unwrap();
         odd.put(vec![0u8, 1, 0, 0, 7]).wait().unwrap();
         // The sim's end of run: wait for the recorder to acknowledge the last episode.
         wait_for_ack(&sim, 5, Duration::from_secs(20)).unwrap();

@@ -18,7 +18,6 @@ use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex, PoisonError};
 use std::time::{Duration, Instant};
-use zenoh::Wait;
 
 /// How the sim advances.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -205,23 +204,10 @@ fn run_inner(params: &SimParams, node: &mut Node) -> Result<RunSummary, NodeErro
     };
     // world/map: the current scenario as CDR.
     let current: Arc<Mutex<Option<Vec<u8>>>> = Arc::default();
-    let map_key = node.key(suffix::WORLD_MAP);
     let cb_current = Arc::clone(&current);
-    let _map = node
-        .session()
-        .declare_queryable(map_key.clone())
-        .callback(move |query: zenoh::query::Query| {
-            let bytes = cb_current.lock().unwrap_or_else(PoisonError::into_inner).clone();
-            let r = match bytes {
-                Some(b) => query.reply(query.key_expr().clone(), b).wait(),
-                None => query.reply_err("no episode running").wait(),
-            };
-            if let Err(e) = r {
-                tracing::warn!("answering a world/map query: {e}");
-            }
-        })
-        .wait()
-        .map_err(|e| NodeError::zenoh(format!("declaring queryable `{map_key}`"), e))?;
+    let _map = node.declare_queryable(suffix::WORLD_MAP, move || {
+        cb_current.lock().unwrap_or_else(PoisonError::into_inner).clone().ok_or_else(|| "no episode running".to_owned())
+    })?;
     node.announce()?;
 
     let roles = params.required_roles();

@@ -166,7 +166,7 @@ fn realtime_mode_runs_without_any_command() {
 /// `world/map` replies: the CDR scenario bytes, or the error text.
 fn query_map(node: &Node) -> Vec<Result<Vec<u8>, String>> {
     let key = node.key("world/map");
-    let replies = node.session().get(key).timeout(Duration::from_secs(5)).wait().unwrap();
+    let replies = node.session().unwrap().get(key).timeout(Duration::from_secs(5)).wait().unwrap();
     let mut out = Vec::new();
     while let Ok(reply) = replies.recv() {
         out.push(match reply.result() {

@@ -13,7 +13,10 @@
 //!    ego_expert.epsilon=E`: the dataset graph as shipped, the same four plus the MCAP
 //!    recorder (five processes, full mesh); also the launcher's whole wall time (process
 //!    start, readiness, MCAP finalisation included) and the MCAP's size;
-//! 3. `seg_eval::rollout::run_expert_episode` on one thread.
+//! 3. `seg_eval::rollout::run_expert_episode` on one thread;
+//! 4. the same nodes' own loops in one process on seg-node's in-memory bus
+//!    (`seg_e2e_tests::memory::collect`), without and with the recorder: the graph
+//!    without the transport's cost.
 //!
 //! The graphs' time is the sim's own (first START to last END, readiness excluded). The
 //! graphs also cast a 360-beam scan per tick, which the in-process loop does not.
@@ -106,6 +109,23 @@ fn main() -> anyhow::Result<()> {
     let in_s = t0.elapsed().as_secs_f64();
     anyhow::ensure!(ticks == graph_ticks, "tick counts differ: graph {graph_ticks}, in-process {ticks}");
 
+    // 4. The nodes' loops on the memory bus, without and with the recorder.
+    let sim = seg_sim::node::SimParams {
+        task_types: TaskType::ALL.to_vec(),
+        slots: slots.to_vec(),
+        episodes_per_cell: per_cell,
+        seed: 1,
+        ..seg_sim::node::SimParams::default()
+    };
+    let (bare, _) = seg_e2e_tests::memory::collect("bench/mem", &sim, epsilon, None)?;
+    let (recorded, _) = seg_e2e_tests::memory::collect("bench/mem", &sim, epsilon, Some(&dir.join("memory.mcap")))?;
+    anyhow::ensure!(
+        bare.ticks == graph_ticks && recorded.ticks == graph_ticks,
+        "tick counts differ: graph {graph_ticks}, memory bus {} / {}",
+        bare.ticks,
+        recorded.ticks
+    );
+
     let profile = if cfg!(debug_assertions) { "debug" } else { "release" };
     let cpus = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
     println!(
@@ -130,6 +150,17 @@ fn main() -> anyhow::Result<()> {
         "  in-process rollout, 1 thread                       : {in_s:8.3} s  {:8.0} ticks/s",
         ticks as f64 / in_s
     );
+    println!(
+        "  the 4 nodes on the memory bus, 1 process           : {:8.3} s  {:8.0} ticks/s",
+        bare.wall_s,
+        ticks as f64 / bare.wall_s
+    );
+    println!(
+        "  the 5 nodes on the memory bus (+ recorder)         : {:8.3} s  {:8.0} ticks/s",
+        recorded.wall_s,
+        ticks as f64 / recorded.wall_s
+    );
     println!("  graph (4 processes) / in-process time              : {:8.2}x", graph_s / in_s);
+    println!("  graph (4 processes) / memory bus (4 nodes) time    : {:8.2}x", graph_s / bare.wall_s);
     Ok(())
 }
