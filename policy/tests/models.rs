@@ -19,6 +19,17 @@ fn model(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../models").join(rel)
 }
 
+/// The first type i episode at S15, which both committed checkpoints park.
+fn one_s15_type_i() -> EvalOptions {
+    EvalOptions {
+        types: vec![TaskType::I],
+        split: Split::Id,
+        slots: Some(vec![15]),
+        episodes_per_cell: 1,
+        ..EvalOptions::default()
+    }
+}
+
 #[test]
 fn committed_checkpoints_load_and_park_a_certified_episode() {
     for rel in ["best", "paper/cql"] {
@@ -78,13 +89,7 @@ fn shadow_expert_rows_follow_every_tick_of_the_policy() {
 #[test]
 fn the_shield_brakes_where_it_says_and_not_without_it() {
     let dir = model("best");
-    let opts = EvalOptions {
-        types: vec![TaskType::I],
-        split: Split::Id,
-        slots: Some(vec![15]),
-        episodes_per_cell: 1,
-        ..EvalOptions::default()
-    };
+    let opts = one_s15_type_i();
     let plain = evaluate(&dir, &opts, &|_, _| {}).unwrap();
     assert!(plain.episodes.iter().all(|e| e.shield_braked == 0));
     // A usual margin: the episode that parks without it still parks.
@@ -110,13 +115,7 @@ fn the_shield_brakes_where_it_says_and_not_without_it() {
 #[test]
 fn critic_guided_choice_keeps_the_policy_below_its_margin_and_needs_critics() {
     let dir = model("paper/cql");
-    let opts = EvalOptions {
-        types: vec![TaskType::I],
-        split: Split::Id,
-        slots: Some(vec![15]),
-        episodes_per_cell: 1,
-        ..EvalOptions::default()
-    };
+    let opts = one_s15_type_i();
     let plain = evaluate(&dir, &opts, &|_, _| {}).unwrap();
     let never = EvalOptions { q_select: Some(seg_policy::QSelectConfig { radius: 1, margin: 1e9 }), ..opts.clone() };
     let held = evaluate(&dir, &never, &|_, _| {}).unwrap();

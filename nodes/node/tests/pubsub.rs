@@ -480,27 +480,27 @@ fn episode_follower_waiting_on_a_silent_sim_ends_at_the_shutdown() {
     });
 }
 
+/// A sender and an announced observer with a raw subscriber on `{ns}/**` and its own
+/// shutdown token, each knowing the other.
+fn raw_observer(ns: &str) -> (Node, Node, Shutdown, seg_node::RawSubscriber) {
+    let ep = free_tcp_endpoint().unwrap();
+    let a =
+        Node::open("sender", &CommonArgs::with_endpoints(ns, std::slice::from_ref(&ep), &[]), Shutdown::new()).unwrap();
+    let stop = Shutdown::new();
+    let mut b =
+        Node::open("observer", &CommonArgs::with_endpoints(ns, &["tcp/127.0.0.1:0".into()], &[ep]), stop.clone())
+            .unwrap();
+    let sub = b.raw_subscriber(&format!("{ns}/**")).unwrap();
+    b.announce().unwrap();
+    a.wait_for_roles(&["observer".into()], Duration::from_secs(10)).unwrap();
+    (a, b, stop, sub)
+}
+
 #[test]
 fn a_raw_subscriber_wakes_for_samples_deadlines_and_the_shutdown_alone() {
     use seg_node::RawEvent;
     with_timeout(Duration::from_secs(30), || {
-        let ep = free_tcp_endpoint().unwrap();
-        let a = Node::open(
-            "sender",
-            &CommonArgs::with_endpoints("test/raw", std::slice::from_ref(&ep), &[]),
-            Shutdown::new(),
-        )
-        .unwrap();
-        let stop = Shutdown::new();
-        let mut b = Node::open(
-            "observer",
-            &CommonArgs::with_endpoints("test/raw", &["tcp/127.0.0.1:0".into()], &[ep]),
-            stop.clone(),
-        )
-        .unwrap();
-        let sub = b.raw_subscriber("test/raw/**").unwrap();
-        b.announce().unwrap();
-        a.wait_for_roles(&["observer".into()], Duration::from_secs(10)).unwrap();
+        let (a, b, stop, sub) = raw_observer("test/raw");
         let publ = a.publisher::<ControlCommand>("ego/cmd").unwrap();
         // A deadline with nothing sent: the timer, not before it.
         let t = Instant::now();
@@ -534,23 +534,7 @@ fn a_raw_subscriber_wakes_for_samples_deadlines_and_the_shutdown_alone() {
 fn a_shutdown_taken_by_try_recv_is_still_the_next_event() {
     use seg_node::RawEvent;
     with_timeout(Duration::from_secs(30), || {
-        let ep = free_tcp_endpoint().unwrap();
-        let a = Node::open(
-            "sender",
-            &CommonArgs::with_endpoints("test/raw2", std::slice::from_ref(&ep), &[]),
-            Shutdown::new(),
-        )
-        .unwrap();
-        let stop = Shutdown::new();
-        let mut b = Node::open(
-            "observer",
-            &CommonArgs::with_endpoints("test/raw2", &["tcp/127.0.0.1:0".into()], &[ep]),
-            stop.clone(),
-        )
-        .unwrap();
-        let sub = b.raw_subscriber("test/raw2/**").unwrap();
-        b.announce().unwrap();
-        a.wait_for_roles(&["observer".into()], Duration::from_secs(10)).unwrap();
+        let (a, b, stop, sub) = raw_observer("test/raw2");
         let publ = a.publisher::<ControlCommand>("ego/cmd").unwrap();
         publ.put(&cmd(1, 0.5)).unwrap();
         assert!(matches!(sub.recv_until(None).unwrap(), RawEvent::Sample(_)));
