@@ -263,10 +263,7 @@ impl<W: Write + Seek> BagWriter<W> {
     }
 
     pub fn flush_if_due(&mut self, now: Instant) -> Result<(), BagError> {
-        match self.chunk_opened {
-            Some(t) if now.duration_since(t) >= self.options.max_chunk_age => self.flush(),
-            _ => Ok(()),
-        }
+        if self.flush_due_at().is_some_and(|t| now >= t) { self.flush() } else { Ok(()) }
     }
 
     fn note_written(&mut self, bytes: u64) -> Result<(), BagError> {

@@ -146,10 +146,8 @@ impl Policy {
     /// the CQL target uses it. An error unless the critics are loaded.
     pub fn q_values(&self, obs: &Obs, actions: &Tensor) -> Result<Tensor, NetError> {
         obs.check(self.k(), self.l())?;
-        let critic = self.critic.as_ref().ok_or_else(|| NetError::BadCheckpoint {
-            path: std::path::PathBuf::new(),
-            reason: "no critic loaded (Policy::load_critic)".to_owned(),
-        })?;
+        let critic =
+            self.critic.as_ref().ok_or_else(|| NetError::Input("no critic loaded (Policy::load_critic)".to_owned()))?;
         Ok(tch::no_grad(|| {
             let f = self.norm.apply(obs);
             let (encoder, _) = &self.members[0];

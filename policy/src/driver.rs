@@ -294,8 +294,7 @@ pub fn q_choose(
     action: Action,
     cfg: QSelectConfig,
 ) -> anyhow::Result<(u16, Action)> {
-    let a = action.to_array();
-    let at = [grid.nearest_atom(0, a[0]), grid.nearest_atom(1, a[1]), grid.nearest_atom(2, a[2])];
+    let Some(at) = grid.atoms(index) else { return Ok((index, action)) };
     let r = i32::from(cfg.radius);
     let mut cands: Vec<(u16, Action)> = Vec::new();
     for da in -r..=r {

@@ -57,14 +57,18 @@ impl ActionGrid {
         ((v + 1.0) * 0.5 * k).round() as u16
     }
 
-    /// The action of grid index `index`; `None` past the end.
-    pub fn action(&self, index: u16) -> Option<Action> {
+    /// The atoms `(i1, i2, i3)` of grid index `index` (the inverse of
+    /// [`Self::index_of`]); `None` past the end.
+    pub fn atoms(&self, index: u16) -> Option<[u16; 3]> {
         if usize::from(index) >= self.len() {
             return None;
         }
-        let i3 = index % self.n[2];
-        let i2 = (index / self.n[2]) % self.n[1];
-        let i1 = index / (self.n[2] * self.n[1]);
+        Some([index / (self.n[2] * self.n[1]), (index / self.n[2]) % self.n[1], index % self.n[2]])
+    }
+
+    /// The action of grid index `index`; `None` past the end.
+    pub fn action(&self, index: u16) -> Option<Action> {
+        let [i1, i2, i3] = self.atoms(index)?;
         Some(Action::new(self.atom(0, i1), self.atom(1, i2), self.atom(2, i3)))
     }
 
@@ -187,7 +191,9 @@ mod tests {
         for i in 0..242u16 {
             let a = g.action(i).expect("in range");
             assert_eq!(g.project(a).0, i);
+            assert_eq!(g.index_of(g.atoms(i).expect("in range")), i, "atoms invert index_of");
         }
+        assert_eq!((g.atoms(241), g.atoms(242)), (Some([10, 10, 1]), None));
     }
 
     proptest! {

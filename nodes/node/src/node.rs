@@ -196,7 +196,7 @@ impl Node {
                     .wait()
                     .map_err(|e| NodeError::zenoh(format!("declaring queryable `{key}`"), e))?,
             ),
-            Transport::Memory(bus) => QueryableInner::Memory(bus.declare_queryable(&key, Arc::new(answer))),
+            Transport::Memory(bus) => QueryableInner::Memory(bus.declare_queryable(&key, Arc::new(answer))?),
         }))
     }
 
@@ -223,7 +223,7 @@ impl Node {
                 }
                 Ok(out)
             }
-            Transport::Memory(bus) => Ok(bus.query(&key)),
+            Transport::Memory(bus) => bus.query(&key),
         }
     }
 
@@ -340,7 +340,7 @@ impl Node {
                     .wait()
                     .map_err(|e| NodeError::zenoh(format!("declaring liveliness token `{key}`"), e))?,
             ),
-            Transport::Memory(bus) => Token::Memory(bus.declare_token(&key)),
+            Transport::Memory(bus) => Token::Memory(bus.declare_token(&key)?),
         };
         tracing::info!(token = %key, "announced");
         self.token = Some(token);
@@ -488,7 +488,7 @@ impl Presence {
             ),
             Transport::Memory(bus) => {
                 let on_token: crate::memory::TokenFn = Arc::new(on_token);
-                SubHandle::Memory(bus.watch_tokens(&key, &on_token))
+                SubHandle::Memory(bus.watch_tokens(&key, &on_token)?)
             }
         };
         Ok(Presence { _sub: sub, state, namespace: namespace.to_owned() })

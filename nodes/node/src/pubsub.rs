@@ -132,7 +132,7 @@ pub(crate) enum SubHandle {
 #[derive(Debug)]
 enum PubInner {
     Zenoh(zenoh::pubsub::Publisher<'static>),
-    Memory(MemoryBus, String),
+    Memory(MemoryBus, crate::memory::Key),
 }
 
 /// A typed publisher of `T` on one key expression.
@@ -154,7 +154,7 @@ impl<T: Message> Publisher<T> {
                     .wait()
                     .map_err(|e| NodeError::zenoh(format!("declaring publisher on `{key}`"), e))?,
             ),
-            Transport::Memory(bus) => PubInner::Memory(bus.clone(), key.to_owned()),
+            Transport::Memory(bus) => PubInner::Memory(bus.clone(), crate::memory::key(key)?),
         };
         Ok(Publisher { inner, stats, _type: PhantomData })
     }
@@ -235,7 +235,7 @@ where
             .wait()
             .map(SubHandle::Zenoh)
             .map_err(|e| NodeError::zenoh(format!("declaring subscriber on `{key}`"), e)),
-        Transport::Memory(bus) => Ok(SubHandle::Memory(bus.subscribe(key, Arc::new(move |_, b: &[u8]| on_bytes(b))))),
+        Transport::Memory(bus) => Ok(SubHandle::Memory(bus.subscribe(key, Arc::new(move |_, b: &[u8]| on_bytes(b)))?)),
     }
 }
 
@@ -454,7 +454,7 @@ impl RawSubscriber {
                     Arc::new(move |k: &str, p: &[u8]| {
                         let _ = tx.send(Item::Msg(RawSample { key: k.to_owned(), payload: p.to_vec() }));
                     }),
-                )),
+                )?),
             });
         }
         wake_on_shutdown(shutdown, tx);

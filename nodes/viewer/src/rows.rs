@@ -137,7 +137,7 @@ impl RowBuffer {
 
     /// Whether an entity holds [`MAX_ROWS`] rows or the oldest is [`MAX_DELAY`] old.
     pub fn due(&self) -> bool {
-        self.rows >= MAX_ROWS || self.oldest.is_some_and(|t| t.elapsed() >= MAX_DELAY)
+        self.rows >= MAX_ROWS || self.due_at().is_some_and(|t| Instant::now() >= t)
     }
 
     /// When the buffered rows are due by age ([`MAX_DELAY`] after the oldest); `None`
