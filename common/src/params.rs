@@ -65,6 +65,24 @@ pub fn load_params<P: DeserializeOwned>(file: Option<&Path>, sets: &[String]) ->
     P::deserialize(toml::Value::Table(table)).map_err(|e| ParamsError::Parse { origin, message: e.to_string() })
 }
 
+/// Merges the TOML tree `src` into `dst`, table by table (`src`'s values win): how a
+/// config file, `--set`s and partial overrides go over defaults everywhere in the stack.
+pub fn merge(dst: &mut toml::Value, src: toml::Value) {
+    match (dst, src) {
+        (toml::Value::Table(d), toml::Value::Table(s)) => {
+            for (k, v) in s {
+                match d.get_mut(&k) {
+                    Some(slot) => merge(slot, v),
+                    None => {
+                        d.insert(k, v);
+                    }
+                }
+            }
+        }
+        (d, s) => *d = s,
+    }
+}
+
 /// Applies one `key=value` override to `table`.
 pub fn apply_set(table: &mut toml::Table, set: &str) -> Result<(), ParamsError> {
     let bad = |message: &str| ParamsError::BadSet { arg: format!("--set {set}"), message: message.to_owned() };

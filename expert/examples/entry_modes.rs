@@ -3,9 +3,10 @@
 //!
 //! `cargo run -p seg-expert --example entry_modes -- <slots, e.g. 15,16> <episodes per (type, slot)> [key=value ...]`
 //!
-//! Each `key=value` sets a `PlannerConfig` field (`gear_switch_cost_m=40`,
-//! `safety_margin_m=0.1`, ...). Prints, per (type, slot): the outcomes, and how many of the
-//! first plans have 0, 1, 2, ... gear changes, with their gear runs (m) for the first one.
+//! Each `key=value` sets a `PlannerConfig` field of the EV's expert (`gear_switch_cost_m=40`,
+//! `safety_margin_m=0.1`, ...; the OV keeps the defaults). Prints, per (type, slot): the
+//! outcomes, and how many of the first plans have 0, 1, 2, ... gear changes, with their
+//! gear runs (m) for the first one.
 
 use seg_expert::{ExpertConfig, ExpertPair};
 use seg_world::{Env, EnvConfig, Outcome, Scenario, TaskType};

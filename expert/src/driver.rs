@@ -311,6 +311,28 @@ impl ExpertConfig {
         }
     }
 
+    /// The OV's driver: the default expert without noise, and in type ii waiting from the
+    /// first tick (`yield_on_motion_mps` none).
+    pub fn ov() -> Self {
+        Self { epsilon: 0.0, hold_noise: None, yield_on_motion_mps: None, ..Self::default() }
+    }
+
+    /// These settings with the fields of `overrides` replaced, table by table (e.g.
+    /// `[tracker.profile] decel_mps2 = 0.8`: the keys of this struct, nested as in TOML),
+    /// then checked. An unknown key or a bad value is an error that names it.
+    pub fn with_overrides(&self, overrides: &toml::Table) -> Result<Self, ExpertError> {
+        if overrides.is_empty() {
+            return Ok(self.clone());
+        }
+        let mut tree =
+            toml::Value::try_from(self).map_err(|e| ExpertError::Config(format!("serialising the settings: {e}")))?;
+        seg_common::params::merge(&mut tree, toml::Value::Table(overrides.clone()));
+        let cfg: Self = tree.try_into().map_err(|e| ExpertError::Config(format!("overrides {overrides}: {e}")))?;
+        cfg.validate()?;
+        cfg.planner.validate()?;
+        Ok(cfg)
+    }
+
     /// Checks the driver's own settings and the tracker's (the planner checks its own).
     pub fn validate(&self) -> Result<(), ExpertError> {
         self.tracker.validate()?;

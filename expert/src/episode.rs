@@ -25,9 +25,9 @@ pub struct ExpertPair {
 
 impl ExpertPair {
     /// Drivers for the episode `env` was just reset to. `cfg` drives the EV (its
-    /// `epsilon` is the dataset's noise, seeded with `seed`); the OV gets `cfg` with
-    /// epsilon 0, no hold noise and, in type ii, waits from the first tick
-    /// (`yield_on_motion_mps` none).
+    /// `epsilon` is the dataset's noise, seeded with `seed`); the OV gets
+    /// [`ExpertConfig::ov`] whatever `cfg` says: the OV is part of the scene, and the
+    /// graph's `ov_expert` node runs the default expert too.
     pub fn new(env: &Env, cfg: &ExpertConfig, seed: u64) -> Result<Self, ExpertError> {
         let params = &env.config().vehicle;
         let world = Arc::new(env.world().clone());
@@ -45,7 +45,7 @@ impl ExpertPair {
         }
         let ov = match env.ov_target() {
             Some(t) => {
-                let ov_cfg = ExpertConfig { epsilon: 0.0, hold_noise: None, yield_on_motion_mps: None, ..cfg.clone() };
+                let ov_cfg = ExpertConfig::ov();
                 let goal = params.rear_axle_from_center(&t);
                 Some(ExpertDriver::new(ov_cfg, params, world, goal, ov_prio, seed ^ 0x9e37_79b9_7f4a_7c15)?)
             }

@@ -47,6 +47,11 @@ pub struct CollectSettings {
     /// out-of-distribution split.
     #[serde(default = "paper_slots")]
     pub slots: Vec<u8>,
+    /// Further `--set` arguments for the main collection's graph, after the study's own
+    /// (e.g. `"ego_expert.config={ tracker = { profile = { decel_mps2 = 0.8 } } }"`:
+    /// another expert for the data; none in the presets).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sets: Vec<String>,
     /// Further collections through the same graph, each its own recording, all of them
     /// built into the one data set (`[[collect.extra]]`; none in the presets).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -333,7 +338,13 @@ impl ReproduceConfig {
     /// slot) cell.
     pub fn paper() -> Self {
         Self {
-            collect: CollectSettings { episodes_per_cell: 50, seed: 1, slots: paper_slots(), extra: Vec::new() },
+            collect: CollectSettings {
+                episodes_per_cell: 50,
+                seed: 1,
+                slots: paper_slots(),
+                sets: Vec::new(),
+                extra: Vec::new(),
+            },
             dataset: DatasetSettings { sets: strings(DATASET_ADAPTATIONS) },
             train: TrainSettings {
                 algos: vec![Algo::Cql, Algo::Sac, Algo::SacN, Algo::Bc, Algo::Td3Bc],
@@ -369,7 +380,13 @@ impl ReproduceConfig {
     /// libtorch on both cores.
     pub fn quick() -> Self {
         let mut c = Self::paper();
-        c.collect = CollectSettings { episodes_per_cell: 10, seed: 7, slots: wide_slots(), extra: Vec::new() };
+        c.collect = CollectSettings {
+            episodes_per_cell: 10,
+            seed: 7,
+            slots: wide_slots(),
+            sets: Vec::new(),
+            extra: Vec::new(),
+        };
         c.train.epochs_bc = 16;
         c.train.epochs_rl = 10;
         c.train.baseline_steps = 2000;
@@ -477,7 +494,7 @@ fn binary(name: &str) -> anyhow::Result<PathBuf> {
 fn collections(c: &CollectSettings) -> Vec<(String, ExtraCollect)> {
     let main = ExtraCollect {
         policy: None,
-        sets: Vec::new(),
+        sets: c.sets.clone(),
         types: TaskType::ALL.to_vec(),
         slots: c.slots.clone(),
         episodes_per_cell: c.episodes_per_cell,
@@ -517,6 +534,11 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         anyhow::bail!("train.method_sets: `{m}` is not one of the study's methods ({})", names.join(", "));
     }
     seg_policy::eval::refuse_held_out_slots(&cfg.collect.slots, "collect.slots: slot")?;
+    for set in &cfg.collect.sets {
+        // The form only (`key.path=value`); the graph's launcher checks the node names.
+        seg_common::params::apply_set(&mut toml::Table::new(), set)
+            .with_context(|| format!("collect.sets: `{set}`"))?;
+    }
     for (k, e) in cfg.collect.extra.iter().enumerate() {
         let what = format!("collect.extra[{k}]");
         anyhow::ensure!(!e.types.is_empty() && !e.slots.is_empty(), "{what}: types and slots must not be empty");
@@ -1451,6 +1473,25 @@ mod tests {
     }
 
     #[test]
+    fn the_main_collections_sets_reach_its_graph_alone_and_bad_ones_are_refused() {
+        let quick = ReproduceConfig::quick();
+        assert!(!toml::to_string(&quick).unwrap().contains("sets = []"), "the presets write no key for them");
+        let text = "[collect]\nsets = [\"ego_expert.config={ tracker = { profile = { decel_mps2 = 0.8 } } }\"]\n\
+                    [[collect.extra]]\ntypes = [\"iii\"]\nslots = [16]\nepisodes_per_cell = 2\nseed = 8\n";
+        let c = ReproduceConfig::with_overrides(&quick, "x.toml", text).unwrap();
+        let all = collections(&c.collect);
+        assert_eq!(all[0].1.sets, ["ego_expert.config={ tracker = { profile = { decel_mps2 = 0.8 } } }"]);
+        assert!(all[1].1.sets.is_empty(), "an extra collection has its own sets");
+        assert_eq!(all[0].1.seed, 7, "the rest of the preset's collection stays");
+        let dir = std::env::temp_dir().join(format!("seg-study-sets-{}", std::process::id()));
+        let bad =
+            ReproduceConfig::with_overrides(&quick, "x.toml", "[collect]\nsets = [\"ego_expert.epsilon\"]\n").unwrap();
+        let e = run_with(&bad, &dir).unwrap_err();
+        assert!(format!("{e:#}").contains("collect.sets"), "{e:#}");
+        assert!(!dir.exists(), "refused before anything was written");
+    }
+
+    #[test]
     fn every_committed_config_reads_over_the_quick_preset() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
         let mut n = 0;
@@ -1616,7 +1657,13 @@ mod tests {
         seg_train::data::write(&out.join("dataset.safetensors"), &meta, &arrays).unwrap();
         let small = ["net.d_model=16", "net.scan_hidden=16", "net.heads=2", "net.actor_hidden=[32, 32]"];
         let cfg = ReproduceConfig {
-            collect: CollectSettings { episodes_per_cell: 1, seed: 1, slots: paper_slots(), extra: Vec::new() },
+            collect: CollectSettings {
+                episodes_per_cell: 1,
+                seed: 1,
+                slots: paper_slots(),
+                sets: Vec::new(),
+                extra: Vec::new(),
+            },
             dataset: DatasetSettings::default(),
             train: TrainSettings {
                 algos: vec![Algo::Cql, Algo::Bc],
@@ -1683,7 +1730,13 @@ mod tests {
         let (meta, arrays) = seg_train::synthetic::generate(&seg_train::synthetic::SynthConfig::default());
         seg_train::data::write(&out.join("dataset.safetensors"), &meta, &arrays).unwrap();
         let cfg = ReproduceConfig {
-            collect: CollectSettings { episodes_per_cell: 1, seed: 1, slots: paper_slots(), extra: Vec::new() },
+            collect: CollectSettings {
+                episodes_per_cell: 1,
+                seed: 1,
+                slots: paper_slots(),
+                sets: Vec::new(),
+                extra: Vec::new(),
+            },
             dataset: DatasetSettings::default(),
             train: TrainSettings {
                 algos: vec![Algo::Cql, Algo::Bc],

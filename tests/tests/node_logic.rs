@@ -83,7 +83,7 @@ fn expert_logic_on_recorded_inputs_gives_the_recorded_commands() {
                 ExpertEpisode::start(
                     agent,
                     &starts[&s.episode],
-                    &expert_config(&ExpertNodeParams { epsilon: eps, ..ExpertNodeParams::default() }),
+                    &expert_config(&ExpertNodeParams { epsilon: eps, ..ExpertNodeParams::default() }).unwrap(),
                 )
                 .unwrap()
             });

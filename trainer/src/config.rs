@@ -478,22 +478,7 @@ impl TrainConfig {
     }
 }
 
-/// Merges the TOML tree `src` into `dst`, table by table (`src`'s values win).
-pub fn merge(dst: &mut toml::Value, src: toml::Value) {
-    match (dst, src) {
-        (toml::Value::Table(d), toml::Value::Table(s)) => {
-            for (k, v) in s {
-                match d.get_mut(&k) {
-                    Some(slot) => merge(slot, v),
-                    None => {
-                        d.insert(k, v);
-                    }
-                }
-            }
-        }
-        (d, s) => *d = s,
-    }
-}
+pub use seg_common::params::merge;
 
 #[cfg(test)]
 mod tests {

@@ -446,3 +446,23 @@ fn a_labeller_replans_from_the_moving_car_another_driver_drives() {
     assert_eq!(replans, 0);
     assert!(labels.iter().all(|o| o.status == DriverStatus::Tracking && o.tracking.is_some()));
 }
+
+#[test]
+fn overrides_replace_nested_fields_and_bad_ones_are_named() {
+    let table = |text: &str| -> toml::Table { toml::from_str(text).expect("toml") };
+    let base = ExpertConfig { epsilon: 0.2, ..ExpertConfig::default() };
+    let cfg = base
+        .with_overrides(&table("[tracker.profile]\ndecel_mps2 = 0.8\n[planner]\nsafety_margin_m = 0.2"))
+        .expect("overrides");
+    assert_eq!(cfg.tracker.profile.decel_mps2, 0.8);
+    assert_eq!(cfg.planner.safety_margin_m, 0.2);
+    assert_eq!(cfg.epsilon, 0.2, "fields not named keep their values");
+    assert_eq!(cfg.tracker.profile.cruise_forward_mps, base.tracker.profile.cruise_forward_mps);
+    assert_eq!(base.with_overrides(&toml::Table::new()).expect("none"), base);
+    let unknown = base.with_overrides(&table("[tracker.profile]\ndecel = 0.8")).expect_err("unknown key");
+    assert!(unknown.to_string().contains("decel"), "{unknown}");
+    let bad = base.with_overrides(&table("[tracker.profile]\ndecel_mps2 = -1.0")).expect_err("bad value");
+    assert!(bad.to_string().contains("decel_mps2"), "{bad}");
+    let planner = base.with_overrides(&table("[planner]\nsafety_margin_m = -0.1")).expect_err("bad planner value");
+    assert!(planner.to_string().contains("safety_margin_m"), "{planner}");
+}

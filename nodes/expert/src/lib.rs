@@ -46,6 +46,13 @@ pub struct ExpertNodeParams {
     pub hold_rate: f64,
     /// Ticks of such a burst, its first included (needed when `hold_rate` > 0).
     pub hold_ticks: u32,
+    /// Overrides of the EV expert's settings ([`ExpertConfig`]'s keys, nested as in TOML:
+    /// `--set 'ego_expert.config={ tracker = { profile = { decel_mps2 = 0.8 } } }'` to
+    /// seg-launch, whose graph file declares `config = {}`), applied to the driving
+    /// expert or the labeller; unknown keys and bad values are refused at start. Empty:
+    /// the defaults. The OV's expert is part of the scene and refuses them.
+    #[serde(skip_serializing_if = "toml::Table::is_empty")]
+    pub config: toml::Table,
 }
 
 impl Default for ExpertNodeParams {
@@ -57,6 +64,7 @@ impl Default for ExpertNodeParams {
             drives: true,
             hold_rate: 0.0,
             hold_ticks: 0,
+            config: toml::Table::new(),
         }
     }
 }
@@ -76,13 +84,14 @@ pub fn driver_for(agent: Agent, env: &Env, cfg: &ExpertConfig) -> Result<Option<
 }
 
 /// The EV expert's configuration of `params`: behaviour noise `epsilon`, or with `drives
-/// = false` the labeller ([`ExpertConfig::labeller`]).
-pub fn expert_config(params: &ExpertNodeParams) -> ExpertConfig {
-    if params.drives {
+/// = false` the labeller ([`ExpertConfig::labeller`]); then the `config` overrides.
+pub fn expert_config(params: &ExpertNodeParams) -> Result<ExpertConfig, NodeError> {
+    let base = if params.drives {
         ExpertConfig { epsilon: params.epsilon, hold_noise: params.hold_noise(), ..ExpertConfig::default() }
     } else {
         ExpertConfig::labeller()
-    }
+    };
+    base.with_overrides(&params.config).map_err(|e| NodeError::Invalid(format!("config: {e}")))
 }
 
 /// One episode of the node's logic, without its transport: the world and the driver
@@ -196,7 +205,13 @@ pub fn validate(agent: Agent, params: &ExpertNodeParams) -> Result<(), NodeError
         }
         h.validate().map_err(|e| NodeError::Invalid(format!("hold_rate / hold_ticks: {e}")))?;
     }
-    Ok(())
+    if agent == Agent::Ov && !params.config.is_empty() {
+        return Err(NodeError::Invalid(format!(
+            "config overrides ({}) are the EV expert's only: the OV is part of the scene",
+            params.config
+        )));
+    }
+    expert_config(params).map(|_| ())
 }
 
 fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result<ExpertNodeStats, NodeError> {
@@ -205,7 +220,7 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
         Agent::Ego => (suffix::EGO_STATE, suffix::OV_STATE, suffix::EGO_CMD, suffix::EGO_EXPERT),
         Agent::Ov => (suffix::OV_STATE, suffix::EGO_STATE, suffix::OV_CMD, suffix::OV_EXPERT),
     };
-    let cfg = expert_config(params);
+    let cfg = expert_config(params)?;
     let mut follow = EpisodeFollower::<ExpertEpisode>::new(node, own_state)?;
     let mut io = Io {
         status: node.subscriber(suffix::STATUS)?,
@@ -334,8 +349,8 @@ mod tests {
     fn hold_noise_params_reach_the_ev_expert_and_are_refused_elsewhere() {
         let p = ExpertNodeParams { epsilon: 0.2, hold_rate: 0.03, hold_ticks: 8, ..ExpertNodeParams::default() };
         assert!(validate(Agent::Ego, &p).is_ok());
-        assert_eq!(expert_config(&p).hold_noise, Some(HoldNoise { rate: 0.03, ticks: 8 }));
-        assert_eq!(expert_config(&ExpertNodeParams::default()).hold_noise, None);
+        assert_eq!(expert_config(&p).unwrap().hold_noise, Some(HoldNoise { rate: 0.03, ticks: 8 }));
+        assert_eq!(expert_config(&ExpertNodeParams::default()).unwrap().hold_noise, None);
         let refused = |agent, p: ExpertNodeParams| validate(agent, &p).expect_err("refused").to_string();
         assert!(refused(Agent::Ov, ExpertNodeParams { epsilon: 0.0, ..p.clone() }).contains("hold noise"));
         assert!(
@@ -343,5 +358,21 @@ mod tests {
         );
         assert!(refused(Agent::Ego, ExpertNodeParams { hold_ticks: 0, ..p.clone() }).contains("hold_ticks"));
         assert!(refused(Agent::Ego, ExpertNodeParams { hold_rate: 2.0, ..p }).contains("hold_rate"));
+    }
+
+    #[test]
+    fn config_overrides_reach_the_ev_expert_and_bad_ones_are_refused_by_name() {
+        let params = |text: &str| -> ExpertNodeParams { toml::from_str(text).expect("params") };
+        let p = params("epsilon = 0.2\n[config.tracker.profile]\ndecel_mps2 = 0.8");
+        assert!(validate(Agent::Ego, &p).is_ok());
+        let cfg = expert_config(&p).unwrap();
+        assert_eq!((cfg.epsilon, cfg.tracker.profile.decel_mps2), (0.2, 0.8));
+        let labeller = expert_config(&ExpertNodeParams { drives: false, epsilon: 0.0, ..p.clone() }).unwrap();
+        assert_eq!(labeller.tracker.profile.decel_mps2, 0.8);
+        assert_eq!(labeller.max_replans, ExpertConfig::labeller().max_replans, "the labeller's own settings stay");
+        let refused = |agent, p: &ExpertNodeParams| validate(agent, p).expect_err("refused").to_string();
+        assert!(refused(Agent::Ov, &params("[config.tracker.profile]\ndecel_mps2 = 0.8")).contains("OV"));
+        assert!(refused(Agent::Ego, &params("[config.tracker.profile]\ndecl_mps2 = 0.8")).contains("decl_mps2"));
+        assert!(refused(Agent::Ego, &params("[config.planner]\nsafety_margin_m = -1.0")).contains("safety_margin_m"));
     }
 }

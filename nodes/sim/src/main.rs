@@ -60,6 +60,11 @@ struct RolloutArgs {
     /// Worker threads (episodes are independent; results do not depend on this).
     #[arg(long, default_value_t = std::thread::available_parallelism().map_or(1, std::num::NonZero::get))]
     jobs: usize,
+    /// An override of the EV expert's settings, `KEY=VALUE` with the nested keys of
+    /// `seg_expert::ExpertConfig` (e.g. `tracker.profile.decel_mps2=0.8`; as the expert
+    /// node's `config.` params). Repeatable. The OV's expert keeps the defaults.
+    #[arg(long = "expert-set", value_name = "KEY=VALUE")]
+    expert_sets: Vec<String>,
 }
 
 /// Parses `15`, `15,16` items and `a-b` ranges.
@@ -138,6 +143,11 @@ fn rollout(a: &RolloutArgs) -> anyhow::Result<()> {
     anyhow::ensure!((0.0..=1.0).contains(&a.epsilon), "--epsilon must be in [0, 1], got {}", a.epsilon);
     let mut cfg = RolloutConfig::default();
     cfg.expert.epsilon = a.epsilon;
+    let mut overrides = toml::Table::new();
+    for set in &a.expert_sets {
+        seg_common::params::apply_set(&mut overrides, set).with_context(|| format!("--expert-set {set}"))?;
+    }
+    cfg.expert = cfg.expert.with_overrides(&overrides).context("--expert-set")?;
     let specs = episode_specs(&a.types, &slots, a.episodes_per_cell, a.seed);
     let total = specs.len();
     let started = std::time::Instant::now();
