@@ -54,7 +54,7 @@ fn lidar_logic_on_recorded_inputs_gives_the_recorded_scans() {
     let states = all::<VehicleState>(&bag, "/ego/state");
     assert_eq!(states.len(), 1626);
     for s in &states {
-        let env = envs.entry(s.episode).or_insert_with(|| seg_node::follow::env_of(&starts[&s.episode]).unwrap());
+        let env = envs.entry(s.episode).or_insert_with(|| seg_node::reactive::env_of(&starts[&s.episode]).unwrap());
         let other = env.ov().is_some().then(|| &ov[&s.stamp().as_nanos()]);
         let ours = logic.scan(env, s, other);
         let recorded = &scans[&s.stamp().as_nanos()];

@@ -18,11 +18,11 @@ use seg_expert::episode::ExpertPair;
 use seg_msgs::topics::suffix;
 use seg_msgs::{ControlCommand, EpisodeEvent, ExpertAction, Header, StepStatus, Time, VehicleState};
 use seg_node::convert::{expert_action_to_msg, expert_command_to_msg, vehicle_state_from_msg};
-use seg_node::follow::{self, EpisodeFollower, Next};
-use seg_node::{Node, NodeError, Publisher, Stamped, Subscriber};
+use seg_node::reactive::env_of;
+use seg_node::{Answer, InputId, Node, NodeError, Publisher, Reactive, Reactor, Stamped, Tick, Want};
 use seg_world::{Agent, Env, EnvConfig};
 use serde::{Deserialize, Serialize};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The expert node's params.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -110,7 +110,7 @@ impl ExpertEpisode {
     /// The episode of the START event `ev`, for the expert of `agent` configured by `cfg`
     /// ([`expert_config`]; its noise seed from the episode's scenario, as in the rollout).
     pub fn start(agent: Agent, ev: &EpisodeEvent, cfg: &ExpertConfig) -> Result<Self, NodeError> {
-        let env = follow::env_of(ev)?;
+        let env = env_of(ev)?;
         let driver = driver_for(agent, &env, cfg)?;
         Ok(Self { agent, number: ev.episode, env, driver, plans_seen: 0 })
     }
@@ -167,11 +167,75 @@ pub struct ExpertNodeStats {
     pub skipped: u64,
 }
 
-struct Io {
-    status: Subscriber<StepStatus>,
-    other: Subscriber<VehicleState>,
+/// One of the node's other inputs: the status of the previous tick (the other car's
+/// parked flag) or the other car's state of this tick.
+enum ExpertInput {
+    Status(StepStatus),
+    Other(VehicleState),
+}
+
+/// The node's tick handler: each state of its car answered with `{agent}/expert` (and
+/// `{agent}/cmd` when it drives).
+struct ExpertHandler {
+    agent: Agent,
+    cfg: ExpertConfig,
+    drives: bool,
+    dt_nanos: i64,
+    status: InputId,
+    other: InputId,
     cmd: Publisher<ControlCommand>,
     expert: Publisher<ExpertAction>,
+    commands: u64,
+    labels: u64,
+}
+
+impl Reactive for ExpertHandler {
+    type Episode = ExpertEpisode;
+    type Input = ExpertInput;
+
+    fn on_start(&mut self, ev: &EpisodeEvent) -> Result<ExpertEpisode, NodeError> {
+        ExpertEpisode::start(self.agent, ev, &self.cfg)
+    }
+
+    /// The previous tick's status (from tick 1 on) and, in an episode with another car,
+    /// its state of this tick.
+    fn wants(&self, ep: &ExpertEpisode, state: &VehicleState) -> Vec<Want> {
+        let stamp = state.stamp();
+        let mut wants = Vec::with_capacity(2);
+        if state.tick > 0 {
+            wants.push(Want { input: self.status, stamp: Time::from_nanos(stamp.as_nanos() - self.dt_nanos) });
+        }
+        if ep.has_other() {
+            wants.push(Want { input: self.other, stamp });
+        }
+        wants
+    }
+
+    fn on_tick(&mut self, ep: &mut ExpertEpisode, tick: Tick<ExpertInput>) -> Result<Answer, NodeError> {
+        let state = tick.state;
+        let (mut other, mut other_parked) = (None, false);
+        for input in tick.inputs {
+            match input {
+                ExpertInput::Status(s) => {
+                    other_parked = if state.agent == VehicleState::AGENT_EGO { s.ov_parked } else { s.ev_parked };
+                }
+                ExpertInput::Other(o) => other = Some(o),
+            }
+        }
+        let input = ep.input(&state, other.as_ref(), other_parked);
+        let Some((expert, cmd)) = ep.answer(&state, &input) else {
+            tracing::warn!("episode {} has no {:?} to drive: state skipped", ep.number, self.agent);
+            return Ok(Answer::Skipped);
+        };
+        self.expert.put(&expert)?;
+        if self.drives {
+            self.cmd.put(&cmd)?;
+            self.commands += 1;
+        } else {
+            self.labels += 1;
+        }
+        Ok(Answer::Answered)
+    }
 }
 
 /// Runs the expert node of `agent` until shutdown; closes `node` at the end.
@@ -220,52 +284,23 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
         Agent::Ego => (suffix::EGO_STATE, suffix::OV_STATE, suffix::EGO_CMD, suffix::EGO_EXPERT),
         Agent::Ov => (suffix::OV_STATE, suffix::EGO_STATE, suffix::OV_CMD, suffix::OV_EXPERT),
     };
-    let cfg = expert_config(params)?;
-    let mut follow = EpisodeFollower::<ExpertEpisode>::new(node, own_state)?;
-    let mut io = Io {
-        status: node.subscriber(suffix::STATUS)?,
-        other: node.subscriber(other_state)?,
+    let timeout = Duration::from_secs_f64(params.input_timeout_s.max(0.0));
+    let mut reactor = Reactor::new(node, own_state, timeout)?;
+    let mut handler = ExpertHandler {
+        agent,
+        cfg: expert_config(params)?,
+        drives: params.drives,
+        dt_nanos: (EnvConfig::default().dt_s * 1e9).round() as i64,
+        status: reactor.input(node, suffix::STATUS, ExpertInput::Status)?,
+        other: reactor.input(node, other_state, ExpertInput::Other)?,
         cmd: node.publisher(cmd_topic)?,
         expert: node.publisher(expert_topic)?,
+        commands: 0,
+        labels: 0,
     };
     node.announce()?;
-    let dt_nanos = (EnvConfig::default().dt_s * 1e9).round() as i64;
-    let timeout = Duration::from_secs_f64(params.input_timeout_s.max(0.0));
-    let mut stats = ExpertNodeStats::default();
-    loop {
-        // At each START, what the other subscriptions queued before it goes: through the
-        // episodes without an OV the OV's expert reads none of it, and its queues would
-        // grow by every tick (the soak run's ov_expert: 19 -> 100 MiB in 1,000 type i
-        // episodes before this).
-        let start = |ev: &EpisodeEvent| {
-            io.status.discard_before(ev.header.stamp);
-            io.other.discard_before(ev.header.stamp);
-            ExpertEpisode::start(agent, ev, &cfg)
-        };
-        let Next::State(state, ep) = follow.next(node, start)? else { break };
-        let input = match driver_input(&mut io, ep, &state, dt_nanos, timeout) {
-            // SIGINT while waiting on a peer: stop as between ticks.
-            Err(NodeError::Shutdown) => break,
-            r => r?,
-        };
-        let Some(input) = input else {
-            stats.skipped += 1;
-            continue;
-        };
-        let Some((expert, cmd)) = ep.answer(&state, &input) else {
-            tracing::warn!("episode {} has no {agent:?} to drive: state skipped", ep.number);
-            stats.skipped += 1;
-            continue;
-        };
-        io.expert.put(&expert)?;
-        if params.drives {
-            io.cmd.put(&cmd)?;
-            stats.commands += 1;
-        } else {
-            stats.labels += 1;
-        }
-    }
-    stats.skipped += follow.skipped();
+    let r = reactor.run(&mut handler)?;
+    let stats = ExpertNodeStats { commands: handler.commands, labels: handler.labels, skipped: r.skipped() };
     tracing::info!(
         "{agent:?} expert: {} commands and {} labels alone published, {} states skipped",
         stats.commands,
@@ -273,40 +308,6 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
         stats.skipped
     );
     Ok(stats)
-}
-
-/// The driver input of `state`'s tick, as the in-process rollout builds it from the Env.
-/// `None` (with a warning) when the other car's state or the previous status does not
-/// come in time.
-fn driver_input(
-    io: &mut Io,
-    ep: &ExpertEpisode,
-    state: &VehicleState,
-    dt_nanos: i64,
-    timeout: Duration,
-) -> Result<Option<DriverInput>, NodeError> {
-    let deadline = Instant::now() + timeout;
-    let stamp = state.stamp();
-    let other_parked = if state.tick == 0 {
-        false
-    } else {
-        let prev = Time::from_nanos(stamp.as_nanos() - dt_nanos);
-        let Some(s) = io.status.recv_stamped(prev, deadline)? else {
-            tracing::warn!("episode {} tick {}: no status of the previous tick: skipped", ep.number, state.tick);
-            return Ok(None);
-        };
-        if state.agent == VehicleState::AGENT_EGO { s.ov_parked } else { s.ev_parked }
-    };
-    let other = if ep.has_other() {
-        let Some(o) = io.other.recv_stamped(stamp, deadline)? else {
-            tracing::warn!("episode {} tick {}: no state of the other car: skipped", ep.number, state.tick);
-            return Ok(None);
-        };
-        Some(o)
-    } else {
-        None
-    };
-    Ok(Some(ep.input(state, other.as_ref(), other_parked)))
 }
 
 /// Which car an expert node drives.

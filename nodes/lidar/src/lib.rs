@@ -9,13 +9,13 @@
 
 use seg_lidar::{Lidar, LidarConfig};
 use seg_msgs::topics::suffix;
-use seg_msgs::{Header, LaserScan, VehicleState};
+use seg_msgs::{EpisodeEvent, Header, LaserScan, VehicleState};
 use seg_node::convert::pose_from_msg;
-use seg_node::follow::{self, EpisodeFollower, Next};
-use seg_node::{Node, NodeError, Stamped};
+use seg_node::reactive::env_of;
+use seg_node::{Answer, InputId, Node, NodeError, Publisher, Reactive, Reactor, Stamped, Tick, Want};
 use seg_world::Env;
 use serde::{Deserialize, Serialize};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The lidar node's params.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -89,37 +89,40 @@ pub fn run(params: &LidarNodeParams, mut node: Node) -> Result<LidarNodeStats, N
 fn run_inner(params: &LidarNodeParams, node: &mut Node) -> Result<LidarNodeStats, NodeError> {
     let logic = LidarLogic::new(params)?;
     let timeout = Duration::from_secs_f64(params.input_timeout_s.max(0.0));
-    let mut follow = EpisodeFollower::<Env>::new(node, suffix::EGO_STATE)?;
-    let mut ov = node.subscriber::<VehicleState>(suffix::OV_STATE)?;
+    let mut reactor = Reactor::new(node, suffix::EGO_STATE, timeout)?;
+    let ov = reactor.input::<VehicleState>(node, suffix::OV_STATE, |s| s)?;
     let scans = node.publisher::<LaserScan>(suffix::EGO_SCAN)?;
     node.announce()?;
-    let mut stats = LidarNodeStats::default();
-    while let Next::State(state, env) = follow.next(node, follow::env_of)? {
-        let ov_state = if env.ov().is_some() {
-            let got = match ov.recv_stamped(state.stamp(), Instant::now() + timeout) {
-                // SIGINT while waiting on the sim: stop as between ticks.
-                Err(NodeError::Shutdown) => break,
-                r => r?,
-            };
-            let Some(o) = got else {
-                tracing::warn!(
-                    "episode {} tick {}: no ov/state for it within {timeout:?}: skipped",
-                    state.episode,
-                    state.tick
-                );
-                stats.skipped += 1;
-                continue;
-            };
-            Some(o)
-        } else {
-            None
-        };
-        scans.put(&logic.scan(env, &state, ov_state.as_ref()))?;
-        stats.scans += 1;
-    }
-    stats.skipped += follow.skipped();
+    let r = reactor.run(&mut LidarHandler { logic, ov, scans })?;
+    let stats = LidarNodeStats { scans: r.answered, skipped: r.skipped() };
     tracing::info!("lidar: {} scans published, {} states skipped", stats.scans, stats.skipped);
     Ok(stats)
+}
+
+/// The node's tick handler: each `ego/state` (with the OV's state of its tick in an
+/// episode with an OV) answered with its scan.
+struct LidarHandler {
+    logic: LidarLogic,
+    ov: InputId,
+    scans: Publisher<LaserScan>,
+}
+
+impl Reactive for LidarHandler {
+    type Episode = Env;
+    type Input = VehicleState;
+
+    fn on_start(&mut self, ev: &EpisodeEvent) -> Result<Env, NodeError> {
+        env_of(ev)
+    }
+
+    fn wants(&self, env: &Env, state: &VehicleState) -> Vec<Want> {
+        if env.ov().is_some() { vec![Want { input: self.ov, stamp: state.stamp() }] } else { Vec::new() }
+    }
+
+    fn on_tick(&mut self, env: &mut Env, tick: Tick<VehicleState>) -> Result<Answer, NodeError> {
+        self.scans.put(&self.logic.scan(env, &tick.state, tick.inputs.first()))?;
+        Ok(Answer::Answered)
+    }
 }
 
 /// The node's command line: the common args only.

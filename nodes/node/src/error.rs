@@ -156,6 +156,12 @@ pub enum NodeError {
     /// A message or config value that is well-formed but not usable.
     #[error("invalid input: {0}")]
     Invalid(String),
+    /// The node's tokio runtime could not be started.
+    #[error("starting the node's tokio runtime: {source}")]
+    Runtime {
+        /// The cause.
+        source: std::io::Error,
+    },
     /// A message without a world value (`seg_convert`).
     #[error("invalid input: {0}")]
     Convert(#[from] seg_convert::ConvertError),

@@ -12,8 +12,10 @@
 //! - [`Shutdown`]: SIGINT/SIGTERM -> a token that ends every subscriber's wait (an event
 //!   in its queue, no polling).
 //! - [`load_params`]: TOML file + `--set` overrides -> the node's serde params.
-//! - [`follow`]: the loop of the reactive nodes ([`follow::EpisodeFollower`]: the next
-//!   state of the node's car with the context of its episode, built from its START).
+//! - [`reactive`]: the runtime of the reactive nodes, on tokio: one event stream per
+//!   node (episodes, the states of its car, its other inputs, its shutdown) and the node
+//!   as a [`Reactive`] handler (`on_start`, `wants`, `on_tick`) that the
+//!   [`Reactor`] serves.
 //! - [`lockstep`]: tick stamps, the per-tick [`Gather`] with its timeout error, and the
 //!   recorder acknowledgement ([`AckServer`], [`wait_for_ack`]).
 //! - [`convert`]: seg-world <-> seg-msgs, exact (every `f64` unchanged).
@@ -22,14 +24,14 @@
 //!   always use zenoh.
 //! - [`init_tracing`].
 //!
-//! Everything here is synchronous (zenoh's `Wait` API); zenoh runs its own runtime
-//! threads underneath, so nodes need no async runtime of their own.
+//! The reactive nodes' loop runs on tokio ([`reactive`]); the rest is synchronous
+//! (zenoh's `Wait` API, with zenoh's own runtime threads underneath): the sim, the
+//! recorder and the viewer block on one queue each, their shutdown an event in it.
 
 pub mod args;
 /// World <-> message conversions ([`seg_convert`], re-exported for the nodes).
 pub use seg_convert as convert;
 pub mod error;
-pub mod follow;
 pub mod lockstep;
 pub mod logging;
 pub mod memory;
@@ -37,6 +39,7 @@ pub mod node;
 /// Params files and `--set` overrides ([`seg_common::params`]).
 pub use seg_common::params;
 pub mod pubsub;
+pub mod reactive;
 pub mod shutdown;
 pub mod testing;
 
@@ -50,6 +53,7 @@ pub use params::{apply_set, load_params};
 pub use pubsub::{
     MALFORMED_WARN_INTERVAL, Publisher, RawEvent, RawSample, RawSubscriber, Stamped, Subscriber, TopicStats,
 };
+pub use reactive::{Answer, InputId, Reactive, Reactor, ReactorStats, Tick, Want};
 pub use shutdown::Shutdown;
 
 /// A `tcp/127.0.0.1:PORT` endpoint on a port the OS says is free now (bind to `:0`, read

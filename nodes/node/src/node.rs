@@ -269,21 +269,21 @@ impl Node {
         Subscriber::declare(&self.session, &key, stats, self.shutdown.clone())
     }
 
-    /// A zenoh subscriber on topic `name` that queues `map(msg)` into `tx`, counted in the
-    /// node's summary like [`Node::subscriber`]'s (several topics into one queue).
-    pub(crate) fn subscribe_into<T, E>(
+    /// A subscriber on topic `name` that hands each decoded message to `on_msg`, counted
+    /// in the node's summary like [`Node::subscriber`]'s (several topics into one queue:
+    /// [`crate::reactive::Reactor`]); also its counters.
+    pub(crate) fn subscribe_with<T>(
         &self,
         name: &str,
-        tx: std::sync::mpsc::Sender<crate::pubsub::Item<E>>,
-        map: impl Fn(T) -> E + Send + Sync + 'static,
-    ) -> Result<SubHandle, NodeError>
+        on_msg: impl Fn(T) + Send + Sync + 'static,
+    ) -> Result<(SubHandle, Arc<TopicStats>), NodeError>
     where
         T: Message + Send + 'static,
-        E: Send + 'static,
     {
         let key = self.key(name);
         let stats = self.register(&key, T::TYPE_NAME, "sub");
-        crate::pubsub::declare_into(&self.session, &key, stats, tx, map)
+        let handle = crate::pubsub::declare_with(&self.session, &key, Arc::clone(&stats), on_msg)?;
+        Ok((handle, stats))
     }
 
     /// An undecoded subscriber on a full key expression (wildcards allowed, e.g.

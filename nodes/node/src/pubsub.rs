@@ -206,25 +206,23 @@ pub(crate) enum Item<T> {
     Shutdown,
 }
 
-/// Subscribes on `key` (zenoh, or the in-memory bus) to samples decoded as `T`, queueing
-/// `map(msg)` on `tx` (malformed payloads counted in `stats` and dropped): one queue may
-/// take several topics, in arrival order ([`crate::follow::EpisodeFollower`]).
-pub(crate) fn declare_into<T, E>(
+/// Subscribes on `key` (zenoh, or the in-memory bus) to samples decoded as `T`, handing
+/// each to `on_msg` (malformed payloads counted in `stats` and dropped): the callback
+/// queues it, so one queue may take several topics, in arrival order
+/// ([`crate::reactive::Reactor`]).
+pub(crate) fn declare_with<T>(
     transport: &Transport,
     key: &str,
     stats: Arc<TopicStats>,
-    tx: Sender<Item<E>>,
-    map: impl Fn(T) -> E + Send + Sync + 'static,
+    on_msg: impl Fn(T) + Send + Sync + 'static,
 ) -> Result<SubHandle, NodeError>
 where
     T: Message + Send + 'static,
-    E: Send + 'static,
 {
     let on_bytes = move |bytes: &[u8]| match seg_msgs::decode::<T>(bytes) {
         Ok(msg) => {
             stats.ok.fetch_add(1, Ordering::Relaxed);
-            // The receiver is gone only while the node shuts down.
-            let _ = tx.send(Item::Msg(map(msg)));
+            on_msg(msg);
         }
         Err(e) => stats.record_malformed(bytes.len(), &e),
     };
@@ -265,7 +263,11 @@ impl<T: Message + Send + 'static> Subscriber<T> {
         shutdown: crate::Shutdown,
     ) -> Result<Self, NodeError> {
         let (tx, rx) = mpsc::channel::<Item<T>>();
-        let inner = declare_into(transport, key, Arc::clone(&stats), tx.clone(), |m| m)?;
+        let queue = tx.clone();
+        let inner = declare_with(transport, key, Arc::clone(&stats), move |m| {
+            // The receiver is gone only while the node shuts down.
+            let _ = queue.send(Item::Msg(m));
+        })?;
         wake_on_shutdown(&shutdown, tx);
         Ok(Subscriber { _inner: inner, rx, pending: VecDeque::new(), stats, shutdown })
     }

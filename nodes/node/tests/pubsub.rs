@@ -355,42 +355,99 @@ fn announced(a: &Node, mut b: Node) -> Node {
     b
 }
 
-/// The reactive nodes' loop: a state before its episode's START is skipped and counted,
-/// a START builds the episode's context once, the states of the started episode come
-/// with it in order, and a triggered shutdown ends the wait.
+/// A test handler: records every START and tick (with its inputs' ticks), wants the OV's
+/// state of the same stamp from tick 1 on, and triggers `stop` after `stop_after` ticks.
+struct Recorder {
+    ov: seg_node::InputId,
+    starts: Vec<u32>,
+    ticks: Vec<(u32, u32, u32, Vec<u32>)>,
+    stop: Shutdown,
+    stop_after: usize,
+}
+
+impl seg_node::Reactive for Recorder {
+    type Episode = u32;
+    type Input = seg_msgs::VehicleState;
+
+    fn on_start(&mut self, ev: &seg_msgs::EpisodeEvent) -> Result<u32, NodeError> {
+        self.starts.push(ev.episode);
+        if self.stop_after == 0 {
+            self.stop.trigger();
+        }
+        Ok(10 * ev.episode)
+    }
+
+    fn wants(&self, _: &u32, state: &seg_msgs::VehicleState) -> Vec<seg_node::Want> {
+        use seg_node::Stamped;
+        if state.tick == 0 { Vec::new() } else { vec![seg_node::Want { input: self.ov, stamp: state.stamp() }] }
+    }
+
+    fn on_tick(
+        &mut self,
+        ctx: &mut u32,
+        tick: seg_node::Tick<seg_msgs::VehicleState>,
+    ) -> Result<seg_node::Answer, NodeError> {
+        let inputs = tick.inputs.iter().map(|s| s.tick).collect();
+        self.ticks.push((tick.state.episode, tick.state.tick, *ctx, inputs));
+        if self.ticks.len() == self.stop_after {
+            self.stop.trigger();
+        }
+        Ok(seg_node::Answer::Answered)
+    }
+}
+
+fn ov_state(episode: u32, tick: u32) -> seg_msgs::VehicleState {
+    seg_msgs::VehicleState { agent: seg_msgs::VehicleState::AGENT_OV, ..ego_state(episode, tick) }
+}
+
+/// The reactive nodes' runtime: a state before its episode's START is skipped and
+/// counted, a START builds the episode's context once, each tick comes with the inputs
+/// it wants whether they arrive before or after its state, a tick whose input never
+/// comes is given up at its timeout, stale inputs are dropped and counted, and the
+/// handler's shutdown ends the loop.
 #[test]
-fn episode_follower_hands_started_episodes_states_with_their_context() {
+fn a_reactor_hands_each_tick_its_context_and_inputs_and_gives_up_missing_ones() {
     use seg_msgs::EpisodeEvent;
-    use seg_node::follow::{EpisodeFollower, Next};
+    use seg_node::Reactor;
     with_timeout(Duration::from_secs(30), || {
         let stop = Shutdown::new();
-        let (a, b) = sim_and_follower("test/follow", &stop);
-        let mut follow = EpisodeFollower::<u32>::new(&b, "ego/state").unwrap();
+        let (a, b) = sim_and_follower("test/react", &stop);
+        let mut reactor = Reactor::new(&b, "ego/state", Duration::from_millis(300)).unwrap();
+        let ov = reactor.input::<seg_msgs::VehicleState>(&b, "ov/state", |s| s).unwrap();
         let b = announced(&a, b);
         let events = a.publisher::<EpisodeEvent>("episode").unwrap();
         let states = a.publisher::<seg_msgs::VehicleState>("ego/state").unwrap();
+        let ovs = a.publisher::<seg_msgs::VehicleState>("ov/state").unwrap();
         states.put(&ego_state(0, 0)).unwrap();
-        let start = |episode| EpisodeEvent { kind: EpisodeEvent::KIND_START, episode, ..EpisodeEvent::default() };
-        events.put(&start(1)).unwrap();
-        for tick in 0..3 {
-            states.put(&ego_state(1, tick)).unwrap();
-        }
-        let mut starts = 0;
-        let mut seen = Vec::new();
-        for _ in 0..3 {
-            let build = |ev: &EpisodeEvent| {
-                starts += 1;
-                Ok(10 * ev.episode)
-            };
-            match follow.next(&b, build).unwrap() {
-                Next::State(s, ctx) => seen.push((s.episode, s.tick, *ctx)),
-                Next::Shutdown => panic!("shut down early"),
-            }
-        }
-        assert_eq!(seen, [(1, 0, 10), (1, 1, 10), (1, 2, 10)]);
-        assert_eq!((starts, follow.skipped()), (1, 1));
-        stop.trigger();
-        assert!(matches!(follow.next(&b, |_| Ok(0)).unwrap(), Next::Shutdown));
+        events.put(&EpisodeEvent { kind: EpisodeEvent::KIND_START, episode: 1, ..EpisodeEvent::default() }).unwrap();
+        states.put(&ego_state(1, 0)).unwrap();
+        // Tick 1: its input before its state, and a stale one before both.
+        ovs.put(&ov_state(1, 0)).unwrap();
+        ovs.put(&ov_state(1, 1)).unwrap();
+        states.put(&ego_state(1, 1)).unwrap();
+        // Tick 2: its input after its state.
+        states.put(&ego_state(1, 2)).unwrap();
+        ovs.put(&ov_state(1, 2)).unwrap();
+        let mut handler = Recorder { ov, starts: Vec::new(), ticks: Vec::new(), stop: stop.clone(), stop_after: 4 };
+        let feeder = std::thread::spawn(move || {
+            // Tick 3's input never comes; tick 4 comes once tick 3 was given up.
+            std::thread::sleep(Duration::from_millis(200));
+            states.put(&ego_state(1, 3)).unwrap();
+            std::thread::sleep(Duration::from_millis(600));
+            states.put(&ego_state(1, 4)).unwrap();
+            ovs.put(&ov_state(1, 4)).unwrap();
+            (states, ovs)
+        });
+        let stats = reactor.run(&mut handler).unwrap();
+        let _publishers = feeder.join().unwrap();
+        assert_eq!(handler.ticks, [(1, 0, 10, vec![]), (1, 1, 10, vec![1]), (1, 2, 10, vec![2]), (1, 4, 10, vec![4])]);
+        assert_eq!(handler.starts, [1]);
+        assert_eq!(
+            stats,
+            seg_node::ReactorStats { answered: 4, skipped_by_handler: 0, skipped_no_episode: 1, skipped_no_input: 1 }
+        );
+        let stale: u64 = b.topic_stats().iter().filter(|t| t.topic.ends_with("ov/state")).map(|t| t.stale()).sum();
+        assert_eq!(stale, 1, "the OV state of tick 0 was wanted by no tick");
         a.close();
         b.close();
     });
@@ -419,62 +476,63 @@ fn discard_before_drops_older_queued_messages_and_keeps_the_rest() {
     });
 }
 
-/// A START reaches the follower's `start` while no state comes (the OV's expert through
-/// the episodes without an OV), not only with the next state.
+/// A START reaches the handler's `on_start` while no state comes (the OV's expert
+/// through the episodes without an OV), not only with the next state.
 #[test]
-fn episode_follower_starts_episodes_while_no_state_comes() {
+fn a_reactor_starts_episodes_while_no_state_comes() {
     use seg_msgs::EpisodeEvent;
-    use seg_node::follow::{EpisodeFollower, Next};
+    use seg_node::Reactor;
     with_timeout(Duration::from_secs(30), || {
         let stop = Shutdown::new();
         let (a, b) = sim_and_follower("test/idle", &stop);
-        let mut follow = EpisodeFollower::<u32>::new(&b, "ov/state").unwrap();
+        let mut reactor = Reactor::new(&b, "ov/state", Duration::from_secs(10)).unwrap();
+        let ov = reactor.input::<seg_msgs::VehicleState>(&b, "ego/state", |s| s).unwrap();
         let b = announced(&a, b);
         let events = a.publisher::<EpisodeEvent>("episode").unwrap();
         events.put(&EpisodeEvent { kind: EpisodeEvent::KIND_START, episode: 4, ..EpisodeEvent::default() }).unwrap();
-        let mut started = Vec::new();
-        let next = follow.next(&b, |ev: &EpisodeEvent| {
-            started.push(ev.episode);
-            stop.trigger();
-            Ok(0)
-        });
-        assert!(matches!(next.unwrap(), Next::Shutdown));
-        assert_eq!(started, [4]);
+        let mut handler = Recorder { ov, starts: Vec::new(), ticks: Vec::new(), stop: stop.clone(), stop_after: 0 };
+        let stats = reactor.run(&mut handler).unwrap();
+        assert_eq!(handler.starts, [4]);
+        assert_eq!(stats, seg_node::ReactorStats::default());
         a.close();
         b.close();
     });
 }
 
-/// The follower blocks on its one event stream (episodes, states, shutdown): a shutdown
-/// triggered from another thread while the sim is silent ends the wait, and a START
-/// that came before it was still handed to `start`.
+/// The reactor awaits its one event stream (episodes, states, inputs, shutdown): a
+/// shutdown triggered from another thread ends the wait of a tick whose input never
+/// comes (a peer that died) long before the tick's timeout, and the START that came
+/// before it was still handed to `on_start`.
 #[test]
-fn episode_follower_waiting_on_a_silent_sim_ends_at_the_shutdown() {
+fn a_reactor_waiting_on_a_silent_peer_ends_at_the_shutdown() {
     use seg_msgs::EpisodeEvent;
-    use seg_node::follow::{EpisodeFollower, Next};
+    use seg_node::Reactor;
     with_timeout(Duration::from_secs(30), || {
         let stop = Shutdown::new();
         let (a, b) = sim_and_follower("test/follow-stop", &stop);
-        let mut follow = EpisodeFollower::<u32>::new(&b, "ego/state").unwrap();
+        let mut reactor = Reactor::new(&b, "ego/state", Duration::from_mins(1)).unwrap();
+        let ov = reactor.input::<seg_msgs::VehicleState>(&b, "ov/state", |s| s).unwrap();
         let b = announced(&a, b);
         let events = a.publisher::<EpisodeEvent>("episode").unwrap();
+        let states = a.publisher::<seg_msgs::VehicleState>("ego/state").unwrap();
         events.put(&EpisodeEvent { kind: EpisodeEvent::KIND_START, episode: 2, ..EpisodeEvent::default() }).unwrap();
+        // Tick 1 wants the OV's state, which nobody publishes.
+        states.put(&ego_state(2, 1)).unwrap();
         let trigger = stop.clone();
         let stopper = std::thread::spawn(move || {
             std::thread::sleep(Duration::from_millis(300));
             trigger.trigger();
         });
         let started = Instant::now();
-        let mut seen = Vec::new();
-        let next = follow.next(&b, |ev: &EpisodeEvent| {
-            seen.push(ev.episode);
-            Ok(0)
-        });
+        let mut handler = Recorder { ov, starts: Vec::new(), ticks: Vec::new(), stop: Shutdown::new(), stop_after: 9 };
+        let stats = reactor.run(&mut handler).unwrap();
         let waited = started.elapsed();
         stopper.join().unwrap();
-        assert!(matches!(next.unwrap(), Next::Shutdown));
         assert!(waited >= Duration::from_millis(300), "ended before the shutdown: {waited:?}");
-        assert_eq!(seen, [2]);
+        assert!(waited < Duration::from_secs(20), "the shutdown did not end the wait: {waited:?}");
+        assert_eq!(handler.starts, [2]);
+        assert!(handler.ticks.is_empty());
+        assert_eq!(stats.answered, 0);
         a.close();
         b.close();
     });

@@ -12,13 +12,12 @@
 
 use seg_msgs::topics::suffix;
 use seg_msgs::{ControlCommand, EpisodeEvent, Header, LaserScan, VehicleState};
-use seg_node::follow::{EpisodeFollower, Next};
-use seg_node::{Node, NodeError, Stamped};
+use seg_node::{Answer, InputId, Node, NodeError, Publisher, Reactive, Reactor, Stamped, Tick, Want};
 use seg_policy::driver::{PolicyDriver, single_threaded_torch};
 use seg_policy::timing::TimeSummary;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// The policy node's params (`--params FILE`, `--set key=value`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -76,53 +75,64 @@ pub fn run(params: &PolicyNodeParams, driver: PolicyDriver, mut node: Node) -> R
     r
 }
 
-fn run_inner(
-    params: &PolicyNodeParams,
-    mut driver: PolicyDriver,
-    node: &mut Node,
-) -> Result<PolicyNodeStats, NodeError> {
+fn run_inner(params: &PolicyNodeParams, driver: PolicyDriver, node: &mut Node) -> Result<PolicyNodeStats, NodeError> {
     single_threaded_torch();
-    let mut follow = EpisodeFollower::<()>::new(node, suffix::EGO_STATE)?;
-    let mut scans = node.subscriber::<LaserScan>(suffix::EGO_SCAN)?;
+    let timeout = Duration::from_secs_f64(params.input_timeout_s.max(0.0));
+    let mut reactor = Reactor::new(node, suffix::EGO_STATE, timeout)?;
+    let scan = reactor.input::<LaserScan>(node, suffix::EGO_SCAN, |s| s)?;
     let cmd = node.publisher::<ControlCommand>(suffix::EGO_CMD)?;
     node.announce()?;
     tracing::info!("policy {} ({}) driving the EV", driver.path().display(), driver.algorithm());
-    let timeout = Duration::from_secs_f64(params.input_timeout_s.max(0.0));
-    let mut stats = PolicyNodeStats::default();
-    loop {
-        let start = |ev: &EpisodeEvent| {
-            driver.start_episode_msg(&ev.scenario).map_err(|e| NodeError::Driver {
-                context: format!("starting the policy on episode {}", ev.episode),
-                message: format!("{e:#}"),
-            })
-        };
-        let Next::State(state, ()) = follow.next(node, start)? else { break };
-        if state.agent != VehicleState::AGENT_EGO {
-            stats.skipped += 1;
-            continue;
+    let mut handler = PolicyHandler { driver, scan, cmd };
+    let r = reactor.run(&mut handler)?;
+    let stats =
+        PolicyNodeStats { commands: r.answered, skipped: r.skipped(), inference: handler.driver.times().summary() };
+    tracing::info!("{} commands published, {} states skipped; {}", stats.commands, stats.skipped, stats.inference);
+    Ok(stats)
+}
+
+/// The node's tick handler: each `ego/state` with the lidar's scan of its tick answered
+/// with `ego/cmd`.
+struct PolicyHandler {
+    driver: PolicyDriver,
+    scan: InputId,
+    cmd: Publisher<ControlCommand>,
+}
+
+impl Reactive for PolicyHandler {
+    type Episode = ();
+    type Input = LaserScan;
+
+    fn on_start(&mut self, ev: &EpisodeEvent) -> Result<(), NodeError> {
+        self.driver.start_episode_msg(&ev.scenario).map_err(|e| NodeError::Driver {
+            context: format!("starting the policy on episode {}", ev.episode),
+            message: format!("{e:#}"),
+        })
+    }
+
+    fn wants(&self, (): &(), state: &VehicleState) -> Vec<Want> {
+        if state.agent == VehicleState::AGENT_EGO {
+            vec![Want { input: self.scan, stamp: state.stamp() }]
+        } else {
+            Vec::new()
         }
-        let stamp = state.stamp();
-        let got = match scans.recv_stamped(stamp, Instant::now() + timeout) {
-            // SIGINT while waiting on the lidar: stop as between ticks.
-            Err(NodeError::Shutdown) => break,
-            r => r?,
+    }
+
+    fn on_tick(&mut self, (): &mut (), tick: Tick<LaserScan>) -> Result<Answer, NodeError> {
+        let state = tick.state;
+        let Some(scan) = tick.inputs.first().filter(|_| state.agent == VehicleState::AGENT_EGO) else {
+            return Ok(Answer::Skipped);
         };
-        let Some(scan) = got else {
-            tracing::warn!("episode {} tick {}: no scan in {timeout:?}: skipped", state.episode, state.tick);
-            stats.skipped += 1;
-            continue;
-        };
-        let a = match driver.act_msg(&scan, &state) {
+        let a = match self.driver.act_msg(scan, &state) {
             Ok(a) => a,
             Err(e) => {
                 tracing::error!("episode {} tick {}: {e:#}", state.episode, state.tick);
-                stats.skipped += 1;
-                continue;
+                return Ok(Answer::Skipped);
             }
         };
         let [accel, steer, gear] = a.action.to_array();
-        cmd.put(&ControlCommand {
-            header: Header::new(stamp, "map"),
+        self.cmd.put(&ControlCommand {
+            header: Header::new(state.stamp(), "map"),
             episode: state.episode,
             tick: state.tick,
             agent: ControlCommand::AGENT_EGO,
@@ -132,12 +142,8 @@ fn run_inner(
             grid_index: a.index,
             source: ControlCommand::SOURCE_POLICY,
         })?;
-        stats.commands += 1;
+        Ok(Answer::Answered)
     }
-    stats.skipped += follow.skipped();
-    stats.inference = driver.times().summary();
-    tracing::info!("{} commands published, {} states skipped; {}", stats.commands, stats.skipped, stats.inference);
-    Ok(stats)
 }
 
 /// The node's command line: the common args only.
