@@ -1645,6 +1645,11 @@ mod tests {
         assert_eq!(order, [Algo::SacN, Algo::Cql, Algo::Sac, Algo::Td3Bc, Algo::Bc]);
     }
 
+    /// The tiny studies' collection: one episode per cell of the paper's slots.
+    fn one_episode_per_cell() -> CollectSettings {
+        CollectSettings { episodes_per_cell: 1, seed: 1, slots: paper_slots(), sets: Vec::new(), extra: Vec::new() }
+    }
+
     /// With selection on: stage 1 trains once with a snapshot per epoch, the chosen one
     /// starts every method, each method is evaluated with its chosen stage 2 snapshot, and
     /// the report names the choices.
@@ -1657,13 +1662,7 @@ mod tests {
         seg_train::data::write(&out.join("dataset.safetensors"), &meta, &arrays).unwrap();
         let small = ["net.d_model=16", "net.scan_hidden=16", "net.heads=2", "net.actor_hidden=[32, 32]"];
         let cfg = ReproduceConfig {
-            collect: CollectSettings {
-                episodes_per_cell: 1,
-                seed: 1,
-                slots: paper_slots(),
-                sets: Vec::new(),
-                extra: Vec::new(),
-            },
+            collect: one_episode_per_cell(),
             dataset: DatasetSettings::default(),
             train: TrainSettings {
                 algos: vec![Algo::Cql, Algo::Bc],
@@ -1730,13 +1729,7 @@ mod tests {
         let (meta, arrays) = seg_train::synthetic::generate(&seg_train::synthetic::SynthConfig::default());
         seg_train::data::write(&out.join("dataset.safetensors"), &meta, &arrays).unwrap();
         let cfg = ReproduceConfig {
-            collect: CollectSettings {
-                episodes_per_cell: 1,
-                seed: 1,
-                slots: paper_slots(),
-                sets: Vec::new(),
-                extra: Vec::new(),
-            },
+            collect: one_episode_per_cell(),
             dataset: DatasetSettings::default(),
             train: TrainSettings {
                 algos: vec![Algo::Cql, Algo::Bc],
