@@ -172,6 +172,12 @@ pub struct EvalEpisode {
     /// a3]`, f32).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub shadow: Vec<[f32; 6]>,
+    /// With [`EvalOptions::shadow`]: per tick, what the shadow expert saw and did: the
+    /// distance between the two cars' rear axles (m; -1 without an OV) and the shadow's
+    /// status (`DriverStatus` as its index: 0 waiting, 1 planning, 2 tracking, 3 done,
+    /// 4 failed).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub shadow_context: Vec<[f32; 2]>,
     /// With [`EvalOptions::shield`]: the ticks on which the shield braked instead of the
     /// policy's action.
     #[serde(default, skip_serializing_if = "is_zero")]
@@ -254,12 +260,13 @@ pub fn run_policy_episode_with(
     } else {
         None
     };
-    let mut ego = EpisodeDriver { driver, lidar, spec, shadow, shadow_rows: Vec::new() };
+    let mut ego = EpisodeDriver { driver, lidar, spec, shadow, shadow_rows: Vec::new(), shadow_context: Vec::new() };
     let mut actions = Vec::new();
     let driven = seg_eval::episode::drive(&mut env, &mut ego, ov.as_mut(), record, |_, t| {
         actions.push(t.ev_out.executed.to_array());
     })?;
     let shadow_rows = std::mem::take(&mut ego.shadow_rows);
+    let shadow_context = std::mem::take(&mut ego.shadow_context);
     let ep = EvalEpisode {
         task_type: spec.task_type,
         slot: spec.slot,
@@ -269,10 +276,22 @@ pub fn run_policy_episode_with(
         result: driven.result.clone(),
         ev_actions: actions,
         shadow: shadow_rows,
+        shadow_context,
         shield_braked: ego.driver.shield().map_or(0, crate::Shield::interventions),
         q_overrides: ego.driver.q_overrides(),
     };
     Ok((ep, EpisodeRecord::new(spec, scenario, &env, driven)))
+}
+
+/// A driver status as the small number [`EvalEpisode::shadow_context`] keeps.
+fn status_index(status: DriverStatus) -> u8 {
+    match status {
+        DriverStatus::Waiting => 0,
+        DriverStatus::Planning => 1,
+        DriverStatus::Tracking => 2,
+        DriverStatus::Done => 3,
+        DriverStatus::Failed => 4,
+    }
 }
 
 /// The learned policy as the EV's [`seg_eval::episode::Driver`]: the lidar scan of the
@@ -284,6 +303,7 @@ struct EpisodeDriver<'a> {
     spec: EpisodeSpec,
     shadow: Option<seg_expert::ExpertDriver>,
     shadow_rows: Vec<[f32; 6]>,
+    shadow_context: Vec<[f32; 2]>,
 }
 
 impl seg_eval::episode::Driver for EpisodeDriver<'_> {
@@ -294,9 +314,12 @@ impl seg_eval::episode::Driver for EpisodeDriver<'_> {
             format!("tick {} of type {} S{} seed {}", env.tick(), s.task_type, s.slot, s.seed)
         })?;
         if let Some(x) = self.shadow.as_mut() {
-            let p = x.act(input).proposal.clamped().to_array();
+            let out = x.act(input);
+            let p = out.proposal.clamped().to_array();
             let c = a.continuous.to_array();
             self.shadow_rows.push([c[0], c[1], c[2], p[0], p[1], p[2]].map(|v| v as f32));
+            let gap = input.other.map_or(-1.0, |o| input.own.pose.distance(&o.state.pose));
+            self.shadow_context.push([gap as f32, f32::from(status_index(out.status))]);
         }
         Ok(ExpertOutput {
             proposal: a.continuous,
@@ -676,6 +699,7 @@ pub fn read_graph_results(summary_path: &Path, mcap: &Path) -> anyhow::Result<Ve
             result,
             ev_actions: s.ev_actions.clone(),
             shadow: Vec::new(),
+            shadow_context: Vec::new(),
             shield_braked: 0,
             q_overrides: 0,
         });

@@ -61,15 +61,26 @@ fn committed_checkpoints_load_and_park_a_certified_episode() {
 fn shadow_expert_rows_follow_every_tick_of_the_policy() {
     let dir = model("best");
     let opts = EvalOptions {
-        types: vec![TaskType::I],
+        types: vec![TaskType::I, TaskType::Iii],
         split: Split::Id,
         episodes_per_cell: 1,
         shadow: true,
         ..EvalOptions::default()
     };
     let run = evaluate(&dir, &opts, &|_, _| {}).unwrap();
-    let e = run.episodes.iter().find(|e| e.slot == 15).unwrap();
+    let e = run.episodes.iter().find(|e| e.slot == 15 && e.task_type == TaskType::I).unwrap();
     assert_eq!(e.shadow.len(), e.ticks as usize, "one shadow row per tick");
+    // What the shadow saw: no OV in type i (-1), an OV at a real distance in type iii,
+    // and the shadow's status, tracking somewhere.
+    assert_eq!(e.shadow_context.len(), e.shadow.len());
+    assert!(e.shadow_context.iter().all(|c| c[0] == -1.0), "an OV distance in type i");
+    let iii = run.episodes.iter().find(|e| e.slot == 15 && e.task_type == TaskType::Iii).unwrap();
+    assert_eq!(iii.shadow_context.len(), iii.ticks as usize);
+    assert!(iii.shadow_context.iter().all(|c| c[0] > 0.5 && c[0] < 200.0), "OV distances out of the lot");
+    assert!(iii.shadow_context.iter().all(|c| (0.0..=4.0).contains(&c[1])));
+    assert!(iii.shadow_context.iter().any(|c| c[1] == 2.0), "the shadow never tracked");
+    let gaps: Vec<f32> = iii.shadow_context.iter().map(|c| c[0]).collect();
+    assert!(gaps.windows(2).any(|w| (w[0] - w[1]).abs() > 1e-3), "the OV distance never changed");
     assert_eq!(e.shadow.len(), e.ev_actions.len());
     // The expert's proposal is a real one (it steers somewhere in the episode) and
     // differs from the policy's action (two different drivers).
@@ -77,9 +88,10 @@ fn shadow_expert_rows_follow_every_tick_of_the_policy() {
     assert!(e.shadow.iter().any(|r| (r[0] - r[3]).abs() > 1e-3));
     let md = seg_policy::eval::shadow_summary(&run.episodes).unwrap();
     assert!(md.contains("| i | S15 | success | 1 |"), "{md}");
+    assert!(md.contains("| iii | S15 |"), "{md}");
     // Without --shadow, no rows and no summary.
     let plain = evaluate(&dir, &EvalOptions { shadow: false, ..opts }, &|_, _| {}).unwrap();
-    assert!(plain.episodes.iter().all(|e| e.shadow.is_empty()));
+    assert!(plain.episodes.iter().all(|e| e.shadow.is_empty() && e.shadow_context.is_empty()));
     assert!(seg_policy::eval::shadow_summary(&plain.episodes).is_none());
 }
 

@@ -1032,6 +1032,7 @@ pub fn expert_run(opts: &EvalOptions) -> anyhow::Result<EvalRun> {
             result: r.result.clone(),
             ev_actions: r.ticks.iter().map(|t| t.ev_out.executed.to_array()).collect(),
             shadow: Vec::new(),
+            shadow_context: Vec::new(),
             shield_braked: 0,
             q_overrides: 0,
         })
