@@ -174,8 +174,8 @@ pub struct EvalEpisode {
     pub shadow: Vec<[f32; 6]>,
     /// With [`EvalOptions::shadow`]: per tick, what the shadow expert saw and did: the
     /// distance between the two cars' rear axles (m; -1 without an OV) and the shadow's
-    /// status (`DriverStatus` as its index: 0 waiting, 1 planning, 2 tracking, 3 done,
-    /// 4 failed).
+    /// status as `seg_msgs/ExpertAction`'s `STATUS_*` code (0 waiting, 1 planning, 2
+    /// tracking, 3 done, 4 failed).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub shadow_context: Vec<[f32; 2]>,
     /// With [`EvalOptions::shield`]: the ticks on which the shield braked instead of the
@@ -283,17 +283,6 @@ pub fn run_policy_episode_with(
     Ok((ep, EpisodeRecord::new(spec, scenario, &env, driven)))
 }
 
-/// A driver status as the small number [`EvalEpisode::shadow_context`] keeps.
-fn status_index(status: DriverStatus) -> u8 {
-    match status {
-        DriverStatus::Waiting => 0,
-        DriverStatus::Planning => 1,
-        DriverStatus::Tracking => 2,
-        DriverStatus::Done => 3,
-        DriverStatus::Failed => 4,
-    }
-}
-
 /// The learned policy as the EV's [`seg_eval::episode::Driver`]: the lidar scan of the
 /// world, the driver's grid action, and (with a shadow expert) the expert's proposal
 /// for the same state beside the policy's continuous action.
@@ -319,7 +308,7 @@ impl seg_eval::episode::Driver for EpisodeDriver<'_> {
             let c = a.continuous.to_array();
             self.shadow_rows.push([c[0], c[1], c[2], p[0], p[1], p[2]].map(|v| v as f32));
             let gap = input.other.map_or(-1.0, |o| input.own.pose.distance(&o.state.pose));
-            self.shadow_context.push([gap as f32, f32::from(status_index(out.status))]);
+            self.shadow_context.push([gap as f32, f32::from(seg_convert::expert_status_to_msg(out.status))]);
         }
         Ok(ExpertOutput {
             proposal: a.continuous,

@@ -78,7 +78,8 @@ fn shadow_expert_rows_follow_every_tick_of_the_policy() {
     assert_eq!(iii.shadow_context.len(), iii.ticks as usize);
     assert!(iii.shadow_context.iter().all(|c| c[0] > 0.5 && c[0] < 200.0), "OV distances out of the lot");
     assert!(iii.shadow_context.iter().all(|c| (0.0..=4.0).contains(&c[1])));
-    assert!(iii.shadow_context.iter().any(|c| c[1] == 2.0), "the shadow never tracked");
+    let tracking = f32::from(seg_msgs::ExpertAction::STATUS_TRACKING);
+    assert!(iii.shadow_context.iter().any(|c| c[1] == tracking), "the shadow never tracked");
     let gaps: Vec<f32> = iii.shadow_context.iter().map(|c| c[0]).collect();
     assert!(gaps.windows(2).any(|w| (w[0] - w[1]).abs() > 1e-3), "the OV distance never changed");
     assert_eq!(e.shadow.len(), e.ev_actions.len());

@@ -410,7 +410,7 @@ impl ReproduceConfig {
             .and_then(toml::Value::as_table)
             .map(|t| t.keys().cloned().collect())
             .unwrap_or_default();
-        seg_train::config::merge(&mut tree, over);
+        seg_common::params::merge(&mut tree, over);
         let mut cfg: Self = tree.try_into().with_context(|| format!("{name}: not a valid reproduce configuration"))?;
         let algos = cfg.train.algos.clone();
         cfg.train.method_sets.retain(|m, _| own.contains(m) || algos.iter().any(|a| a.name() == m));

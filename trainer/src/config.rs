@@ -393,7 +393,7 @@ impl TrainConfig {
         if let Some((name, text)) = base {
             let file: toml::Value = toml::from_str(text)
                 .map_err(|e| ConfigError::Parse { source_name: name.to_owned(), message: e.to_string() })?;
-            merge(&mut tree, file);
+            seg_common::params::merge(&mut tree, file);
             // Check the file alone first, so that an error names the file.
             let _: Self = tree.clone().try_into().map_err(|e: toml::de::Error| ConfigError::Parse {
                 source_name: name.to_owned(),
@@ -477,8 +477,6 @@ impl TrainConfig {
         toml::to_string_pretty(self).map_err(|e| ConfigError::Invalid(format!("serialising: {e}")))
     }
 }
-
-pub use seg_common::params::merge;
 
 #[cfg(test)]
 mod tests {

@@ -246,8 +246,10 @@ pub fn run(agent: Agent, params: &ExpertNodeParams, mut node: Node) -> Result<Ex
 }
 
 /// Refuses params the node cannot run with, naming the field: epsilon outside [0, 1],
-/// noise for the OV or for an expert that only labels.
-pub fn validate(agent: Agent, params: &ExpertNodeParams) -> Result<(), NodeError> {
+/// noise for the OV or for an expert that only labels, `config` overrides for the OV or
+/// ones the expert refuses. Returns the EV expert's configuration they give
+/// ([`expert_config`]).
+pub fn validate(agent: Agent, params: &ExpertNodeParams) -> Result<ExpertConfig, NodeError> {
     if !(0.0..=1.0).contains(&params.epsilon) || (agent == Agent::Ov && params.epsilon != 0.0) {
         return Err(NodeError::Invalid(format!(
             "epsilon must be in [0, 1] (and 0 for the OV), got {} for {agent:?}",
@@ -275,11 +277,11 @@ pub fn validate(agent: Agent, params: &ExpertNodeParams) -> Result<(), NodeError
             params.config
         )));
     }
-    expert_config(params).map(|_| ())
+    expert_config(params)
 }
 
 fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result<ExpertNodeStats, NodeError> {
-    validate(agent, params)?;
+    let cfg = validate(agent, params)?;
     let (own_state, other_state, cmd_topic, expert_topic) = match agent {
         Agent::Ego => (suffix::EGO_STATE, suffix::OV_STATE, suffix::EGO_CMD, suffix::EGO_EXPERT),
         Agent::Ov => (suffix::OV_STATE, suffix::EGO_STATE, suffix::OV_CMD, suffix::OV_EXPERT),
@@ -288,7 +290,7 @@ fn run_inner(agent: Agent, params: &ExpertNodeParams, node: &mut Node) -> Result
     let mut reactor = Reactor::new(node, own_state, timeout)?;
     let mut handler = ExpertHandler {
         agent,
-        cfg: expert_config(params)?,
+        cfg,
         drives: params.drives,
         dt_nanos: (EnvConfig::default().dt_s * 1e9).round() as i64,
         status: reactor.input(node, suffix::STATUS, ExpertInput::Status)?,

@@ -37,7 +37,7 @@ use seg_msgs::{EpisodeEvent, Message, Time, VehicleState};
 use seg_world::{Env, EnvConfig};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use tokio::sync::mpsc::{UnboundedReceiver, UnboundedSender, unbounded_channel};
 
 /// Which of the node's other inputs ([`Reactor::input`]'s answer).
@@ -102,12 +102,15 @@ pub struct ReactorStats {
     pub skipped_no_episode: u64,
     /// Ticks whose inputs did not all come within the timeout.
     pub skipped_no_input: u64,
+    /// Ticks given up before their timeout because the next state or a START came
+    /// while they waited (a peer that answers out of the lock-step order).
+    pub skipped_overtaken: u64,
 }
 
 impl ReactorStats {
     /// Every state not answered.
     pub fn skipped(&self) -> u64 {
-        self.skipped_by_handler + self.skipped_no_episode + self.skipped_no_input
+        self.skipped_by_handler + self.skipped_no_episode + self.skipped_no_input + self.skipped_overtaken
     }
 }
 
@@ -119,11 +122,10 @@ enum Event<X> {
     Stop,
 }
 
-/// A tick waiting for its inputs.
+/// A tick waiting for its inputs (its deadline is the loop's one timer).
 struct Pending {
     state: VehicleState,
     wants: Vec<Want>,
-    deadline: Instant,
 }
 
 /// A reactive node's event stream and the loop that serves it (module docs).
@@ -219,22 +221,25 @@ impl<X: Send + 'static> Reactor<X> {
         let mut current: Option<(u32, H::Episode)> = None;
         let mut queued: Vec<(InputId, Time, X)> = Vec::new();
         let mut pending: Option<Pending> = None;
+        // One timer for the loop, reset to each pending tick's deadline (not a new one per
+        // wait: the expert's tick is woken two or three times before it is complete).
+        let timer = tokio::time::sleep(Duration::ZERO);
+        tokio::pin!(timer);
         loop {
-            let event = match pending.as_ref().map(|p| tokio::time::Instant::from_std(p.deadline)) {
-                Some(deadline) => {
-                    tokio::select! {
-                        biased;
-                        event = self.rx.recv() => event,
-                        () = tokio::time::sleep_until(deadline) => {
-                            if let Some(p) = pending.take() {
-                                self.give_up(&p, &queued);
-                                stats.skipped_no_input += 1;
-                            }
-                            continue;
+            let event = if pending.is_some() {
+                tokio::select! {
+                    biased;
+                    event = self.rx.recv() => event,
+                    () = &mut timer => {
+                        if let Some(p) = pending.take() {
+                            self.give_up(&p, &queued, "within the timeout");
+                            stats.skipped_no_input += 1;
                         }
+                        continue;
                     }
                 }
-                None => self.rx.recv().await,
+            } else {
+                self.rx.recv().await
             };
             // The loop holds a sender, so the queue never closes while it runs.
             let Some(event) = event else { return Err(NodeError::Closed { topic: self.state_topic.clone() }) };
@@ -242,25 +247,14 @@ impl<X: Send + 'static> Reactor<X> {
                 Event::Stop => break,
                 Event::Episode(ev) if ev.kind == EpisodeEvent::KIND_START => {
                     if let Some(p) = pending.take() {
-                        tracing::warn!(
-                            "episode {} tick {}: episode {} started before its inputs came: skipped",
-                            p.state.episode,
-                            p.state.tick,
-                            ev.episode
-                        );
-                        stats.skipped_no_input += 1;
+                        self.give_up(&p, &queued, &format!("before episode {} started", ev.episode));
+                        stats.skipped_overtaken += 1;
                     }
                     // What the other topics queued before the START goes: through the
                     // episodes without an OV the OV's expert reads none of it, and the
                     // queue would grow by every tick.
-                    let before = ev.header.stamp;
-                    queued.retain(|(id, stamp, _)| {
-                        let keep = *stamp >= before;
-                        if !keep {
-                            self.inputs[id.0].stale.fetch_add(1, Ordering::Relaxed);
-                        }
-                        keep
-                    });
+                    let start = ev.header.stamp;
+                    self.drop_stale(&mut queued, |_, stamp| stamp < start);
                     current = match handler.on_start(&ev) {
                         Ok(c) => Some((ev.episode, c)),
                         Err(e) => {
@@ -282,11 +276,12 @@ impl<X: Send + 'static> Reactor<X> {
                         continue;
                     };
                     if let Some(p) = pending.take() {
-                        self.give_up(&p, &queued);
-                        stats.skipped_no_input += 1;
+                        self.give_up(&p, &queued, &format!("before the state of tick {}", state.tick));
+                        stats.skipped_overtaken += 1;
                     }
                     let wants = handler.wants(episode, &state);
-                    pending = Some(Pending { state, wants, deadline: Instant::now() + self.timeout });
+                    timer.as_mut().reset(tokio::time::Instant::now() + self.timeout);
+                    pending = Some(Pending { state, wants });
                 }
                 Event::Input(id, stamp, x) => queued.push((id, stamp, x)),
             }
@@ -302,6 +297,18 @@ impl<X: Send + 'static> Reactor<X> {
         Ok(stats)
     }
 
+    /// Drops (counted stale on their topic) the queued inputs for which `stale(input,
+    /// stamp)` holds.
+    fn drop_stale(&self, queued: &mut Vec<(InputId, Time, X)>, stale: impl Fn(InputId, Time) -> bool) {
+        queued.retain(|(id, stamp, _)| {
+            let drop = stale(*id, *stamp);
+            if drop {
+                self.inputs[id.0].stale.fetch_add(1, Ordering::Relaxed);
+            }
+            !drop
+        });
+    }
+
     /// Takes the wanted inputs out of the queue, in the order of `wants`, and drops
     /// (counted stale) the messages of those topics stamped before what was wanted.
     fn take_inputs(&self, wants: &[Want], queued: &mut Vec<(InputId, Time, X)>) -> Vec<X> {
@@ -311,22 +318,17 @@ impl<X: Send + 'static> Reactor<X> {
                 out.push(queued.remove(i).2);
             }
         }
-        queued.retain(|(id, stamp, _)| {
-            let stale = wants.iter().any(|w| w.input == *id && *stamp < w.stamp);
-            if stale {
-                self.inputs[id.0].stale.fetch_add(1, Ordering::Relaxed);
-            }
-            !stale
-        });
+        self.drop_stale(queued, |id, stamp| wants.iter().any(|w| w.input == id && stamp < w.stamp));
         out
     }
 
-    /// Logs a tick given up, naming the inputs that did not come.
-    fn give_up(&self, p: &Pending, queued: &[(InputId, Time, X)]) {
+    /// Logs a tick given up, naming the inputs that did not come and `when` (within the
+    /// timeout, before the next state).
+    fn give_up(&self, p: &Pending, queued: &[(InputId, Time, X)], when: &str) {
         let missing: Vec<&str> =
             p.wants.iter().filter(|w| !has(queued, w)).map(|w| self.inputs[w.input.0].topic.as_str()).collect();
         tracing::warn!(
-            "episode {} tick {}: no {} for it within {:?}: skipped",
+            "episode {} tick {}: no {} for it {when} ({:?}): skipped",
             p.state.episode,
             p.state.tick,
             missing.join(", "),

@@ -430,10 +430,12 @@ fn a_reactor_hands_each_tick_its_context_and_inputs_and_gives_up_missing_ones() 
         ovs.put(&ov_state(1, 2)).unwrap();
         let mut handler = Recorder { ov, starts: Vec::new(), ticks: Vec::new(), stop: stop.clone(), stop_after: 4 };
         let feeder = std::thread::spawn(move || {
-            // Tick 3's input never comes; tick 4 comes once tick 3 was given up.
+            // Tick 3's input never comes; tick 4 comes long after tick 3's timeout, so
+            // only the timer can have given tick 3 up (counted apart from a tick the next
+            // state overtakes).
             std::thread::sleep(Duration::from_millis(200));
             states.put(&ego_state(1, 3)).unwrap();
-            std::thread::sleep(Duration::from_millis(600));
+            std::thread::sleep(Duration::from_millis(1500));
             states.put(&ego_state(1, 4)).unwrap();
             ovs.put(&ov_state(1, 4)).unwrap();
             (states, ovs)
@@ -444,7 +446,13 @@ fn a_reactor_hands_each_tick_its_context_and_inputs_and_gives_up_missing_ones() 
         assert_eq!(handler.starts, [1]);
         assert_eq!(
             stats,
-            seg_node::ReactorStats { answered: 4, skipped_by_handler: 0, skipped_no_episode: 1, skipped_no_input: 1 }
+            seg_node::ReactorStats {
+                answered: 4,
+                skipped_by_handler: 0,
+                skipped_no_episode: 1,
+                skipped_no_input: 1,
+                skipped_overtaken: 0
+            }
         );
         let stale: u64 = b.topic_stats().iter().filter(|t| t.topic.ends_with("ov/state")).map(|t| t.stale()).sum();
         assert_eq!(stale, 1, "the OV state of tick 0 was wanted by no tick");
@@ -499,10 +507,11 @@ fn a_reactor_starts_episodes_while_no_state_comes() {
     });
 }
 
-/// The reactor awaits its one event stream (episodes, states, inputs, shutdown): a
-/// shutdown triggered from another thread ends the wait of a tick whose input never
-/// comes (a peer that died) long before the tick's timeout, and the START that came
-/// before it was still handed to `on_start`.
+/// The reactor awaits its one event stream (episodes, states, inputs, shutdown): a tick
+/// the next state overtakes is given up at once (not at its timeout), a shutdown
+/// triggered from another thread ends the wait of a tick whose input never comes (a
+/// peer that died) long before the tick's timeout, and the START that came before them
+/// was still handed to `on_start`.
 #[test]
 fn a_reactor_waiting_on_a_silent_peer_ends_at_the_shutdown() {
     use seg_msgs::EpisodeEvent;
@@ -516,8 +525,9 @@ fn a_reactor_waiting_on_a_silent_peer_ends_at_the_shutdown() {
         let events = a.publisher::<EpisodeEvent>("episode").unwrap();
         let states = a.publisher::<seg_msgs::VehicleState>("ego/state").unwrap();
         events.put(&EpisodeEvent { kind: EpisodeEvent::KIND_START, episode: 2, ..EpisodeEvent::default() }).unwrap();
-        // Tick 1 wants the OV's state, which nobody publishes.
+        // Ticks 1 and 2 want the OV's state, which nobody publishes: tick 2 overtakes 1.
         states.put(&ego_state(2, 1)).unwrap();
+        states.put(&ego_state(2, 2)).unwrap();
         let trigger = stop.clone();
         let stopper = std::thread::spawn(move || {
             std::thread::sleep(Duration::from_millis(300));
@@ -532,7 +542,11 @@ fn a_reactor_waiting_on_a_silent_peer_ends_at_the_shutdown() {
         assert!(waited < Duration::from_secs(20), "the shutdown did not end the wait: {waited:?}");
         assert_eq!(handler.starts, [2]);
         assert!(handler.ticks.is_empty());
-        assert_eq!(stats.answered, 0);
+        assert_eq!(
+            stats,
+            seg_node::ReactorStats { skipped_overtaken: 1, ..seg_node::ReactorStats::default() },
+            "tick 1 overtaken, tick 2 neither answered nor timed out"
+        );
         a.close();
         b.close();
     });

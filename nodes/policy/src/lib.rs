@@ -120,9 +120,8 @@ impl Reactive for PolicyHandler {
 
     fn on_tick(&mut self, (): &mut (), tick: Tick<LaserScan>) -> Result<Answer, NodeError> {
         let state = tick.state;
-        let Some(scan) = tick.inputs.first().filter(|_| state.agent == VehicleState::AGENT_EGO) else {
-            return Ok(Answer::Skipped);
-        };
+        // Only the EV's states want a scan (`wants`): any other is skipped here.
+        let Some(scan) = tick.inputs.first() else { return Ok(Answer::Skipped) };
         let a = match self.driver.act_msg(scan, &state) {
             Ok(a) => a,
             Err(e) => {
