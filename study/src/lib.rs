@@ -80,6 +80,12 @@ pub struct ExtraCollect {
     /// (e.g. `"ego_expert.hold_rate=0.03"`: another behaviour noise for these episodes).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub sets: Vec<String>,
+    /// Build only this collection's episodes in which the EV holds (e.g. `keep = {
+    /// min_s = 3.0, far_m = 8.0 }`: a standstill of 3 s or more beginning farther than
+    /// 8 m from the target; [`seg_train::dataset::KeepHolds`]); the others are collected
+    /// and left out of the data set. None: every episode.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keep: Option<seg_train::dataset::KeepHolds>,
 }
 
 impl ExtraCollect {
@@ -493,6 +499,7 @@ fn binary(name: &str) -> anyhow::Result<PathBuf> {
 /// type) and `collect-extra1`, `collect-extra2`, ... for [`CollectSettings::extra`].
 fn collections(c: &CollectSettings) -> Vec<(String, ExtraCollect)> {
     let main = ExtraCollect {
+        keep: None,
         policy: None,
         sets: c.sets.clone(),
         types: TaskType::ALL.to_vec(),
@@ -551,6 +558,9 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
             // The form only (`key.path=value`); the graph's launcher checks the node names.
             seg_common::params::apply_set(&mut toml::Table::new(), set)
                 .with_context(|| format!("{what}.sets: `{set}`"))?;
+        }
+        if let Some(k) = &e.keep {
+            k.validate().map_err(|m| anyhow::anyhow!("{what}.{m}"))?;
         }
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
@@ -643,7 +653,15 @@ pub fn run_with(cfg: &ReproduceConfig, out: &Path) -> anyhow::Result<PathBuf> {
         let t = stage("dataset");
         let dcfg = seg_train::dataset::DatasetConfig::load(None, &cfg.dataset.sets)?;
         let mcaps: Vec<PathBuf> = collections.iter().map(|(dir, _)| l.recording(dir)).collect();
-        let built = seg_train::dataset::build(&mcaps, &dcfg, &seg_train::dataset::BuildOptions::default())?;
+        let keep: Vec<_> = collections.iter().filter_map(|(dir, c)| c.keep.map(|k| (l.recording(dir), k))).collect();
+        let built =
+            seg_train::dataset::build_keeping(&mcaps, &keep, &dcfg, &seg_train::dataset::BuildOptions::default())?;
+        for s in built.summary.sources.iter().filter(|s| s.keep.is_some()) {
+            eprintln!(
+                "    {}: {} of {} episodes kept ({} left out by its `keep`)",
+                s.path, s.episodes_used, s.episodes_found, s.episodes_kept_out
+            );
+        }
         // (written to a temporary file and renamed: an interrupted write leaves no data set)
         seg_train::dataset::write(&l.dataset(), &built)?;
         record("dataset".into(), t.elapsed().as_secs_f64())?;
@@ -1448,8 +1466,14 @@ mod tests {
                 seed: 8,
                 policy: None,
                 sets: Vec::new(),
+                keep: None,
             }
         );
+        let kept = format!("{text}keep = {{ min_s = 3.0, far_m = 8.0 }}\n");
+        let c = ReproduceConfig::with_overrides(&quick, "x.toml", &kept).unwrap();
+        let k = seg_train::dataset::KeepHolds { min_s: 3.0, far_m: 8.0, still_mps: 0.25 };
+        assert_eq!(collections(&c.collect)[1].1.keep, Some(k));
+        assert_eq!(collections(&c.collect)[0].1.keep, None, "the main collection keeps every episode");
         let noisy = format!("{text}sets = [\"ego_expert.hold_rate=0.03\", \"ego_expert.hold_ticks=8\"]\n");
         let c = ReproduceConfig::with_overrides(&quick, "x.toml", &noisy).unwrap();
         assert_eq!(collections(&c.collect)[1].1.sets, ["ego_expert.hold_rate=0.03", "ego_expert.hold_ticks=8"]);
@@ -1465,6 +1489,7 @@ mod tests {
             (text.replace("[\"iii\"]", "[]"), "must not be empty"),
             (format!("{text}policy = \"no/such/run\"\n"), "collect.extra[0].policy"),
             (format!("{text}sets = [\"ego_expert.hold_rate\"]\n"), "collect.extra[0].sets"),
+            (format!("{text}keep = {{ min_s = -3.0, far_m = 8.0 }}\n"), "collect.extra[0].keep.min_s"),
         ] {
             let c = ReproduceConfig::with_overrides(&quick, "x.toml", &bad).unwrap();
             let e = run_with(&c, &dir).unwrap_err();

@@ -23,7 +23,7 @@ use super::read::{self, Warnings};
 use super::summary::{
     BUILD_FORMAT, BUILD_META_KEY, BuildSummary, Checks, DropReason, DroppedEpisode, EpisodeRow, SourceReport, TermAcc,
 };
-use super::{DatasetConfig, DatasetError};
+use super::{DatasetConfig, DatasetError, KeepHolds};
 use crate::data::{self, DATASET_FORMAT, DataError, DatasetArrays, DatasetMeta, RewardStats, SourceFile};
 use seg_lidar::observation::target_in_ev_frame;
 use seg_msgs::Outcome;
@@ -265,8 +265,26 @@ fn progress_bar(total: u64, on: bool) -> indicatif::ProgressBar {
 
 /// Reads `paths` (MCAP files, or folders of them) and builds the data set.
 pub fn build(paths: &[PathBuf], cfg: &DatasetConfig, opts: &BuildOptions) -> Result<BuildOutput, DatasetError> {
+    build_keeping(paths, &[], cfg, opts)
+}
+
+/// [`build`], keeping of the recordings under each path of `keep` (a file, or a folder
+/// of them) only the episodes its [`KeepHolds`] keeps; the others are counted per source
+/// ([`SourceReport::episodes_kept_out`]), not dropped. The filters are part of the data
+/// set's hash.
+pub fn build_keeping(
+    paths: &[PathBuf],
+    keep: &[(PathBuf, KeepHolds)],
+    cfg: &DatasetConfig,
+    opts: &BuildOptions,
+) -> Result<BuildOutput, DatasetError> {
     let started = Instant::now();
     cfg.validate()?;
+    for (path, k) in keep {
+        k.validate().map_err(|e| DatasetError::Config(format!("{}: {e}", path.display())))?;
+    }
+    let canon = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
+    let keep: Vec<(PathBuf, KeepHolds)> = keep.iter().map(|(p, k)| (canon(p), *k)).collect();
     let grid = ActionGrid::default();
     let mut warnings = Warnings::default();
     let files = read::expand(paths, &mut warnings)?;
@@ -297,6 +315,9 @@ pub fn build(paths: &[PathBuf], cfg: &DatasetConfig, opts: &BuildOptions) -> Res
         let episodes = std::mem::take(&mut fr.episodes);
         let found = episodes.len();
         let mut used = 0usize;
+        let file = canon(path);
+        let filter = keep.iter().find(|(p, _)| file.starts_with(p)).map(|(_, k)| *k);
+        let mut kept_out = 0usize;
         for (number, msgs) in episodes {
             if msgs.aborted > 0 {
                 tracing::info!(
@@ -306,6 +327,9 @@ pub fn build(paths: &[PathBuf], cfg: &DatasetConfig, opts: &BuildOptions) -> Res
                 );
             }
             match assemble(number, msgs, &mut fr.scans, cfg) {
+                Ok(ep) if filter.is_some_and(|k| !k.keeps(&ep.ego, &cfg.env.vehicle, &ep.target, cfg.env.dt_s)) => {
+                    kept_out += 1;
+                }
                 Ok(ep) => {
                     append(&mut arrays, &mut acc, &ep, source, path, cfg, grid)?;
                     used += 1;
@@ -338,6 +362,8 @@ pub fn build(paths: &[PathBuf], cfg: &DatasetConfig, opts: &BuildOptions) -> Res
             malformed: fr.malformed,
             episodes_found: found,
             episodes_used: used,
+            keep: filter,
+            episodes_kept_out: kept_out,
         });
     }
     bar.finish_and_clear();
@@ -448,6 +474,10 @@ fn content_hash(sources: &[SourceReport], cfg: &DatasetConfig) -> String {
     h.update(BUILD_FORMAT.as_bytes());
     for s in sources {
         h.update(s.hash.as_bytes());
+        // (a filtered source: its filter too; an unfiltered one hashes as before filters)
+        if let Some(k) = &s.keep {
+            h.update(serde_json::to_string(k).unwrap_or_default().as_bytes());
+        }
     }
     h.update(serde_json::to_string(cfg).unwrap_or_default().as_bytes());
     format!("sha256:{}", read::hex(&h.finalize()))

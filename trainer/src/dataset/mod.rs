@@ -29,14 +29,16 @@
 pub mod build;
 pub mod cli;
 pub mod episode;
+pub mod keep;
 pub mod read;
 pub mod summary;
 
 #[cfg(test)]
 mod tests;
 
-pub use build::{BuildOptions, BuildOutput, build, write};
+pub use build::{BuildOptions, BuildOutput, build, build_keeping, write};
 pub use cli::{DatasetArgs, run_cli};
+pub use keep::KeepHolds;
 pub use summary::{BUILD_META_KEY, BuildSummary, DropReason, read_summaries};
 
 use seg_world::{EnvConfig, RewardConfig};

@@ -135,6 +135,17 @@ pub struct SourceReport {
     pub episodes_found: usize,
     /// Episodes that made it into the data set.
     pub episodes_used: usize,
+    /// The filter that chose this recording's episodes ([`super::build_keeping`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keep: Option<super::KeepHolds>,
+    /// Complete episodes the filter left out (not counted as dropped).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub episodes_kept_out: usize,
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref)] // serde's skip_serializing_if passes a reference
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// An episode left out.
@@ -351,14 +362,18 @@ pub fn render(path: &Path, file_bytes: u64, meta: &DatasetMeta, build: Option<&B
             if src.finalised { "finalised".to_owned() } else { format!("TRUNCATED, {} bytes lost", src.lost_bytes) };
         let _ = writeln!(
             s,
-            "  [{i}] {} ({}, {state}, {} messages, {} malformed) {}: {} of {} episodes used",
+            "  [{i}] {} ({}, {state}, {} messages, {} malformed) {}: {} of {} episodes used{}",
             src.path,
             mb(src.bytes),
             src.messages,
             src.malformed,
             src.hash,
             src.episodes_used,
-            src.episodes_found
+            src.episodes_found,
+            src.keep.map_or(String::new(), |k| format!(
+                " ({} left out: kept only holds of >= {} s beginning > {} m from the target)",
+                src.episodes_kept_out, k.min_s, k.far_m
+            ))
         );
     }
     let dropped: usize = b.dropped_per_reason.values().sum();

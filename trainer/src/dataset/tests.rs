@@ -700,3 +700,51 @@ fn regression_dataset_end_event_with_huge_tick_count() {
     assert_eq!(r.reason, DropReason::MissingMessage);
     assert!(r.detail.contains("tick 0"), "{}", r.detail);
 }
+
+#[test]
+fn a_keep_filter_builds_only_the_episodes_that_hold_and_counts_the_others() {
+    use super::{KeepHolds, build_keeping};
+    let eps = episodes();
+    let (_dir, path) = recorded(eps, Faults::default());
+    let cfg = DatasetConfig::default();
+    let v = &cfg.env.vehicle;
+    // Each episode's longest hold, from the rollouts' own states (ticks 0..K, as built).
+    let any = KeepHolds { min_s: 0.0, far_m: 0.0, still_mps: 0.25 };
+    let holds: Vec<f64> = eps
+        .iter()
+        .map(|e| {
+            let ego: Vec<_> = e.rec.ticks.iter().map(|t| t.ev).collect();
+            let target = Env::with_scenario(cfg.env.clone(), &e.rec.scenario).unwrap().ev_target();
+            any.longest_hold_s(&ego, v, &target, cfg.env.dt_s)
+        })
+        .collect();
+    let longest = holds.iter().copied().fold(0.0, f64::max);
+    assert!(longest > 0.0, "no episode of the test set holds: {holds:?}");
+    let keep = KeepHolds { min_s: longest, ..any };
+    let expect: Vec<usize> = (0..eps.len()).filter(|&i| holds[i] + 1e-9 >= longest).collect();
+    assert!(!expect.is_empty() && expect.len() < eps.len(), "{holds:?}");
+
+    let all = build(std::slice::from_ref(&path), &cfg, &BuildOptions::default()).unwrap();
+    let none = build_keeping(std::slice::from_ref(&path), &[], &cfg, &BuildOptions::default()).unwrap();
+    assert_eq!(none.meta.hash, all.meta.hash, "no filter: the same data set");
+    let kept =
+        build_keeping(std::slice::from_ref(&path), &[(path.clone(), keep)], &cfg, &BuildOptions::default()).unwrap();
+    assert_eq!(kept.meta.episodes, expect.len());
+    let ticks: usize = expect.iter().map(|&i| eps[i].rec.ticks.len()).sum();
+    assert_eq!(kept.meta.transitions, ticks);
+    let src = &kept.summary.sources[0];
+    assert_eq!((src.episodes_used, src.episodes_kept_out), (expect.len(), eps.len() - expect.len()));
+    assert_eq!(src.keep, Some(keep));
+    assert!(kept.summary.dropped.is_empty(), "kept out is not dropped");
+    assert_ne!(kept.meta.hash, all.meta.hash, "the filter is part of the hash");
+    // A folder holding the file filters it too; a bad filter is named.
+    let folder = path.parent().unwrap().to_path_buf();
+    let by_folder =
+        build_keeping(std::slice::from_ref(&folder), &[(folder.clone(), keep)], &cfg, &BuildOptions::default())
+            .unwrap();
+    assert_eq!(by_folder.meta.episodes, expect.len());
+    let bad = KeepHolds { min_s: -1.0, ..keep };
+    let e = build_keeping(std::slice::from_ref(&folder), &[(folder.clone(), bad)], &cfg, &BuildOptions::default())
+        .unwrap_err();
+    assert!(e.to_string().contains("keep.min_s"), "{e}");
+}
