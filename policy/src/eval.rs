@@ -175,9 +175,11 @@ pub struct EvalEpisode {
     /// With [`EvalOptions::shadow`]: per tick, what the shadow expert saw and did: the
     /// distance between the two cars' rear axles (m; -1 without an OV) and the shadow's
     /// status as `seg_msgs/ExpertAction`'s `STATUS_*` code (0 waiting, 1 planning, 2
-    /// tracking, 3 done, 4 failed).
+    /// tracking, 3 done, 4 failed), then the EV's signed speed (m/s), the OV's (m/s; -1
+    /// without an OV) and whether the OV has parked (1, else 0; -1 without an OV).
+    /// Older files hold only the first two.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub shadow_context: Vec<[f32; 2]>,
+    pub shadow_context: Vec<Vec<f32>>,
     /// With [`EvalOptions::shield`]: the ticks on which the shield braked instead of the
     /// policy's action.
     #[serde(default, skip_serializing_if = "is_zero")]
@@ -292,7 +294,7 @@ struct EpisodeDriver<'a> {
     spec: EpisodeSpec,
     shadow: Option<seg_expert::ExpertDriver>,
     shadow_rows: Vec<[f32; 6]>,
-    shadow_context: Vec<[f32; 2]>,
+    shadow_context: Vec<Vec<f32>>,
 }
 
 impl seg_eval::episode::Driver for EpisodeDriver<'_> {
@@ -308,7 +310,19 @@ impl seg_eval::episode::Driver for EpisodeDriver<'_> {
             let c = a.continuous.to_array();
             self.shadow_rows.push([c[0], c[1], c[2], p[0], p[1], p[2]].map(|v| v as f32));
             let gap = input.other.map_or(-1.0, |o| input.own.pose.distance(&o.state.pose));
-            self.shadow_context.push([gap as f32, f32::from(seg_convert::expert_status_to_msg(out.status))]);
+            let (ov_speed, ov_parked) =
+                input.other.map_or((-1.0, -1.0), |o| (o.state.speed_mps, if o.parked { 1.0 } else { 0.0 }));
+            self.shadow_context.push(
+                [
+                    gap,
+                    f64::from(seg_convert::expert_status_to_msg(out.status)),
+                    input.own.speed_mps,
+                    ov_speed,
+                    ov_parked,
+                ]
+                .map(|v| v as f32)
+                .to_vec(),
+            );
         }
         Ok(ExpertOutput {
             proposal: a.continuous,

@@ -73,7 +73,9 @@ fn shadow_expert_rows_follow_every_tick_of_the_policy() {
     // What the shadow saw: no OV in type i (-1), an OV at a real distance in type iii,
     // and the shadow's status, tracking somewhere.
     assert_eq!(e.shadow_context.len(), e.shadow.len());
-    assert!(e.shadow_context.iter().all(|c| c[0] == -1.0), "an OV distance in type i");
+    assert!(e.shadow_context.iter().all(|c| c.len() == 5 && c[0] == -1.0), "an OV distance in type i");
+    assert!(e.shadow_context.iter().all(|c| c[3] == -1.0 && c[4] == -1.0), "an OV speed in type i");
+    assert!(e.shadow_context.iter().any(|c| c[2] > 0.5), "the EV never moved");
     let iii = run.episodes.iter().find(|e| e.slot == 15 && e.task_type == TaskType::Iii).unwrap();
     assert_eq!(iii.shadow_context.len(), iii.ticks as usize);
     assert!(iii.shadow_context.iter().all(|c| c[0] > 0.5 && c[0] < 200.0), "OV distances out of the lot");
@@ -82,6 +84,13 @@ fn shadow_expert_rows_follow_every_tick_of_the_policy() {
     assert!(iii.shadow_context.iter().any(|c| c[1] == tracking), "the shadow never tracked");
     let gaps: Vec<f32> = iii.shadow_context.iter().map(|c| c[0]).collect();
     assert!(gaps.windows(2).any(|w| (w[0] - w[1]).abs() > 1e-3), "the OV distance never changed");
+    // The OV drives (type iii: it goes first) and parks, then stands.
+    assert!(iii.shadow_context.iter().any(|c| c[3].abs() > 0.5), "the OV never moved");
+    assert!(iii.shadow_context.iter().all(|c| c[4] == 0.0 || c[4] == 1.0));
+    let parked = iii.shadow_context.iter().position(|c| c[4] == 1.0);
+    if let Some(p) = parked {
+        assert!(iii.shadow_context[p..].iter().all(|c| c[4] == 1.0 && c[3].abs() < 1e-6), "a parked OV moved");
+    }
     assert_eq!(e.shadow.len(), e.ev_actions.len());
     // The expert's proposal is a real one (it steers somewhere in the episode) and
     // differs from the policy's action (two different drivers).
