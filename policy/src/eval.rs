@@ -177,9 +177,8 @@ pub struct EvalEpisode {
     /// status as `seg_msgs/ExpertAction`'s `STATUS_*` code (0 waiting, 1 planning, 2
     /// tracking, 3 done, 4 failed), then the EV's signed speed (m/s), the OV's (m/s; -1
     /// without an OV) and whether the OV has parked (1, else 0; -1 without an OV).
-    /// Older files hold only the first two.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub shadow_context: Vec<Vec<f32>>,
+    pub shadow_context: Vec<[f32; 5]>,
     /// With [`EvalOptions::shield`]: the ticks on which the shield braked instead of the
     /// policy's action.
     #[serde(default, skip_serializing_if = "is_zero")]
@@ -294,7 +293,7 @@ struct EpisodeDriver<'a> {
     spec: EpisodeSpec,
     shadow: Option<seg_expert::ExpertDriver>,
     shadow_rows: Vec<[f32; 6]>,
-    shadow_context: Vec<Vec<f32>>,
+    shadow_context: Vec<[f32; 5]>,
 }
 
 impl seg_eval::episode::Driver for EpisodeDriver<'_> {
@@ -320,8 +319,7 @@ impl seg_eval::episode::Driver for EpisodeDriver<'_> {
                     ov_speed,
                     ov_parked,
                 ]
-                .map(|v| v as f32)
-                .to_vec(),
+                .map(|v| v as f32),
             );
         }
         Ok(ExpertOutput {

@@ -73,7 +73,7 @@ fn shadow_expert_rows_follow_every_tick_of_the_policy() {
     // What the shadow saw: no OV in type i (-1), an OV at a real distance in type iii,
     // and the shadow's status, tracking somewhere.
     assert_eq!(e.shadow_context.len(), e.shadow.len());
-    assert!(e.shadow_context.iter().all(|c| c.len() == 5 && c[0] == -1.0), "an OV distance in type i");
+    assert!(e.shadow_context.iter().all(|c| c[0] == -1.0), "an OV distance in type i");
     assert!(e.shadow_context.iter().all(|c| c[3] == -1.0 && c[4] == -1.0), "an OV speed in type i");
     assert!(e.shadow_context.iter().any(|c| c[2] > 0.5), "the EV never moved");
     let iii = run.episodes.iter().find(|e| e.slot == 15 && e.task_type == TaskType::Iii).unwrap();

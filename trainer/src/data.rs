@@ -839,23 +839,37 @@ pub struct HoldSpec {
 /// its episode, together with the `h.lead_ticks` transitions of the episode before it.
 /// Returns `(holds, transitions)` weighted (see [`SamplingConfig::hold_weight`]).
 pub fn weight_holds(w: &mut [f64], speed: &[f32], episode: &[i64], pose: &[f32], h: &HoldSpec) -> (usize, usize) {
-    let far2 = h.far_m * h.far_m;
     let (mut n_holds, mut n_tr) = (0, 0);
-    for (i, j) in standstill_runs(speed, episode, h.still) {
+    for (i, j) in hold_runs(speed, episode, pose, h.still, h.far_m) {
+        let mut from = i.saturating_sub(h.lead_ticks);
+        while episode[from] != episode[i] {
+            from += 1;
+        }
+        w[from..j].iter_mut().for_each(|x| *x *= h.weight);
+        n_holds += 1;
+        n_tr += j - from;
+    }
+    (n_holds, n_tr)
+}
+
+/// The holds (rows in episode order; `pose` rows `(dx, dy, dyaw)`, the target in the EV
+/// frame): the standstill runs `i..j` (`|v| < still`) that begin farther than `far_m`
+/// from the target after a moving state of their episode. What [`weight_holds`] weighs
+/// and [`crate::dataset::KeepHolds`] keeps.
+pub fn hold_runs<'a>(
+    speed: &'a [f32],
+    episode: &'a [i64],
+    pose: &'a [f32],
+    still: f32,
+    far_m: f64,
+) -> impl Iterator<Item = (usize, usize)> + 'a {
+    let far2 = far_m * far_m;
+    standstill_runs(speed, episode, still).filter(move |&(i, _)| {
         // Runs are maximal: one that does not begin its episode follows a moving state.
         let moved = i > 0 && episode[i - 1] == episode[i];
         let (dx, dy) = (f64::from(pose[3 * i]), f64::from(pose[3 * i + 1]));
-        if moved && dx * dx + dy * dy > far2 {
-            let mut from = i.saturating_sub(h.lead_ticks);
-            while episode[from] != episode[i] {
-                from += 1;
-            }
-            w[from..j].iter_mut().for_each(|x| *x *= h.weight);
-            n_holds += 1;
-            n_tr += j - from;
-        }
-    }
-    (n_holds, n_tr)
+        moved && dx * dx + dy * dy > far2
+    })
 }
 
 /// Draws transition indices: uniformly, or in proportion to per-transition weights.

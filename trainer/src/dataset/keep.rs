@@ -3,7 +3,7 @@
 //! only its episodes that hold the scene are built into the data set, so the scene is
 //! common in the data without as many of its type's other episodes beside it.
 
-use seg_lidar::observation::target_in_ev_frame;
+use seg_lidar::observation::{ego_motion, target_in_ev_frame};
 use seg_world::{VehicleParams, VehicleState};
 use serde::{Deserialize, Serialize};
 
@@ -50,25 +50,15 @@ impl KeepHolds {
         target: &seg_world::Pose2,
         dt_s: f64,
     ) -> f64 {
-        let far2 = self.far_m * self.far_m;
-        let standing = |s: &VehicleState| s.speed_mps.abs() < self.still_mps;
-        let (mut longest, mut i) = (0usize, 0usize);
-        while i < ego.len() {
-            if !standing(&ego[i]) {
-                i += 1;
-                continue;
-            }
-            let start = i;
-            while i < ego.len() && standing(&ego[i]) {
-                i += 1;
-            }
-            let p = target_in_ev_frame(&ego[start], params, target);
-            let far = f64::from(p[0]).powi(2) + f64::from(p[1]).powi(2) > far2;
-            // A run that does not begin the episode follows a moving state.
-            if start > 0 && far {
-                longest = longest.max(i - start);
-            }
-        }
+        // The data set's own rows of the episode (`motion[0]` = v, `pose`), read as the
+        // sampler reads them.
+        let speed: Vec<f32> = ego.iter().map(|s| ego_motion(s)[0]).collect();
+        let pose: Vec<f32> = ego.iter().flat_map(|s| target_in_ev_frame(s, params, target)).collect();
+        let episode = vec![0i64; ego.len()];
+        let longest = crate::data::hold_runs(&speed, &episode, &pose, self.still_mps as f32, self.far_m)
+            .map(|(i, j)| j - i)
+            .max()
+            .unwrap_or(0);
         longest as f64 * dt_s
     }
 
